@@ -26,9 +26,9 @@ from .lqr import LqrController
 from .ots import OptimalTargetSelection, OtsStatus, Target, TargetSelector, TargetUnreachableError
 from .observer import DisturbanceObserver, InputDisturbanceObserver
 from .sensor import GaussianNoise, OutputSensor
+from .paths import PATH_SHAPES, helix_path, lissajous_path, load_path, path_from_spec, subsample, zigzag_path
 from .trajectories import (
-    PATH_SHAPES, PROFILES, ReferenceTrajectory, bang_bang_profile, constant_reference, helix_path,
-    lissajous_path, load_path, path_from_spec, smooth_profile, subsample, time_parametrize, zigzag_path,
+    PROFILES, ReferenceTrajectory, bang_bang_profile, constant_reference, smooth_profile, time_parametrize,
 )
 from .reference import ReferencePreview, ReferenceSource
 from .path_metrics import (

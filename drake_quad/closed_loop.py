@@ -42,7 +42,8 @@ from .reference import ReferencePreview, ReferenceSource
 from .results import SimulationResult
 from .scenario import Scenario
 from .sensor import OutputSensor
-from .trajectories import ReferenceTrajectory, path_from_spec, time_parametrize
+from .paths import path_from_spec
+from .trajectories import ReferenceTrajectory, time_parametrize
 
 PATH_SETTLE_TIME = 5.0  # s flown after a path's end when the scenario gives no duration
 TARGET_DURATION = 10.0  # s, the paper's point-to-point runs (100 steps)

@@ -30,7 +30,8 @@ from .linear_model import DISCRETIZATIONS
 from .ots import DISTURBANCE_MODELS
 from .params import QuadrotorParams
 from .terminal import LEVEL_METHODS
-from .trajectories import PATH_SHAPES, PROFILES
+from .paths import PATH_SHAPES
+from .trajectories import PROFILES
 from pydrake.common.yaml import yaml_dump
 
 from .yaml_io import dump_dict, load_config

@@ -49,7 +49,8 @@ from drake_quad.closed_loop import build_closed_loop, make_simulator
 from drake_quad.path_metrics import contour_error
 from drake_quad.results import _jsonable, atomic_write_bytes
 from drake_quad.scenario import ControllerSpec, PathSpec, Scenario
-from drake_quad.trajectories import bang_bang_segment_duration, path_from_spec
+from drake_quad.paths import path_from_spec
+from drake_quad.trajectories import bang_bang_segment_duration
 
 DEFAULT_MINUTES = 30.0
 # Laps agree when every per-lap number is within ABS_TOL + REL_TOL·|value| of

@@ -490,7 +490,8 @@ def test_two_flights_in_two_threads_get_two_ports_and_their_own_replays(tmp_path
 
 
 def test_a_closed_lap_lasts_a_whole_number_of_control_periods():
-    from drake_quad.trajectories import bang_bang_profile, path_from_spec
+    from drake_quad.paths import path_from_spec
+    from drake_quad.trajectories import bang_bang_profile
 
     for points in (path_from_spec("lissajous", every=4), [[0, 0, 1], [1, 0, 1], [1, 1, 1.5]],
                    [[0, 0, 0], [1, 0, 0], [0, 0, 0]]):

@@ -33,7 +33,8 @@ from drake_quad.scenario import (
     INTEGRATORS, PLANTS, ControllerSpec, DisturbanceSpec, PathSpec, PlantErrors, Scenario,
 )
 from drake_quad.terminal import LEVEL_METHODS
-from drake_quad.trajectories import PATH_SHAPES, PROFILES
+from drake_quad.paths import PATH_SHAPES
+from drake_quad.trajectories import PROFILES
 from drake_quad.yaml_io import ConfigError
 
 # Deterministic: derandomize=True draws the same examples on every run, and no

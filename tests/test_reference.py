@@ -8,6 +8,7 @@ from pydrake.systems.analysis import Simulator
 from pydrake.systems.framework import DiagramBuilder
 from pydrake.systems.primitives import LogVectorOutput
 
+from drake_quad import paths as pa
 from drake_quad import trajectories as tr
 from drake_quad.reference import ReferencePreview, ReferenceSource
 
@@ -16,7 +17,7 @@ TOL = 1e-9
 
 @pytest.fixture(scope="module", params=["bang_bang", "smooth"])
 def ref(request):
-    w = tr.zigzag_path()[:6]
+    w = pa.zigzag_path()[:6]
     return tr.time_parametrize(w, profile=request.param, v_max=1.0, a_max=0.8, start_time=0.5)
 
 
@@ -57,7 +58,7 @@ def test_reference_source_values_match_the_trajectory_including_the_end_hold(ref
 
 
 def test_reference_source_in_a_simulated_diagram():
-    ref = tr.bang_bang_profile(tr.zigzag_path()[:4], v_max=1.0, a_max=1.0)
+    ref = tr.bang_bang_profile(pa.zigzag_path()[:4], v_max=1.0, a_max=1.0)
     builder = DiagramBuilder()
     source = builder.AddSystem(ReferenceSource(ref))
     log = LogVectorOutput(source.GetOutputPort("y_ref"), builder, 0.1)

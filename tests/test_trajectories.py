@@ -9,6 +9,7 @@ import pickle
 import numpy as np
 import pytest
 
+from drake_quad import paths as pa
 from drake_quad import trajectories as tr
 from drake_quad.path_metrics import contour_error
 
@@ -21,9 +22,9 @@ TOL = 1e-9
 
 
 def test_lissajous_matches_errata():
-    defaults = {k: p.default for k, p in inspect.signature(tr.lissajous_path).parameters.items()}
+    defaults = {k: p.default for k, p in inspect.signature(pa.lissajous_path).parameters.items()}
     assert defaults["num_samples"] == 375 and defaults["tau_end"] == 3.74
-    p = tr.lissajous_path()
+    p = pa.lissajous_path()
     assert p.shape == (375, 3)
     for tau, point in ((0.0, p[0]), (3.74, p[-1]), (3.74 * 100 / 374, p[100])):
         expected = [-2 * math.sin(3 * tau + 0.644), 2 * math.sin(5 * tau + 0.288), 10 * math.sin(tau + 1.0)]
@@ -34,7 +35,7 @@ def test_lissajous_matches_errata():
 
 
 def test_helix_matches_errata():
-    p = tr.helix_path()
+    p = pa.helix_path()
     assert p.shape == (1000, 3)
     np.testing.assert_allclose(p[0], [0.0, 2.0, 0.0], atol=1e-12)
     np.testing.assert_allclose(p[-1], [0.0, 2.0, 4 * math.pi], atol=1e-12)
@@ -45,12 +46,12 @@ def test_helix_matches_errata():
     angle = np.unwrap(np.arctan2(p[:, 1], p[:, 0]))
     assert np.all(np.diff(angle) < 0)
     np.testing.assert_allclose(angle[0] - angle[-1], 4 * math.pi, atol=1e-9)
-    ccw = tr.helix_path(clockwise=False)
+    ccw = pa.helix_path(clockwise=False)
     assert np.all(np.diff(np.unwrap(np.arctan2(ccw[:, 1], ccw[:, 0]))) > 0)
 
 
 def test_zigzag_matches_errata():
-    p = tr.zigzag_path()
+    p = pa.zigzag_path()
     assert p.shape == (60, 3)
     grid = {(x, y, z) for x in (1.0, 2.0, 3.0, 4.0) for y in (1.0, 2.0, 3.0, 4.0, 5.0) for z in (0.0, 2.5, 5.0)}
     assert {tuple(row) for row in p} == grid  # every grid point exactly once
@@ -73,33 +74,33 @@ def test_zigzag_matches_errata():
 
 
 def test_subsample_keeps_last_point():
-    p = tr.lissajous_path()  # 375 points: 374 is not a multiple of 4
-    s = tr.subsample(p, every=4)
+    p = pa.lissajous_path()  # 375 points: 374 is not a multiple of 4
+    s = pa.subsample(p, every=4)
     np.testing.assert_array_equal(s[:-1], p[::4])
     np.testing.assert_array_equal(s[-1], p[-1])
     assert len(s) == len(p[::4]) + 1
     q = p[:9]  # 8 is a multiple of 4: the last point is already kept, not duplicated
-    np.testing.assert_array_equal(tr.subsample(q, 4), q[[0, 4, 8]])
-    np.testing.assert_array_equal(tr.subsample(p, 1), p)
+    np.testing.assert_array_equal(pa.subsample(q, 4), q[[0, 4, 8]])
+    np.testing.assert_array_equal(pa.subsample(p, 1), p)
     with pytest.raises(ValueError, match="^every"):
-        tr.subsample(p, 0)
+        pa.subsample(p, 0)
     with pytest.raises(ValueError, match="^path"):
-        tr.subsample(np.zeros((4, 2)))
+        pa.subsample(np.zeros((4, 2)))
 
 
 def test_path_from_spec():
-    np.testing.assert_array_equal(tr.path_from_spec("helix"), tr.helix_path())
-    np.testing.assert_array_equal(tr.path_from_spec("zigzag"), tr.zigzag_path())
-    np.testing.assert_array_equal(tr.path_from_spec("lissajous", every=4), tr.subsample(tr.lissajous_path(), 4))
+    np.testing.assert_array_equal(pa.path_from_spec("helix"), pa.helix_path())
+    np.testing.assert_array_equal(pa.path_from_spec("zigzag"), pa.zigzag_path())
+    np.testing.assert_array_equal(pa.path_from_spec("lissajous", every=4), pa.subsample(pa.lissajous_path(), 4))
     with pytest.raises(ValueError, match="^shape"):
-        tr.path_from_spec("circle")
+        pa.path_from_spec("circle")
     with pytest.raises(ValueError, match="^file"):
-        tr.path_from_spec("file")
+        pa.path_from_spec("file")
     with pytest.raises(ValueError, match="^file"):
-        tr.path_from_spec("file", file="")
-    np.testing.assert_array_equal(tr.path_from_spec("helix", file=""), tr.helix_path())  # "" = no file
+        pa.path_from_spec("file", file="")
+    np.testing.assert_array_equal(pa.path_from_spec("helix", file=""), pa.helix_path())  # "" = no file
     with pytest.raises(ValueError, match="^file"):
-        tr.path_from_spec("helix", file="x.npy")
+        pa.path_from_spec("helix", file="x.npy")
 
 
 # ----------------------------------------------------------------------------
@@ -112,24 +113,24 @@ def _fmt(row):
 
 
 def test_load_path_good_files(tmp_path):
-    p = tr.zigzag_path()[:7]
+    p = pa.zigzag_path()[:7]
     np.save(tmp_path / "rows.npy", p)
     np.save(tmp_path / "cols.npy", p.T)
     np.save(tmp_path / "ints.npy", np.arange(12).reshape(4, 3))
-    np.testing.assert_array_equal(tr.load_path(tmp_path / "rows.npy"), p)
-    np.testing.assert_array_equal(tr.load_path(str(tmp_path / "cols.npy")), p)
-    assert tr.load_path(tmp_path / "ints.npy").dtype == float
+    np.testing.assert_array_equal(pa.load_path(tmp_path / "rows.npy"), p)
+    np.testing.assert_array_equal(pa.load_path(str(tmp_path / "cols.npy")), p)
+    assert pa.load_path(tmp_path / "ints.npy").dtype == float
     (tmp_path / "header.csv").write_text("x,y,z\n" + "\n".join(",".join(_fmt(r)) for r in p) + "\n")
-    np.testing.assert_array_equal(tr.load_path(tmp_path / "header.csv"), p)
+    np.testing.assert_array_equal(pa.load_path(tmp_path / "header.csv"), p)
     (tmp_path / "spaces.CSV").write_text("# my path\n\n" + "\n".join("  ".join(_fmt(r)) for r in p))
-    np.testing.assert_array_equal(tr.load_path(tmp_path / "spaces.CSV"), p)
+    np.testing.assert_array_equal(pa.load_path(tmp_path / "spaces.CSV"), p)
     (tmp_path / "cols.csv").write_text("\n".join(", ".join(_fmt(r)) for r in p.T))
-    np.testing.assert_array_equal(tr.load_path(tmp_path / "cols.csv"), p)
+    np.testing.assert_array_equal(pa.load_path(tmp_path / "cols.csv"), p)
     # A 3×3 file is read as rows = points.
     square = np.arange(9.0).reshape(3, 3)
     np.save(tmp_path / "square.npy", square)
-    np.testing.assert_array_equal(tr.load_path(tmp_path / "square.npy"), square)
-    np.testing.assert_array_equal(tr.path_from_spec("file", file=tmp_path / "rows.npy"), p)
+    np.testing.assert_array_equal(pa.load_path(tmp_path / "square.npy"), square)
+    np.testing.assert_array_equal(pa.path_from_spec("file", file=tmp_path / "rows.npy"), p)
 
 
 class _Thing:
@@ -203,7 +204,7 @@ def _bad_files(tmp_path):
 def test_load_path_bad_files_name_the_file_and_the_problem(tmp_path):
     for file, words in _bad_files(tmp_path):
         with pytest.raises(ValueError) as info:
-            tr.load_path(file)
+            pa.load_path(file)
         message = str(info.value)
         assert str(file) in message, message
         assert words in message, (file.name, message)
@@ -231,9 +232,9 @@ def _acceleration(ref, t):
 
 CASES = [
     # (waypoints, v_max, a_max): trapezoids, triangles and a mix
-    (tr.zigzag_path()[:12], 1.0, 1.0),
-    (tr.zigzag_path()[:12], 0.5, 2.0),
-    (tr.subsample(tr.lissajous_path(), 8), 2.0, 0.7),
+    (pa.zigzag_path()[:12], 1.0, 1.0),
+    (pa.zigzag_path()[:12], 0.5, 2.0),
+    (pa.subsample(pa.lissajous_path(), 8), 2.0, 0.7),
     (np.random.default_rng(3).normal(scale=2.0, size=(15, 3)), 1.3, 0.9),
 ]
 
@@ -317,7 +318,7 @@ def test_bang_bang_repeated_waypoints_and_hold_start():
 
 
 def test_bang_bang_validation():
-    w = tr.zigzag_path()[:3]
+    w = pa.zigzag_path()[:3]
     for bad in (0.0, -1.0, math.nan, math.inf, "1", True):
         with pytest.raises(ValueError, match="^v_max"):
             tr.bang_bang_profile(w, v_max=bad, a_max=1.0)
@@ -347,9 +348,9 @@ def test_bang_bang_validation():
 @pytest.mark.parametrize(
     "waypoints, v_max, a_max",
     [
-        (tr.helix_path(), 1.0, 1.0),
-        (tr.subsample(tr.lissajous_path(), 4), 2.0, 1.5),
-        (tr.zigzag_path(), 1.0, 0.5),
+        (pa.helix_path(), 1.0, 1.0),
+        (pa.subsample(pa.lissajous_path(), 4), 2.0, 1.5),
+        (pa.zigzag_path(), 1.0, 0.5),
         (np.array([[0.0, 0, 0], [3, 0, 0]]), 1.0, 1.0),
     ],
 )
@@ -373,7 +374,7 @@ def test_smooth_profile_respects_limits_and_passes_waypoints(waypoints, v_max, a
 
 
 def test_smooth_profile_is_faster_than_stopping_everywhere():
-    w = tr.subsample(tr.lissajous_path(), 4)
+    w = pa.subsample(pa.lissajous_path(), 4)
     smooth = tr.smooth_profile(w, v_max=1.0, a_max=1.0)
     bang = tr.bang_bang_profile(w, v_max=1.0, a_max=1.0)
     assert smooth.duration < bang.duration
@@ -400,7 +401,7 @@ def test_smooth_profile_repeated_waypoints_and_hold():
 
 
 def test_reference_trajectory_evaluation_shapes_and_sampling():
-    ref = tr.bang_bang_profile(tr.zigzag_path()[:4], v_max=1.0, a_max=1.0)
+    ref = tr.bang_bang_profile(pa.zigzag_path()[:4], v_max=1.0, a_max=1.0)
     assert ref.position(0.3).shape == (3,)
     assert ref.position([0.1, 0.2]).shape == (2, 3)
     grid = np.linspace(0, 1, 10).reshape(2, 5)
@@ -432,7 +433,7 @@ def test_constant_reference():
 
 
 def test_time_parametrize_by_name():
-    w = tr.zigzag_path()[:5]
+    w = pa.zigzag_path()[:5]
     assert tr.time_parametrize(w, profile="smooth", v_max=1.0, a_max=1.0).profile == "smooth"
     bang = tr.time_parametrize(w, v_max=1.0, a_max=1.0)
     assert bang.profile == "bang_bang"
