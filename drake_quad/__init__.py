@@ -12,34 +12,131 @@ The public API (see README.md)::
     result = dq.simulate(dq.Scenario(...))
 """
 
-from .params import QuadrotorParams
-from .plant import QuadrotorPlant, QuadrotorPlant_, hover_state
+from .closed_loop import ClosedLoop, build_closed_loop, run, simulate
+from .constraints import Polytope, input_polytope, project_input, state_polytope
 from .dynamics import INPUT_NAMES, STATE_NAMES, quadrotor_dynamics, rotation_matrix
 from .linear_model import LinearModel, hover_linear_model
 from .linear_plant import LinearQuadrotorPlant
-from .constraints import Polytope, input_polytope, project_input, state_polytope
-from .terminal import Lqr, SetCheck, TerminalSet, terminal_level_set, terminal_set
-from .mpc import (
-    Fallback, MpcConfig, MpcController, MpcInfeasibleError, MpcProblem, MpcSolution, MpcStatus,
-)
 from .lqr import LqrController
-from .ots import OptimalTargetSelection, OtsStatus, Target, TargetSelector, TargetUnreachableError
-from .observer import DisturbanceObserver, InputDisturbanceObserver
-from .sensor import GaussianNoise, OutputSensor
-from .paths import PATH_SHAPES, helix_path, lissajous_path, load_path, path_from_spec, subsample, zigzag_path
-from .trajectories import (
-    PROFILES, ReferenceTrajectory, bang_bang_profile, constant_reference, smooth_profile, time_parametrize,
-)
-from .reference import ReferencePreview, ReferenceSource
-from .path_metrics import (
-    contour_error, contour_max_error, contour_rmse, time_to_reach_end, tracking_max_error, tracking_rmse,
-)
-from .scenario import ControllerSpec, DisturbanceSpec, PathSpec, PlantErrors, Scenario
-from .yaml_io import ConfigError, load_config
-from .results import ResultFileError, SimulationResult
-from .closed_loop import ClosedLoop, build_closed_loop, run, simulate
 from .metrics import summarize
-from .visualization import QuadrotorScene, QuadrotorVisualizer, ReplayInfo, make_meshcat, save_replay
+from .mpc import (
+    Fallback,
+    MpcConfig,
+    MpcController,
+    MpcInfeasibleError,
+    MpcProblem,
+    MpcSolution,
+    MpcStatus,
+)
+from .observer import DisturbanceObserver, InputDisturbanceObserver
+from .ots import OptimalTargetSelection, OtsStatus, Target, TargetSelector, TargetUnreachableError
+from .params import QuadrotorParams
+from .path_metrics import (
+    contour_error,
+    contour_max_error,
+    contour_rmse,
+    time_to_reach_end,
+    tracking_max_error,
+    tracking_rmse,
+)
+from .paths import PATH_SHAPES, helix_path, lissajous_path, load_path, path_from_spec, subsample, zigzag_path
+from .plant import QuadrotorPlant, QuadrotorPlant_, hover_state
 from .plots import save_standard_plots
+from .reference import ReferencePreview, ReferenceSource
+from .results import ResultFileError, SimulationResult
+from .scenario import ControllerSpec, DisturbanceSpec, PathSpec, PlantErrors, Scenario
+from .sensor import GaussianNoise, OutputSensor
+from .terminal import Lqr, SetCheck, TerminalSet, terminal_level_set, terminal_set
+from .trajectories import (
+    PROFILES,
+    ReferenceTrajectory,
+    bang_bang_profile,
+    constant_reference,
+    smooth_profile,
+    time_parametrize,
+)
+from .visualization import QuadrotorScene, QuadrotorVisualizer, ReplayInfo, make_meshcat, save_replay
+from .yaml_io import ConfigError, load_config
+
+__all__ = [
+    "bang_bang_profile",
+    "build_closed_loop",
+    "ClosedLoop",
+    "ConfigError",
+    "constant_reference",
+    "contour_error",
+    "contour_max_error",
+    "contour_rmse",
+    "ControllerSpec",
+    "DisturbanceObserver",
+    "DisturbanceSpec",
+    "Fallback",
+    "GaussianNoise",
+    "helix_path",
+    "hover_linear_model",
+    "hover_state",
+    "INPUT_NAMES",
+    "input_polytope",
+    "InputDisturbanceObserver",
+    "LinearModel",
+    "LinearQuadrotorPlant",
+    "lissajous_path",
+    "load_config",
+    "load_path",
+    "Lqr",
+    "LqrController",
+    "make_meshcat",
+    "MpcConfig",
+    "MpcController",
+    "MpcInfeasibleError",
+    "MpcProblem",
+    "MpcSolution",
+    "MpcStatus",
+    "OptimalTargetSelection",
+    "OtsStatus",
+    "OutputSensor",
+    "path_from_spec",
+    "PATH_SHAPES",
+    "PathSpec",
+    "PlantErrors",
+    "Polytope",
+    "PROFILES",
+    "project_input",
+    "quadrotor_dynamics",
+    "QuadrotorParams",
+    "QuadrotorPlant",
+    "QuadrotorPlant_",
+    "QuadrotorScene",
+    "QuadrotorVisualizer",
+    "ReferencePreview",
+    "ReferenceSource",
+    "ReferenceTrajectory",
+    "ReplayInfo",
+    "ResultFileError",
+    "rotation_matrix",
+    "run",
+    "save_replay",
+    "save_standard_plots",
+    "Scenario",
+    "SetCheck",
+    "simulate",
+    "SimulationResult",
+    "smooth_profile",
+    "STATE_NAMES",
+    "state_polytope",
+    "subsample",
+    "summarize",
+    "Target",
+    "TargetSelector",
+    "TargetUnreachableError",
+    "terminal_level_set",
+    "terminal_set",
+    "TerminalSet",
+    "time_parametrize",
+    "time_to_reach_end",
+    "tracking_max_error",
+    "tracking_rmse",
+    "zigzag_path",
+]
 
 __version__ = "0.1.0"

@@ -7,7 +7,7 @@ can find the offending key at once (the messages are part of the tested API).
 from __future__ import annotations
 
 import math
-from typing import Iterable, Sequence
+from collections.abc import Iterable, Sequence
 
 import numpy as np
 

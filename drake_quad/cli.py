@@ -14,6 +14,18 @@ import sys
 import time
 from pathlib import Path
 
+__all__ = [
+    "CliError",
+    "ProgressBar",
+    "USAGE_ERROR",
+    "build_parser",
+    "check_output_folder",
+    "fly",
+    "main",
+    "scenario_from_args",
+    "summary_lines",
+]
+
 USAGE_ERROR = 2
 
 
@@ -125,7 +137,8 @@ def scenario_from_args(args):
     for flag, key in (("output_offset", "output_offset"), ("wind", "wind_force"),
                       ("disturbance_model", "model")):
         if getattr(args, flag) is not None:
-            disturbance[key] = tuple(getattr(args, flag)) if isinstance(getattr(args, flag), list) else getattr(args, flag)
+            value = getattr(args, flag)
+            disturbance[key] = tuple(value) if isinstance(value, list) else value
     if args.target is not None and args.path is not None:
         raise CliError("drake-quad fly: give --target or --path, not both")
     if args.path is not None or any(getattr(args, f) is not None for f in ("path_file", "profile", "v_max", "a_max")):
@@ -169,7 +182,7 @@ def fly(scenario, out_dir, *, replay: bool = True, plots: bool = True, progress=
     Returns {"result": SimulationResult, "files": [paths]}."""
     from .closed_loop import build_closed_loop, run
     from .path_metrics import path_metrics
-    from .results import atomic_write_bytes, _jsonable
+    from .results import atomic_write_bytes, jsonable
 
     loop = build_closed_loop(scenario)
     result = run(loop, progress=progress)
@@ -181,7 +194,7 @@ def fly(scenario, out_dir, *, replay: bool = True, plots: bool = True, progress=
     out = Path(out_dir)
     files = list(result.save(out / "result"))
     files.append(atomic_write_bytes(out / "metrics.json",
-                                    json.dumps(_jsonable(result.metrics), indent=2, sort_keys=True).encode()))
+                                    json.dumps(jsonable(result.metrics), indent=2, sort_keys=True).encode()))
     reference_path = loop.trajectory.waypoints if loop.trajectory is not None else None
     if plots:
         from .plots import save_standard_plots

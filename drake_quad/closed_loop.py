@@ -37,13 +37,25 @@ from .mpc import MpcController
 from .observer import DisturbanceObserver, InputDisturbanceObserver
 from .ots import OptimalTargetSelection
 from .params import QuadrotorParams
+from .paths import path_from_spec
 from .plant import QuadrotorPlant
 from .reference import ReferencePreview, ReferenceSource
 from .results import SimulationResult
 from .scenario import Scenario
 from .sensor import OutputSensor
-from .paths import path_from_spec
 from .trajectories import ReferenceTrajectory, time_parametrize
+
+__all__ = [
+    "ClosedLoop",
+    "PATH_SETTLE_TIME",
+    "TARGET_DURATION",
+    "build_closed_loop",
+    "build_trajectory",
+    "initial_state",
+    "make_simulator",
+    "run",
+    "simulate",
+]
 
 PATH_SETTLE_TIME = 5.0  # s flown after a path's end when the scenario gives no duration
 TARGET_DURATION = 10.0  # s, the paper's point-to-point runs (100 steps)

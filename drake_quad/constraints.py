@@ -12,6 +12,14 @@ import numpy as np
 
 from .linear_model import LinearModel
 
+__all__ = [
+    "INPUT_CONSTRAINTS",
+    "Polytope",
+    "input_polytope",
+    "project_input",
+    "state_polytope",
+]
+
 INPUT_CONSTRAINTS = ("box", "rotor")
 
 

@@ -17,6 +17,12 @@ from .closed_loop import build_closed_loop
 from .results import atomic_write_bytes
 from .scenario import ControllerSpec, DisturbanceSpec, PathSpec, Scenario
 
+__all__ = [
+    "STANDARD_LOOPS",
+    "graphviz_string",
+    "write_diagrams",
+]
+
 STANDARD_LOOPS = {
     # The paper's offset-free loop: output disturbance, noise, observer, OTS, MPC, nonlinear plant.
     "offset_free_mpc": Scenario(controller=ControllerSpec(horizon=5, terminal="cost+set"),

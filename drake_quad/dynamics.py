@@ -24,6 +24,22 @@ from pydrake.symbolic import min as sym_min
 
 from .params import QuadrotorParams
 
+__all__ = [
+    "ATTITUDE",
+    "BODY_RATES",
+    "INPUT_NAMES",
+    "NUM_INPUTS",
+    "NUM_STATES",
+    "POSITION",
+    "STATE_NAMES",
+    "VELOCITY",
+    "applied_input",
+    "euler_rates",
+    "quadrotor_dynamics",
+    "rotation_matrix",
+    "rotor_speed",
+]
+
 STATE_NAMES = ("x", "y", "z", "xdot", "ydot", "zdot", "phi", "theta", "psi", "p", "q", "r")
 INPUT_NAMES = ("u1", "u2", "u3", "u4")
 NUM_STATES = 12

@@ -12,12 +12,19 @@ from dataclasses import dataclass
 
 import numpy as np
 from pydrake.systems.analysis import DiscreteTimeApproximation, SimulatorConfig
-from pydrake.systems.primitives import LinearSystem, Linearize
+from pydrake.systems.primitives import Linearize, LinearSystem
 
 from . import _validation as v
 from .dynamics import NUM_INPUTS, NUM_STATES, PITCH, ROLL
 from .params import QuadrotorParams
 from .plant import QuadrotorPlant
+
+__all__ = [
+    "DEFAULT_ANGLE_LIMIT",
+    "DISCRETIZATIONS",
+    "LinearModel",
+    "hover_linear_model",
+]
 
 DISCRETIZATIONS = ("euler", "zoh")
 DEFAULT_ANGLE_LIMIT = np.pi / 9  # rad: the paper's |φ|, |θ| ≤ 20°

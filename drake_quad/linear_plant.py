@@ -8,6 +8,10 @@ from pydrake.systems.framework import LeafSystem
 from . import _validation as v
 from .linear_model import LinearModel
 
+__all__ = [
+    "LinearQuadrotorPlant",
+]
+
 
 class LinearQuadrotorPlant(LeafSystem):
     """The controller's own linear model used as the plant (``plant: linear``):

@@ -11,6 +11,10 @@ from .linear_model import LinearModel
 from .mpc import Fallback, HeldController, MpcSolution, MpcStatus
 from .terminal import lqr
 
+__all__ = [
+    "LqrController",
+]
+
 
 class LqrController(HeldController):
     """u = u_ref + K (x − x_ref), K from the DARE of (A, B, Q, R); no constraints.

@@ -14,6 +14,17 @@ from .constraints import input_polytope
 from .linear_model import LinearModel
 from .mpc import Fallback, MpcStatus
 
+__all__ = [
+    "angle_violation",
+    "input_violation",
+    "lyapunov_decrease",
+    "position_errors",
+    "rmse",
+    "settling_time",
+    "stage_costs",
+    "summarize",
+]
+
 
 def position_errors(position, reference) -> np.ndarray:
     """‖p_k − r_k‖ per tick (T,), m, for T×3 arrays."""

@@ -50,6 +50,23 @@ from .constraints import INPUT_CONSTRAINTS, input_polytope, project_input, state
 from .linear_model import LinearModel
 from .terminal import LEVEL_METHODS, exact_level, lqr, vertices_level
 
+__all__ = [
+    "CONIC_CAPABLE",
+    "DRAKE_SOLVERS",
+    "FALLBACKS",
+    "Fallback",
+    "HeldController",
+    "MAX_HORIZON",
+    "MpcConfig",
+    "MpcController",
+    "MpcInfeasibleError",
+    "MpcProblem",
+    "MpcSolution",
+    "MpcStatus",
+    "SOLVERS",
+    "TERMINAL_MODES",
+]
+
 TERMINAL_MODES = ("none", "cost", "set", "cost+set")
 MAX_HORIZON = 1000  # steps; beyond this the program is too large to be a real-time MPC
 FALLBACKS = ("shift_then_lqr", "lqr", "strict")
@@ -262,14 +279,14 @@ class _Layout:
 class _OsqpBackend:
     """A persistent OSQP workspace; only q, l, u change between solves."""
 
-    def __init__(self, P2, A, l, u, config: MpcConfig):
+    def __init__(self, P2, A, lower, upper, config: MpcConfig):
         import osqp  # noqa: PLC0415  (a runtime dependency; imported where used)
 
         self._osqp = osqp
-        self._l, self._u = l.copy(), u.copy()
+        self._l, self._u = lower.copy(), upper.copy()
         self._solver = osqp.OSQP()
         self._solver.setup(
-            sp.triu(P2, format="csc"), np.zeros(P2.shape[0]), A.tocsc(), l, u,
+            sp.triu(P2, format="csc"), np.zeros(P2.shape[0]), A.tocsc(), lower, upper,
             eps_abs=config.eps_abs, eps_rel=config.eps_rel, max_iter=config.max_iterations,
             polishing=False, warm_starting=True, verbose=False,
         )
@@ -564,7 +581,7 @@ class HeldController(LeafSystem):
             self.DeclareStateOutputPort(name, idx)
         self.DeclarePeriodicDiscreteUpdateEvent(model.dt, 0.0, self._update)
 
-    def _step(self, x, x_ref, u_ref, w, prev_input_plan, age: int, index: int) -> "MpcSolution":
+    def _step(self, x, x_ref, u_ref, w, prev_input_plan, age: int, index: int) -> MpcSolution:
         raise NotImplementedError
 
     def _update(self, context, discrete_state):

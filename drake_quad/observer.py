@@ -14,6 +14,12 @@ from pydrake.systems.framework import LeafSystem
 from . import _validation as v
 from .linear_model import LinearModel
 
+__all__ = [
+    "DisturbanceObserver",
+    "InputDisturbanceObserver",
+    "observer_gain",
+]
+
 
 def observer_gain(L, size: int = 3, field: str = "L") -> np.ndarray:
     """L as a size×size matrix (a scalar means L·I), checked: every eigenvalue of

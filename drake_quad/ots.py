@@ -33,6 +33,15 @@ from . import _validation as v
 from .constraints import INPUT_CONSTRAINTS, input_polytope, state_polytope
 from .linear_model import LinearModel
 
+__all__ = [
+    "DISTURBANCE_MODELS",
+    "OptimalTargetSelection",
+    "OtsStatus",
+    "Target",
+    "TargetSelector",
+    "TargetUnreachableError",
+]
+
 DISTURBANCE_MODELS = ("output", "input", "none")
 _RESIDUAL_WEIGHT, _OUTPUT_WEIGHT, _NORM_WEIGHT = 1e6, 1.0, 1e-6
 

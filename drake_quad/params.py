@@ -14,6 +14,10 @@ import numpy as np
 
 from . import _validation as v
 
+__all__ = [
+    "QuadrotorParams",
+]
+
 
 @dataclass(frozen=True)
 class QuadrotorParams:

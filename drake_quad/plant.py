@@ -12,6 +12,12 @@ from . import _validation as v
 from .dynamics import NUM_INPUTS, NUM_STATES, quadrotor_dynamics
 from .params import QuadrotorParams
 
+__all__ = [
+    "QuadrotorPlant",
+    "QuadrotorPlant_",
+    "hover_state",
+]
+
 
 @TemplateSystem.define("QuadrotorPlant_")
 def QuadrotorPlant_(T):

@@ -23,6 +23,25 @@ from .dynamics import PITCH, ROLL
 from .linear_model import LinearModel
 from .results import SimulationResult, atomic_write_bytes, writable_folder
 
+__all__ = [
+    "AXIS_NAMES",
+    "BOUND_GID",
+    "BOUND_STYLE",
+    "INPUT_TITLES",
+    "INPUT_UNITS",
+    "REFERENCE_STYLE",
+    "STANDARD_PLOTS",
+    "disturbance_unit",
+    "plot_attitude",
+    "plot_disturbance",
+    "plot_inputs",
+    "plot_path_3d",
+    "plot_position",
+    "plot_solve_time",
+    "save_figure",
+    "save_standard_plots",
+]
+
 AXIS_NAMES = ("x", "y", "z")
 INPUT_UNITS = ("N", "N", "N", "N·m")
 INPUT_TITLES = ("u1: total thrust", "u2: roll thrust difference",

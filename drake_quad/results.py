@@ -15,6 +15,17 @@ from pathlib import Path
 
 import numpy as np
 
+__all__ = [
+    "ARRAY_FIELDS",
+    "FORMAT_VERSION",
+    "ResultFileError",
+    "SimulationResult",
+    "atomic_write_bytes",
+    "jsonable",
+    "result_fields",
+    "writable_folder",
+]
+
 FORMAT_VERSION = 1
 _UMASK = os.umask(0)
 os.umask(_UMASK)
@@ -105,15 +116,16 @@ class SimulationResult:
         meta = {
             "format_version": FORMAT_VERSION,
             "num_ticks": self.num_ticks,
-            "metrics": _jsonable(self.metrics),
-            "scenario": _jsonable(self.scenario),
+            "metrics": jsonable(self.metrics),
+            "scenario": jsonable(self.scenario),
         }
         npz_path, json_path = stem.with_suffix(".npz"), stem.with_suffix(".json")
         # Both files are written to temporary names first and renamed only when both
         # are complete: a failure while writing (a full disk, say) changes nothing.
         tmp_npz = _write_temporary(npz_path, lambda f: np.savez_compressed(f, **arrays))
         try:
-            tmp_json = _write_temporary(json_path, lambda f: f.write(json.dumps(meta, indent=2, sort_keys=True).encode()))
+            text = json.dumps(meta, indent=2, sort_keys=True).encode()
+            tmp_json = _write_temporary(json_path, lambda f: f.write(text))
         except BaseException:
             _remove(tmp_npz)
             raise
@@ -131,7 +143,7 @@ class SimulationResult:
         return npz_path, json_path
 
     @classmethod
-    def load(cls, path: str | os.PathLike) -> "SimulationResult":
+    def load(cls, path: str | os.PathLike) -> SimulationResult:
         """Read a result written by ``save``. Raises ``ResultFileError`` naming the file
         when it is missing, truncated, or from a newer format version."""
         stem = Path(path)
@@ -168,7 +180,8 @@ class SimulationResult:
         except Exception as e:  # zipfile.BadZipFile, EOFError, ValueError on truncation
             raise ResultFileError(f"{npz_path}: not a valid results file (truncated?): {e}") from None
         if len(arrays["t"]) != meta.get("num_ticks"):
-            raise ResultFileError(f"{npz_path}: holds {len(arrays['t'])} ticks, {json_path} says {meta.get('num_ticks')}")
+            raise ResultFileError(
+                f"{npz_path}: holds {len(arrays['t'])} ticks, {json_path} says {meta.get('num_ticks')}")
         metrics, scenario = meta.get("metrics") or {}, meta.get("scenario")
         if not isinstance(metrics, dict) or not (scenario is None or isinstance(scenario, dict)):
             raise ResultFileError(f"{json_path}: 'metrics' and 'scenario' must be mappings")
@@ -243,14 +256,14 @@ def writable_folder(folder: str | os.PathLike, *, what: str = "output", create: 
     return folder
 
 
-def _jsonable(obj):
+def jsonable(obj):
     """Convert numpy scalars/arrays inside dicts and lists to plain JSON types."""
     if isinstance(obj, dict):
-        return {str(k): _jsonable(v) for k, v in obj.items()}
+        return {str(k): jsonable(v) for k, v in obj.items()}
     if isinstance(obj, (list, tuple)):
-        return [_jsonable(v) for v in obj]
+        return [jsonable(v) for v in obj]
     if isinstance(obj, np.ndarray):
-        return _jsonable(obj.tolist())
+        return jsonable(obj.tolist())
     if isinstance(obj, np.generic):
         return obj.item()
     if isinstance(obj, float) and not np.isfinite(obj):

@@ -23,18 +23,29 @@ import os
 from dataclasses import dataclass, field
 from typing import Optional
 
-from . import _validation as v
-from .mpc import FALLBACKS, SOLVERS, TERMINAL_MODES, MpcConfig
-from .constraints import INPUT_CONSTRAINTS
-from .linear_model import DISCRETIZATIONS
-from .ots import DISTURBANCE_MODELS
-from .params import QuadrotorParams
-from .terminal import LEVEL_METHODS
-from .paths import PATH_SHAPES
-from .trajectories import PROFILES
 from pydrake.common.yaml import yaml_dump
 
+from . import _validation as v
+from .constraints import INPUT_CONSTRAINTS
+from .linear_model import DISCRETIZATIONS
+from .mpc import FALLBACKS, SOLVERS, TERMINAL_MODES, MpcConfig
+from .ots import DISTURBANCE_MODELS
+from .params import QuadrotorParams
+from .paths import PATH_SHAPES
+from .terminal import LEVEL_METHODS
+from .trajectories import PROFILES
 from .yaml_io import dump_dict, load_config
+
+__all__ = [
+    "CONTROLLER_KINDS",
+    "ControllerSpec",
+    "DisturbanceSpec",
+    "INTEGRATORS",
+    "PLANTS",
+    "PathSpec",
+    "PlantErrors",
+    "Scenario",
+]
 
 PLANTS = ("nonlinear", "linear")
 CONTROLLER_KINDS = ("mpc", "lqr")
@@ -258,7 +269,7 @@ class Scenario:
             return None
         return self.target if self.target is not None else (1.0, 1.0, 1.0)
 
-    def replace(self, **changes) -> "Scenario":
+    def replace(self, **changes) -> Scenario:
         """A copy with some fields changed (validated again)."""
         return dataclasses.replace(self, **changes)
 
@@ -266,12 +277,12 @@ class Scenario:
         return dump_dict(self)
 
     @staticmethod
-    def from_dict(data: dict) -> "Scenario":
+    def from_dict(data: dict) -> Scenario:
         """A Scenario from plain dicts (as ``to_dict`` or a parsed YAML give)."""
         return load_config(Scenario, data=yaml_dump(data))
 
     @staticmethod
-    def load(filename: str | os.PathLike) -> "Scenario":
+    def load(filename: str | os.PathLike) -> Scenario:
         """Read a YAML scenario; relative path files are resolved against its folder."""
         scenario = load_config(Scenario, filename=filename)
         if scenario.path is not None and scenario.path.shape == "file" and not os.path.isabs(scenario.path.file):
@@ -281,6 +292,6 @@ class Scenario:
         return scenario
 
     @staticmethod
-    def loads(text: str) -> "Scenario":
+    def loads(text: str) -> Scenario:
         """Read a scenario from a YAML string."""
         return load_config(Scenario, data=text)

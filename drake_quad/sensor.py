@@ -9,6 +9,12 @@ from pydrake.systems.framework import Diagram, DiagramBuilder, LeafSystem
 from . import _validation as v
 from .linear_model import LinearModel
 
+__all__ = [
+    "GaussianNoise",
+    "OutputSensor",
+    "gaussian_sample",
+]
+
 
 class _OffsetMeasurement(LeafSystem):
     """y = C·x + d(t) + σ ⊙ n with d(t) = d for t ≥ t_step (else 0) and n unit noise."""
@@ -119,7 +125,8 @@ class OutputSensor(Diagram):
         self.noise_std, self.offset, self.step_time = sigma, offset, step_time
 
         builder = DiagramBuilder()
-        measure = builder.AddNamedSystem("measurement", _OffsetMeasurement(np.asarray(model.C), offset, step_time, sigma))
+        measure = builder.AddNamedSystem(
+            "measurement", _OffsetMeasurement(np.asarray(model.C), offset, step_time, sigma))
         self.noise = None
         if np.any(sigma > 0):
             self.noise = builder.AddNamedSystem("noise", GaussianNoise(3, period=period, seed=seed))

@@ -27,6 +27,21 @@ from pydrake.math import DiscreteAlgebraicRiccatiEquation
 from .constraints import INPUT_CONSTRAINTS, Polytope, input_polytope, state_polytope
 from .linear_model import LinearModel
 
+__all__ = [
+    "DEFAULT_Q_WEIGHT",
+    "DEFAULT_R_WEIGHT",
+    "LEVEL_METHODS",
+    "Lqr",
+    "SetCheck",
+    "TerminalSet",
+    "default_weights",
+    "exact_level",
+    "lqr",
+    "terminal_level_set",
+    "terminal_set",
+    "vertices_level",
+]
+
 LEVEL_METHODS = ("exact", "vertices")
 DEFAULT_Q_WEIGHT = 0.1
 DEFAULT_R_WEIGHT = 0.01

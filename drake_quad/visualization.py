@@ -48,6 +48,34 @@ from .dynamics import NUM_STATES, rotation_matrix
 from .params import QuadrotorParams
 from .results import SimulationResult, atomic_write_bytes, writable_folder
 
+__all__ = [
+    "ARM_COLOR",
+    "BODY_COLOR",
+    "DEFAULT_MAX_FRAMES",
+    "DEFAULT_MAX_HORIZON_POINTS",
+    "DEFAULT_PATH_CHUNK",
+    "DEFAULT_PREFIX",
+    "FLOWN_COLOR",
+    "FRONT_ROTOR_COLOR",
+    "HEADING_COLOR",
+    "HORIZON_COLOR",
+    "MAX_PATH_CHUNKS",
+    "QuadrotorScene",
+    "QuadrotorVisualizer",
+    "REAR_ROTOR_COLOR",
+    "REFERENCE_COLOR",
+    "ReplayInfo",
+    "SIDE_ROTOR_COLOR",
+    "TARGET_COLOR",
+    "framing_camera_pose",
+    "horizon_indices",
+    "make_meshcat",
+    "quadrotor_pose",
+    "rotor_positions",
+    "save_replay",
+    "write_static_html",
+]
+
 DEFAULT_PREFIX = "/drake_quad"
 
 # Colours. The front rotor (on the body +x axis, the heading) is red and the

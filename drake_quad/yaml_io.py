@@ -21,6 +21,12 @@ from pathlib import Path
 
 from pydrake.common.yaml import yaml_load, yaml_load_typed
 
+__all__ = [
+    "ConfigError",
+    "dump_dict",
+    "load_config",
+]
+
 
 class ConfigError(ValueError):
     """A configuration file or value is wrong; the message names the file and the key."""
@@ -48,7 +54,7 @@ def _twin_type(tp):
     return tp
 
 
-@functools.lru_cache(maxsize=None)
+@functools.cache
 def _twin(cls):
     """A mutable dataclass with the same fields as ``cls`` (tuples as lists)."""
     hints = typing.get_type_hints(cls)
@@ -61,7 +67,8 @@ def _twin(cls):
                           dataclasses.field(default_factory=lambda v=value: _to_twin(v))))
         elif default is not dataclasses.MISSING:
             if isinstance(default, tuple):
-                specs.append((f.name, _twin_type(hints[f.name]), dataclasses.field(default_factory=lambda d=default: list(d))))
+                specs.append((f.name, _twin_type(hints[f.name]),
+                              dataclasses.field(default_factory=lambda d=default: list(d))))
             else:
                 specs.append((f.name, _twin_type(hints[f.name]), dataclasses.field(default=default)))
         elif f.default_factory is not dataclasses.MISSING:

@@ -433,7 +433,7 @@ def reference_inputs(sc, states, N, P, beta, c_level) -> tuple[list, dict]:
     refs = [CvxpyMpc(sc, N, P, beta, c_level, opts) for opts in ladder]
     out, used = [], {}
     for x in states:
-        for ref, opts in zip(refs, ladder):
+        for ref, opts in zip(refs, ladder):  # noqa: B007  (opts of the tolerance that served is read below)
             u0, status = ref.compute_control(x)
             if status in ("optimal", "infeasible"):
                 break
@@ -689,14 +689,14 @@ def format_table(report: dict) -> str:
     for r in report["results"]:
         c = r["contenders"]
 
-        def trio(name):
+        def trio(name, c=c):
             e = c[name]
             return f"{e['median_ms']:.3f}/{e['p95_ms']:.3f}/{e['max_ms']:.2f}"
 
-        def med(name, width):
+        def med(name, width, c=c):
             return f"{c[name]['median_ms']:>{width}.2f}" if name in c else f"{'-':>{width}}"
 
-        def spd(name, width):
+        def spd(name, width, r=r):
             return f"{r['speedup_vs'][name]:>{width}.0f}" if name in r["speedup_vs"] else f"{'-':>{width}}"
 
         acc = " ".join(f"{c[n]['max_rel_du']:.1e}" + ("" if c[n]["accurate"] else "!") if n in c else "-"

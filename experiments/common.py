@@ -15,14 +15,14 @@ import multiprocessing
 import os
 import sys
 import time
+from collections.abc import Callable, Iterable, Sequence
 from dataclasses import dataclass, field
 from pathlib import Path
-from typing import Callable, Iterable, Sequence
 
 import numpy as np
 
 from drake_quad.closed_loop import simulate
-from drake_quad.results import SimulationResult, _jsonable, atomic_write_bytes
+from drake_quad.results import SimulationResult, atomic_write_bytes, jsonable
 from drake_quad.scenario import Scenario
 
 
@@ -161,7 +161,7 @@ class StudyOutput:
 
     def json(self, data: dict, filename: str = "numbers.json") -> Path:
         path = atomic_write_bytes(self.folder / filename,
-                                  json.dumps(_jsonable(data), indent=2, sort_keys=True).encode())
+                                  json.dumps(jsonable(data), indent=2, sort_keys=True).encode())
         self.files.append(path)
         return path
 

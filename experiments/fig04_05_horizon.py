@@ -18,7 +18,7 @@ import numpy as np
 
 from drake_quad.scenario import ControllerSpec, Scenario
 
-from .common import Claim, StudyOutput, StudyResult, study_main, new_figure, run_many, tracking_error
+from .common import Claim, StudyOutput, StudyResult, new_figure, run_many, study_main, tracking_error
 
 HORIZONS = (5, 8, 10, 15, 20)
 SMOKE_HORIZONS = (5, 20)

@@ -33,8 +33,7 @@ from drake_quad.linear_model import hover_linear_model
 from drake_quad.params import QuadrotorParams
 from drake_quad.scenario import ControllerSpec, Scenario
 
-from .common import (Claim, StudyOutput, StudyResult, first_time_below, study_main, new_figure, run_many,
-                     tracking_error)
+from .common import Claim, StudyOutput, StudyResult, first_time_below, new_figure, run_many, study_main, tracking_error
 
 PLANTS = ("nonlinear", "linear")
 HORIZONS = (5, 10, 20)

@@ -41,7 +41,7 @@ from drake_quad.params import QuadrotorParams
 from drake_quad.scenario import ControllerSpec, Scenario
 from drake_quad.terminal import terminal_set
 
-from .common import Claim, StudyOutput, StudyResult, study_main, new_figure, run_tasks, tracking_error
+from .common import Claim, StudyOutput, StudyResult, new_figure, run_tasks, study_main, tracking_error
 
 PLANTS = ("nonlinear", "linear")
 HORIZON = 3

@@ -51,7 +51,7 @@ from drake_quad.params import QuadrotorParams
 from drake_quad.scenario import ControllerSpec, DisturbanceSpec, Scenario
 from drake_quad.terminal import lqr, terminal_level_set
 
-from .common import Claim, StudyOutput, StudyResult, study_main, new_figure
+from .common import Claim, StudyOutput, StudyResult, new_figure, study_main
 
 HORIZON = 20
 BETA = 4.0

@@ -40,7 +40,7 @@ from drake_quad.metrics import settling_time, stage_costs
 from drake_quad.mpc import MpcController
 from drake_quad.scenario import ControllerSpec, DisturbanceSpec, Scenario
 
-from .common import Claim, StudyOutput, StudyResult, study_main, new_figure, run_many, run_tasks
+from .common import Claim, StudyOutput, StudyResult, new_figure, run_many, run_tasks, study_main
 
 HORIZON = 20
 BETA = 4.0

@@ -41,7 +41,7 @@ from drake_quad.closed_loop import build_trajectory
 from drake_quad.path_metrics import contour_error, path_metrics
 from drake_quad.scenario import ControllerSpec, PathSpec, Scenario
 
-from .common import Claim, StudyOutput, StudyResult, study_main, new_figure, run_many
+from .common import Claim, StudyOutput, StudyResult, new_figure, run_many, study_main
 
 PATHS = ("lissajous", "helix", "zigzag")
 V_MAX = 1.0  # m/s, the bang-bang cruise limit (the paper's profile; ERRATA.md gives no other)

@@ -47,9 +47,9 @@ import numpy as np
 
 from drake_quad.closed_loop import build_closed_loop, make_simulator
 from drake_quad.path_metrics import contour_error
-from drake_quad.results import _jsonable, atomic_write_bytes
-from drake_quad.scenario import ControllerSpec, PathSpec, Scenario
 from drake_quad.paths import path_from_spec
+from drake_quad.results import atomic_write_bytes, jsonable
+from drake_quad.scenario import ControllerSpec, PathSpec, Scenario
 from drake_quad.trajectories import bang_bang_segment_duration
 
 DEFAULT_MINUTES = 30.0
@@ -194,7 +194,7 @@ class LongFlight:
     checks: dict = field(default_factory=dict)
 
     def to_dict(self) -> dict:
-        return _jsonable({"settings": self.settings, "laps": [asdict(r) for r in self.laps], "checks": self.checks})
+        return jsonable({"settings": self.settings, "laps": [asdict(r) for r in self.laps], "checks": self.checks})
 
 
 def _log_bytes_per_tick(loop) -> int:
@@ -340,7 +340,8 @@ def check_laps(report: LongFlight, *, rss_growth_mib: float = 16.0, solve_growth
     if len(rss) >= 2:
         allowed = rss_growth_mib
         if not report.settings["clear_logs"]:
-            allowed += report.settings["log_bytes_per_tick"] * report.settings["lap_ticks"] * (len(rows) - 1) * 2 / 2**20
+            log_bytes = report.settings["log_bytes_per_tick"] * report.settings["lap_ticks"] * (len(rows) - 1)
+            allowed += log_bytes * 2 / 2**20
         out["rss_growth_mib"] = rss[-1] - rss[0]
         out["rss_growth_allowed_mib"] = allowed
         if rss[-1] - rss[0] > allowed:
@@ -388,9 +389,11 @@ def format_table(report: LongFlight) -> str:
     c = report.checks
     lines.append(f"laps {c['compared_laps'][0]}…{c['compared_laps'][-1]} must agree within {ABS_TOL:g} m + "
                  f"{REL_TOL:g}·|value|; largest spreads: rmse "
-                 f"{c['rmse_spread']:.2g} m, max {c['max_error_spread']:.2g} m, contour {c['contour_rmse_spread']:.2g} m")
+                 f"{c['rmse_spread']:.2g} m, max {c['max_error_spread']:.2g} m, "
+                 f"contour {c['contour_rmse_spread']:.2g} m")
     if "rss_growth_mib" in c:
-        lines.append(f"VmRSS growth first→last lap: {c['rss_growth_mib']:+.1f} MiB (allowed {c['rss_growth_allowed_mib']:.1f})")
+        lines.append(f"VmRSS growth first→last lap: {c['rss_growth_mib']:+.1f} MiB "
+                     f"(allowed {c['rss_growth_allowed_mib']:.1f})")
     lines.append(f"median solve time, first third {c['solve_median_first_third_ms']:.3f} ms → last third "
                  f"{c['solve_median_last_third_ms']:.3f} ms")
     lines.append("OK" if c["ok"] else "PROBLEMS: " + "; ".join(c["problems"]))

@@ -20,7 +20,7 @@ import tempfile
 import time
 from pathlib import Path
 
-from drake_quad.results import _jsonable, atomic_write_bytes
+from drake_quad.results import atomic_write_bytes, jsonable
 
 from .common import Claim, StudyOutput, StudyResult, make_executor, verdict_text
 
@@ -170,7 +170,7 @@ def reproduce(out, *, smoke: bool = False, workers: int | None = None, only=None
                    "studies": {s.name: {"seconds": s.seconds, "numbers": s.numbers,
                                         "claims": [c.__dict__ for c in s.claims]} for s in results}}
         atomic_write_bytes(staging / "summary.json",
-                           json.dumps(_jsonable(summary), indent=2, sort_keys=True).encode())
+                           json.dumps(jsonable(summary), indent=2, sort_keys=True).encode())
         _move_into_place(staging, staged_replays, out, replays, names)
     print(f"drake-quad reproduce: {len(results)} studies in {seconds:.0f} s; report: {out / 'REPORT.md'}",
           file=sys.stderr)

@@ -32,7 +32,7 @@ import numpy as np
 from drake_quad.params import QuadrotorParams
 from drake_quad.scenario import ControllerSpec, DisturbanceSpec, PlantErrors, Scenario
 
-from .common import Claim, StudyOutput, StudyResult, study_main, new_figure, run_many, tracking_error
+from .common import Claim, StudyOutput, StudyResult, new_figure, run_many, study_main, tracking_error
 
 HORIZON = 20
 BETA = 4.0

@@ -115,7 +115,8 @@ def test_the_same_seed_gives_the_same_logs_and_another_seed_other_noise():
 def test_a_misspelt_key_names_the_key_and_the_file(tmp_path):
     path = tmp_path / "flight.yaml"
     path.write_text("dt: 0.1\ncontroller:\n  kind: mpc\n  horizn: 5\n")
-    with pytest.raises(ConfigError, match=r"flight\.yaml: unknown key 'controller\.horizn' \(did you mean 'controller\.horizon'\?\)"):
+    expected = r"flight\.yaml: unknown key 'controller\.horizn' \(did you mean 'controller\.horizon'\?\)"
+    with pytest.raises(ConfigError, match=expected):
         Scenario.load(path)
 
 

@@ -106,10 +106,11 @@ def test_force_observer_recovers_a_constant_force_on_the_linear_model():
     x = np.zeros(12)
     estimates = []
     sim = Simulator(obs, ctx)
+    u_prev = MODEL.u_op
     for k in range(12):
         u = MODEL.u_op + rng.uniform(-0.1, 0.1, 4)  # any inputs: the error dynamics do not depend on them
         obs.GetInputPort("state").FixValue(ctx, x)
-        obs.GetInputPort("u").FixValue(ctx, u_prev if k else MODEL.u_op)
+        obs.GetInputPort("u").FixValue(ctx, u_prev)
         estimates.append(obs.GetOutputPort("d_hat").Eval(ctx).copy())
         sim.AdvanceTo(k * MODEL.dt + 1e-9)
         x, u_prev = MODEL.step(x, u, w), u

@@ -183,7 +183,7 @@ def test_fig08_numbers_follow_the_physics(fig08):
     assert rows[("linear", 1.0)]["lyapunov"]["violations"] == 0  # nominal: V_N* = eᵀPe, equality
     law = numbers["terminal_law"]
     assert law["dare_identity_residual"] < 1e-10 and law["num_states"] > 100
-    for key, v in law["per_beta"].items():  # (b) β·ΔV_f + ℓ = (1 − β)·ℓ at every state
+    for _key, v in law["per_beta"].items():  # (b) β·ΔV_f + ℓ = (1 − β)·ℓ at every state
         assert v["max_relative_excess"] == pytest.approx(1 - v["beta"], abs=1e-9)
         assert v["holds"] == (v["beta"] >= 1.0)
 

@@ -157,7 +157,7 @@ def test_robustness_is_physical(robust):
     study, _ = robust
     rows = {(r["condition"], r["model"]): r for r in study.numbers["runs"]}
     p = QuadrotorParams()
-    for (cond, model), r in rows.items():
+    for (_cond, model), r in rows.items():
         assert r["fallback_count"] == 0 and r["max_angle_violation"] == 0.0
         if model == "output":
             # No offset and no noise on y: the output observer sees y − C·x = 0.

@@ -148,7 +148,7 @@ def test_a_non_finite_port_value_is_an_error_of_that_system_naming_the_port(name
 
 
 def test_the_valid_inputs_of_the_port_table_raise_nothing():
-    for name, (factory, inputs, read) in SYSTEMS.items():
+    for _name, (factory, inputs, read) in SYSTEMS.items():
         system = factory()
         context = _fixed(system, inputs)
         _tick(system, context) if read == "tick" else system.GetOutputPort(read).Eval(context)
@@ -436,7 +436,8 @@ def test_two_flights_in_two_processes_get_two_ports_and_their_own_replays(tmp_pa
     targets = [(1.0, -0.5, 1.5), (-0.75, 1.25, 0.5)]
     env = {**os.environ, "PYTHONPATH": os.pathsep.join([str(REPO), os.environ.get("PYTHONPATH", "")])}
     procs = [subprocess.Popen([sys.executable, str(script), str(i), json.dumps(t), str(tmp_path / f"r{i}.html"),
-                               str(barrier), str(Path(__file__).parent)], stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True, env=env)
+                               str(barrier), str(Path(__file__).parent)],
+                              stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True, env=env)
              for i, t in enumerate(targets)]
     outputs = []
     for p in procs:

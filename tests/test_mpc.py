@@ -7,13 +7,17 @@ import cvxpy as cp
 import numpy as np
 import pytest
 from pydrake.systems.analysis import Simulator
-from pydrake.systems.framework import DiagramBuilder
 
 from drake_quad.constraints import input_polytope
 from drake_quad.linear_model import hover_linear_model
 from drake_quad.lqr import LqrController
 from drake_quad.mpc import (
-    Fallback, MpcConfig, MpcController, MpcInfeasibleError, MpcStatus, TERMINAL_MODES,
+    TERMINAL_MODES,
+    Fallback,
+    MpcConfig,
+    MpcController,
+    MpcInfeasibleError,
+    MpcStatus,
 )
 from drake_quad.terminal import lqr, terminal_level_set
 
@@ -23,7 +27,7 @@ TARGET = np.concatenate([[1.0, 1.0, 1.0], np.zeros(9)])
 RNG = np.random.default_rng(7)
 
 
-def independent_solve(model, x0, x_ref, u_ref, *, N, terminal, beta=1.0, c=None, w=np.zeros(3)):
+def independent_solve(model, x0, x_ref, u_ref, *, N, terminal, beta=1.0, c=None, w=(0.0, 0.0, 0.0)):
     """Eq. (6)/(11) written from scratch in absolute variables, solved by cvxpy+Clarabel."""
     Q, R = 0.1 * np.eye(12), 0.01 * np.eye(4)
     P = lqr(model).P
@@ -32,7 +36,7 @@ def independent_solve(model, x0, x_ref, u_ref, *, N, terminal, beta=1.0, c=None,
     cost = 0
     for k in range(N):
         cons += [X[k + 1] == model.x_op + model.A @ (X[k] - model.x_op) + model.B @ (U[k] - model.u_op)
-                 + model.B_force @ w]
+                 + model.B_force @ np.asarray(w)]
         cons += [U[k] >= model.u_lower, U[k] <= model.u_upper]
         cons += [X[k + 1][6:8] >= -math.pi / 9, X[k + 1][6:8] <= math.pi / 9]
         cost += cp.quad_form(X[k] - x_ref, Q) + cp.quad_form(U[k] - u_ref, R)

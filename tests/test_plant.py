@@ -2,7 +2,7 @@
 
 import numpy as np
 import pytest
-from pydrake.autodiffutils import AutoDiffXd, InitializeAutoDiff, ExtractGradient
+from pydrake.autodiffutils import ExtractGradient, InitializeAutoDiff
 from pydrake.symbolic import Evaluate, Expression, Variable
 from pydrake.systems.analysis import Simulator
 from pydrake.systems.framework import DiagramBuilder

@@ -11,11 +11,11 @@ from pathlib import Path
 import numpy as np
 import pytest
 from matplotlib.image import imread
+from synthetic_flight import synthetic_result
 
 from drake_quad import plots
 from drake_quad.dynamics import PITCH, ROLL
 from drake_quad.linear_model import hover_linear_model
-from synthetic_flight import synthetic_result
 
 
 @pytest.fixture(scope="module")

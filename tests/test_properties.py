@@ -29,11 +29,17 @@ from drake_quad.linear_model import DISCRETIZATIONS, hover_linear_model
 from drake_quad.mpc import FALLBACKS, TERMINAL_MODES, Fallback, MpcConfig, MpcInfeasibleError, MpcStatus
 from drake_quad.ots import DISTURBANCE_MODELS
 from drake_quad.params import QuadrotorParams
+from drake_quad.paths import PATH_SHAPES
 from drake_quad.scenario import (
-    INTEGRATORS, PLANTS, ControllerSpec, DisturbanceSpec, PathSpec, PlantErrors, Scenario,
+    INTEGRATORS,
+    PLANTS,
+    ControllerSpec,
+    DisturbanceSpec,
+    PathSpec,
+    PlantErrors,
+    Scenario,
 )
 from drake_quad.terminal import LEVEL_METHODS
-from drake_quad.paths import PATH_SHAPES
 from drake_quad.trajectories import PROFILES
 from drake_quad.yaml_io import ConfigError
 
@@ -245,7 +251,8 @@ def choice(allowed, optional=False):
 
 
 def boolean():
-    return st.one_of(st.integers(0, 1), st.floats(), TEXT, st.none(), st.just("true"), st.lists(st.booleans(), max_size=1))
+    return st.one_of(st.integers(0, 1), st.floats(), TEXT, st.none(), st.just("true"),
+                     st.lists(st.booleans(), max_size=1))
 
 
 def vector(n, optional=False):

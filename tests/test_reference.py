@@ -86,7 +86,8 @@ def test_reference_preview_ports_and_values(ref, horizon, dt):
             np.testing.assert_allclose(value[k], ref.position(t + k * dt), atol=TOL, rtol=0)
     # Entirely past the end: every stage is the final waypoint.
     context.SetTime(ref.end_time + 1.0)
-    np.testing.assert_allclose(port.Eval(context).reshape(-1, 3), np.tile(ref.waypoints[-1], (horizon + 1, 1)), atol=TOL)
+    final = np.tile(ref.waypoints[-1], (horizon + 1, 1))
+    np.testing.assert_allclose(port.Eval(context).reshape(-1, 3), final, atol=TOL)
 
 
 def test_reference_preview_straddling_the_end():

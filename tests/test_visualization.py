@@ -13,14 +13,15 @@ import shutil
 import time
 from pathlib import Path
 
+import browser_check as bc
 import numpy as np
 import pytest
+from net_check import listening_addresses
 from pydrake.systems.analysis import Simulator
 from pydrake.systems.framework import DiagramBuilder
 from pydrake.systems.primitives import ConstantVectorSource
+from synthetic_flight import synthetic_result
 
-import browser_check as bc
-from net_check import listening_addresses
 from drake_quad import visualization as viz
 from drake_quad.dynamics import rotation_matrix
 from drake_quad.params import QuadrotorParams
@@ -31,7 +32,6 @@ from drake_quad.visualization import (
     rotor_positions,
     save_replay,
 )
-from synthetic_flight import synthetic_result
 
 MB = 1_000_000
 
