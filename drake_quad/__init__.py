@@ -17,7 +17,7 @@ from .constraints import Polytope, input_polytope, project_input, state_polytope
 from .dynamics import INPUT_NAMES, STATE_NAMES, quadrotor_dynamics, rotation_matrix
 from .linear_model import LinearModel, hover_linear_model
 from .linear_plant import LinearQuadrotorPlant
-from .lqr import LqrController
+from .lqr import LqrController, LqrStep
 from .metrics import summarize
 from .mpc import (
     Fallback,
@@ -46,6 +46,8 @@ from .reference import ReferencePreview, ReferenceSource
 from .results import ResultFileError, SimulationResult
 from .scenario import ControllerSpec, DisturbanceSpec, PathSpec, PlantErrors, Scenario
 from .sensor import GaussianNoise, OutputSensor
+from .stage_models import pack_stage_models, unpack_stage_models
+from .state import QuadrotorInput, QuadrotorState
 from .terminal import Lqr, SetCheck, TerminalSet, terminal_level_set, terminal_set
 from .trajectories import (
     PROFILES,
@@ -56,6 +58,7 @@ from .trajectories import (
     time_parametrize,
 )
 from .visualization import QuadrotorScene, QuadrotorVisualizer, ReplayInfo, make_meshcat, save_replay
+from .weights import DEFAULT_Q_WEIGHT, DEFAULT_R_WEIGHT
 from .yaml_io import ConfigError, load_config
 
 __all__ = [
@@ -68,6 +71,8 @@ __all__ = [
     "contour_max_error",
     "contour_rmse",
     "ControllerSpec",
+    "DEFAULT_Q_WEIGHT",
+    "DEFAULT_R_WEIGHT",
     "DisturbanceObserver",
     "DisturbanceSpec",
     "Fallback",
@@ -85,6 +90,7 @@ __all__ = [
     "load_path",
     "Lqr",
     "LqrController",
+    "LqrStep",
     "make_meshcat",
     "MpcConfig",
     "MpcController",
@@ -95,6 +101,7 @@ __all__ = [
     "OptimalTargetSelection",
     "OtsStatus",
     "OutputSensor",
+    "pack_stage_models",
     "path_from_spec",
     "PATH_SHAPES",
     "PathSpec",
@@ -103,10 +110,12 @@ __all__ = [
     "PROFILES",
     "project_input",
     "quadrotor_dynamics",
+    "QuadrotorInput",
     "QuadrotorParams",
     "QuadrotorPlant",
     "QuadrotorPlant_",
     "QuadrotorScene",
+    "QuadrotorState",
     "QuadrotorVisualizer",
     "ReferencePreview",
     "ReferenceSource",
@@ -136,6 +145,7 @@ __all__ = [
     "time_to_reach_end",
     "tracking_max_error",
     "tracking_rmse",
+    "unpack_stage_models",
     "zigzag_path",
 ]
 

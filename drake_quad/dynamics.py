@@ -23,6 +23,20 @@ from pydrake.symbolic import max as sym_max
 from pydrake.symbolic import min as sym_min
 
 from .params import QuadrotorParams
+from .state import (  # re-exported: the names used to live here
+    ATTITUDE,
+    BODY_RATES,
+    INPUT_NAMES,
+    NUM_INPUTS,
+    NUM_STATES,
+    PITCH,
+    POSITION,
+    ROLL,
+    STATE_LABELS,
+    STATE_NAMES,
+    VELOCITY,
+    YAW,
+)
 
 __all__ = [
     "ATTITUDE",
@@ -30,9 +44,13 @@ __all__ = [
     "INPUT_NAMES",
     "NUM_INPUTS",
     "NUM_STATES",
+    "PITCH",
     "POSITION",
+    "ROLL",
+    "STATE_LABELS",
     "STATE_NAMES",
     "VELOCITY",
+    "YAW",
     "applied_input",
     "euler_rates",
     "quadrotor_dynamics",
@@ -40,15 +58,6 @@ __all__ = [
     "rotor_speed",
 ]
 
-STATE_NAMES = ("x", "y", "z", "xdot", "ydot", "zdot", "phi", "theta", "psi", "p", "q", "r")
-INPUT_NAMES = ("u1", "u2", "u3", "u4")
-NUM_STATES = 12
-NUM_INPUTS = 4
-POSITION = slice(0, 3)
-VELOCITY = slice(3, 6)
-ATTITUDE = slice(6, 9)
-BODY_RATES = slice(9, 12)
-ROLL, PITCH = 6, 7
 
 
 def rotation_matrix(phi, theta, psi) -> np.ndarray:

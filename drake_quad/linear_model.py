@@ -9,6 +9,7 @@ or exactly with a zero-order hold (matrix exponential).
 from __future__ import annotations
 
 from dataclasses import dataclass
+from functools import cached_property
 
 import numpy as np
 from pydrake.systems.analysis import DiscreteTimeApproximation, SimulatorConfig
@@ -81,15 +82,15 @@ class LinearModel:
     def num_inputs(self) -> int:
         return self.B.shape[1]
 
-    @property
+    @cached_property
     def u_lower(self) -> np.ndarray:
-        """Absolute lower input bound, u_op + du_lower."""
-        return self.u_op + self.du_lower
+        """Absolute lower input bound, u_op + du_lower (read-only)."""
+        return _frozen(self.u_op + self.du_lower)
 
-    @property
+    @cached_property
     def u_upper(self) -> np.ndarray:
-        """Absolute upper input bound, u_op + du_upper."""
-        return self.u_op + self.du_upper
+        """Absolute upper input bound, u_op + du_upper (read-only)."""
+        return _frozen(self.u_op + self.du_upper)
 
     @property
     def bounded_states(self) -> np.ndarray:

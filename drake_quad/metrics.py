@@ -11,8 +11,9 @@ import math
 import numpy as np
 
 from .constraints import input_polytope
+from .held_controller import Fallback, MpcStatus
 from .linear_model import LinearModel
-from .mpc import Fallback, MpcStatus
+from .weights import default_weights
 
 __all__ = [
     "angle_violation",
@@ -104,8 +105,9 @@ def summarize(result, model: LinearModel, *, Q=None, R=None, input_constraints: 
         the force model, whose d̂ is in N).
     solve_time_median / _p95 / _max: s.
     """
-    Q = 0.1 * np.eye(12) if Q is None else np.asarray(Q)
-    R = 0.01 * np.eye(4) if R is None else np.asarray(R)
+    Q0, R0 = default_weights()
+    Q = Q0 if Q is None else np.asarray(Q)
+    R = R0 if R is None else np.asarray(R)
     t = result.t
     err = position_errors(result.position, result.y_ref)
     last_second = t >= t[-1] - 1.0 + 1e-9

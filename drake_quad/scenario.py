@@ -28,12 +28,14 @@ from pydrake.common.yaml import yaml_dump
 from . import _validation as v
 from .constraints import INPUT_CONSTRAINTS
 from .linear_model import DISCRETIZATIONS
-from .mpc import FALLBACKS, SOLVERS, TERMINAL_MODES, MpcConfig
+from .mpc_config import FALLBACKS, SOLVERS, TERMINAL_MODES, MpcConfig
 from .ots import DISTURBANCE_MODELS
 from .params import QuadrotorParams
 from .paths import PATH_SHAPES
+from .state import PITCH, ROLL
 from .terminal import LEVEL_METHODS
 from .trajectories import PROFILES
+from .weights import DEFAULT_Q_WEIGHT, DEFAULT_R_WEIGHT
 from .yaml_io import dump_dict, load_config
 
 __all__ = [
@@ -113,8 +115,8 @@ class ControllerSpec:
     input_constraints: str = "box"
     solver: str = "auto"
     preview: bool = False
-    q_weight: float = 0.1
-    r_weight: float = 0.01
+    q_weight: float = DEFAULT_Q_WEIGHT
+    r_weight: float = DEFAULT_R_WEIGHT
     fallback: str = "shift_then_lqr"
     fault_injection_period: int = 0
 
@@ -239,7 +241,7 @@ class Scenario:
             set_("initial_position", v.finite_vector("initial_position", self.initial_position, 3))
         if self.initial_state is not None:
             set_("initial_state", v.finite_vector("initial_state", self.initial_state, 12))
-            if max(abs(self.initial_state[7]), abs(self.initial_state[6])) >= math.pi / 2:
+            if max(abs(self.initial_state[ROLL]), abs(self.initial_state[PITCH])) >= math.pi / 2:
                 raise ValueError("initial_state: roll and pitch must be inside (−π/2, π/2)")
         if self.target is not None and self.path is not None:
             raise ValueError("target: give a target or a path, not both")

@@ -26,15 +26,13 @@ from pydrake.math import DiscreteAlgebraicRiccatiEquation
 
 from .constraints import INPUT_CONSTRAINTS, Polytope, input_polytope, state_polytope
 from .linear_model import LinearModel
+from .weights import DEFAULT_Q_WEIGHT, DEFAULT_R_WEIGHT, weight_matrix
 
 __all__ = [
-    "DEFAULT_Q_WEIGHT",
-    "DEFAULT_R_WEIGHT",
     "LEVEL_METHODS",
     "Lqr",
     "SetCheck",
     "TerminalSet",
-    "default_weights",
     "exact_level",
     "lqr",
     "terminal_level_set",
@@ -43,8 +41,6 @@ __all__ = [
 ]
 
 LEVEL_METHODS = ("exact", "vertices")
-DEFAULT_Q_WEIGHT = 0.1
-DEFAULT_R_WEIGHT = 0.01
 
 
 @dataclass(frozen=True, eq=False)
@@ -67,16 +63,10 @@ class Lqr:
         return np.linalg.cholesky(self.P)
 
 
-def default_weights(model: LinearModel) -> tuple[np.ndarray, np.ndarray]:
-    """The paper's Q = 0.1·I₁₂ and R = 0.01·I₄."""
-    return DEFAULT_Q_WEIGHT * np.eye(model.num_states), DEFAULT_R_WEIGHT * np.eye(model.num_inputs)
-
-
 def lqr(model: LinearModel, Q=None, R=None) -> Lqr:
     """Solve the DARE of (A, B, Q, R) with Drake; Q, R default to the paper's."""
-    Q0, R0 = default_weights(model)
-    Q = Q0 if Q is None else np.asarray(Q, float)
-    R = R0 if R is None else np.asarray(R, float)
+    Q = weight_matrix("Q", Q, model.num_states, default=DEFAULT_Q_WEIGHT, definite=False)
+    R = weight_matrix("R", R, model.num_inputs, default=DEFAULT_R_WEIGHT, definite=True)
     A, B = np.asarray(model.A), np.asarray(model.B)
     P = DiscreteAlgebraicRiccatiEquation(A, B, Q, R)
     P = 0.5 * (P + P.T)

@@ -47,6 +47,7 @@ from pydrake.systems.framework import BasicVector, LeafSystem
 from .dynamics import NUM_STATES, rotation_matrix
 from .params import QuadrotorParams
 from .results import SimulationResult, atomic_write_bytes, writable_folder
+from .state import PITCH, POSITION, ROLL, YAW
 
 __all__ = [
     "ARM_COLOR",
@@ -118,8 +119,8 @@ def quadrotor_pose(state) -> RigidTransform:
     """X_WB, the body pose in the world, from a state (12,): p = x[0:3] (m) and
     R = Rz(ψ)·Ry(θ)·Rx(φ) from x[6:9] (rad)."""
     x = np.asarray(state, dtype=float)
-    R = rotation_matrix(x[6], x[7], x[8])
-    return RigidTransform(RotationMatrix(np.asarray(R, dtype=float)), x[0:3])
+    R = rotation_matrix(x[ROLL], x[PITCH], x[YAW])
+    return RigidTransform(RotationMatrix(np.asarray(R, dtype=float)), x[POSITION])
 
 
 def rotor_positions(params: QuadrotorParams) -> np.ndarray:

@@ -39,9 +39,12 @@ from drake_quad.metrics import lyapunov_decrease, stage_costs
 from drake_quad.ots import TargetSelector
 from drake_quad.params import QuadrotorParams
 from drake_quad.scenario import ControllerSpec, Scenario
+from drake_quad.state import PITCH, ROLL
 from drake_quad.terminal import terminal_set
 
 from .common import Claim, StudyOutput, StudyResult, new_figure, run_tasks, study_main, tracking_error
+
+TILT_ANGLES = [ROLL, PITCH]
 
 PLANTS = ("nonlinear", "linear")
 HORIZON = 3
@@ -91,7 +94,7 @@ def diverged_tick(result) -> int | None:
     x = result.state
     bad = ~np.all(np.isfinite(x), axis=1)
     with np.errstate(invalid="ignore"):
-        bad |= np.max(np.abs(x[:, 6:8]), axis=1) >= DIVERGED_ANGLE
+        bad |= np.max(np.abs(x[:, TILT_ANGLES]), axis=1) >= DIVERGED_ANGLE
         bad |= tracking_error(result) > DIVERGED_ERROR
     idx = np.flatnonzero(bad)
     return int(idx[0]) if len(idx) else None
@@ -134,7 +137,7 @@ def analyse(scenario: Scenario, result, errors, ts, late_window: float) -> dict:
         "initial_error": float(e[0]), "final_error": final, "max_error": float(e.max()),
         "error_at": {f"{s:g}": float(np.interp(s, t, e)) for s in (2.0, 5.0, 10.0, 15.0, 20.0) if s <= t[-1]},
         "late_growth": float(e[-1] / e[-1 - k_late]) if len(e) > k_late and e[-1 - k_late] > 0 else math.nan,
-        "max_abs_angle": float(np.max(np.abs(result.state[:end, 6:8]))),
+        "max_abs_angle": float(np.max(np.abs(result.state[:end, TILT_ANGLES]))),
         "fallback_count": int(np.sum(result.fallback[:end] != 0)),
         "lyapunov": lyap,
         "terminal_state_in_Xf_fraction": float(np.mean(inside)),

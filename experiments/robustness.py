@@ -31,8 +31,11 @@ import numpy as np
 
 from drake_quad.params import QuadrotorParams
 from drake_quad.scenario import ControllerSpec, DisturbanceSpec, PlantErrors, Scenario
+from drake_quad.state import PITCH, ROLL
 
 from .common import Claim, StudyOutput, StudyResult, new_figure, run_many, study_main, tracking_error
+
+TILT_ANGLES = [ROLL, PITCH]
 
 HORIZON = 20
 BETA = 4.0
@@ -109,7 +112,7 @@ def run(output: StudyOutput, *, smoke: bool = False, executor=None) -> StudyResu
             "rmse": r.metrics["rmse"], "settling_time": r.metrics["settling_time"],
             "final_position": r.position[-1], "final_d_hat": r.d_hat[-1],
             "d_hat_unit": "N" if m == "input" else "m",
-            "max_tilt_deg": float(np.degrees(np.max(np.abs(r.state[:, 6:8])))),
+            "max_tilt_deg": float(np.degrees(np.max(np.abs(r.state[:, TILT_ANGLES])))),
             "max_angle_violation": r.metrics["max_angle_violation"],
             "max_input_violation": r.metrics["max_input_violation"],
             "fallback_count": r.metrics["fallback_count"], "solver_failures": r.metrics["solver_failures"],

@@ -10,7 +10,8 @@ from pydrake.systems.controllers import DiscreteTimeLinearQuadraticRegulator
 from drake_quad import QuadrotorParams
 from drake_quad.dynamics import quadrotor_dynamics
 from drake_quad.linear_model import hover_linear_model
-from drake_quad.terminal import default_weights, lqr
+from drake_quad.terminal import lqr
+from drake_quad.weights import default_weights
 
 P = QuadrotorParams()
 
@@ -109,7 +110,7 @@ def test_bad_discretization_and_angle_limit():
 
 def test_drake_dare_agrees_with_scipy_and_drake_lqr():
     m = hover_linear_model(P)
-    Q, R = default_weights(m)
+    Q, R = default_weights(m.num_states, m.num_inputs)
     design = lqr(m)
     P_scipy = scipy.linalg.solve_discrete_are(m.A, m.B, Q, R)
     np.testing.assert_allclose(design.P, P_scipy, rtol=1e-9, atol=1e-9)

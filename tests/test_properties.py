@@ -26,7 +26,15 @@ from hypothesis import strategies as st
 from drake_quad.closed_loop import simulate
 from drake_quad.constraints import INPUT_CONSTRAINTS, input_polytope
 from drake_quad.linear_model import DISCRETIZATIONS, hover_linear_model
-from drake_quad.mpc import FALLBACKS, TERMINAL_MODES, Fallback, MpcConfig, MpcInfeasibleError, MpcStatus
+from drake_quad.mpc import (
+    FALLBACKS,
+    PREDICTION_MODELS,
+    TERMINAL_MODES,
+    Fallback,
+    MpcConfig,
+    MpcInfeasibleError,
+    MpcStatus,
+)
 from drake_quad.ots import DISTURBANCE_MODELS
 from drake_quad.params import QuadrotorParams
 from drake_quad.paths import PATH_SHAPES
@@ -296,10 +304,11 @@ INVALID = {
         "horizon": integer(1), "Q": weight(12, definite=False), "R": weight(4, definite=True),
         "terminal": choice(TERMINAL_MODES), "beta": nonnegative(), "level_method": choice(LEVEL_METHODS),
         "input_constraints": choice(INPUT_CONSTRAINTS),
-        "solver": st.one_of(choice(("auto", "osqp", "clarabel", "scs", "drake_osqp", "ipopt", "snopt", "mosek",
-                                    "gurobi")), st.sampled_from(("mosek", "gurobi"))),
+        "solver": st.one_of(choice(("auto", "daqp", "osqp", "clarabel", "scs", "drake_osqp", "ipopt", "snopt",
+                                    "mosek", "gurobi")), st.sampled_from(("mosek", "gurobi"))),
         "eps_abs": positive(), "eps_rel": positive(), "max_iterations": integer(1),
         "fallback": choice(FALLBACKS), "fault_injection_period": integer(0), "preview": boolean(),
+        "prediction_model": choice(PREDICTION_MODELS),
     },
     ControllerSpec: {
         "kind": choice(("mpc", "lqr")), "horizon": integer(1), "terminal": choice(TERMINAL_MODES),
