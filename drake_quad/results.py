@@ -15,6 +15,8 @@ from pathlib import Path
 
 import numpy as np
 
+from .output_folder import writable_folder
+
 __all__ = [
     "ARRAY_FIELDS",
     "FORMAT_VERSION",
@@ -237,23 +239,6 @@ def atomic_write_bytes(path: str | os.PathLike, data: bytes) -> Path:
     path = Path(path)
     _atomic_write(path, lambda f: f.write(data))
     return path
-
-
-def writable_folder(folder: str | os.PathLike, *, what: str = "output", create: bool = False) -> Path:
-    """Check, before any work, that files can be created in ``folder`` (made first if
-    ``create``); raise OSError naming the folder (as "<what> folder '...'") if not."""
-    folder = Path(folder)
-    if not create and not folder.is_dir():
-        raise OSError(2, f"{what} folder '{folder}' does not exist", str(folder))
-    try:
-        if create:
-            folder.mkdir(parents=True, exist_ok=True)
-        fd, probe = tempfile.mkstemp(prefix=".drake_quad.", suffix=".probe", dir=folder)
-        os.close(fd)
-        os.unlink(probe)
-    except OSError as e:
-        raise OSError(e.errno, f"{what} folder '{folder}' is not writable: {e.strerror or e}", str(folder)) from None
-    return folder
 
 
 def jsonable(obj):

@@ -83,7 +83,7 @@ def test_an_unwritable_output_folder_fails_before_flying(unwritable_folder):
     target = unwritable_folder / "drake_quad_out"
     proc = run_cli("fly", "--out", str(target), "--duration", "200")
     assert proc.returncode == 2
-    assert f"output folder '{target}' is not writable" in proc.stderr
+    assert f"--out '{target}'" in proc.stderr and "not writable" in proc.stderr
     assert len(proc.stderr.strip().splitlines()) == 1
 
 

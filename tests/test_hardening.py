@@ -273,7 +273,7 @@ def test_a_full_disk_while_saving_a_first_result_leaves_nothing(flight, tmp_path
 
 def test_saving_into_an_unwritable_folder_names_it_and_leaves_nothing(flight, unwritable_folder):
     folder = unwritable_folder
-    with pytest.raises(OSError, match=re.escape(f"folder '{folder}' is not writable")):
+    with pytest.raises(OSError, match=re.escape(f"folder '{folder}': is not writable")):
         flight.save(folder / "run")
     assert not any(p.name.startswith((".run", "run.")) for p in folder.iterdir())
 
