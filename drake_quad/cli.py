@@ -1,7 +1,13 @@
 """The ``drake-quad`` command: fly a scenario, redraw the diagrams, reproduce the paper.
 
-Exit codes: 0 success; 2 a bad flag, value, scenario file or output folder (one
-line on stderr, no traceback); 1 a failure while running.
+Exit codes (also in ``drake-quad fly --help`` and the README):
+    0  success (for ``fly``: the flight's verdict is "ok", or "degraded" with a warning);
+    1  a failure while running (an error the input did not cause);
+    2  a bad flag, value, scenario or path file, output folder, or a limit exceeded
+       (one line on stderr, no traceback, before any work starts);
+    3  ``fly`` only: the flight ran and its outputs were written, but its verdict is
+       "failed" (diverged, tumbled, stalled, ...; see drake_quad/verdict.py);
+    130  interrupted (Ctrl-C).
 """
 
 from __future__ import annotations
@@ -17,6 +23,8 @@ from pathlib import Path
 __all__ = [
     "CliError",
     "ProgressBar",
+    "EXIT_CODES_HELP",
+    "FLIGHT_FAILED",
     "USAGE_ERROR",
     "build_parser",
     "check_output_folder",
@@ -24,9 +32,17 @@ __all__ = [
     "main",
     "scenario_from_args",
     "summary_lines",
+    "verdict_line",
 ]
 
 USAGE_ERROR = 2
+FLIGHT_FAILED = 3
+
+EXIT_CODES_HELP = (
+    "exit codes: 0 ok (a 'degraded' verdict prints a warning); 1 an unexpected error while running; "
+    "2 a bad flag, value or file, or a limit exceeded (nothing was run); 3 the flight ran and its outputs "
+    "were written, but its verdict is 'failed'; 130 interrupted."
+)
 
 
 class CliError(Exception):
@@ -79,8 +95,9 @@ def _add_fly(sub):
     p = sub.add_parser(
         "fly", help="fly one scenario and write its replay, plots and metrics",
         description="Fly one closed-loop scenario (a YAML file and/or flags; flags win) and write "
-                    "replay.html, PNG plots, metrics.json and result.npz/json to --out.",
-        formatter_class=argparse.ArgumentDefaultsHelpFormatter)
+                    "replay.html, PNG plots, metrics.json and result.npz/json to --out. Every flight gets a "
+                    "verdict (ok, degraded or failed, with its reasons), printed as one line.",
+        epilog=EXIT_CODES_HELP)
     p.add_argument("--scenario", metavar="FILE", help="YAML scenario file (see drake_quad/scenario.py); "
                    "default: the paper's point-to-point run")
     p.add_argument("--out", metavar="DIR", required=True, help="output folder (created if missing)")
@@ -158,6 +175,35 @@ def scenario_from_args(args):
     return scenario.replace(**top) if top else scenario
 
 
+def _fallback_text(m: dict) -> str:
+    notes = [n["text"] for n in m.get("notes", []) if n.get("code") in ("terminal_set_out_of_reach", "fallback_ticks")]
+    return "; ".join(notes) if notes else f"{m.get('fallback_count', 0)} ticks"
+
+
+def _lyapunov_text(m: dict) -> str:
+    lyap = m.get("lyapunov") or {}
+    if "checked" not in lyap:
+        return f"not checked: {lyap.get('skipped') or 'not meaningful for this flight'}"
+    n, holds = lyap["checked"], lyap["checked"] - lyap["violations"]
+    where = f"from t = {lyap['from_time']:.1f} s, fixed target, nominal"
+    if holds == n:
+        return f"V*(x⁺) − V*(x) ≤ −ℓ at all {n} ticks checked ({where})"
+    ratio = lyap["min_decrease_ratio"]
+    margin = (f"V* falls by at least {100 * ratio:.0f} % of ℓ everywhere" if ratio > 0
+              else f"V* rises by up to {lyap['max_excess']:.3g} more than −ℓ allows")
+    return f"V*(x⁺) − V*(x) ≤ −ℓ at {holds} of {n} ticks checked ({where}); {margin}"
+
+
+def _reasons_text(metrics: dict) -> str:
+    return "; ".join(f"{r['code']}: {r['text']}" for r in metrics.get("reasons", []))
+
+
+def verdict_line(metrics: dict) -> str:
+    """"verdict: ok" or "verdict: failed (diverged: ...; ...)" from a flight's metrics."""
+    verdict = metrics.get("verdict", "unknown")
+    return f"verdict: {verdict} ({_reasons_text(metrics)})" if metrics.get("reasons") else f"verdict: {verdict}"
+
+
 def summary_lines(result) -> list[str]:
     m = result.metrics
     rows = [
@@ -167,8 +213,8 @@ def summary_lines(result) -> list[str]:
         ("settling time (1 cm)", f"{m['settling_time']:.1f} s"), ("RMSE", f"{m['rmse']:.4f} m"),
         ("max angle violation", f"{m['max_angle_violation']:.2e} rad"),
         ("max input violation", f"{m['max_input_violation']:.2e}"),
-        ("solver failures / fallbacks", f"{m['solver_failures']} / {m['fallback_count']}"),
-        ("Lyapunov violations", f"{m['lyapunov_violations']} of {m['lyapunov_checked']}"),
+        ("fallbacks", _fallback_text(m)),
+        ("Lyapunov decrease", _lyapunov_text(m)),
         ("solve time median / max", f"{1e3 * m['solve_time_median']:.2f} / {1e3 * m['solve_time_max']:.2f} ms"),
     ]
     if "contour_rmse" in m:
@@ -211,9 +257,19 @@ def _fly(args) -> int:
     out = check_output_folder(args.out)
     bar = None if args.quiet else ProgressBar("flying")
     outcome = fly(scenario, out, replay=not args.no_replay, plots=not args.no_plots, progress=bar)
+    metrics = outcome["result"].metrics
     if not args.quiet:
         print(f"drake-quad fly: {len(outcome['files'])} files in {out}")
         print("\n".join(summary_lines(outcome["result"])))
+        if metrics["verdict"] == "ok":
+            print(verdict_line(metrics))
+    # A degraded or failed verdict goes to stderr as one line (also under --quiet).
+    if metrics["verdict"] == "failed":
+        print(f"drake-quad fly: error: the flight failed ({_reasons_text(metrics)}); its outputs are in {out}",
+              file=sys.stderr)
+        return FLIGHT_FAILED
+    if metrics["verdict"] == "degraded":
+        print(f"drake-quad fly: warning: the flight is degraded ({_reasons_text(metrics)})", file=sys.stderr)
     return 0
 
 

@@ -13,6 +13,7 @@ import numpy as np
 from .constraints import input_polytope
 from .linear_model import LinearModel
 from .mpc import Fallback, MpcStatus
+from .verdict import judge
 
 __all__ = [
     "angle_violation",
@@ -82,7 +83,7 @@ def lyapunov_decrease(cost, stage_cost, *, rel_tol: float = 1e-6, abs_tol: float
 
 
 def summarize(result, model: LinearModel, *, Q=None, R=None, input_constraints: str = "box",
-              tolerance: float = 0.01, disturbance_model: str = "output") -> dict:
+              tolerance: float = 0.01, disturbance_model: str = "output", stop: dict | None = None) -> dict:
     """The standard metrics of a SimulationResult (plain floats and ints).
 
     final_error: ‖p − y_ref‖ at the last tick (true position), m.
@@ -103,6 +104,10 @@ def summarize(result, model: LinearModel, *, Q=None, R=None, input_constraints: 
     final_disturbance_error: ‖d − d̂‖ at the last tick, m (output model; NaN for
         the force model, whose d̂ is in N).
     solve_time_median / _p95 / _max: s.
+    verdict ("ok", "degraded" or "failed"), reasons and notes (lists of {code,
+        severity, text}), lyapunov (the decrease where it is meaningful, or
+        {"skipped": why}): see ``verdict.judge``; ``stop`` is the watchdog's record
+        when ``closed_loop.run`` stopped the flight early (also kept as "watchdog").
     """
     Q = 0.1 * np.eye(12) if Q is None else np.asarray(Q)
     R = 0.01 * np.eye(4) if R is None else np.asarray(R)
@@ -112,7 +117,7 @@ def summarize(result, model: LinearModel, *, Q=None, R=None, input_constraints: 
     ybar = result.y[last_second].mean(axis=0)
     status = result.status.astype(int)
     lyap = lyapunov_decrease(result.cost, stage_costs(result.state, result.u, result.x_ref, result.u_ref, Q, R))
-    return {
+    metrics = {
         "final_error": float(err[-1]),
         "final_output_error": float(np.linalg.norm(ybar - result.y_ref[-1])),
         "settling_time": settling_time(t, err, tolerance),
@@ -133,3 +138,7 @@ def summarize(result, model: LinearModel, *, Q=None, R=None, input_constraints: 
         "solve_time_max": float(np.max(result.solve_time)),
         "num_ticks": int(len(t)),
     }
+    if stop is not None:
+        metrics["watchdog"] = dict(stop)
+    metrics.update(judge(result, metrics=metrics, stop=stop, Q=Q, R=R).as_metrics())
+    return metrics
