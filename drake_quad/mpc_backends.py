@@ -115,8 +115,7 @@ def compile_sparse_qp(prog, *, dense_bindings=()) -> SparseQp:
             full = np.asarray(A_local.todense())
             rr, cc = np.meshgrid(np.arange(full.shape[0]), np.arange(full.shape[1]), indexing="ij")
             A_local = sp.coo_matrix((full.ravel(), (rr.ravel(), cc.ravel())), shape=full.shape)
-        blocks.append(sp.coo_matrix((A_local.data, (A_local.row + count, idx[A_local.col])),
-                                    shape=(count + A_local.shape[0], nz)))
+        blocks.append((A_local.row + count, idx[A_local.col], A_local.data))
         rows[kind].append(slice(count, count + A_local.shape[0]))
         lower.append(np.asarray(lb, float)), upper.append(np.asarray(ub, float))
         count += A_local.shape[0]
@@ -151,11 +150,13 @@ def compile_sparse_qp(prog, *, dense_bindings=()) -> SparseQp:
     if unsupported:
         raise ValueError(f"compile_sparse_qp: the program has {', '.join(unsupported)}, which a QP cannot hold")
 
-    A = sp.csc_matrix((count, nz))
-    for block in blocks:
-        block.resize((count, nz))
-        A = A + block.tocsc()
-    A = sp.csc_matrix(A)
+    # One COO → CSC conversion: it keeps explicit zeros (the dense bindings' pattern), where
+    # sparse sums would drop them.
+    if blocks:
+        rows_, cols_, vals_ = (np.concatenate(parts) for parts in zip(*blocks, strict=True))
+    else:
+        rows_, cols_, vals_ = np.zeros(0, int), np.zeros(0, int), np.zeros(0)
+    A = sp.coo_matrix((vals_, (rows_, cols_)), shape=(count, nz)).tocsc()
     A.sort_indices()
     return SparseQp(P=sp.csc_matrix(P), q=q, constant=float(constant), A=A,
                     lower=np.concatenate(lower) if lower else np.zeros(0),

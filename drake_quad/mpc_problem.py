@@ -279,17 +279,26 @@ class MpcProblem:
         """Remember a step's data without solving it (an injected fault), for ``prog``."""
         self._step = self.step_data(x, xs, us, w)
 
+    def condensed_qp(self):
+        """The condensed form (``mpc_backends.CondensedQp``): the back end's own with DAQP,
+        else built now from the program (not available with a terminal set)."""
+        from .mpc_backends import CondensedQp, compile_sparse_qp
+        if self.config.has_terminal_set:
+            raise ValueError("condensed_qp: the terminal set is a cone; the condensed form is a QP")
+        condensed = getattr(self.backend, "condensed", None)
+        return condensed if condensed is not None else CondensedQp(self, compile_sparse_qp(self._prog))
+
     def qp_data(self) -> QpData:
         """The compiled QP of the last step (of a hover step at the origin before the first):
         the sparse form (always) and the condensed one (None with a terminal set)."""
-        from .mpc_backends import CondensedQp, compile_sparse_qp
+        from .mpc_backends import compile_sparse_qp
         self.sync_program()
         sparse = compile_sparse_qp(self._prog)
         condensed = None
         if not self.config.has_terminal_set:
             step = self._step or self.step_data(np.asarray(self.model.x_op, float), *self.stage_references(
                 self.model.x_op, self.model.u_op), np.zeros(3))
-            condensed = CondensedQp(self, sparse).for_step(step)
+            condensed = self.condensed_qp().for_step(step)
         return QpData(sparse=sparse, condensed=condensed)
 
 

@@ -1,58 +1,59 @@
-"""Benchmark of one MPC step (issue 3): drake_quad against the floor, cvxpy and Drake's OSQP.
+"""Benchmark of one MPC step: drake_quad against bare solver floors, cvxpy and Drake's OSQP.
 
 Scenario: the linear model (``model.step(x, u)``) is the plant; the quadrotor starts
 in hover at the origin and flies to x_ref = [1, 1, 1, 0, …], u_ref = u_op.
+Q = 0.1·I, R = 0.01·I, DARE terminal cost (β = 1), the input box, |φ|, |θ| ≤ π/9.
 
 For every horizon N and two variants
 
-* ``qp``:  terminal="cost", β = 1, solver="osqp" (drake_quad's persistent OSQP workspace);
-* ``set``: terminal="cost+set", solver="clarabel" (Lorentz-cone terminal set through Drake),
+* ``qp``:  terminal="cost" — a QP; drake_quad solves it with its default back end
+  (``solver: auto``, DAQP on the condensed QP);
+* ``set``: terminal="cost+set" — the Lorentz-cone terminal set, Clarabel through Drake,
 
-drake_quad's closed loop is run once to record the sequence of measured states
-x_0 … x_{T−1}; that sequence is then replayed to every contender so that all of them
-solve identical problems. Contenders (all set up before the clock starts):
+drake_quad's closed loop is run once to record the measured states x_0 … x_{T−1};
+that sequence is replayed to every contender, so that all of them solve identical
+problems. Contenders (all set up before the clock starts):
 
-* ``drake_quad``: ``MpcController.solve`` — the whole step, as the diagram calls it;
-* ``floor``: the same QP in a bare ``osqp`` workspace set up once from
-  ``MpcProblem``'s matrices (``_P2``, ``_A_eq``, the bounds) with the same settings,
-  warm-started; only ``update`` + ``solve`` are timed (for ``set``: a bare Clarabel
-  solver set up once, with the same cones, timing ``update`` + ``solve``);
-* ``cvxpy``: the problem written as the paper's published code writes it
-  (andrejcarlo/mpc_drone, ``src/mpc.py``: Variables x (12×(N+1)) and u (4×N),
-  a loop over k of ``quad_form`` costs and dynamics/bound constraints, Parameters
-  x_init, x_ref, u_ref, ``Vf <= c`` for the set), built once, and each step sets
-  the Parameters and calls ``problem.solve`` (build excluded, as in that code);
-* ``cvxpy_rebuild``: the same, but ``_buildMPCProblem`` is run inside every step
-  (what that code does whenever ``c_level``/``beta`` is reassigned, e.g. every step
-  of its disturbance run with a terminal set): build + solve timed;
-* ``drake_osqp`` (``qp`` only): ``MpcConfig(solver="drake_osqp")``, Drake's
-  OsqpSolver through MathematicalProgram (re-runs OSQP's setup on every Solve).
+* ``drake_quad``: ``MpcController.solve``, the whole step as the diagram calls it
+  (validation, the solve, the plan, the cost, the projection onto 𝕌);
+* ``drake_quad_osqp`` (``qp``): the same with ``solver: osqp`` (the persistent OSQP
+  workspace compiled from the program);
+* ``osqp_floor`` (``qp``): a bare ``osqp`` workspace on ``MpcProblem.qp_data().sparse``,
+  set up once, warm-started, tolerances 1e-5 (the floor of the issue's table); only
+  ``update`` + ``solve`` and the bound vector are timed;
+* ``daqp_floor`` (``qp``): a bare ``daqp.Model`` on the same condensed QP as drake_quad
+  (``MpcProblem.condensed_qp()``), hot-started; timed: the gradient and the bounds for the
+  fixed target (two matrix-vector products), ``update`` and ``solve``;
+* ``clarabel_floor`` (``set``): a bare Clarabel solver set up once on the sparse QP plus
+  the cone; per step only b changes (Clarabel does not warm-start);
+* ``drake_osqp`` (``qp``): ``solver: drake_osqp``, Drake's OsqpSolver on the program
+  (it re-runs OSQP's setup on every Solve);
+* ``cvxpy`` / ``cvxpy_rebuild``: the problem as the paper's published code writes it
+  (andrejcarlo/mpc_drone, ``src/mpc.py``), built once (or rebuilt every step, as that
+  code does whenever ``c_level``/``beta`` is reassigned), solved by Clarabel.
 
-Gurobi (the published code's solver) is absent; cvxpy uses Clarabel (free,
-interior point) with its default tolerances.
+Timing: every repetition gives each contender a fresh workspace (off the clock) and
+replays the states; contenders are interleaved step by step (in an order rotated with
+t) inside groups run one after the other: the fast ones [drake_quad, floors,
+drake_quad_osqp], then [drake_osqp], then [cvxpy, cvxpy_rebuild] (mixing heavy
+contenders into the fast group evicts the caches the microsecond steps rely on;
+``--mix-groups`` shows it). Repetitions are pooled; medians and p95 over all steps.
 
-Timing: in each repetition every contender gets a fresh workspace (set up off the
-clock) and replays the recorded states. Contenders are interleaved step by step
-(step t of each, in an order rotated with t) within groups run one after the other:
-[drake_quad, floor], [drake_osqp], [cvxpy, cvxpy_rebuild]. Mixing the heavy
-contenders into the first group evicts the caches the sub-millisecond steps rely on
-and inflates drake_quad's (Python-heavy) step more than the floor's; ``--mix-groups``
-shows it. Repetitions are pooled; median, p95 and max are over all pooled steps.
-The cvxpy contenders, 100× slower, take part in the first ``--cvxpy-repeats``
-repetitions only (default 1, i.e. ``--steps`` samples each).
+Accuracy: every contender's first input u_0 is compared with a reference (cvxpy +
+Clarabel at tolerances 1e-10) on the same problem, per component relative to
+u_upper − u_lower; "accurate" means ≤ 1e-4 (the reported number is the largest seen).
+Steps where the problem is infeasible (the terminal set out of reach at small N) are
+compared by status only.
 
-Accuracy: every contender's first input u_0 is compared with an independent
-high-accuracy reference (cvxpy + Clarabel with tolerances 1e-10) solving the
-same problem; the deviation is per component, relative to the input range
-u_upper − u_lower; it must stay below 1e-4. Steps where the problem is infeasible
-(the terminal set out of reach at small N) are compared by status only.
+Also measured: the per-tick cost of a stage-model change (``prediction_model:
+along_reference``: DAQP re-condenses, OSQP updates its matrix values and refactorizes),
+and ``terminal_level_set`` (exact closed form and the paper's Algorithm 2).
 
-Also timed: ``terminal_level_set`` (exact closed form, with a precomputed LQR via
-``lqr_design=``) and the paper's Algorithm 2 (``method="vertices"``), per call.
+Targets (issue 11): the step ≤ 0.25× the bare OSQP floor at every N (stretch 0.15×),
+its p95 ≤ 2× its median, and its overhead over the bare DAQP call ≤ 15 µs.
 
-Run:  python experiments/bench_mpc.py [--steps 200] [--horizons 5 10 20 40] [--repeats 3]
-                                        [--cvxpy-repeats 1] [--osqp-eps 1e-6] [--mix-groups]
-                                        [--smoke] [--out FILE]
+Run:  python experiments/bench_mpc.py [--steps 400] [--horizons 5 10 20 40] [--repeats 3]
+                                        [--cvxpy-repeats 1] [--mix-groups] [--smoke] [--out FILE]
 """
 
 from __future__ import annotations
@@ -63,7 +64,6 @@ import json
 import os
 import platform
 import sys
-import tempfile
 import time
 import warnings
 from dataclasses import dataclass, field
@@ -72,16 +72,17 @@ import numpy as np
 import scipy.sparse as sp
 
 DEFAULT_HORIZONS = (5, 10, 20, 40)
-DEFAULT_STEPS = 200
+DEFAULT_STEPS = 400
 DEFAULT_REPEATS = 3
 DEFAULT_OUT = os.path.join("bench_results", "bench_mpc.json")
 ACCURACY_TOL = 1e-4  # max |Δu_0| per component, relative to u_upper − u_lower
-# OSQP tolerances for drake_quad's workspace and for the floor (the same for both).
-# MpcConfig's defaults (1e-6) meet ACCURACY_TOL on this scenario (see the JSON's
-# accuracy numbers); the flag --osqp-eps changes both at once.
-DEFAULT_OSQP_EPS = 1e-6
+FLOOR_OSQP_EPS = 1e-5  # the bare OSQP floor's tolerances (the issue's table)
 REFERENCE_CLARABEL = dict(tol_gap_abs=1e-10, tol_gap_rel=1e-10, tol_feas=1e-10, tol_ktratio=1e-8, max_iter=400)
 VARIANTS = ("qp", "set")
+TARGET_RATIO, STRETCH_RATIO = 0.25, 0.15  # step median / bare OSQP floor median
+TARGET_P95_OVER_MEDIAN = 2.0
+TARGET_OVERHEAD_US = 15.0  # step median − bare DAQP median
+STAGE_MODEL_PERTURBATION = 0.02  # relative size of the per-tick change of A_k, B_k in the time-varying case
 
 
 def _log(msg: str) -> None:
@@ -106,7 +107,7 @@ class Scenario:
 
 
 def make_scenario() -> Scenario:
-    from drake_quad.linear_model import hover_linear_model  # noqa: PLC0415
+    from drake_quad.linear_model import hover_linear_model
 
     model = hover_linear_model()
     x_ref = np.array(model.x_op, float)
@@ -114,35 +115,42 @@ def make_scenario() -> Scenario:
     return Scenario(model=model, x0=np.array(model.x_op, float), x_ref=x_ref, u_ref=np.array(model.u_op, float))
 
 
-def mpc_config(variant: str, N: int, osqp_eps: float):
-    from drake_quad.mpc import MpcConfig  # noqa: PLC0415
+def mpc_config(variant: str, N: int, solver: str = "auto"):
+    from drake_quad.mpc import MpcConfig
 
     if variant == "qp":
-        return MpcConfig(horizon=N, terminal="cost", beta=1.0, solver="osqp", eps_abs=osqp_eps, eps_rel=osqp_eps)
+        return MpcConfig(horizon=N, terminal="cost", beta=1.0, solver=solver)
     return MpcConfig(horizon=N, terminal="cost+set", beta=1.0, solver="clarabel")
 
 
 def record_closed_loop(sc: Scenario, config, steps: int) -> dict:
     """drake_quad's closed loop on the linear plant: the states it measured, its inputs."""
-    from drake_quad.mpc import MpcController  # noqa: PLC0415
+    from drake_quad.mpc import MpcController
 
     ctrl = MpcController(sc.model, config)
     x, prev = sc.x0.copy(), None
-    states, inputs, fallbacks = [], [], []
+    states, fallbacks = [], []
     for _ in range(steps):
         states.append(x.copy())
         sol = ctrl.solve(x, sc.x_ref, sc.u_ref, previous=prev)
-        inputs.append(sol.u)
         fallbacks.append(int(sol.fallback))
         prev = sol
         x = sc.model.step(x, sol.u)
     return {
         "states": np.array(states),
-        "inputs": np.array(inputs),
         "fallbacks": np.array(fallbacks),
         "final_position_error_m": float(np.linalg.norm(x[:3] - sc.x_ref[:3])),
         "level": float(ctrl.problem.terminal_level(sc.x_ref, sc.u_ref)) if config.has_terminal_set else None,
     }
+
+
+def _problem_at_target(sc: Scenario, config):
+    """An MpcProblem that has solved one step for the scenario's target (its data is in the program)."""
+    from drake_quad.mpc import MpcController
+
+    ctrl = MpcController(sc.model, config)
+    ctrl.solve(sc.x0, sc.x_ref, sc.u_ref)
+    return ctrl.problem
 
 
 # ----------------------------------------------------------------------------
@@ -156,11 +164,13 @@ class CvxpyMpc:
     project's model and conventions (state bounds on x_1 … x_N, the box 𝕌 on u_k)."""
 
     def __init__(self, sc: Scenario, N: int, P: np.ndarray, beta: float, c_level, solver_opts: dict):
-        import cvxpy as cp  # noqa: PLC0415
+        import cvxpy as cp
+
+        from drake_quad.weights import default_weights
 
         self.cp, self.sc, self.N = cp, sc, N
         self.A, self.B = np.asarray(sc.model.A), np.asarray(sc.model.B)
-        self.Q, self.R, self.P, self.beta, self.c_level = 0.1 * np.eye(12), 0.01 * np.eye(4), P, beta, c_level
+        (self.Q, self.R), self.P, self.beta, self.c_level = default_weights(), P, beta, c_level
         m = sc.model
         self.xmin, self.xmax = np.asarray(m.x_lower - m.x_op), np.asarray(m.x_upper - m.x_op)
         self.umin, self.umax = np.asarray(m.du_lower), np.asarray(m.du_upper)
@@ -206,17 +216,20 @@ class CvxpyMpc:
         return self.problem.var_dict["u"][:, 0].value + self.sc.model.u_op, status
 
 
+
 # ----------------------------------------------------------------------------
 # Contenders: reset() untimed; step(x) -> (u0 or None, status, seconds)
 # ----------------------------------------------------------------------------
 
 
 class DrakeQuad:
+    """``MpcController.solve``: the whole step."""
+
     def __init__(self, name, sc, config):
         self.name, self.sc, self.config = name, sc, config
 
     def reset(self):
-        from drake_quad.mpc import MpcController  # noqa: PLC0415
+        from drake_quad.mpc import MpcController
 
         self.ctrl, self.prev = MpcController(self.sc.model, self.config), None
 
@@ -230,117 +243,127 @@ class DrakeQuad:
         return (sol.u if ok else None), sol.status.name.lower(), dt
 
 
-
-def _variable_bounds(model, N: int):
-    """Bounds of z = [δu_0 … δu_{N−1}, δx_1 … δx_N] (±inf where unbounded), as MpcProblem sets them."""
-    nz = (model.num_states + model.num_inputs) * N
-    lb, ub = np.full(nz, -np.inf), np.full(nz, np.inf)
-    nu = model.num_inputs * N
-    lb[:nu], ub[:nu] = np.tile(model.du_lower, N), np.tile(model.du_upper, N)
-    lb[nu:], ub[nu:] = np.tile(model.x_lower - model.x_op, N), np.tile(model.x_upper - model.x_op, N)
-    return lb, ub
-
 class OsqpFloor:
-    """A bare OSQP workspace on MpcProblem's own matrices, set up once, warm-started."""
+    """A bare OSQP workspace on ``qp_data().sparse`` (the program compiled to one sparse QP),
+    set up once, warm-started; per step only the bounds of the initial-state rows change."""
 
-    name = "floor"
+    name = "osqp_floor"
 
     def __init__(self, sc, config):
-        from drake_quad.mpc import MpcProblem  # noqa: PLC0415
-
         self.sc, self.config = sc, config
-        pb = MpcProblem(sc.model, config)
-        m, N, n, nu = sc.model, config.horizon, 12, 4
-        nz = (n + nu) * N
-        lb, ub = _variable_bounds(sc.model, N)
-        finite = np.flatnonzero(np.isfinite(lb) | np.isfinite(ub))
-        self.P2 = pb._P2
-        self.A_all = sp.vstack([pb._A_eq, sp.eye(nz, format="csr")[finite]]).tocsc()
-        self.l0 = np.concatenate([np.zeros(n * N), lb[finite]])
-        self.u0 = np.concatenate([np.zeros(n * N), ub[finite]])
-        # q for the constant target: the cost is (z − z_ref)ᵀH(z − z_ref) + const.
-        z_ref = np.concatenate([np.tile(sc.u_ref - m.u_op, N), np.tile(sc.x_ref - m.x_op, N)])
-        self.q = -(self.P2 @ z_ref)
-        self.A = np.asarray(m.A)
-        self.n = n
+        problem = _problem_at_target(sc, config)
+        self.qp = problem.qp_data().sparse
+        self.x0_rows = self.qp.rows["bounding_box"][0]
+        self.u0_index = (config.horizon + 1) * sc.model.num_states
 
     def reset(self):
-        import osqp  # noqa: PLC0415
+        import osqp
 
-        c = self.config
+        qp, c = self.qp, self.config
         self.solver = osqp.OSQP()
-        self.solver.setup(
-            sp.triu(self.P2, format="csc"), self.q, self.A_all, self.l0, self.u0,
-            eps_abs=c.eps_abs, eps_rel=c.eps_rel, max_iter=c.max_iterations,
-            polishing=False, warm_starting=True, verbose=False,
-        )
-        self.l, self.u = self.l0.copy(), self.u0.copy()
+        self.solver.setup(sp.triu(qp.P, format="csc"), qp.q, qp.A, qp.lower, qp.upper,
+                          eps_abs=FLOOR_OSQP_EPS, eps_rel=FLOOR_OSQP_EPS, max_iter=c.max_iterations,
+                          polishing=False, warm_starting=True, verbose=False)
+        self.l, self.u = qp.lower.copy(), qp.upper.copy()
         self.solved = osqp.SolverStatus.OSQP_SOLVED
 
     def step(self, x):
-        b = self.A @ (np.asarray(x) - self.sc.model.x_op)
-        self.l[: self.n] = b
-        self.u[: self.n] = b
         t0 = time.perf_counter()
+        self.l[self.x0_rows] = x
+        self.u[self.x0_rows] = x
         self.solver.update(l=self.l, u=self.u)
         res = self.solver.solve(raise_error=False)
         dt = time.perf_counter() - t0
         ok = res.info.status_val == self.solved
-        return (res.x[:4] + self.sc.model.u_op if ok else None), res.info.status, dt
+        return (res.x[self.u0_index:self.u0_index + 4].copy() if ok else None), res.info.status, dt
+
+
+class DaqpFloor:
+    """A bare ``daqp.Model`` on drake_quad's condensed QP for the fixed target, hot-started.
+    Per step: f = F·x + f0 and the state rows' bounds (two matrix-vector products), update, solve."""
+
+    name = "daqp_floor"
+
+    def __init__(self, sc, config):
+        self.sc, self.config = sc, config
+        problem = _problem_at_target(sc, config)
+        c = problem.condensed_qp()
+        N = config.horizon
+        Xs, Us = np.tile(sc.x_ref, N), np.tile(sc.u_ref, N)
+        self.F = c.GammaT @ c.P_XX @ c.Phi
+        self.f0 = c.GammaT @ (c.P_XX @ (c.s_offset - Xs)) - c.P_UU @ Us
+        self.rows_x, self.rows_0 = c.Phi[c.state_index], c.s_offset[c.state_index]
+        self.state_lower, self.state_upper = c.state_lower, c.state_upper
+        step = problem.qp_data().condensed
+        self.H, self.A, self.lower0, self.upper0 = step.H, step.A, step.lower, step.upper
+        self.rows = slice(step.num_simple_bounds, step.num_simple_bounds + len(c.state_index))
+
+    def reset(self):
+        import daqp
+
+        self.model = daqp.Model()
+        self.model.setup(self.H, self.f0, self.A, self.upper0, self.lower0)
+        self.lower, self.upper = self.lower0.copy(), self.upper0.copy()
+
+    def step(self, x):
+        t0 = time.perf_counter()
+        f = self.F @ x + self.f0
+        shift = self.rows_x @ x + self.rows_0
+        self.lower[self.rows] = self.state_lower - shift
+        self.upper[self.rows] = self.state_upper - shift
+        self.model.update(f=f, bupper=self.upper, blower=self.lower)
+        U, _, flag, _ = self.model.solve()
+        dt = time.perf_counter() - t0
+        return (U[:4].copy() if flag == 1 else None), f"daqp_{flag}", dt
 
 
 class ClarabelFloor:
-    """The terminal-set problem in a bare Clarabel solver set up once (same cones as
-    drake_quad's program: equalities, the box rows, the Lorentz cone); per step only
-    b changes (Clarabel, an interior-point method, does not warm-start)."""
+    """The terminal-set problem in a bare Clarabel solver set up once on ``qp_data().sparse``
+    plus its Lorentz cone; per step only b changes (Clarabel does not warm-start)."""
 
-    name = "floor"
+    name = "clarabel_floor"
 
-    def __init__(self, sc, config, level: float):
-        from drake_quad.mpc import MpcProblem  # noqa: PLC0415
-
+    def __init__(self, sc, config):
         self.sc, self.config = sc, config
-        pb = MpcProblem(sc.model, config)
-        m, N, n, nu = sc.model, config.horizon, 12, 4
-        nz = (n + nu) * N
-        lb, ub = _variable_bounds(sc.model, N)
-        fu, fl = np.flatnonzero(np.isfinite(ub)), np.flatnonzero(np.isfinite(lb))
-        eye = sp.eye(nz, format="csr")
-        LT = pb.lqr.P_cholesky.T  # ‖Lᵀ(x_N − x_ref)‖ ≤ √c
-        cone_A = sp.hstack([sp.csr_matrix((n + 1, nz - n)), sp.vstack([sp.csr_matrix((1, n)), -sp.csr_matrix(LT)])])
-        dx_ref = sc.x_ref - m.x_op
-        self.A_all = sp.vstack([pb._A_eq, eye[fu], -eye[fl], cone_A]).tocsc()
-        self.b0 = np.concatenate([np.zeros(n * N), ub[fu], -lb[fl], [np.sqrt(level)], -LT @ dx_ref])
-        self.n_eq, self.n_ineq, self.n_cone = n * N, len(fu) + len(fl), n + 1
-        z_ref = np.concatenate([np.tile(sc.u_ref - m.u_op, N), np.tile(dx_ref, N)])
-        self.P2 = pb._P2
-        self.q = -(self.P2 @ z_ref)
-        self.A = np.asarray(m.A)
-        self.n = n
+        problem = _problem_at_target(sc, config)
+        qp = problem.qp_data().sparse
+        eq = np.flatnonzero(qp.lower == qp.upper)
+        up = np.flatnonzero((qp.lower != qp.upper) & np.isfinite(qp.upper))
+        lo = np.flatnonzero((qp.lower != qp.upper) & np.isfinite(qp.lower))
+        (A_c, b_c, idx), = qp.cones  # v = A_c z[idx] + b_c ∈ SOC  ⇔  −A_c z + s = b_c, s ∈ SOC
+        cone = sp.csr_matrix((-A_c[np.nonzero(A_c)], (np.nonzero(A_c)[0], idx[np.nonzero(A_c)[1]])),
+                             shape=(A_c.shape[0], qp.num_vars))
+        A = qp.A.tocsr()
+        self.A_all = sp.vstack([A[eq], A[up], -A[lo], cone]).tocsc()
+        self.b0 = np.concatenate([qp.lower[eq], qp.upper[up], -qp.lower[lo], b_c])
+        self.cone_sizes = (len(eq), len(up) + len(lo), A_c.shape[0])
+        x0_rows = np.arange(qp.rows["bounding_box"][0].start, qp.rows["bounding_box"][0].stop)
+        self.x0_b = np.searchsorted(eq, x0_rows)  # the x_0 rows are equalities (lower = upper = x)
+        self.P, self.q = qp.P, qp.q
+        self.u0_index = (config.horizon + 1) * sc.model.num_states
 
     def reset(self):
-        import clarabel  # noqa: PLC0415
+        import clarabel
 
-        self.clarabel = clarabel
         settings = clarabel.DefaultSettings()
         settings.verbose = False
-        cones = [clarabel.ZeroConeT(self.n_eq), clarabel.NonnegativeConeT(self.n_ineq),
-                 clarabel.SecondOrderConeT(self.n_cone)]
-        self.solver = clarabel.DefaultSolver(sp.triu(self.P2, format="csc"), self.q, self.A_all, self.b0,
+        n_eq, n_ineq, n_cone = self.cone_sizes
+        cones = [clarabel.ZeroConeT(n_eq), clarabel.NonnegativeConeT(n_ineq), clarabel.SecondOrderConeT(n_cone)]
+        self.solver = clarabel.DefaultSolver(sp.triu(self.P, format="csc"), self.q, self.A_all, self.b0,
                                              cones, settings)
         if not self.solver.is_data_update_allowed():
             raise RuntimeError("ClarabelFloor: Clarabel does not allow data updates for this problem")
         self.b = self.b0.copy()
 
     def step(self, x):
-        self.b[: self.n] = self.A @ (np.asarray(x) - self.sc.model.x_op)
         t0 = time.perf_counter()
+        self.b[self.x0_b] = x
         self.solver.update(b=self.b)
         sol = self.solver.solve()
         dt = time.perf_counter() - t0
         status = str(sol.status)
         ok = status.endswith("Solved") and not status.endswith("AlmostSolved")
-        return (np.asarray(sol.x[:4]) + self.sc.model.u_op if ok else None), status, dt
+        return (np.asarray(sol.x[self.u0_index:self.u0_index + 4]) if ok else None), status, dt
 
 
 class CvxpyPublished:
@@ -372,10 +395,6 @@ class CvxpyRebuild(CvxpyPublished):
         u0, status = self.mpc.compute_control(x)
         return u0, status, time.perf_counter() - t0
 
-
-# ----------------------------------------------------------------------------
-# Statistics
-# ----------------------------------------------------------------------------
 
 
 @dataclass
@@ -443,49 +462,49 @@ def reference_inputs(sc, states, N, P, beta, c_level) -> tuple[list, dict]:
     return out, used
 
 
+
 # ----------------------------------------------------------------------------
 # The benchmark
 # ----------------------------------------------------------------------------
 
+FAST = ("drake_quad", "osqp_floor", "daqp_floor", "clarabel_floor", "drake_quad_osqp")
+GROUP_OF = {**{name: 0 for name in FAST}, "drake_osqp": 1, "cvxpy": 2, "cvxpy_rebuild": 2}
 
-def bench_case(sc: Scenario, variant: str, N: int, steps: int, repeats: int, osqp_eps: float,
-               with_cvxpy_rebuild: bool = True, with_drake_osqp: bool = True, mix_groups: bool = False,
-               cvxpy_repeats: int | None = None) -> dict:
-    from drake_quad.mpc import MpcConfig  # noqa: PLC0415
 
-    config = mpc_config(variant, N, osqp_eps)
-    _log(f"[bench_mpc] N={N} {variant}: recording the closed loop ({steps} steps)")
-    loop = record_closed_loop(sc, config, steps)
-    states = loop["states"]
-    from drake_quad.terminal import lqr  # noqa: PLC0415
-
-    P = lqr(sc.model).P
-    c_level = loop["level"] if variant == "set" else None
-
+def make_contenders(sc, variant, N, P, c_level, *, with_cvxpy_rebuild=True, with_drake_osqp=True):
+    config = mpc_config(variant, N)
     contenders = [DrakeQuad("drake_quad", sc, config)]
     if variant == "qp":
-        contenders.append(OsqpFloor(sc, config))
+        contenders += [OsqpFloor(sc, config), DaqpFloor(sc, config),
+                       DrakeQuad("drake_quad_osqp", sc, mpc_config(variant, N, "osqp"))]
+        if with_drake_osqp:
+            contenders.append(DrakeQuad("drake_osqp", sc, mpc_config(variant, N, "drake_osqp")))
     else:
-        contenders.append(ClarabelFloor(sc, config, c_level))
+        contenders.append(ClarabelFloor(sc, config))
     contenders.append(CvxpyPublished(sc, N, P, 1.0, c_level))
     if with_cvxpy_rebuild:
         contenders.append(CvxpyRebuild(sc, N, P, 1.0, c_level))
-    if variant == "qp" and with_drake_osqp:
-        dcfg = MpcConfig(horizon=N, terminal="cost", beta=1.0, solver="drake_osqp", eps_abs=osqp_eps, eps_rel=osqp_eps)
-        contenders.append(DrakeQuad("drake_osqp", sc, dcfg))
+    return contenders
+
+
+def bench_case(sc: Scenario, variant: str, N: int, steps: int, repeats: int, *, with_cvxpy_rebuild: bool = True,
+               with_drake_osqp: bool = True, mix_groups: bool = False, cvxpy_repeats: int | None = None) -> dict:
+    from drake_quad.terminal import lqr
+
+    config = mpc_config(variant, N)
+    _log(f"[bench_mpc] N={N} {variant}: recording the closed loop ({steps} steps)")
+    loop = record_closed_loop(sc, config, steps)
+    states = loop["states"]
+    P = lqr(sc.model).P
+    c_level = loop["level"] if variant == "set" else None
+    contenders = make_contenders(sc, variant, N, P, c_level, with_cvxpy_rebuild=with_cvxpy_rebuild,
+                                 with_drake_osqp=with_drake_osqp)
     records = {c.name: Record() for c in contenders}
     cvxpy_repeats = repeats if cvxpy_repeats is None else max(1, min(repeats, cvxpy_repeats))
-
-    # Interleaved groups, one after the other in each repetition, same process, same
-    # states: drake_quad with its floor (the ratio that matters), then Drake's OSQP,
-    # then the cvxpy ones. Mixing them in one group lets the heavy contenders (object
-    # churn, large code paths) evict the caches that the sub-millisecond steps of the
-    # others rely on; --mix-groups measures that effect.
-    group_of = {"drake_quad": 0, "floor": 0, "drake_osqp": 1, "cvxpy": 2, "cvxpy_rebuild": 2}
     if mix_groups:
         groups = [contenders]
     else:
-        groups = [[c for c in contenders if group_of[c.name] == g] for g in sorted(set(group_of.values()))]
+        groups = [[c for c in contenders if GROUP_OF[c.name] == g] for g in sorted(set(GROUP_OF.values()))]
         groups = [g for g in groups if g]
     for rep in range(repeats):
         _log(f"[bench_mpc] N={N} {variant}: repetition {rep + 1}/{repeats}")
@@ -513,14 +532,13 @@ def bench_case(sc: Scenario, variant: str, N: int, steps: int, repeats: int, osq
 
     _log(f"[bench_mpc] N={N} {variant}: reference solves (cvxpy + Clarabel, tolerances 1e-10)")
     ref_u0, ref_used = reference_inputs(sc, states, N, P, 1.0, c_level)
-
     out = {"N": N, "variant": variant, "steps": steps, "repeats": repeats, "cvxpy_repeats": cvxpy_repeats,
+           "solver": config.resolved_solver,
            "closed_loop": {"final_position_error_m": loop["final_position_error_m"],
                            "fallback_steps": int(np.count_nonzero(loop["fallbacks"])),
                            "reference_infeasible_steps": int(sum(u is None for u in ref_u0)),
                            "terminal_level_c": c_level},
-           "reference_solves": ref_used,
-           "contenders": {}}
+           "reference_solves": ref_used, "contenders": {}}
     for name, rec in records.items():
         entry = _stats_ms(rec.times)
         entry["repetition_medians_ms"] = [m * 1e3 for m in rec.rep_medians]
@@ -528,14 +546,48 @@ def bench_case(sc: Scenario, variant: str, N: int, steps: int, repeats: int, osq
         entry.update(_accuracy(rec.u0, ref_u0, sc.u_range))
         out["contenders"][name] = entry
     cs = out["contenders"]
-    dq, fl = cs["drake_quad"]["median_ms"], cs["floor"]["median_ms"]
-    out["ratio_to_floor"] = dq / fl
-    out["speedup_vs"] = {name: cs[name]["median_ms"] / dq for name in cs if name not in ("drake_quad", "floor")}
+    dq = cs["drake_quad"]["median_ms"]
+    out["p95_over_median"] = cs["drake_quad"]["p95_ms"] / dq
+    if variant == "qp":
+        out["ratio_to_osqp_floor"] = dq / cs["osqp_floor"]["median_ms"]
+        out["overhead_over_daqp_floor_us"] = 1e3 * (dq - cs["daqp_floor"]["median_ms"])
+        out["ratio_to_floor"] = out["ratio_to_osqp_floor"]
+    else:
+        out["ratio_to_floor"] = dq / cs["clarabel_floor"]["median_ms"]
+    out["speedup_vs"] = {name: cs[name]["median_ms"] / dq for name in cs if name != "drake_quad"}
     return out
 
 
+def bench_time_varying(sc: Scenario, N: int, steps: int, solver: str) -> dict:
+    """Per-tick cost when every stage's model changes every tick (prediction_model: along_reference):
+    the hover model perturbed by a seeded relative STAGE_MODEL_PERTURBATION, a new draw each tick."""
+    from drake_quad.mpc import MpcConfig, MpcController
+    from drake_quad.stage_models import pack_stage_models
+
+    model = sc.model
+    ctrl = MpcController(model, MpcConfig(horizon=N, terminal="cost", solver=solver, preview=True,
+                                          prediction_model="along_reference"))
+    rng = np.random.default_rng(11)
+    A, B = np.asarray(model.A), np.asarray(model.B)
+    c = model.x_op - A @ model.x_op - B @ model.u_op
+    xs, us = np.tile(sc.x_ref, (N + 1, 1)), np.tile(sc.u_ref, (N + 1, 1))
+    x, prev, step_times, update_times = sc.x0.copy(), None, [], []
+    for _ in range(steps):
+        dA = STAGE_MODEL_PERTURBATION * rng.standard_normal((N, 12, 12)) * np.abs(A - np.eye(12)).max()
+        dB = STAGE_MODEL_PERTURBATION * rng.standard_normal((N, 12, 4)) * np.abs(B).max()
+        packed = pack_stage_models(A + dA * (A != 0), B + dB * (B != 0), np.tile(c, (N, 1)))
+        t0 = time.perf_counter()
+        sol = ctrl.solve(x, xs, us, stage_model=packed, previous=prev)
+        step_times.append(time.perf_counter() - t0)
+        update_times.append(ctrl.problem.backend.last_update_time)
+        prev, x = sol, model.step(x, sol.u)
+    return {"N": N, "solver": solver, "steps": steps, "step": _stats_ms(step_times),
+            "model_update": _stats_ms(update_times),
+            "final_position_error_m": float(np.linalg.norm(x[:3] - sc.x_ref[:3]))}
+
+
 def bench_terminal_level(sc: Scenario, exact_calls: int, vertices_calls: int) -> dict:
-    from drake_quad.terminal import lqr, terminal_level_set  # noqa: PLC0415
+    from drake_quad.terminal import lqr, terminal_level_set
 
     lq = lqr(sc.model)
     out = {}
@@ -554,7 +606,7 @@ def bench_terminal_level(sc: Scenario, exact_calls: int, vertices_calls: int) ->
 def cvxpy_dpp(sc: Scenario) -> dict:
     """Whether cvxpy treats the published formulation as DPP (if not, every ``solve``
     re-canonicalizes the whole problem, as if it had been rebuilt)."""
-    from drake_quad.terminal import lqr  # noqa: PLC0415
+    from drake_quad.terminal import lqr
 
     prob = CvxpyMpc(sc, 3, lqr(sc.model).P, 1.0, None, {}).problem
     out = {"dcp_rules": bool(prob.is_dpp("dcp"))}
@@ -566,7 +618,7 @@ def cvxpy_dpp(sc: Scenario) -> dict:
 
 
 def machine_info() -> dict:
-    import importlib.metadata as md  # noqa: PLC0415
+    import importlib.metadata as md
 
     cpu = "unknown"
     try:
@@ -592,6 +644,7 @@ def machine_info() -> dict:
         "python": platform.python_version(),
         "drake": version("drake"),
         "osqp": version("osqp"),
+        "daqp": version("daqp"),
         "clarabel": version("clarabel"),
         "cvxpy": version("cvxpy"),
         "numpy": version("numpy"),
@@ -600,23 +653,26 @@ def machine_info() -> dict:
 
 
 def _targets(results: list, levels: dict) -> dict:
-    def find(variant, N):
-        return next((r for r in results if r["variant"] == variant and r["N"] == N), None)
-
     out = {}
-    r = find("qp", 20)
-    if r:
-        ratio = r["ratio_to_floor"]
-        out["qp_N20_median_over_floor"] = {"value": ratio, "target": "<= 1.5", "met": ratio <= 1.5}
-        sp_ = r["speedup_vs"].get("cvxpy")
-        out["qp_N20_speedup_vs_cvxpy"] = {"value": sp_, "target": ">= 100", "met": sp_ >= 100}
-        if "cvxpy_rebuild" in r["speedup_vs"]:
-            sr = r["speedup_vs"]["cvxpy_rebuild"]
-            out["qp_N20_speedup_vs_cvxpy_rebuild"] = {"value": sr, "target": ">= 100", "met": sr >= 100}
-    r = find("set", 5)
-    if r:
-        med = r["contenders"]["drake_quad"]["median_ms"]
-        out["set_N5_median_ms"] = {"value": med, "target": "< 1", "met": med < 1.0}
+    for r in results:
+        N = r["N"]
+        if r["variant"] == "qp":
+            ratio = r["ratio_to_osqp_floor"]
+            out[f"qp_N{N}_step_over_osqp_floor"] = {"value": ratio, "target": f"<= {TARGET_RATIO}",
+                                                    "met": ratio <= TARGET_RATIO,
+                                                    "stretch_met": ratio <= STRETCH_RATIO}
+            over = r["overhead_over_daqp_floor_us"]
+            out[f"qp_N{N}_overhead_over_daqp_floor_us"] = {"value": over, "target": f"<= {TARGET_OVERHEAD_US}",
+                                                           "met": over <= TARGET_OVERHEAD_US}
+            p = r["p95_over_median"]
+            out[f"qp_N{N}_p95_over_median"] = {"value": p, "target": f"<= {TARGET_P95_OVER_MEDIAN}",
+                                               "met": p <= TARGET_P95_OVER_MEDIAN}
+            if N == 20 and "cvxpy" in r["speedup_vs"]:
+                s = r["speedup_vs"]["cvxpy"]
+                out["qp_N20_speedup_vs_cvxpy"] = {"value": s, "target": ">= 100", "met": s >= 100}
+        elif N == 5:
+            med = r["contenders"]["drake_quad"]["median_ms"]
+            out["set_N5_median_ms"] = {"value": med, "target": "< 1", "met": med < 1.0}
     if "exact" in levels:
         med = levels["exact"]["median_ms"]
         out["exact_level_median_ms"] = {"value": med, "target": "< 1", "met": med < 1.0}
@@ -624,9 +680,9 @@ def _targets(results: list, levels: dict) -> dict:
 
 
 def run_benchmark(horizons=DEFAULT_HORIZONS, steps: int = DEFAULT_STEPS, repeats: int = DEFAULT_REPEATS,
-                  variants=VARIANTS, osqp_eps: float = DEFAULT_OSQP_EPS, level_calls: int = 1000,
-                  vertices_calls: int = 10, with_cvxpy_rebuild: bool = True, with_drake_osqp: bool = True,
-                  mix_groups: bool = False, cvxpy_repeats: int | None = 1) -> dict:
+                  variants=VARIANTS, level_calls: int = 1000, vertices_calls: int = 10,
+                  with_cvxpy_rebuild: bool = True, with_drake_osqp: bool = True, mix_groups: bool = False,
+                  cvxpy_repeats: int | None = 1, time_varying_steps: int | None = None) -> dict:
     """Run the whole benchmark; returns the JSON-able result (see the module docstring)."""
     for v_ in variants:
         if v_ not in VARIANTS:
@@ -642,10 +698,16 @@ def run_benchmark(horizons=DEFAULT_HORIZONS, steps: int = DEFAULT_STEPS, repeats
         warnings.simplefilter("ignore", UserWarning)
         for N in horizons:
             for variant in variants:
-                results.append(bench_case(sc, variant, int(N), steps, repeats, osqp_eps,
-                                          with_cvxpy_rebuild=with_cvxpy_rebuild, with_drake_osqp=with_drake_osqp,
-                                          mix_groups=mix_groups, cvxpy_repeats=cvxpy_repeats))
+                results.append(bench_case(sc, variant, int(N), steps, repeats, with_cvxpy_rebuild=with_cvxpy_rebuild,
+                                          with_drake_osqp=with_drake_osqp, mix_groups=mix_groups,
+                                          cvxpy_repeats=cvxpy_repeats))
         dpp = cvxpy_dpp(sc)
+    tv_steps = time_varying_steps or steps
+    time_varying = []
+    for N in horizons:
+        for solver in ("daqp", "osqp"):
+            _log(f"[bench_mpc] N={N} time-varying stage models, {solver}: {tv_steps} steps")
+            time_varying.append(bench_time_varying(sc, int(N), tv_steps, solver))
     levels = bench_terminal_level(sc, level_calls, vertices_calls)
     return {
         "benchmark": "bench_mpc",
@@ -653,23 +715,23 @@ def run_benchmark(horizons=DEFAULT_HORIZONS, steps: int = DEFAULT_STEPS, repeats
         "wall_time_s": time.time() - started,
         "machine": machine_info(),
         "settings": {
-            "horizons": [int(N) for N in horizons],
-            "variants": list(variants),
-            "steps": steps,
-            "repeats": repeats,
+            "horizons": [int(N) for N in horizons], "variants": list(variants), "steps": steps, "repeats": repeats,
             "cvxpy_repeats": repeats if cvxpy_repeats is None else max(1, min(repeats, cvxpy_repeats)),
-            "osqp": {"eps_abs": osqp_eps, "eps_rel": osqp_eps, "polishing": False, "warm_starting": True},
+            "osqp_floor": {"eps_abs": FLOOR_OSQP_EPS, "eps_rel": FLOOR_OSQP_EPS, "polishing": False,
+                           "warm_starting": True},
             "cvxpy_solver": "CLARABEL (default tolerances; the published code used GUROBI, absent here)",
             "cvxpy_dpp": dpp,
             "groups": "all contenders interleaved" if mix_groups else
-                      "interleaved in groups run one after the other in each repetition: [drake_quad, floor], "
-                      "[drake_osqp], [cvxpy, cvxpy_rebuild]",
+                      "interleaved in groups run one after the other in each repetition: [drake_quad, the floors, "
+                      "drake_quad_osqp], [drake_osqp], [cvxpy, cvxpy_rebuild]",
             "reference": {"solver": "cvxpy + CLARABEL", **REFERENCE_CLARABEL},
             "accuracy_tol_rel_input_range": ACCURACY_TOL,
+            "stage_model_perturbation": STAGE_MODEL_PERTURBATION,
             "scenario": {"plant": "linear model.step", "x0": sc.x0.tolist(), "x_ref": sc.x_ref.tolist(),
                          "u_ref": sc.u_ref.tolist(), "u_range": sc.u_range.tolist()},
         },
         "results": results,
+        "time_varying": time_varying,
         "terminal_level": levels,
         "targets": _targets(results, levels),
     }
@@ -681,71 +743,64 @@ def run_benchmark(horizons=DEFAULT_HORIZONS, steps: int = DEFAULT_STEPS, repeats
 
 
 def format_table(report: dict) -> str:
-    names = ["drake_quad", "floor", "cvxpy", "cvxpy_rebuild", "drake_osqp"]
-    head = (f"{'N':>3} {'variant':<4} | {'drake_quad med/p95/max ms':>25} | {'floor med/p95/max ms':>22} | "
-            f"{'ratio':>5} | {'cvxpy med ms':>12} {'x':>6} | {'rebuild ms':>10} {'x':>6} | "
-            f"{'drake_osqp ms':>13} {'x':>5} | max|Δu|/range dq floor cvxpy rebuild d_osqp")
-    lines = [head, "-" * len(head)]
+    us = lambda e: f"{1e3 * e['median_ms']:7.1f} {1e3 * e['p95_ms']:7.1f}"  # noqa: E731
+    head = (f"{'N':>3} {'var':<3} | {'drake_quad µs':>15} | {'daqp_floor':>15} | {'osqp_floor':>15} | "
+            f"{'step/osqp':>9} {'over µs':>8} {'p95/med':>7} | {'dq_osqp µs':>10} {'drake_osqp':>10} "
+            f"{'cvxpy':>9} | max|Δu|/range")
+    lines = ["median and p95 per step (µs)", head, "-" * len(head)]
     for r in report["results"]:
         c = r["contenders"]
-
-        def trio(name, c=c):
-            e = c[name]
-            return f"{e['median_ms']:.3f}/{e['p95_ms']:.3f}/{e['max_ms']:.2f}"
-
-        def med(name, width, c=c):
-            return f"{c[name]['median_ms']:>{width}.2f}" if name in c else f"{'-':>{width}}"
-
-        def spd(name, width, r=r):
-            return f"{r['speedup_vs'][name]:>{width}.0f}" if name in r["speedup_vs"] else f"{'-':>{width}}"
-
-        acc = " ".join(f"{c[n]['max_rel_du']:.1e}" + ("" if c[n]["accurate"] else "!") if n in c else "-"
-                       for n in names)
-        lines.append(
-            f"{r['N']:>3} {r['variant']:<4} | {trio('drake_quad'):>25} | {trio('floor'):>22} | "
-            f"{r['ratio_to_floor']:>5.2f} | {med('cvxpy', 12)} {spd('cvxpy', 6)} | {med('cvxpy_rebuild', 10)} "
-            f"{spd('cvxpy_rebuild', 6)} | {med('drake_osqp', 13)} {spd('drake_osqp', 5)} | {acc}"
-        )
+        med = lambda n, c=c: f"{1e3 * c[n]['median_ms']:10.0f}" if n in c else f"{'-':>10}"  # noqa: E731
+        acc = " ".join(f"{n}={c[n]['max_rel_du']:.0e}" + ("" if c[n]["accurate"] else "!") for n in c)
+        if r["variant"] == "qp":
+            lines.append(f"{r['N']:>3} {'qp':<3} | {us(c['drake_quad'])} | {us(c['daqp_floor'])} | "
+                         f"{us(c['osqp_floor'])} | {r['ratio_to_osqp_floor']:9.3f} "
+                         f"{r['overhead_over_daqp_floor_us']:8.1f} {r['p95_over_median']:7.2f} | "
+                         f"{med('drake_quad_osqp')} {med('drake_osqp')} {med('cvxpy'):>9} | {acc}")
+        else:
+            lines.append(f"{r['N']:>3} {'set':<3} | {us(c['drake_quad'])} | {'clarabel_floor':>15} "
+                         f"{us(c['clarabel_floor'])} | ratio {r['ratio_to_floor']:5.2f} "
+                         f"{'':>8} {r['p95_over_median']:7.2f} | {'':>10} {'':>10} {med('cvxpy'):>9} | {acc}")
     lines.append("")
-    lines.append("qp: terminal=cost, beta=1, drake_quad's OSQP workspace; floor = bare osqp workspace (update+solve)."
-                 " set: terminal=cost+set, Clarabel via Drake; floor = bare Clarabel (update+solve).")
-    lines.append("x = contender median / drake_quad median. '!' = misses the 1e-4 accuracy (or disagrees on"
-                 " feasibility).")
+    lines.append("qp: terminal=cost (DAQP on the condensed QP); set: terminal=cost+set (Clarabel through Drake).")
+    lines.append("step/osqp = drake_quad median / bare OSQP median; over = drake_quad median − bare DAQP median; "
+                 "'!' = misses the 1e-4 accuracy or disagrees on feasibility.")
     for r in report["results"]:
         cl = r["closed_loop"]
         if cl["fallback_steps"] or cl["reference_infeasible_steps"]:
             lines.append(f"N={r['N']} {r['variant']}: {cl['fallback_steps']} drake_quad steps infeasible "
                          f"(fallback); reference infeasible on {cl['reference_infeasible_steps']}.")
-    lv = report["terminal_level"]
+    if report.get("time_varying"):
+        lines += ["", "stage models changing every tick (along_reference): median per tick, µs",
+                  f"{'N':>3} {'solver':<6} | {'whole step':>10} {'model update':>12}"]
+        for r in report["time_varying"]:
+            lines.append(f"{r['N']:>3} {r['solver']:<6} | {1e3 * r['step']['median_ms']:10.0f} "
+                         f"{1e3 * r['model_update']['median_ms']:12.0f}")
     lines.append("")
-    for method, e in lv.items():
+    for method, e in report["terminal_level"].items():
         lines.append(f"terminal_level_set {method:<8}: c = {e['c']:.6g}, median {e['median_ms']:.4f} ms, "
-                     f"p95 {e['p95_ms']:.4f} ms, max {e['max_ms']:.4f} ms ({e['samples']} calls)")
+                     f"p95 {e['p95_ms']:.4f} ms ({e['samples']} calls)")
     lines.append("")
     for key, t in report["targets"].items():
-        val = t["value"]
-        lines.append(f"target {key}: {val:.3g} (want {t['target']}) -> {'met' if t['met'] else 'NOT met'}")
+        stretch = "" if "stretch_met" not in t else f", stretch {'met' if t['stretch_met'] else 'not met'}"
+        lines.append(f"target {key}: {t['value']:.3g} (want {t['target']}) -> "
+                     f"{'met' if t['met'] else 'NOT met'}{stretch}")
     m = report["machine"]
     lines.append("")
     lines.append(f"machine: {m['cpu_model']} x{m['cpu_count']}, {m['platform']}, python {m['python']}, "
-                 f"drake {m['drake']}, osqp {m['osqp']}, clarabel {m['clarabel']}, cvxpy {m['cvxpy']}")
+                 f"drake {m['drake']}, daqp {m['daqp']}, osqp {m['osqp']}, clarabel {m['clarabel']}, "
+                 f"cvxpy {m['cvxpy']}")
     return "\n".join(lines)
 
 
 def write_json(report: dict, path: str) -> None:
-    """Write whole or not at all: a temp file in the same folder, then rename."""
-    folder = os.path.dirname(os.path.abspath(path))
-    os.makedirs(folder, exist_ok=True)
-    fd, tmp = tempfile.mkstemp(prefix=".bench_mpc.", suffix=".json.tmp", dir=folder)
-    try:
-        with os.fdopen(fd, "w") as f:
+    """Write whole or not at all, refusing a concurrent writer (drake_quad.output_folder.output_file)."""
+    from drake_quad.output_folder import output_file
+
+    with output_file(path, what="benchmark", flag="--out") as tmp:
+        with open(tmp, "w") as f:
             json.dump(report, f, indent=2)
             f.write("\n")
-        os.replace(tmp, path)
-    except BaseException:
-        if os.path.exists(tmp):
-            os.unlink(tmp)
-        raise
 
 
 def main(argv=None) -> int:
@@ -755,8 +810,6 @@ def main(argv=None) -> int:
     ap.add_argument("--repeats", type=int, default=None, help=f"repetitions, pooled (default {DEFAULT_REPEATS})")
     ap.add_argument("--cvxpy-repeats", type=int, default=1,
                     help="repetitions in which the (slow) cvxpy contenders take part (default 1)")
-    ap.add_argument("--osqp-eps", type=float, default=DEFAULT_OSQP_EPS,
-                    help="eps_abs = eps_rel of drake_quad's OSQP and of the floor (default 1e-6)")
     ap.add_argument("--smoke", action="store_true", help="tiny run: N=5, 20 steps, 1 repetition")
     ap.add_argument("--mix-groups", action="store_true",
                     help="interleave the cvxpy contenders with the fast ones (shows their cache pollution)")
@@ -768,7 +821,7 @@ def main(argv=None) -> int:
     else:
         kw = dict(horizons=args.horizons or DEFAULT_HORIZONS, steps=args.steps or DEFAULT_STEPS,
                   repeats=args.repeats or DEFAULT_REPEATS)
-    report = run_benchmark(osqp_eps=args.osqp_eps, mix_groups=args.mix_groups, cvxpy_repeats=args.cvxpy_repeats, **kw)
+    report = run_benchmark(mix_groups=args.mix_groups, cvxpy_repeats=args.cvxpy_repeats, **kw)
     report["settings"]["smoke"] = bool(args.smoke)
     print(format_table(report))
     write_json(report, args.out)

@@ -29,9 +29,10 @@ def report(tmp_path_factory):
 
 
 def test_top_level_keys(report):
-    assert {"benchmark", "created_utc", "machine", "settings", "results", "terminal_level", "targets"} <= set(report)
+    assert {"benchmark", "created_utc", "machine", "settings", "results", "time_varying", "terminal_level",
+            "targets"} <= set(report)
     m = report["machine"]
-    for key in ("platform", "cpu_model", "python", "drake", "osqp"):
+    for key in ("platform", "cpu_model", "python", "drake", "osqp", "daqp"):
         assert m[key], key
     s = report["settings"]
     assert s["smoke"] is True and s["steps"] == 20 and s["horizons"] == [5]
@@ -43,16 +44,21 @@ def test_one_row_per_horizon_and_variant(report):
     assert rows == {(5, "qp"), (5, "set")}
     for r in report["results"]:
         names = set(r["contenders"])
-        assert {"drake_quad", "floor", "cvxpy", "cvxpy_rebuild"} <= names
-        assert ("drake_osqp" in names) == (r["variant"] == "qp")
+        if r["variant"] == "qp":
+            assert r["solver"] == "daqp"
+            assert names == {"drake_quad", "osqp_floor", "daqp_floor", "drake_quad_osqp", "drake_osqp", "cvxpy",
+                             "cvxpy_rebuild"}
+            assert r["ratio_to_osqp_floor"] > 0 and math.isfinite(r["overhead_over_daqp_floor_us"])
+        else:
+            assert names == {"drake_quad", "clarabel_floor", "cvxpy", "cvxpy_rebuild"}
         for name, e in r["contenders"].items():
             assert STAT_KEYS <= set(e), name
             reps = r["cvxpy_repeats"] if name.startswith("cvxpy") else r["repeats"]
             assert e["samples"] == r["steps"] * reps == 20
             assert 0 < e["min_ms"] <= e["median_ms"] <= e["p95_ms"] <= e["max_ms"]
             assert len(e["max_abs_du"]) == 4 and math.isfinite(e["max_rel_du"])
-        assert r["ratio_to_floor"] > 0
-        assert set(r["speedup_vs"]) == names - {"drake_quad", "floor"}
+        assert r["ratio_to_floor"] > 0 and r["p95_over_median"] >= 1.0
+        assert set(r["speedup_vs"]) == names - {"drake_quad"}
         assert {"final_position_error_m", "fallback_steps", "reference_infeasible_steps"} <= set(r["closed_loop"])
 
 
@@ -61,6 +67,18 @@ def test_every_contender_solves_the_same_problem(report):
     for r in report["results"]:
         for name, e in r["contenders"].items():
             assert e["accurate"], (r["N"], r["variant"], name, e["max_rel_du"])
+    # DAQP (an active-set method) solves the QP exactly: the step and the bare call agree with the
+    # 1e-10 reference to far better than OSQP's tolerance.
+    qp = next(r for r in report["results"] if r["variant"] == "qp")
+    assert qp["contenders"]["drake_quad"]["max_rel_du"] < 1e-8
+    assert qp["contenders"]["daqp_floor"]["max_rel_du"] < 1e-8
+
+
+def test_time_varying_rows(report):
+    rows = {(r["N"], r["solver"]) for r in report["time_varying"]}
+    assert rows == {(5, "daqp"), (5, "osqp")}
+    for r in report["time_varying"]:
+        assert 0 < r["model_update"]["median_ms"] <= r["step"]["median_ms"]
 
 
 def test_terminal_levels_and_targets(report):
@@ -68,7 +86,8 @@ def test_terminal_levels_and_targets(report):
     assert set(lv) == {"exact", "vertices"}
     # The box around the ellipsoid contains it, so Algorithm 2's c never exceeds the exact one.
     assert 0 < lv["vertices"]["c"] <= lv["exact"]["c"]
-    assert {"set_N5_median_ms", "exact_level_median_ms"} <= set(report["targets"])
+    assert {"set_N5_median_ms", "exact_level_median_ms", "qp_N5_step_over_osqp_floor",
+            "qp_N5_overhead_over_daqp_floor_us", "qp_N5_p95_over_median"} <= set(report["targets"])
     for t in report["targets"].values():
         assert {"value", "target", "met"} <= set(t)
 
@@ -76,3 +95,4 @@ def test_terminal_levels_and_targets(report):
 def test_table_has_a_row_per_case(report):
     table = bench_mpc.format_table(report)
     assert "  5 qp " in table and "  5 set" in table and "terminal_level_set exact" in table
+    assert "along_reference" in table
