@@ -16,6 +16,15 @@ __all__ = [
 class LinearQuadrotorPlant(LeafSystem):
     """The controller's own linear model used as the plant (``plant: linear``):
 
+    .. pydrake_system::
+
+        name: LinearQuadrotorPlant
+        input_ports:
+        - u
+        - external_force
+        output_ports:
+        - state
+
         x_{k+1} = x_op + A (x_k − x_op) + B (u_k − u_op) + B_force f_ext,
 
     for reproducing the paper exactly and for comparisons with the nonlinear plant.
@@ -45,6 +54,15 @@ class LinearQuadrotorPlant(LeafSystem):
         self._state_idx = idx
         self.DeclareStateOutputPort("state", idx)
         self.DeclarePeriodicDiscreteUpdateEvent(model.dt, 0.5 * model.dt, self._update)
+
+    def get_input_port_u(self):
+        return self._u
+
+    def get_input_port_external_force(self):
+        return self._f
+
+    def get_output_port_state(self):
+        return self.GetOutputPort("state")
 
     def _update(self, context, discrete_state):
         x = context.get_discrete_state(self._state_idx).get_value()

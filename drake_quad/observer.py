@@ -46,6 +46,15 @@ def observer_gain(L, size: int = 3, field: str = "L") -> np.ndarray:
 class DisturbanceObserver(LeafSystem):
     """The paper's Luenberger observer of an output disturbance, d̂⁺ = d̂ + L(y − C·x − d̂).
 
+    .. pydrake_system::
+
+        name: DisturbanceObserver
+        input_ports:
+        - y
+        - state
+        output_ports:
+        - d_hat
+
     Input ports:
         y (3): measured output, m.
         state (12): plant state (the paper's MPC is state feedback).
@@ -70,6 +79,15 @@ class DisturbanceObserver(LeafSystem):
         self.DeclareVectorOutputPort("d_hat", 3, lambda c, o: o.SetFromVector(self._estimate(c)))
         self.DeclarePeriodicDiscreteUpdateEvent(model.dt, 0.0, self._update)
 
+    def get_input_port_y(self):
+        return self.GetInputPort("y")
+
+    def get_input_port_state(self):
+        return self.GetInputPort("state")
+
+    def get_output_port_d_hat(self):
+        return self.GetOutputPort("d_hat")
+
     def _estimate(self, context):
         y = v.finite_port_value("DisturbanceObserver", "y", self._y.Eval(context))
         x = v.finite_port_value("DisturbanceObserver", "state", self._x.Eval(context))
@@ -83,6 +101,15 @@ class DisturbanceObserver(LeafSystem):
 class InputDisturbanceObserver(LeafSystem):
     """Beyond the paper: estimates a constant world-frame force w in
     x⁺ = A x + B u + B_force w from the one-step prediction error of the state,
+
+    .. pydrake_system::
+
+        name: InputDisturbanceObserver
+        input_ports:
+        - state
+        - u
+        output_ports:
+        - d_hat
 
         ŵ⁺ = ŵ + L·B_force⁺ (x_t − x_op − A (x_{t−1} − x_op) − B (u_{t−1} − u_op) − B_force ŵ),
 
@@ -121,6 +148,15 @@ class InputDisturbanceObserver(LeafSystem):
         self._s = self.DeclareDiscreteState(np.zeros(n + 4))
         self.DeclareVectorOutputPort("d_hat", 3, lambda c, o: o.SetFromVector(self._estimate(c)))
         self.DeclarePeriodicDiscreteUpdateEvent(model.dt, 0.0, self._update)
+
+    def get_input_port_state(self):
+        return self.GetInputPort("state")
+
+    def get_input_port_u(self):
+        return self.GetInputPort("u")
+
+    def get_output_port_d_hat(self):
+        return self.GetOutputPort("d_hat")
 
     def _estimate(self, context):
         s = context.get_discrete_state(self._s).get_value()

@@ -162,6 +162,17 @@ class TargetSelector:
 class OptimalTargetSelection(LeafSystem):
     """Eq. (8): the steady-state target for a reference and a disturbance estimate.
 
+    .. pydrake_system::
+
+        name: OptimalTargetSelection
+        input_ports:
+        - y_ref
+        - d_hat
+        output_ports:
+        - x_ref
+        - u_ref
+        - status
+
     Outputs are direct feedthrough of the inputs, so in one tick the controller
     reads the target computed from this tick's estimate (one tick of the diagram is
     one pass of Algorithm 1).
@@ -198,6 +209,21 @@ class OptimalTargetSelection(LeafSystem):
         self.DeclareVectorOutputPort("x_ref", n * self.stages, lambda c, o: o.SetFromVector(self._targets(c)[0]))
         self.DeclareVectorOutputPort("u_ref", m * self.stages, lambda c, o: o.SetFromVector(self._targets(c)[1]))
         self.DeclareVectorOutputPort("status", 1, lambda c, o: o.SetFromVector([self._targets(c)[2]]))
+
+    def get_input_port_y_ref(self):
+        return self.GetInputPort("y_ref")
+
+    def get_input_port_d_hat(self):
+        return self.GetInputPort("d_hat")
+
+    def get_output_port_x_ref(self):
+        return self.GetOutputPort("x_ref")
+
+    def get_output_port_u_ref(self):
+        return self.GetOutputPort("u_ref")
+
+    def get_output_port_status(self):
+        return self.GetOutputPort("status")
 
     def _targets(self, context):
         y_ref = self._yref.Eval(context)

@@ -24,6 +24,15 @@ def QuadrotorPlant_(T):
     class Impl(LeafSystem_[T]):
         """The nonlinear quadrotor of eqs. (1)–(4), corrected as in docs/choices.md.
 
+        .. pydrake_system::
+
+            name: QuadrotorPlant
+            input_ports:
+            - u
+            - external_force
+            output_ports:
+            - state
+
         Continuous state (12): [x, y, z, ẋ, ẏ, ż, φ, θ, ψ, p, q, r] — position (m) and
         velocity (m/s) in the world frame, ZYX Euler angles (rad), body rates (rad/s).
         The default state is hover at the origin (all zeros).
@@ -93,6 +102,9 @@ def QuadrotorPlant_(T):
 
         def get_input_port_external_force(self):
             return self._force_port
+
+        def get_output_port_state(self):
+            return self.GetOutputPort("state")
 
     return Impl
 

@@ -34,6 +34,13 @@ def _check_trajectory(trajectory) -> ReferenceTrajectory:
 class ReferenceSource(Diagram):
     """The position reference and its velocity as Drake output ports.
 
+    .. pydrake_system::
+
+        name: ReferenceSource
+        output_ports:
+        - y_ref
+        - v_ref
+
     A Diagram of Drake's ``TrajectorySource`` (output_derivative_order = 1, so it
     gives [y; ẏ], 6) and a ``Demultiplexer`` splitting it into two exported ports.
 
@@ -73,6 +80,12 @@ class ReferenceSource(Diagram):
 
 class ReferencePreview(LeafSystem):
     """The reference at the next ``horizon`` sample times, for an MPC with preview.
+
+    .. pydrake_system::
+
+        name: ReferencePreview
+        output_ports:
+        - y_ref_preview
 
     Output ports:
         y_ref_preview (3·(horizon+1)): [y(t), y(t+dt), …, y(t+horizon·dt)],

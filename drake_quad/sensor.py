@@ -46,6 +46,12 @@ def gaussian_sample(seed: int, k: int, size: int = 3) -> np.ndarray:
 class GaussianNoise(LeafSystem):
     """Seeded unit Gaussian noise, a new sample every ``period`` (held in between).
 
+    .. pydrake_system::
+
+        name: GaussianNoise
+        output_ports:
+        - v
+
     Why not Drake's RandomSource: it draws with an unrestricted update, which Drake
     applies before the tick's discrete updates, so the controller of tick k would see
     a sample that the tick-k log does not show. Here the sample is discrete state
@@ -70,6 +76,9 @@ class GaussianNoise(LeafSystem):
         self.DeclareVectorOutputPort("v", size, self._calc)
         self.DeclarePeriodicDiscreteUpdateEvent(period, 0.0, self._update)
 
+    def get_output_port_v(self):
+        return self.GetOutputPort("v")
+
     def _calc(self, context, output):
         output.SetFromVector(context.get_discrete_state(self._state_idx).get_value()[1:])
 
@@ -89,6 +98,15 @@ class GaussianNoise(LeafSystem):
 
 class OutputSensor(Diagram):
     """The measured position y = C·x + d + v.
+
+    .. pydrake_system::
+
+        name: OutputSensor
+        input_ports:
+        - state
+        output_ports:
+        - y
+        - d
 
     d is a constant offset (m) that appears at ``step_time`` (s; 0: from the start);
     v is Gaussian with standard deviation ``noise_std`` per axis (m), a new sample
@@ -135,6 +153,15 @@ class OutputSensor(Diagram):
         builder.ExportOutput(measure.GetOutputPort("y"), "y")
         builder.ExportOutput(measure.GetOutputPort("d"), "d")
         builder.BuildInto(self)
+
+    def get_input_port_state(self):
+        return self.GetInputPort("state")
+
+    def get_output_port_y(self):
+        return self.GetOutputPort("y")
+
+    def get_output_port_d(self):
+        return self.GetOutputPort("d")
 
     def set_seed(self, root_context, seed: int) -> None:
         """Re-seed the noise in the context of the root diagram that holds this sensor."""

@@ -549,6 +549,13 @@ def save_replay(
 class QuadrotorVisualizer(LeafSystem):
     """Draws the quadrotor (and the MPC's plan) in Meshcat while a diagram runs.
 
+    .. pydrake_system::
+
+        name: QuadrotorVisualizer
+        input_ports:
+        - state
+        - plan (with horizon only)
+
     Input ports:
         state (12): the plant state, absolute.
         plan ((N+1)·12, only when ``horizon`` is given): the predicted states
@@ -615,6 +622,15 @@ class QuadrotorVisualizer(LeafSystem):
     @property
     def scene(self) -> QuadrotorScene:
         return self._scene
+
+    def get_input_port_state(self):
+        return self._state_port
+
+    def get_input_port_plan(self):
+        """The plan port (declared only when ``horizon`` is given)."""
+        if self._plan_port is None:
+            raise RuntimeError("QuadrotorVisualizer: the plan port exists only when horizon is given")
+        return self._plan_port
 
     def _publish(self, context):
         time = context.get_time()
