@@ -43,6 +43,7 @@ from .paths import PATH_SHAPES, helix_path, lissajous_path, load_path, path_from
 from .plant import QuadrotorPlant, QuadrotorPlant_, hover_state
 from .plots import save_standard_plots
 from .reference import ReferencePreview, ReferenceSource
+from .reference_linearization import ReferenceLinearization, linearize_along
 from .results import ResultFileError, SimulationResult
 from .scenario import ControllerSpec, DisturbanceSpec, PathSpec, PlantErrors, Scenario
 from .sensor import GaussianNoise, OutputSensor
@@ -83,6 +84,7 @@ __all__ = [
     "INPUT_NAMES",
     "input_polytope",
     "InputDisturbanceObserver",
+    "linearize_along",
     "LinearModel",
     "LinearQuadrotorPlant",
     "lissajous_path",
@@ -117,6 +119,7 @@ __all__ = [
     "QuadrotorScene",
     "QuadrotorState",
     "QuadrotorVisualizer",
+    "ReferenceLinearization",
     "ReferencePreview",
     "ReferenceSource",
     "ReferenceTrajectory",

@@ -1,0 +1,137 @@
+"""The plant linearized along a known reference: one discrete affine model per sample time.
+
+    x_{j+1} ≈ A_j x_j + B_j u_j + c_j     near (x̄_j, ū_j), the reference at t_j = t_0 + j·dt,
+
+from Drake itself, as the hover model is (``linear_model.hover_linear_model``): the plant
+is discretized by ``DiscreteTimeApproximation`` (one explicit-Euler step of dt, eq. (5), or
+the exact zero-order hold of its continuous linearization) and linearized there by
+``FirstOrderTaylorApproximation`` (AutoDiffXd), which also gives the affine term c_j =
+F(x̄_j, ū_j) − A_j x̄_j − B_j ū_j: the reference's one-step defect is inside it, since
+F(x̄_j, ū_j) − x̄_{j+1} need not vanish for a discrete step of a continuous reference.
+
+``ReferenceLinearization`` serves the precomputed table to ``MpcController``'s
+``stage_model`` port (``prediction_model: along_reference``): at tick time t, stage k gets
+the model of sample round((t − t_0)/dt) + k (the last sample beyond the table's end).
+"""
+
+from __future__ import annotations
+
+import numpy as np
+from pydrake.systems.analysis import DiscreteTimeApproximation, SimulatorConfig
+from pydrake.systems.framework import BasicVector, LeafSystem
+from pydrake.systems.primitives import FirstOrderTaylorApproximation
+
+from . import _validation as v
+from .linear_model import DISCRETIZATIONS
+from .params import QuadrotorParams
+from .plant import QuadrotorPlant
+from .stage_models import pack_stage_models, stage_model_size
+from .state import NUM_INPUTS, NUM_STATES
+
+__all__ = ["ReferenceLinearization", "linearize_along"]
+
+
+def linearize_along(states, inputs, *, dt: float, params: QuadrotorParams | None = None,
+                    discretization: str = "euler") -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    """Discrete affine models of the plant at each (state, input) pair of a reference.
+
+    Args:
+        states (J×12), inputs (J×4): the reference's absolute states and inputs.
+        dt: the sampling period, s (> 0).
+        params: the quadrotor the controller believes in (default: the paper's).
+        discretization: "euler" (eq. (5)) or "zoh", as for the hover model.
+
+    Returns:
+        A (J×12×12), B (J×12×4), c (J×12): x⁺ ≈ A_j x + B_j u + c_j near sample j.
+    """
+    states = np.asarray(states, float)
+    inputs = np.asarray(inputs, float)
+    if states.ndim != 2 or states.shape[1] != NUM_STATES or inputs.shape != (len(states), NUM_INPUTS):
+        raise ValueError(f"states, inputs: must be J×{NUM_STATES} and J×{NUM_INPUTS}, "
+                         f"got {states.shape} and {inputs.shape}")
+    if not (np.isfinite(states).all() and np.isfinite(inputs).all()):
+        raise ValueError("states, inputs: every entry must be finite")
+    dt = v.positive_finite("dt", dt)
+    v.one_of("discretization", discretization, DISCRETIZATIONS)
+    plant = QuadrotorPlant(QuadrotorParams() if params is None else params)
+    J = len(states)
+    A = np.empty((J, NUM_STATES, NUM_STATES))
+    B = np.empty((J, NUM_STATES, NUM_INPUTS))
+    c = np.empty((J, NUM_STATES))
+    if discretization == "euler":
+        config = SimulatorConfig(integration_scheme="explicit_euler", max_step_size=dt, use_error_control=False)
+        system = DiscreteTimeApproximation(plant, dt, config)
+    else:
+        system = plant
+    context = system.CreateDefaultContext()
+    system.GetInputPort("external_force").FixValue(context, np.zeros(3))
+    u_port, x_port = system.GetInputPort("u"), system.GetOutputPort("state")
+    for j in range(J):
+        if discretization == "euler":
+            context.SetDiscreteState(states[j])
+        else:
+            context.SetContinuousState(states[j])
+        u_port.FixValue(context, inputs[j])
+        affine = FirstOrderTaylorApproximation(system, context, input_port_index=u_port.get_index(),
+                                               output_port_index=x_port.get_index())
+        if discretization == "zoh":
+            affine = DiscreteTimeApproximation(affine, dt)
+        A[j], B[j], c[j] = affine.A(), affine.B(), affine.f0()
+    return A, B, c
+
+
+class ReferenceLinearization(LeafSystem):
+    """Per-stage prediction models along a reference, for MpcController's ``stage_model`` port.
+
+    .. pydrake_system::
+
+        name: ReferenceLinearization
+        output_ports:
+        - stage_model
+
+    Output ports:
+        stage_model (N·(12·12 + 12·4 + 12)): at time t, stage k = 0…N−1 is the model of
+            sample j = round((t − t_0)/dt) + k (clipped to the table), packed by
+            ``stage_models.pack_stage_models``. It depends on time only.
+
+    Args:
+        times (J,): the sample times t_0 + j·dt, s (uniform, step dt).
+        states (J×12), inputs (J×4): the reference there (absolute).
+        dt: the control period, s. horizon: N.
+        params, discretization: as for ``linearize_along`` (the controller's quadrotor).
+
+    The table is computed once, here (``linearize_along``); a tick only slices it.
+    """
+
+    def __init__(self, times, states, inputs, *, dt: float, horizon: int, params: QuadrotorParams | None = None,
+                 discretization: str = "euler"):
+        super().__init__()
+        times = np.asarray(times, float)
+        self.dt = v.positive_finite("dt", dt)
+        self.horizon = v.positive_int("horizon", horizon)
+        if times.ndim != 1 or len(times) < 1 or not np.isfinite(times).all():
+            raise ValueError("times: must be a non-empty list of finite sample times, s")
+        if len(times) > 1 and not np.allclose(np.diff(times), self.dt, rtol=1e-9, atol=1e-9):
+            raise ValueError(f"times: must be uniform with step dt = {self.dt} s")
+        self.t0 = float(times[0])
+        self.A, self.B, self.c = linearize_along(states, inputs, dt=self.dt, params=params,
+                                                 discretization=discretization)
+        # One packed row per sample: a tick takes N consecutive rows.
+        self._rows = pack_stage_models(self.A, self.B, self.c).reshape(len(times), -1)
+        self.DeclareVectorOutputPort("stage_model", BasicVector(stage_model_size(self.horizon)), self._calc,
+                                     prerequisites_of_calc={self.time_ticket()})
+
+    def stage_indices(self, t: float) -> np.ndarray:
+        """The samples of stages 0…N−1 at time t."""
+        first = int(round((t - self.t0) / self.dt))
+        return np.clip(first + np.arange(self.horizon), 0, len(self._rows) - 1)
+
+    def stage_model(self, t: float) -> np.ndarray:
+        """The packed stage models at time t (as on the port)."""
+        return self._rows[self.stage_indices(t)].ravel()
+
+    def _calc(self, context, output):
+        output.SetFromVector(self.stage_model(context.get_time()))
+
+    def get_output_port_stage_model(self):
+        return self.GetOutputPort("stage_model")

@@ -1,0 +1,85 @@
+"""The plant linearized along a reference by Drake: at hover it is the hover model; away
+from hover it reproduces the discrete step at the point and is first-order accurate near it."""
+
+import numpy as np
+import pytest
+
+from drake_quad.dynamics import quadrotor_dynamics
+from drake_quad.linear_model import hover_linear_model
+from drake_quad.params import QuadrotorParams
+from drake_quad.reference_linearization import ReferenceLinearization, linearize_along
+from drake_quad.stage_models import unpack_stage_models
+from drake_quad.state import PITCH, ROLL, YAW
+
+P = QuadrotorParams()
+RNG = np.random.default_rng(3)
+
+
+def flying_point():
+    x = np.zeros(12)
+    x[3:6] = [2.0, -1.0, 0.5]
+    x[[ROLL, PITCH, YAW]] = [0.3, -0.25, 1.0]
+    x[9:] = [0.4, -0.3, 0.2]
+    return x, P.hover_input + np.array([1.5, 0.2, -0.1, 0.01])
+
+
+@pytest.mark.parametrize("discretization", ["euler", "zoh"])
+def test_at_hover_it_is_the_hover_model(discretization):
+    hover = hover_linear_model(P, dt=0.1, discretization=discretization)
+    A, B, c = linearize_along(np.zeros((2, 12)), np.tile(P.hover_input, (2, 1)), dt=0.1,
+                              discretization=discretization)
+    for j in range(2):
+        np.testing.assert_allclose(A[j], hover.A, atol=1e-12)
+        np.testing.assert_allclose(B[j], hover.B, atol=1e-12)
+        np.testing.assert_allclose(c[j], hover.x_op - hover.A @ hover.x_op - hover.B @ hover.u_op, atol=1e-12)
+
+
+def test_euler_models_reproduce_the_step_and_are_first_order_accurate():
+    x, u = flying_point()
+    dt = 0.1
+    A, B, c = linearize_along(x[None], u[None], dt=dt)
+    step = lambda x_, u_: x_ + dt * quadrotor_dynamics(x_, u_, P)  # noqa: E731  (eq. (5)'s Euler step)
+    np.testing.assert_allclose(A[0] @ x + B[0] @ u + c[0], step(x, u), atol=1e-12)
+    errors = []
+    for h in (1e-2, 1e-3):
+        dx, du = h * RNG.standard_normal(12), h * RNG.standard_normal(4)
+        errors.append(np.abs(A[0] @ (x + dx) + B[0] @ (u + du) + c[0] - step(x + dx, u + du)).max())
+    assert errors[1] < 0.03 * errors[0]  # O(h²): 100× smaller for a 10× smaller step (with margin)
+
+
+def test_zoh_models_match_a_fine_integration_of_the_linearization():
+    x, u = flying_point()
+    A, B, c = linearize_along(x[None], u[None], dt=0.1, discretization="zoh")
+    # Along the exact flow of the plant over dt, the affine ZOH model is exact to O(dt²·curvature);
+    # at the linearization point it must be within the second-order remainder of the true step.
+    from scipy.integrate import solve_ivp
+    true = solve_ivp(lambda t, s: quadrotor_dynamics(s, u, P), (0, 0.1), x, rtol=1e-11, atol=1e-12).y[:, -1]
+    assert np.abs(A[0] @ x + B[0] @ u + c[0] - true).max() < 5e-3
+
+
+def test_the_port_serves_consecutive_stages_and_holds_the_last():
+    dt, N = 0.1, 3
+    x, u = flying_point()
+    states = np.tile(x, (5, 1))
+    states[:, 0] = np.arange(5)
+    states[:, 3] = np.linspace(1.0, 2.0, 5)  # different velocities: different models
+    inputs = np.tile(u, (5, 1))
+    times = 2.0 + dt * np.arange(5)
+    system = ReferenceLinearization(times, states, inputs, dt=dt, horizon=N)
+    context = system.CreateDefaultContext()
+    for t, first in ((2.0, 0), (2.1, 1), (2.3, 3), (9.0, 4), (0.0, 0)):
+        context.SetTime(t)
+        A, B, c = unpack_stage_models(system.get_output_port_stage_model().Eval(context), N)
+        expected = np.clip(first + np.arange(N), 0, 4)
+        np.testing.assert_array_equal(A, system.A[expected])
+        np.testing.assert_array_equal(c, system.c[expected])
+
+
+def test_bad_tables_name_the_field():
+    x, u = flying_point()
+    with pytest.raises(ValueError, match="^times: must be uniform"):
+        ReferenceLinearization([0.0, 0.1, 0.3], np.tile(x, (3, 1)), np.tile(u, (3, 1)), dt=0.1, horizon=2)
+    with pytest.raises(ValueError, match="^states, inputs"):
+        linearize_along(np.zeros((3, 11)), np.zeros((3, 4)), dt=0.1)
+    with pytest.raises(ValueError, match="^states, inputs: every entry must be finite"):
+        linearize_along(np.full((1, 12), np.nan), np.zeros((1, 4)), dt=0.1)
