@@ -55,9 +55,10 @@ class MpcInfeasibleError(RuntimeError):
     """Raised in strict mode when a step cannot be solved; says what was infeasible."""
 
 
-@dataclass(frozen=True, eq=False)
+@dataclass(eq=False, slots=True)
 class MpcSolution:
-    """The outcome of one MPC step.
+    """The outcome of one MPC step (read-only by convention: it is made once per step on the
+    hot path, and a frozen dataclass costs five times more to build).
 
     u (4,): absolute input to apply (always finite and inside 𝕌).
     plan ((N+1)×12): predicted absolute states x_0 … x_N.

@@ -369,6 +369,18 @@ class CondensedQp:
         self.H = 0.5 * (H + H.T)
         self.s_offset = T @ p.c_stages.ravel()
         self.s_force = T @ np.tile(np.asarray(p.model.B_force), (N, 1))  # (N·n)×3
+        # For fixed references the gradient and the cost's constant are affine and quadratic in
+        # θ = [x_0, ŵ]: f = F·θ + f_0, constant = θᵀ(½G)θ + gᵀθ + k_0 (f_0, g, k_0: per reference).
+        self.PhiW = np.hstack([Phi, self.s_force])
+        self.PhiW_T = np.ascontiguousarray(self.PhiW.T)
+        self.M = self.GammaT @ self.P_XX
+        F = self.M @ self.PhiW
+        self.F_x, self.F_w = np.ascontiguousarray(F[:, :n]), np.ascontiguousarray(F[:, n:])
+        G = self.PhiW_T @ self.P_XX @ self.PhiW
+        G[:n, :n] += self.P00
+        self.half_G = 0.25 * (G + G.T)  # ½G, symmetrized
+        self.half_G_xx = np.ascontiguousarray(self.half_G[:n, :n])
+        self.version = getattr(self, "version", 0) + 1
         # A bounded state that no input reaches (φ_1 does not depend on u_0 under Euler) has a
         # zero row, which DAQP is not given: the step checks those bounds itself.
         reached = np.any(Gamma[self.all_state_index] != 0.0, axis=1)
@@ -376,6 +388,7 @@ class CondensedQp:
         self.state_lower, self.state_upper = self.all_state_lower[reached], self.all_state_upper[reached]
         self.free_index = self.all_state_index[~reached]
         self.free_lower, self.free_upper = self.all_state_lower[~reached], self.all_state_upper[~reached]
+        self.free_lower_list, self.free_upper_list = self.free_lower.tolist(), self.free_upper.tolist()
         self.A_rows = np.vstack([Gamma[self.state_index], self.input_rows])
 
     def prediction_offset(self, step: StepData) -> np.ndarray:
@@ -440,8 +453,7 @@ class DaqpBackend:
         self.condensed = CondensedQp(problem, sparse)
         N, n, m = problem.horizon, problem.num_states, problem.num_inputs
         self._n, self._N, self._nU = n, N, N * m
-        self._ref_key = (None, None)
-        self._plan = np.empty((N + 1, n))
+        self._ref_key = (None, None, None)
         self._setup()
         self.last_update_time = 0.0
 
@@ -471,30 +483,44 @@ class DaqpBackend:
         self.last_update_time = time.perf_counter() - start
 
     def _references(self, step: StepData):
-        """X_ref, −P_UU·U_ref and ½U_refᵀP_UU U_ref, cached while the references stay
-        (MpcProblem.stage_references returns the same arrays while they do)."""
-        if step.xs is not self._ref_key[0] or step.us is not self._ref_key[1]:
-            Us = step.us[: self._N].ravel()
-            fU = self.condensed.P_UU @ Us
-            self._refs = (step.xs[1:].ravel(), -fU, 0.5 * float(Us @ fU))
-            self._ref_key = (step.xs, step.us)
+        """f_0 (nU,), g (15,) and k_0 for the step's references (see CondensedQp.rebuild), cached
+        while the references and the models stay (MpcProblem.stage_references returns the same
+        arrays while the references do)."""
+        c = self.condensed
+        key = (step.xs, step.us, c.version)
+        if key[0] is not self._ref_key[0] or key[1] is not self._ref_key[1] or key[2] != self._ref_key[2]:
+            n, N = self._n, self._N
+            Us, xs0 = step.us[:N].ravel(), step.xs[0]
+            d = c.s_offset - step.xs[1:].ravel()
+            Pd = np.matmul(c.P_blocks, d.reshape(N, n, 1)).ravel()
+            PU = c.P_UU @ Us
+            f0 = c.GammaT @ Pd - PU
+            g = c.PhiW_T @ Pd
+            P0x = c.P00 @ xs0
+            g[:n] -= P0x
+            k0 = 0.5 * float(d @ Pd + xs0 @ P0x + Us @ PU)
+            self._refs = (f0, g, np.ascontiguousarray(g[:n]), k0)
+            self._ref_key = key
         return self._refs
 
     def solve(self, step: StepData) -> QpOutcome:
         c = self.condensed
-        Xs, fU, cU = self._references(step)
-        s = c.Phi @ step.x0 + c.s_offset
+        f0, g, g_x, k0 = self._references(step)
+        x0 = step.x0
+        s = c.Phi @ x0 + c.s_offset
+        f = c.F_x @ x0 + f0
         if step.has_force:
             s += c.s_force @ step.w
-        r = s - Xs
-        # y = P_XX·r block by block: it gives both the gradient and the cost's constant.
-        y = np.matmul(c.P_blocks, r.reshape(self._N, self._n, 1)).ravel()
-        f = c.GammaT @ y + fU
-        if len(c.free_index):
-            free = s[c.free_index]
-            if np.maximum(c.free_lower - free, free - c.free_upper).max() > _FEASIBILITY_TOL:
-                return QpOutcome(MpcStatus.INFEASIBLE, None, None, np.nan,
-                                 "infeasible: a bounded state that no input moves is outside its bound")
+            f += c.F_w @ step.w
+            theta = np.concatenate((x0, step.w))
+            constant = theta.dot(c.half_G @ theta + g) + k0
+        else:
+            constant = x0.dot(c.half_G_xx @ x0 + g_x) + k0
+        if len(c.free_index):  # a handful of rows: plain floats are cheaper than array reductions
+            for value, lo, hi in zip(s[c.free_index].tolist(), c.free_lower_list, c.free_upper_list, strict=True):
+                if value < lo - _FEASIBILITY_TOL or value > hi + _FEASIBILITY_TOL:
+                    return QpOutcome(MpcStatus.INFEASIBLE, None, None, np.nan,
+                                     "infeasible: a bounded state that no input moves is outside its bound")
         shift = s[c.state_index]
         np.subtract(c.state_lower, shift, out=self._lower[self._state_rows])
         np.subtract(c.state_upper, shift, out=self._upper[self._state_rows])
@@ -508,12 +534,13 @@ class DaqpBackend:
             return QpOutcome(MpcStatus.INFEASIBLE, None, None, np.nan, "DAQP: infeasible")
         if flag not in (_DAQP_OPTIMAL, _DAQP_SOFT_OPTIMAL) or not math.isfinite(U.dot(U)):
             return QpOutcome(MpcStatus.SOLVER_FAILED, None, None, np.nan, f"DAQP: exit flag {flag}")
-        plan = self._plan.copy()
-        plan[0] = step.x0
-        plan[1:] = (c.Gamma @ U + s).reshape(self._N, self._n)
-        e0 = step.x0 - step.xs[0]
-        cost = fval + 0.5 * (r.dot(y) + e0 @ (c.P00 @ e0)) + cU
-        return QpOutcome(MpcStatus.OPTIMAL, plan, U.reshape(self._N, -1), max(0.0, float(cost)), "DAQP: optimal")
+        plan = np.empty((self._N + 1, self._n))
+        plan[0] = x0
+        np.matmul(c.Gamma, U, out=plan[1:].reshape(-1))
+        plan[1:] += s.reshape(self._N, self._n)
+        cost = fval + constant
+        return QpOutcome(MpcStatus.OPTIMAL, plan, U.reshape(self._N, -1), cost if cost > 0.0 else 0.0,
+                         "DAQP: optimal")
 
 
 # ----------------------------------------------------------------------------------------

@@ -41,14 +41,14 @@ from .terminal import exact_level, lqr, vertices_level
 __all__ = ["MpcProblem", "QpData", "QpOutcome", "StepData"]
 
 
-@dataclass(eq=False)
+@dataclass(eq=False, slots=True)
 class StepData:
     """The numbers of one step, in absolute values.
 
     x0 (12,): measured state. xs ((N+1)×12), us ((N+1)×4): references per stage (stage N's
     pair is the centre of the terminal set; its input is not applied). w (3,): force
-    estimate ŵ, N (has_force: ŵ ≠ 0). offsets (N×12): c_k + B_force ŵ, the dynamics'
-    right-hand sides. level: the terminal level c (NaN without a terminal set).
+    estimate ŵ, N (has_force: ŵ ≠ 0). level: the terminal level c (NaN without a terminal
+    set). c_stages (N×12), B_force (12×3): for ``offsets``.
     """
 
     x0: np.ndarray
@@ -56,8 +56,15 @@ class StepData:
     us: np.ndarray
     w: np.ndarray
     has_force: bool
-    offsets: np.ndarray
     level: float
+    c_stages: np.ndarray
+    B_force: np.ndarray
+
+    @property
+    def offsets(self) -> np.ndarray:
+        """c_k + B_force ŵ (N×12), the dynamics' right-hand sides (computed when asked: the
+        condensed back end does not need them)."""
+        return self.c_stages + self.B_force @ self.w if self.has_force else self.c_stages
 
 
 class QpOutcome(NamedTuple):
@@ -117,10 +124,11 @@ class MpcProblem:
         hover_offset = model.x_op - A @ model.x_op - B @ model.u_op
         self.c_stages = np.repeat(hover_offset[None], N, axis=0)
         self.time_varying = config.prediction_model == "along_reference"
+        self._has_terminal_set = config.has_terminal_set
 
         self._build_program()
         self._step: StepData | None = None
-        self._synced_key = None
+        self._synced = {}  # what sync_program last wrote into the bindings
         self._models_version = 0
         self._synced_models_version = 0
         self._level_key, self._level = None, np.nan
@@ -181,30 +189,35 @@ class MpcProblem:
     def sync_program(self) -> None:
         """Write the last step's data (and the current stage models) into the program's bindings."""
         step = self._step
+        offsets = self.c_stages if step is None else step.offsets
         if self._synced_models_version != self._models_version:
             for k, binding in enumerate(self.dynamics):
-                rhs = self.c_stages[k] if step is None else step.offsets[k]
-                binding.evaluator().UpdateCoefficients(self._dynamics_matrix(k), rhs)
+                binding.evaluator().UpdateCoefficients(self._dynamics_matrix(k), offsets[k])
             self._synced_models_version = self._models_version
-            self._synced_key = None
+            self._synced["offsets"] = offsets.tobytes()
         if step is None:
             return
-        key = (step.x0.tobytes(), step.xs.tobytes(), step.us.tobytes(), step.offsets.tobytes(), step.level)
-        if key == self._synced_key:
-            return
         self.initial_state.evaluator().set_bounds(step.x0, step.x0)
-        Q, R, W = self.config.Q, self.config.R, self.terminal_weight
-        for k, binding in enumerate(self.state_costs):
-            _set_error_cost(binding, Q, step.xs[k])
-        for k, binding in enumerate(self.input_costs):
-            _set_error_cost(binding, R, step.us[k])
-        if self.terminal_cost is not None:
-            _set_error_cost(self.terminal_cost, W, step.xs[self.horizon])
-        for k, binding in enumerate(self.dynamics):
-            binding.evaluator().set_bounds(step.offsets[k], step.offsets[k])
+        # Only what changed: with a fixed target the costs stay, without ŵ the dynamics do.
+        refs = (step.xs.tobytes(), step.us.tobytes())
+        if refs != self._synced.get("refs"):
+            Q, R, W = self.config.Q, self.config.R, self.terminal_weight
+            for k, binding in enumerate(self.state_costs):
+                _set_error_cost(binding, Q, step.xs[k])
+            for k, binding in enumerate(self.input_costs):
+                _set_error_cost(binding, R, step.us[k])
+            if self.terminal_cost is not None:
+                _set_error_cost(self.terminal_cost, W, step.xs[self.horizon])
+            self._synced["refs"] = refs
+        if offsets.tobytes() != self._synced.get("offsets"):
+            for k, binding in enumerate(self.dynamics):
+                binding.evaluator().set_bounds(offsets[k], offsets[k])
+            self._synced["offsets"] = offsets.tobytes()
         if self.terminal_set is not None:
-            self.terminal_set.evaluator().UpdateCoefficients(self._cone_A, self.cone_offset(step))
-        self._synced_key = key
+            cone = (step.xs[self.horizon].tobytes(), step.level)
+            if cone != self._synced.get("cone"):
+                self.terminal_set.evaluator().UpdateCoefficients(self._cone_A, self.cone_offset(step))
+                self._synced["cone"] = cone
 
     # -- the data of a step ---------------------------------------------------------------
 
@@ -263,10 +276,9 @@ class MpcProblem:
 
     def step_data(self, x, xs, us, w) -> StepData:
         """The data of one step (see StepData); absolute x (12,), xs, us per stage, ŵ (3,)."""
-        has_force = bool(w.any())
-        offsets = self.c_stages + self._B_force @ w if has_force else self.c_stages
-        level = self.terminal_level(xs[self.horizon], us[self.horizon]) if self.config.has_terminal_set else np.nan
-        return StepData(x0=x, xs=xs, us=us, w=w, has_force=has_force, offsets=offsets, level=level)
+        level = self.terminal_level(xs[self.horizon], us[self.horizon]) if self._has_terminal_set else np.nan
+        return StepData(x0=x, xs=xs, us=us, w=w, has_force=bool(w.any()), level=level, c_stages=self.c_stages,
+                        B_force=self._B_force)
 
     def solve(self, x, xs, us, w) -> QpOutcome:
         """One step from the measured x (12,) for the per-stage references xs, us (see
