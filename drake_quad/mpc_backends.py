@@ -379,7 +379,6 @@ class CondensedQp:
         G = self.PhiW_T @ self.P_XX @ self.PhiW
         G[:n, :n] += self.P00
         self.half_G = 0.25 * (G + G.T)  # ½G, symmetrized
-        self.half_G_xx = np.ascontiguousarray(self.half_G[:n, :n])
         self.version = getattr(self, "version", 0) + 1
         # A bounded state that no input reaches (φ_1 does not depend on u_0 under Euler) has a
         # zero row, which DAQP is not given: the step checks those bounds itself.
@@ -441,7 +440,14 @@ _FEASIBILITY_TOL = 1e-9  # on a state row that no input moves (rad for the angle
 
 class DaqpBackend:
     """DAQP on the condensed QP: set up once, then per step only f and the state rows'
-    bounds change, and DAQP starts from the previous step's active set (hot start)."""
+    bounds change, and DAQP starts from the previous step's active set (hot start).
+
+    The per-step work is one affine map of the measurement: for fixed references, the
+    gradient f, the prediction offset s, the state rows' bounds, the inputs-free rows and the
+    cost's x_0-dependent term are all K_x·x_0 (+ K_w·ŵ) + k, with K_x, K_w built when the
+    models change and k when the references do (``CondensedQp.for_step`` is the same
+    computation written plainly; the tests hold the two together).
+    """
 
     def __init__(self, problem):
         import daqp  # a runtime dependency, imported where used
@@ -453,20 +459,84 @@ class DaqpBackend:
         self.condensed = CondensedQp(problem, sparse)
         N, n, m = problem.horizon, problem.num_states, problem.num_inputs
         self._n, self._N, self._nU = n, N, N * m
-        self._ref_key = (None, None, None)
         self._setup()
         self.last_update_time = 0.0
+
+    # -- the affine map of a step -------------------------------------------------------------
+
+    def _build_map(self) -> None:
+        """K_x, K_w and the views of the step buffer: [f | s | h | lower | upper | free]."""
+        c, n = self.condensed, self._n
+        nU, nX = self._nU, self._N * n
+        ns, nb, ni = c.num_simple_bounds, len(c.state_index), len(c.input_rows_lower)
+        nf = len(c.free_index)
+        half_G = c.half_G
+
+        def rows(M):  # M: nX×k (the prediction's dependence on x_0 or ŵ) → every block of the buffer
+            k = M.shape[1]
+            bounds = np.vstack([np.zeros((ns, k)), -M[c.state_index], np.zeros((ni, k))])
+            return bounds, M[c.free_index]
+
+        bx, fx = rows(c.Phi)
+        bw, fw = rows(c.s_force)
+        self._K_x = np.ascontiguousarray(np.vstack([c.F_x, c.Phi, half_G[:n, :n], bx, bx, fx]))
+        self._K_w = np.ascontiguousarray(np.vstack([c.F_w, c.s_force, 2.0 * half_G[:n, n:], bw, bw, fw]))
+        self._half_G_ww = np.ascontiguousarray(half_G[n:, n:])
+        nl = ns + nb + ni
+        edges = np.cumsum([0, nU, nX, n, nl, nl, nf])
+        self._buf = np.empty(edges[-1])
+        self._f, self._s, self._h, self._lower, self._upper, self._free = (
+            self._buf[a:b] for a, b in zip(edges[:-1], edges[1:], strict=True))
+        self._ref_key = (None, None, None)
+
+    def _references(self, step: StepData):
+        """k (the buffer's constant part), g_w and k_0 for the step's references, cached while the
+        references and the models stay (MpcProblem.stage_references returns the same arrays
+        while the references do)."""
+        c = self.condensed
+        key = (step.xs, step.us, c.version)
+        if key[0] is not self._ref_key[0] or key[1] is not self._ref_key[1] or key[2] != self._ref_key[2]:
+            n, N = self._n, self._N
+            Us, xs0 = step.us[:N].ravel(), step.xs[0]
+            d = c.s_offset - step.xs[1:].ravel()
+            Pd = np.matmul(c.P_blocks, d.reshape(N, n, 1)).ravel()
+            PU = c.P_UU @ Us
+            g = c.PhiW_T @ Pd
+            P0x = c.P00 @ xs0
+            g[:n] -= P0x
+            shift = c.s_offset[c.state_index]
+            simple_l = c.simple_lower if c.num_simple_bounds else np.zeros(0)
+            simple_u = c.simple_upper if c.num_simple_bounds else np.zeros(0)
+            k = np.concatenate([
+                c.GammaT @ Pd - PU, c.s_offset, g[:n],
+                simple_l, c.state_lower - shift, c.input_rows_lower,
+                simple_u, c.state_upper - shift, c.input_rows_upper,
+                c.s_offset[c.free_index]])
+            k0 = 0.5 * float(d @ Pd + xs0 @ P0x + Us @ PU)
+            self._refs = (k, np.ascontiguousarray(g[n:]), k0)
+            self._ref_key = key
+        return self._refs
+
+    def _fill(self, step: StepData) -> float:
+        """Write the step's vectors into the buffer; return the cost's constant."""
+        k, g_w, k0 = self._references(step)
+        np.matmul(self._K_x, step.x0, out=self._buf)
+        self._buf += k
+        constant = k0
+        if step.has_force:
+            self._buf += self._K_w @ step.w
+            constant += step.w.dot(self._half_G_ww @ step.w + g_w)
+        return constant + step.x0.dot(self._h)
 
     def _setup(self) -> None:
         """A new DAQP workspace for the current condensed matrices (at hover at x_op)."""
         c, p = self.condensed, self.problem
-        self._ns = c.num_simple_bounds
-        self._state_rows = slice(self._ns, self._ns + len(c.state_index))
+        self._build_map()
         hover = p.step_data(np.asarray(p.model.x_op, float), *p.stage_references(p.model.x_op, p.model.u_op),
                             np.zeros(3))
-        self._lower, self._upper = c.bounds(c.prediction_offset(hover))
+        self._fill(hover)
         self._model = self._daqp.Model()
-        flag, _ = self._model.setup(c.H, np.zeros(self._nU), c.A_rows, self._upper, self._lower)
+        flag, _ = self._model.setup(c.H, self._f, c.A_rows, self._upper, self._lower)
         if flag < 0:
             raise RuntimeError(f"DaqpBackend: DAQP could not set up the condensed QP (exit flag {flag})")
         self._model.settings = {"iter_limit": p.config.max_iterations}
@@ -479,65 +549,35 @@ class DaqpBackend:
         if self.condensed.A_rows.shape != rows_before:  # another set of states became reachable
             self._setup()
         else:
+            self._build_map()
             self._structure_changed = True
         self.last_update_time = time.perf_counter() - start
 
-    def _references(self, step: StepData):
-        """f_0 (nU,), g (15,) and k_0 for the step's references (see CondensedQp.rebuild), cached
-        while the references and the models stay (MpcProblem.stage_references returns the same
-        arrays while the references do)."""
-        c = self.condensed
-        key = (step.xs, step.us, c.version)
-        if key[0] is not self._ref_key[0] or key[1] is not self._ref_key[1] or key[2] != self._ref_key[2]:
-            n, N = self._n, self._N
-            Us, xs0 = step.us[:N].ravel(), step.xs[0]
-            d = c.s_offset - step.xs[1:].ravel()
-            Pd = np.matmul(c.P_blocks, d.reshape(N, n, 1)).ravel()
-            PU = c.P_UU @ Us
-            f0 = c.GammaT @ Pd - PU
-            g = c.PhiW_T @ Pd
-            P0x = c.P00 @ xs0
-            g[:n] -= P0x
-            k0 = 0.5 * float(d @ Pd + xs0 @ P0x + Us @ PU)
-            self._refs = (f0, g, np.ascontiguousarray(g[:n]), k0)
-            self._ref_key = key
-        return self._refs
+    # -- the step ---------------------------------------------------------------------------------
 
     def solve(self, step: StepData) -> QpOutcome:
         c = self.condensed
-        f0, g, g_x, k0 = self._references(step)
-        x0 = step.x0
-        s = c.Phi @ x0 + c.s_offset
-        f = c.F_x @ x0 + f0
-        if step.has_force:
-            s += c.s_force @ step.w
-            f += c.F_w @ step.w
-            theta = np.concatenate((x0, step.w))
-            constant = theta.dot(c.half_G @ theta + g) + k0
-        else:
-            constant = x0.dot(c.half_G_xx @ x0 + g_x) + k0
-        if len(c.free_index):  # a handful of rows: plain floats are cheaper than array reductions
-            for value, lo, hi in zip(s[c.free_index].tolist(), c.free_lower_list, c.free_upper_list, strict=True):
+        constant = self._fill(step)
+        if len(self._free):  # a handful of rows: plain floats are cheaper than array reductions
+            for value, lo, hi in zip(self._free.tolist(), c.free_lower_list, c.free_upper_list, strict=True):
                 if value < lo - _FEASIBILITY_TOL or value > hi + _FEASIBILITY_TOL:
                     return QpOutcome(MpcStatus.INFEASIBLE, None, None, np.nan,
                                      "infeasible: a bounded state that no input moves is outside its bound")
-        shift = s[c.state_index]
-        np.subtract(c.state_lower, shift, out=self._lower[self._state_rows])
-        np.subtract(c.state_upper, shift, out=self._upper[self._state_rows])
         if self._structure_changed:
-            self._model.update(H=c.H, f=f, A=c.A_rows, bupper=self._upper, blower=self._lower)
+            self._model.update(H=c.H, f=self._f, A=c.A_rows, bupper=self._upper, blower=self._lower)
             self._structure_changed = False
         else:
-            self._model.update(f=f, bupper=self._upper, blower=self._lower)
+            self._model.update(f=self._f, bupper=self._upper, blower=self._lower)
         U, fval, flag, info = self._model.solve()
         if flag == _DAQP_INFEASIBLE:
             return QpOutcome(MpcStatus.INFEASIBLE, None, None, np.nan, "DAQP: infeasible")
         if flag not in (_DAQP_OPTIMAL, _DAQP_SOFT_OPTIMAL) or not math.isfinite(U.dot(U)):
             return QpOutcome(MpcStatus.SOLVER_FAILED, None, None, np.nan, f"DAQP: exit flag {flag}")
         plan = np.empty((self._N + 1, self._n))
-        plan[0] = x0
-        np.matmul(c.Gamma, U, out=plan[1:].reshape(-1))
-        plan[1:] += s.reshape(self._N, self._n)
+        plan[0] = step.x0
+        states = plan[1:].reshape(-1)
+        np.matmul(c.Gamma, U, out=states)
+        states += self._s
         cost = fval + constant
         return QpOutcome(MpcStatus.OPTIMAL, plan, U.reshape(self._N, -1), cost if cost > 0.0 else 0.0,
                          "DAQP: optimal")

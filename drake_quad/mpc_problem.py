@@ -277,7 +277,7 @@ class MpcProblem:
     def step_data(self, x, xs, us, w) -> StepData:
         """The data of one step (see StepData); absolute x (12,), xs, us per stage, ŵ (3,)."""
         level = self.terminal_level(xs[self.horizon], us[self.horizon]) if self._has_terminal_set else np.nan
-        return StepData(x0=x, xs=xs, us=us, w=w, has_force=bool(w.any()), level=level, c_stages=self.c_stages,
+        return StepData(x0=x, xs=xs, us=us, w=w, has_force=w.dot(w) != 0.0, level=level, c_stages=self.c_stages,
                         B_force=self._B_force)
 
     def solve(self, x, xs, us, w) -> QpOutcome:

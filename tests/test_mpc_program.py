@@ -279,6 +279,24 @@ def test_daqp_hot_starts_from_the_previous_active_set():
     assert info["iterations"] <= 1
 
 
+@pytest.mark.parametrize("preview", [False, True])
+def test_the_daqp_step_map_equals_the_plain_condensing(preview):
+    """DaqpBackend's one affine map per step against CondensedQp.for_step, written plainly."""
+    N = 6
+    controller = MpcController(MODEL, MpcConfig(horizon=N, terminal="cost", preview=preview))
+    backend = controller.problem.backend
+    for k in range(4):
+        xs, us = moving_references(N, speed=0.3 * k) if preview else (TARGET, MODEL.u_op)
+        w = np.zeros(3) if k % 2 else RNG.normal(size=3)
+        sol = controller.solve(start(0.3), xs, us, disturbance_force=w)
+        step = controller.problem.condensed_qp().for_step(controller.problem._step)
+        np.testing.assert_allclose(backend._f, step.f, rtol=1e-12, atol=1e-10)
+        np.testing.assert_allclose(backend._lower, step.lower, rtol=1e-12, atol=1e-12)
+        np.testing.assert_allclose(backend._upper, step.upper, rtol=1e-12, atol=1e-12)
+        U = sol.input_plan.ravel()
+        assert sol.cost == pytest.approx(0.5 * U @ step.H @ U + step.f @ U + step.constant, rel=1e-10, abs=1e-12)
+
+
 def test_qp_data_is_the_compiled_problem_of_the_last_step():
     controller = MpcController(MODEL, MpcConfig(horizon=4, terminal="cost"))
     x = start(0.3)
