@@ -4,6 +4,14 @@
                                ▲ d_hat                              ▲ state                      │
                         observer ◄── y ── OutputSensor ◄────────────┴────────────────────────────┘
 
+How the reference reaches the controller (``controller.tracking``):
+  target       y_ref(t) → OptimalTargetSelection → one hover target (the paper's);
+  preview      y_ref(t + k·dt), k = 0…N (ReferencePreview) → OptimalTargetSelection per
+               stage → N + 1 hover targets;
+  feedforward  TrackingReference → the flat state and input of every stage, corrected
+               by d̂ (no target selection). Its reference is checked against the tilt,
+               input and rotor limits before the flight (``feasibility.check_reference``).
+
 Order of events in one tick t_k = k·dt (Drake evaluates every discrete update of a
 tick from the values before the tick):
   1. the sensor's y_k = C·x_k + d + v (v: the noise sample held since the last tick);
@@ -29,6 +37,8 @@ from pydrake.systems.framework import DiagramBuilder
 from pydrake.systems.primitives import ConstantVectorSource, LogVectorOutput, TrajectorySource
 from pydrake.trajectories import PiecewisePolynomial
 
+from .dynamics import YAW
+from .feasibility import check_reference
 from .linear_model import LinearModel, hover_linear_model
 from .linear_plant import LinearQuadrotorPlant
 from .lqr import LqrController
@@ -43,7 +53,8 @@ from .reference import ReferencePreview, ReferenceSource
 from .results import SimulationResult
 from .scenario import Scenario
 from .sensor import OutputSensor
-from .trajectories import ReferenceTrajectory, time_parametrize
+from .tracking_reference import TrackingReference
+from .trajectories import ReferenceTrajectory, constant_reference, time_parametrize
 
 __all__ = [
     "ClosedLoop",
@@ -51,10 +62,12 @@ __all__ = [
     "TARGET_DURATION",
     "build_closed_loop",
     "build_trajectory",
+    "check_tracking_reference",
     "initial_state",
     "make_simulator",
     "run",
     "simulate",
+    "tracking_trajectory",
 ]
 
 PATH_SETTLE_TIME = 5.0  # s flown after a path's end when the scenario gives no duration
@@ -69,8 +82,10 @@ class ClosedLoop:
         scenario: the Scenario it was built from.
         diagram: the Drake Diagram.
         model: the controller's linear model (nominal parameters).
-        plant, controller, ots, sensor: the systems; observer may be None ("none").
-        reference: the y_ref source (ConstantVectorSource or ReferenceSource).
+        plant, controller, sensor: the systems; observer may be None ("none").
+        ots: the OptimalTargetSelection (None with ``tracking: feedforward``).
+        reference: the y_ref source (ConstantVectorSource, ReferenceSource, or the
+            TrackingReference with ``tracking: feedforward``).
         trajectory: the ReferenceTrajectory for a path, else None.
         duration: simulated time, s; initial_state: x_0 (12,).
         loggers: VectorLogSink per logged signal name.
@@ -102,8 +117,31 @@ def build_trajectory(scenario: Scenario) -> ReferenceTrajectory | None:
         return None
     spec = scenario.path
     waypoints = path_from_spec(spec.shape, file=spec.file or None, every=spec.every)
-    return time_parametrize(waypoints, profile=spec.profile, v_max=spec.v_max, a_max=spec.a_max,
-                            hold_start=spec.hold_start)
+    try:
+        return time_parametrize(waypoints, profile=spec.profile, v_max=spec.v_max, a_max=spec.a_max,
+                                hold_start=spec.hold_start, yaw=spec.yaw)
+    except ValueError as e:
+        raise ValueError(f"path: {e}") from None
+
+
+def tracking_trajectory(scenario: Scenario, trajectory: ReferenceTrajectory | None,
+                        duration: float) -> ReferenceTrajectory:
+    """The trajectory a TrackingReference flies: the path's, or a hover at the fixed target
+    (with target_yaw) over the flight."""
+    if trajectory is not None:
+        return trajectory
+    return constant_reference(scenario.fixed_target, duration, yaw=scenario.reference_yaw)
+
+
+def check_tracking_reference(scenario: Scenario, trajectory: ReferenceTrajectory, model: LinearModel,
+                             params: QuadrotorParams):
+    """Raise ValueError (prefixed "path:" or "target:") if the flat reference breaks the
+    tilt limit, the input box or the rotor limits; see ``feasibility.check_reference``."""
+    try:
+        return check_reference(trajectory, params, max_tilt=scenario.controller.max_tilt,
+                               u_lower=model.u_lower, u_upper=model.u_upper)
+    except ValueError as e:
+        raise ValueError(f"{'path' if scenario.path is not None else 'target'}: {e}") from None
 
 
 def initial_state(scenario: Scenario, trajectory: ReferenceTrajectory | None) -> np.ndarray:
@@ -116,6 +154,8 @@ def initial_state(scenario: Scenario, trajectory: ReferenceTrajectory | None) ->
         x0[:3] = scenario.initial_position
     elif trajectory is not None:
         x0[:3] = trajectory.position(trajectory.start_time)
+    if scenario.path is not None:
+        x0[YAW] = scenario.path.yaw  # the path's reference starts at its yaw; a target is turned to
     return x0
 
 
@@ -147,8 +187,9 @@ def build_closed_loop(scenario: Scenario, *, params: QuadrotorParams | None = No
         raise ValueError(f"scenario: must be a Scenario, got {type(scenario).__name__}")
     nominal = QuadrotorParams() if params is None else params
     true_params = scenario.plant_errors.apply(nominal)
-    model = hover_linear_model(nominal, dt=scenario.dt, discretization=scenario.discretization)
     spec = scenario.controller
+    model = hover_linear_model(nominal, dt=scenario.dt, discretization=scenario.discretization,
+                               angle_limit=spec.max_tilt, yaw=scenario.reference_yaw)
     trajectory = build_trajectory(scenario)
     if scenario.duration is not None:
         duration = scenario.duration
@@ -157,12 +198,18 @@ def build_closed_loop(scenario: Scenario, *, params: QuadrotorParams | None = No
     else:
         duration = TARGET_DURATION
     x0 = initial_state(scenario, trajectory)
+    feedforward = spec.tracking == "feedforward"
+    flat_trajectory = None
+    if feedforward:  # before anything is built: an infeasible reference is an error now
+        flat_trajectory = tracking_trajectory(scenario, trajectory, duration)
+        check_tracking_reference(scenario, flat_trajectory, model, nominal)
 
     builder = DiagramBuilder()
     if scenario.plant == "nonlinear":
         plant = builder.AddNamedSystem("plant", QuadrotorPlant(true_params, saturate_rotors=scenario.saturate_rotors))
     else:
-        true_model = hover_linear_model(true_params, dt=scenario.dt, discretization=scenario.discretization)
+        true_model = hover_linear_model(true_params, dt=scenario.dt, discretization=scenario.discretization,
+                                        angle_limit=spec.max_tilt, yaw=scenario.reference_yaw)
         plant = builder.AddNamedSystem("plant", LinearQuadrotorPlant(true_model))
     wind = _force_source(scenario, builder)
     builder.Connect(wind.get_output_port(), plant.GetInputPort("external_force"))
@@ -170,38 +217,47 @@ def build_closed_loop(scenario: Scenario, *, params: QuadrotorParams | None = No
     if spec.kind == "mpc":
         config = spec.mpc_config()
         controller = builder.AddNamedSystem("controller", MpcController(model, config))
-        preview = config.preview
-        stages = config.horizon + 1 if preview else 1
     else:
         controller = builder.AddNamedSystem("controller", LqrController(
-            model, Q=spec.q_weight * np.eye(12), R=spec.r_weight * np.eye(4), horizon=spec.horizon))
-        preview, stages = False, 1
+            model, Q=spec.Q, R=spec.R, horizon=spec.horizon))
+    preview = spec.per_stage
+    stages = spec.horizon + 1 if preview else 1
 
     dist = scenario.disturbance
     sensor = builder.AddNamedSystem("sensor", OutputSensor(
         model, offset=dist.output_offset, step_time=dist.output_step_time, noise_std=scenario.noise_std,
         seed=scenario.seed))
-    ots = builder.AddNamedSystem("target_selection", OptimalTargetSelection(
-        model, disturbance_model=dist.model, input_constraints=spec.input_constraints, stages=stages))
 
-    if trajectory is None:
-        target = np.array(scenario.fixed_target)
-        reference = builder.AddNamedSystem("reference", ConstantVectorSource(target))
-        y_ref_port = reference.get_output_port()
-        preview_port = (builder.AddNamedSystem("reference_preview", ConstantVectorSource(np.tile(target, stages)))
-                        .get_output_port() if preview else None)
+    ots = None
+    if feedforward:
+        reference = builder.AddNamedSystem("tracking_reference", TrackingReference(
+            flat_trajectory, nominal, dt=scenario.dt, horizon=stages - 1, disturbance_model=dist.model))
+        y_ref_port = reference.get_output_port_y_ref()
+        x_ref_port, u_ref_port = reference.get_output_port_x_ref(), reference.get_output_port_u_ref()
+        d_hat_port = reference.get_input_port_d_hat()
     else:
-        reference = builder.AddNamedSystem("reference", ReferenceSource(trajectory))
-        y_ref_port = reference.GetOutputPort("y_ref")
-        preview_port = (builder.AddNamedSystem("reference_preview", ReferencePreview(
-            trajectory, dt=scenario.dt, horizon=config.horizon)).get_output_port() if preview else None)
-    builder.Connect(preview_port if preview else y_ref_port, ots.GetInputPort("y_ref"))
+        ots = builder.AddNamedSystem("target_selection", OptimalTargetSelection(
+            model, disturbance_model=dist.model, input_constraints=spec.input_constraints, stages=stages))
+        if trajectory is None:
+            target = np.array(scenario.fixed_target)
+            reference = builder.AddNamedSystem("reference", ConstantVectorSource(target))
+            y_ref_port = reference.get_output_port()
+            preview_port = (builder.AddNamedSystem("reference_preview", ConstantVectorSource(
+                np.tile(target, stages))).get_output_port() if preview else None)
+        else:
+            reference = builder.AddNamedSystem("reference", ReferenceSource(trajectory))
+            y_ref_port = reference.GetOutputPort("y_ref")
+            preview_port = (builder.AddNamedSystem("reference_preview", ReferencePreview(
+                trajectory, dt=scenario.dt, horizon=spec.horizon)).get_output_port() if preview else None)
+        builder.Connect(preview_port if preview else y_ref_port, ots.GetInputPort("y_ref"))
+        x_ref_port, u_ref_port = ots.GetOutputPort("x_ref"), ots.GetOutputPort("u_ref")
+        d_hat_port = ots.GetInputPort("d_hat")
 
     state = plant.GetOutputPort("state")
     builder.Connect(state, sensor.GetInputPort("state"))
     builder.Connect(state, controller.GetInputPort("state"))
-    builder.Connect(ots.GetOutputPort("x_ref"), controller.GetInputPort("x_ref"))
-    builder.Connect(ots.GetOutputPort("u_ref"), controller.GetInputPort("u_ref"))
+    builder.Connect(x_ref_port, controller.GetInputPort("x_ref"))
+    builder.Connect(u_ref_port, controller.GetInputPort("u_ref"))
     builder.Connect(controller.GetOutputPort("u"), plant.GetInputPort("u"))
 
     observer = None
@@ -215,12 +271,12 @@ def build_closed_loop(scenario: Scenario, *, params: QuadrotorParams | None = No
         builder.Connect(controller.GetOutputPort("u"), observer.GetInputPort("u"))
         builder.Connect(observer.GetOutputPort("d_hat"), controller.GetInputPort("disturbance_force"))
     if observer is not None:
-        builder.Connect(observer.GetOutputPort("d_hat"), ots.GetInputPort("d_hat"))
+        builder.Connect(observer.GetOutputPort("d_hat"), d_hat_port)
 
     dt = scenario.dt
     ports = {
         "state": state, "y": sensor.GetOutputPort("y"), "d": sensor.GetOutputPort("d"), "y_ref": y_ref_port,
-        "x_ref": ots.GetOutputPort("x_ref"), "u_ref": ots.GetOutputPort("u_ref"),
+        "x_ref": x_ref_port, "u_ref": u_ref_port,
         "u": controller.GetOutputPort("u"), "status": controller.GetOutputPort("status"),
         "fallback": controller.GetOutputPort("fallback"), "solve_time": controller.GetOutputPort("solve_time"),
         "cost": controller.GetOutputPort("cost"),
@@ -299,7 +355,7 @@ def run(loop: ClosedLoop, *, progress=None) -> SimulationResult:
         scenario=loop.scenario.to_dict(),
     )
     spec = loop.scenario.controller
-    result.metrics = summarize(result, loop.model, Q=spec.q_weight * np.eye(12), R=spec.r_weight * np.eye(4),
+    result.metrics = summarize(result, loop.model, Q=spec.Q, R=spec.R,
                                input_constraints=spec.input_constraints,
                                disturbance_model=loop.scenario.disturbance.model)
     result.metrics["duration"] = loop.duration

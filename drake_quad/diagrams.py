@@ -34,7 +34,12 @@ STANDARD_LOOPS = {
     "lqr_baseline": Scenario(controller=ControllerSpec(kind="lqr"), disturbance=DisturbanceSpec(model="none")),
     # Path following with a reference preview (one target per stage).
     "path_preview_mpc": Scenario(path=PathSpec(shape="helix"), controller=ControllerSpec(
-        horizon=5, terminal="cost", preview=True), disturbance=DisturbanceSpec(model="none")),
+        horizon=5, terminal="cost", tracking="preview"), disturbance=DisturbanceSpec(model="none")),
+    # Trajectory tracking: the flat full-state reference per stage (TrackingReference), force model.
+    "tracking_feedforward_mpc": Scenario(
+        path=PathSpec(shape="figure_eight", profile="min_snap", v_max=1.0, a_max=1.0), discretization="zoh",
+        controller=ControllerSpec(horizon=10, terminal="cost", tracking="feedforward"),
+        disturbance=DisturbanceSpec(model="input")),
     # The published code's loop: the linear model as the plant.
     "linear_plant_mpc": Scenario(plant="linear", controller=ControllerSpec(horizon=5, terminal="cost+set")),
 }

@@ -48,7 +48,7 @@ POSITION = slice(0, 3)
 VELOCITY = slice(3, 6)
 ATTITUDE = slice(6, 9)
 BODY_RATES = slice(9, 12)
-ROLL, PITCH = 6, 7
+ROLL, PITCH, YAW = 6, 7, 8
 
 
 def rotation_matrix(phi, theta, psi) -> np.ndarray:

@@ -15,7 +15,7 @@ from pydrake.systems.analysis import DiscreteTimeApproximation, SimulatorConfig
 from pydrake.systems.primitives import Linearize, LinearSystem
 
 from . import _validation as v
-from .dynamics import NUM_INPUTS, NUM_STATES, PITCH, ROLL
+from .dynamics import NUM_INPUTS, NUM_STATES, PITCH, ROLL, YAW
 from .params import QuadrotorParams
 from .plant import QuadrotorPlant
 
@@ -45,7 +45,8 @@ class LinearModel:
     Attributes:
         A (12×12), B (12×4): the dynamics; B_force (12×3): world-frame force (N) input.
         C (3×12): picks the position (m) out of the state.
-        x_op (12,), u_op (4,): the hover point (u_op = [m·g, 0, 0, 0]).
+        x_op (12,), u_op (4,): the hover point (u_op = [m·g, 0, 0, 0]; x_op is zero
+            but for its yaw, the ``yaw`` the model was linearized at).
         dt: sampling period, s.
         discretization: "euler" (eq. (5)) or "zoh".
         x_lower, x_upper (12,): state bounds (absolute; ±inf where unbounded);
@@ -123,8 +124,12 @@ class LinearModel:
         return self.controllability_rank == self.num_states
 
 
-def _hover_context(system, params: QuadrotorParams):
+def _hover_context(system, params: QuadrotorParams, x_op: np.ndarray):
     context = system.CreateDefaultContext()
+    if context.num_continuous_states():
+        context.SetContinuousState(x_op)
+    else:
+        context.SetDiscreteState(x_op)
     system.GetInputPort("u").FixValue(context, params.hover_input)
     system.GetInputPort("external_force").FixValue(context, np.zeros(3))
     return context
@@ -145,6 +150,7 @@ def hover_linear_model(
     discretization: str = "euler",
     *,
     angle_limit: float = DEFAULT_ANGLE_LIMIT,
+    yaw: float = 0.0,
 ) -> LinearModel:
     """Linearize ``QuadrotorPlant(params)`` at hover and discretize it with period ``dt``.
 
@@ -154,6 +160,10 @@ def hover_linear_model(
         discretization: "euler" — one explicit-Euler step, eq. (5) — or "zoh" — exact
             zero-order hold.
         angle_limit: the bound on |φ| and |θ|, rad, in (0, π/2).
+        yaw: the hover's yaw ψ_op, rad (finite; default 0). Hover is an equilibrium at
+            any yaw, but the model is not the same: roll and pitch tilt the thrust along
+            the yawed body axes, so a reference flown at a constant yaw ψ needs the model
+            linearized at ψ.
 
     Raises:
         ValueError: naming the argument, for a bad dt, discretization or angle_limit.
@@ -164,17 +174,19 @@ def hover_linear_model(
     angle_limit = v.positive_finite("angle_limit", angle_limit)
     if angle_limit >= np.pi / 2:
         raise ValueError(f"angle_limit: must be < π/2 (the Euler angles are singular there), got {angle_limit}")
+    x_op = np.zeros(NUM_STATES)
+    x_op[YAW] = v.real_scalar("yaw", yaw)
 
     plant = QuadrotorPlant(params)
     if discretization == "euler":
         config = SimulatorConfig(integration_scheme="explicit_euler", max_step_size=dt, use_error_control=False)
         discrete = DiscreteTimeApproximation(plant, dt, config)
-        context = _hover_context(discrete, params)
+        context = _hover_context(discrete, params, x_op)
         lin_u = _linearize(discrete, context, "u")
         A, B = lin_u.A(), lin_u.B()
         B_force = _linearize(discrete, context, "external_force").B()
     else:
-        context = _hover_context(plant, params)
+        context = _hover_context(plant, params, x_op)
         lin_u = _linearize(plant, context, "u")
         lin_f = _linearize(plant, context, "external_force")
         both = LinearSystem(lin_u.A(), np.hstack([lin_u.B(), lin_f.B()]), lin_u.C(), np.zeros((NUM_STATES, 7)))
@@ -195,7 +207,7 @@ def hover_linear_model(
         B=_frozen(B),
         B_force=_frozen(B_force),
         C=_frozen(C),
-        x_op=_frozen(np.zeros(NUM_STATES)),
+        x_op=_frozen(x_op),
         u_op=_frozen(params.hover_input),
         dt=dt,
         discretization=discretization,

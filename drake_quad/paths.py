@@ -1,8 +1,9 @@
 """Reference paths: waypoint arrays M×3 (m) with no notion of time.
 
 The paper's Lissajous curve, upward helix and zigzag coverage (numbers from
-ERRATA.md), a waypoint file (.npy or .csv), and ``subsample`` to thin them
-before flying. ``trajectories`` turns a path into a time-parametrised reference.
+ERRATA.md), two tracking benchmarks beyond the paper (a figure-eight and a circle),
+a waypoint file (.npy or .csv), and ``subsample`` to thin them before flying.
+``trajectories`` turns a path into a time-parametrised reference.
 """
 
 from __future__ import annotations
@@ -18,6 +19,8 @@ from . import _validation as v
 
 __all__ = [
     "PATH_SHAPES",
+    "circle_path",
+    "figure_eight_path",
     "helix_path",
     "lissajous_path",
     "load_path",
@@ -26,7 +29,7 @@ __all__ = [
     "zigzag_path",
 ]
 
-PATH_SHAPES = ("lissajous", "helix", "zigzag", "file")
+PATH_SHAPES = ("lissajous", "helix", "zigzag", "figure_eight", "circle", "file")
 
 
 def _as_path(field: str, value, *, min_points: int = 2) -> np.ndarray:
@@ -89,6 +92,44 @@ def helix_path(
     phi = 2.0 * math.pi * turns * s
     sign = 1.0 if clockwise else -1.0
     return np.column_stack([sign * r * np.sin(phi), r * np.cos(phi), h * s])
+
+
+def figure_eight_path(*, half_length: float = 6.0, half_width: float = 2.0, loops: float = 1.0,
+                      height: float = 0.0, points_per_loop: int = 64) -> np.ndarray:
+    """A horizontal figure-eight (a 1:2 Lissajous curve), (points_per_loop·loops + 1)×3 (m).
+
+    x = half_length·sin s, y = half_width·sin 2s, z = height for s evenly spaced on
+    [0, 2π·loops] (both ends included): centred at the origin, where it starts, crosses
+    itself and ends, heading first towards +x, +y. The defaults give 12 m × 4 m, one loop
+    (31.0 m of path) in 65 waypoints 0.35–0.71 m apart. Their ratio 3:1 is close to the
+    one that minimises the largest curvature for a given length; it is 0.666 m⁻¹ (radius
+    1.5 m), near the ends of the lobes, so 2 m/s there needs 2.7 m/s² of centripetal
+    acceleration (a tilt of 0.27 rad).
+    """
+    a = v.positive_finite("half_length", half_length)
+    b = v.positive_finite("half_width", half_width)
+    loops = v.positive_finite("loops", loops)
+    height = v.real_scalar("height", height)
+    n = v.positive_int("points_per_loop", points_per_loop, minimum=8)
+    s = np.linspace(0.0, 2.0 * math.pi * loops, int(round(n * loops)) + 1)
+    return np.column_stack([a * np.sin(s), b * np.sin(2.0 * s), np.full(len(s), height)])
+
+
+def circle_path(*, radius: float = 3.0, turns: float = 2.0, height: float = 0.0,
+                points_per_turn: int = 64) -> np.ndarray:
+    """A horizontal circle about the origin, counter-clockwise seen from above,
+    (points_per_turn·turns + 1)×3 (m).
+
+    x = radius·cos s, y = radius·sin s, z = height for s evenly spaced on [0, 2π·turns]
+    (both ends included), starting and ending at (radius, 0, height). The defaults:
+    radius 3 m, two turns (about 37.7 m), 129 waypoints about 0.29 m apart.
+    """
+    r = v.positive_finite("radius", radius)
+    turns = v.positive_finite("turns", turns)
+    height = v.real_scalar("height", height)
+    n = v.positive_int("points_per_turn", points_per_turn, minimum=8)
+    s = np.linspace(0.0, 2.0 * math.pi * turns, int(round(n * turns)) + 1)
+    return np.column_stack([r * np.cos(s), r * np.sin(s), np.full(len(s), height)])
 
 
 def _finite_values(field: str, value) -> np.ndarray:
@@ -267,7 +308,8 @@ def path_from_spec(shape: str, *, file: str | os.PathLike | None = None, every: 
 
     Args:
         shape: one of ``PATH_SHAPES``: "lissajous", "helix", "zigzag" (the paper's
-            paths with ERRATA.md's numbers) or "file" (read ``file`` with ``load_path``).
+            paths with ERRATA.md's numbers), "figure_eight", "circle" (the defaults of
+            ``figure_eight_path`` and ``circle_path``) or "file" (read ``file`` with ``load_path``).
         file: the waypoint file; required for "file" and refused for the others
             (None or "" mean no file, as in a scenario's default).
         every: keep every ``every``-th waypoint (``subsample``; 1 keeps all).
@@ -281,5 +323,6 @@ def path_from_spec(shape: str, *, file: str | os.PathLike | None = None, every: 
     else:
         if not no_file:
             raise ValueError(f"file: only used when shape is 'file' (shape is {shape!r})")
-        points = {"lissajous": lissajous_path, "helix": helix_path, "zigzag": zigzag_path}[shape]()
+        points = {"lissajous": lissajous_path, "helix": helix_path, "zigzag": zigzag_path,
+                  "figure_eight": figure_eight_path, "circle": circle_path}[shape]()
     return subsample(points, every)

@@ -7,8 +7,9 @@ Example (every key optional; unknown keys are errors naming the key and file)::
     duration: 30.0                # s
     initial_position: [0.0, 0.0, 0.0]
     target: [1.0, 1.0, 1.0]       # a fixed y_ref ... or a path:
-    # path: {shape: lissajous, profile: bang_bang, v_max: 1.0, a_max: 1.0, subsample: 4}
-    controller: {kind: mpc, horizon: 5, terminal: cost+set, beta: 1.0, preview: false}
+    # target_yaw: 0.0            # rad, the fixed target's yaw (default: 0)
+    # path: {shape: lissajous, profile: bang_bang, v_max: 1.0, a_max: 1.0, subsample: 4, yaw: 0.0}
+    controller: {kind: mpc, horizon: 5, terminal: cost+set, beta: 1.0, tracking: target, max_tilt: 0.349}
     disturbance: {output_offset: [0.0, 0.5, 0.0], output_step_time: 0.0, wind_force: [0, 0, 0], model: output}
     noise_std: 0.01               # m, measurement noise per axis
     observer_gain: 0.1            # L = 0.1·I
@@ -21,8 +22,9 @@ import dataclasses
 import math
 import os
 from dataclasses import dataclass, field
-from typing import Optional
+from typing import ClassVar, Optional, Union
 
+import numpy as np
 from pydrake.common.yaml import yaml_dump
 
 from . import _validation as v
@@ -38,6 +40,7 @@ from .yaml_io import dump_dict, load_config
 
 __all__ = [
     "CONTROLLER_KINDS",
+    "DEFAULT_MAX_TILT",
     "ControllerSpec",
     "DisturbanceSpec",
     "INTEGRATORS",
@@ -45,25 +48,35 @@ __all__ = [
     "PathSpec",
     "PlantErrors",
     "Scenario",
+    "TRACKING_MODES",
 ]
 
 PLANTS = ("nonlinear", "linear")
 CONTROLLER_KINDS = ("mpc", "lqr")
 INTEGRATORS = ("runge_kutta3", "runge_kutta5", "runge_kutta2", "radau3")
+# target: the paper's hover target from y_ref(t) (eq. (8)); preview: one hover target per stage
+# from y_ref(t + k·dt); feedforward: the flat full-state reference per stage (TrackingReference).
+TRACKING_MODES = ("target", "preview", "feedforward")
+DEFAULT_MAX_TILT = math.pi / 9  # rad: the paper's |φ|, |θ| ≤ 20°
 
 
 @dataclass(frozen=True)
 class PathSpec:
     """A path to follow.
 
-    shape: "lissajous", "helix", "zigzag" (the paper's) or "file".
+    shape: "lissajous", "helix", "zigzag" (the paper's), "figure_eight" (12 m × 4 m,
+        one loop at z = 0, ``paths.figure_eight_path``), "circle" (radius 3 m, two
+        turns at z = 0, ``paths.circle_path``) or "file".
     file: a .npy or .csv waypoint file (M×3 or 3×M, m), for shape "file"; relative
         paths are relative to the scenario file's folder.
-    profile: "bang_bang" (rest at every waypoint, the paper's) or "smooth".
+    profile: "bang_bang" (rest at every waypoint, the paper's), "smooth" (a C² cubic
+        spline) or "min_snap" (minimum snap, C⁶: the profile for ``tracking: feedforward``).
     v_max: m/s (> 0); a_max: m/s² (> 0).
     subsample: keep every k-th waypoint (k ≥ 1; the last is always kept); default 4
         for the sampled curves (lissajous, helix), 1 for zigzag and files.
     hold_start: s (≥ 0) to wait at the first waypoint before moving.
+    yaw: rad (finite), the constant yaw of the reference (the fourth flat output);
+        not wrapped (the flight starts at it).
     """
 
     shape: str = "lissajous"
@@ -73,6 +86,7 @@ class PathSpec:
     a_max: float = 1.0
     subsample: Optional[int] = None
     hold_start: float = 0.0
+    yaw: float = 0.0
 
     def __post_init__(self):
         v.one_of("shape", self.shape, PATH_SHAPES)
@@ -89,6 +103,7 @@ class PathSpec:
         if self.subsample is not None:
             object.__setattr__(self, "subsample", v.positive_int("subsample", self.subsample))
         object.__setattr__(self, "hold_start", v.nonnegative_finite("hold_start", self.hold_start))
+        object.__setattr__(self, "yaw", v.real_scalar("yaw", self.yaw))
 
     @property
     def every(self) -> int:
@@ -98,11 +113,37 @@ class PathSpec:
         return 4 if self.shape in ("lissajous", "helix") else 1
 
 
+def _weight(field_name: str, value, n: int, *, positive: bool):
+    """A weight given as one number or n numbers (a diagonal): a float or a tuple."""
+    check = v.positive_finite if positive else v.nonnegative_finite
+    if isinstance(value, (list, tuple, np.ndarray)):
+        values = v.finite_vector(field_name, value)
+        if len(values) == 1:
+            return check(field_name, values[0])
+        if len(values) != n:
+            raise ValueError(f"{field_name}: must be one number or {n} numbers (the diagonal), got {len(values)}")
+        for x in values:
+            check(field_name, x)
+        return values
+    return check(field_name, value)
+
+
 @dataclass(frozen=True)
 class ControllerSpec:
     """The controller: kind "mpc" or "lqr", and the MPC's settings (see MpcConfig).
 
-    q_weight, r_weight: Q = q_weight·I, R = r_weight·I (defaults 0.1 and 0.01).
+    tracking: how the reference reaches the controller:
+        "target" (default, the paper's): one hover target per tick from y_ref(t) (eq. (8));
+        "preview": one hover target per stage from y_ref(t + k·dt), k = 0…N (MPC only);
+        "feedforward": the flat full-state reference per stage (position, velocity,
+            attitude, body rates, thrust and torques; ``TrackingReference``), corrected
+            by the disturbance estimate. With kind "lqr" the LQR tracks its stage 0
+            (u = u_ref + K(x − x_ref)).
+    max_tilt: the bound on |φ| and |θ|, rad, in (0, π/2) (default π/9, the paper's); the
+        MPC's state bound, and with ``tracking: feedforward`` a limit the reference is
+        checked against before the flight.
+    q_weight: Q = q_weight·I, or diag(q_weight) for 12 numbers (default 0.1).
+    r_weight: R = r_weight·I, or diag(r_weight) for 4 numbers (default 0.01).
     """
 
     kind: str = "mpc"
@@ -112,11 +153,15 @@ class ControllerSpec:
     level_method: str = "exact"
     input_constraints: str = "box"
     solver: str = "auto"
-    preview: bool = False
-    q_weight: float = 0.1
-    r_weight: float = 0.01
+    tracking: str = "target"
+    max_tilt: float = DEFAULT_MAX_TILT
+    q_weight: Union[float, tuple[float, ...]] = 0.1
+    r_weight: Union[float, tuple[float, ...]] = 0.01
     fallback: str = "shift_then_lqr"
     fault_injection_period: int = 0
+
+    # Keys that no longer exist, with what replaces them (yaml_io names them in its error).
+    renamed_keys: ClassVar[dict] = {"preview": "use 'tracking: preview' (and 'tracking: target' for preview: false)"}
 
     def __post_init__(self):
         v.one_of("kind", self.kind, CONTROLLER_KINDS)
@@ -125,15 +170,37 @@ class ControllerSpec:
         v.one_of("input_constraints", self.input_constraints, INPUT_CONSTRAINTS)
         v.one_of("solver", self.solver, SOLVERS)
         v.one_of("fallback", self.fallback, FALLBACKS)
-        object.__setattr__(self, "q_weight", v.nonnegative_finite("q_weight", self.q_weight))
-        object.__setattr__(self, "r_weight", v.positive_finite("r_weight", self.r_weight))
+        v.one_of("tracking", self.tracking, TRACKING_MODES)
+        if self.kind == "lqr" and self.tracking == "preview":
+            raise ValueError("tracking: 'preview' needs kind 'mpc' (the LQR has no horizon to preview over)")
+        tilt = v.positive_finite("max_tilt", self.max_tilt)
+        if tilt >= math.pi / 2:
+            raise ValueError(f"max_tilt: must be in (0, π/2) rad (the Euler angles are singular at π/2), got {tilt}")
+        object.__setattr__(self, "max_tilt", tilt)
+        object.__setattr__(self, "q_weight", _weight("q_weight", self.q_weight, 12, positive=False))
+        object.__setattr__(self, "r_weight", _weight("r_weight", self.r_weight, 4, positive=True))
         self.mpc_config()  # every remaining check (horizon, beta, solver availability, ...)
+
+    @property
+    def Q(self) -> np.ndarray:
+        """The state weight, 12×12."""
+        return np.diag(np.broadcast_to(np.asarray(self.q_weight, float), (12,)))
+
+    @property
+    def R(self) -> np.ndarray:
+        """The input weight, 4×4."""
+        return np.diag(np.broadcast_to(np.asarray(self.r_weight, float), (4,)))
+
+    @property
+    def per_stage(self) -> bool:
+        """True when the MPC gets one reference per stage (preview or feedforward)."""
+        return self.kind == "mpc" and self.tracking != "target"
 
     def mpc_config(self) -> MpcConfig:
         return MpcConfig(
-            horizon=self.horizon, Q=self.q_weight, R=self.r_weight, terminal=self.terminal, beta=self.beta,
+            horizon=self.horizon, Q=self.Q, R=self.R, terminal=self.terminal, beta=self.beta,
             level_method=self.level_method, input_constraints=self.input_constraints, solver=self.solver,
-            fallback=self.fallback, fault_injection_period=self.fault_injection_period, preview=self.preview,
+            fallback=self.fallback, fault_injection_period=self.fault_injection_period, preview=self.per_stage,
         )
 
 
@@ -197,6 +264,9 @@ class Scenario:
         origin for a target, the path's first point for a path), unless
         initial_state (12,) is given (it then wins).
     target (3,): a fixed output reference y_ref, m (default [1, 1, 1] when no path).
+    target_yaw: the fixed target's yaw, rad (finite; default 0). The flight starts at
+        yaw 0 (unless initial_state says otherwise) and turns to it; for a path the
+        yaw is path.yaw and the flight starts at it.
     path: a path to follow instead (PathSpec).
     controller: ControllerSpec. disturbance: DisturbanceSpec.
     noise_std: σ of the measurement noise per axis, m (≥ 0).
@@ -215,6 +285,7 @@ class Scenario:
     initial_position: Optional[tuple[float, ...]] = None
     initial_state: Optional[tuple[float, ...]] = None
     target: Optional[tuple[float, ...]] = None
+    target_yaw: Optional[float] = None
     path: Optional[PathSpec] = None
     controller: ControllerSpec = field(default_factory=ControllerSpec)
     disturbance: DisturbanceSpec = field(default_factory=DisturbanceSpec)
@@ -245,6 +316,10 @@ class Scenario:
             raise ValueError("target: give a target or a path, not both")
         if self.target is not None:
             set_("target", v.finite_vector("target", self.target, 3))
+        if self.target_yaw is not None:
+            if self.path is not None:
+                raise ValueError("target_yaw: only for a fixed target; a path carries its yaw in path.yaw")
+            set_("target_yaw", v.real_scalar("target_yaw", self.target_yaw))
         if self.path is not None and not isinstance(self.path, PathSpec):
             raise ValueError(f"path: must be a PathSpec, got {type(self.path).__name__}")
         for name, cls in (("controller", ControllerSpec), ("disturbance", DisturbanceSpec),
@@ -268,6 +343,13 @@ class Scenario:
         if self.path is not None:
             return None
         return self.target if self.target is not None else (1.0, 1.0, 1.0)
+
+    @property
+    def reference_yaw(self) -> float:
+        """The reference's constant yaw, rad: path.yaw for a path, else target_yaw (default 0)."""
+        if self.path is not None:
+            return self.path.yaw
+        return 0.0 if self.target_yaw is None else self.target_yaw
 
     def replace(self, **changes) -> Scenario:
         """A copy with some fields changed (validated again)."""

@@ -9,6 +9,13 @@ A profile turns a path (an M×3 waypoint array from ``paths``) into a
   not reached, triangular) speed profile at ±a_max. Piecewise quadratic and exact.
 - ``smooth_profile``: a C² cubic spline through the waypoints that does not stop
   at them, slowed down uniformly until its speed and acceleration limits hold.
+- ``min_snap.min_snap_profile``: the minimum-snap piecewise polynomial (degree 7,
+  C⁶ at interior waypoints, at rest at both ends), the profile whose derivatives up
+  to snap exist and are continuous, so the flat reference (attitude, body rates,
+  torques; see ``flatness``) is dynamically consistent.
+
+Every reference carries the fourth flat output, a yaw ψ(t) (rad): a constant
+``yaw`` (default 0) unless a yaw trajectory is given.
 
 Time outside [start_time, end_time] is *held*: the position is the first (before)
 or the final (after) waypoint and the velocity is zero. ``PiecewisePolynomial``
@@ -21,14 +28,17 @@ profiles end at rest, so the held state is consistent.
 
 from __future__ import annotations
 
+import dataclasses
 import math
 from dataclasses import dataclass
+from functools import cached_property
 
 import numpy as np
 from pydrake.polynomial import Polynomial
 from pydrake.trajectories import PiecewisePolynomial
 
 from . import _validation as v
+from .piecewise_eval import DerivativeTable
 
 __all__ = [
     "PROFILES",
@@ -40,7 +50,9 @@ __all__ = [
     "time_parametrize",
 ]
 
-PROFILES = ("bang_bang", "smooth")
+PROFILES = ("bang_bang", "smooth", "min_snap")
+FLAT_ORDER = 4  # derivatives of the position the flat reference needs (snap)
+YAW_ORDER = 2  # derivatives of the yaw it needs
 
 # Drake's PiecewiseTrajectory wants strictly increasing breaks; pieces shorter than
 # this (s) are not worth a polynomial and are folded into their neighbours.
@@ -68,10 +80,13 @@ class ReferenceTrajectory:
             time of the one before it; waypoint 0's time is when the motion starts
             (start_time + hold_start).
         start_time, end_time: s.
-        profile: "bang_bang", "smooth" or "constant".
+        profile: "bang_bang", "smooth", "min_snap" or "constant".
+        yaw_trajectory: the yaw ψ(t), ``PiecewisePolynomial`` 1×1, rad; None means ψ ≡ 0.
+            Use ``with_yaw`` for a constant yaw.
 
     Outside [start_time, end_time] the reference is held: ``position`` gives the
-    first/final point and ``velocity`` zero.
+    first/final point, ``velocity`` and every higher derivative zero, and the yaw its
+    value at the nearest end with zero rates.
     """
 
     position_trajectory: PiecewisePolynomial
@@ -81,10 +96,50 @@ class ReferenceTrajectory:
     start_time: float
     end_time: float
     profile: str
+    yaw_trajectory: PiecewisePolynomial | None = None
 
     def __post_init__(self):
         object.__setattr__(self, "waypoints", _readonly(self.waypoints))
         object.__setattr__(self, "waypoint_times", _readonly(self.waypoint_times))
+        yaw = self.yaw_trajectory
+        if yaw is not None and (not isinstance(yaw, PiecewisePolynomial) or yaw.rows() != 1 or yaw.cols() != 1):
+            raise ValueError("yaw_trajectory: must be a 1×1 PiecewisePolynomial (rad) or None")
+
+    def with_yaw(self, yaw: float) -> ReferenceTrajectory:
+        """A copy whose yaw is the constant ``yaw`` (rad, finite) over the whole time."""
+        yaw = v.real_scalar("yaw", yaw)
+        traj = PiecewisePolynomial.ZeroOrderHold([self.start_time, self.end_time], [[yaw, yaw]])
+        return dataclasses.replace(self, yaw_trajectory=traj)
+
+    @cached_property
+    def _position_table(self) -> DerivativeTable:
+        return DerivativeTable(self.position_trajectory, max_order=FLAT_ORDER)
+
+    @cached_property
+    def _yaw_table(self) -> DerivativeTable | None:
+        return None if self.yaw_trajectory is None else DerivativeTable(self.yaw_trajectory, max_order=YAW_ORDER)
+
+    def yaw(self, t) -> np.ndarray:
+        """ψ at time(s) t (s): a float array of t's shape, rad."""
+        return self.flat_outputs(t)[1][0]
+
+    def flat_outputs(self, t) -> tuple[np.ndarray, np.ndarray]:
+        """The flat outputs and their derivatives at time(s) t (s), held outside the time range.
+
+        Returns (position_derivatives, yaw_derivatives): (5, ..., 3) = p, ṗ, p̈, p⃛, p⁗
+        (m, m/s, …, m/s⁴) and (3, ...) = ψ, ψ̇, ψ̈ (rad, rad/s, rad/s²), ``...`` the shape
+        of t. These are the arguments of ``flatness.flat_state_input``. The derivatives
+        are those of the pieces (one-sided at a break where the profile is not smooth
+        enough: the bang-bang profile's acceleration jumps, the smooth one's jerk).
+        """
+        t_arr = np.asarray(t, dtype=float)
+        flat = t_arr.ravel()
+        pos = self._position_table.evaluate(flat).reshape((FLAT_ORDER + 1,) + t_arr.shape + (3,))
+        if self._yaw_table is None:
+            yaw = np.zeros((YAW_ORDER + 1,) + t_arr.shape)
+        else:
+            yaw = self._yaw_table.evaluate(flat)[:, :, 0].reshape((YAW_ORDER + 1,) + t_arr.shape)
+        return pos, yaw
 
     @property
     def duration(self) -> float:
@@ -410,9 +465,9 @@ def smooth_profile(
     )
 
 
-def constant_reference(point, duration: float, *, start_time: float = 0.0) -> ReferenceTrajectory:
+def constant_reference(point, duration: float, *, start_time: float = 0.0, yaw: float = 0.0) -> ReferenceTrajectory:
     """A fixed target y_ref(t) = point (3,) m on [start_time, start_time + duration]
-    (and held beyond), for point-to-point runs. Velocity zero."""
+    (and held beyond), for point-to-point runs, with a constant yaw (rad). Velocity zero."""
     p = np.array(v.finite_vector("point", point, 3))
     duration = v.positive_finite("duration", duration)
     start_time = v.real_scalar("start_time", start_time)
@@ -427,7 +482,7 @@ def constant_reference(point, duration: float, *, start_time: float = 0.0) -> Re
         start_time=start_time,
         end_time=start_time + duration,
         profile="constant",
-    )
+    ).with_yaw(yaw)
 
 
 def time_parametrize(
@@ -438,8 +493,15 @@ def time_parametrize(
     a_max: float,
     start_time: float = 0.0,
     hold_start: float = 0.0,
+    yaw: float = 0.0,
 ) -> ReferenceTrajectory:
-    """``bang_bang_profile`` or ``smooth_profile`` by name (``profile`` in ``PROFILES``)."""
+    """``bang_bang_profile``, ``smooth_profile`` or ``min_snap.min_snap_profile`` by name
+    (``profile`` in ``PROFILES``), with the constant ``yaw`` (rad) as the fourth flat output."""
     v.one_of("profile", profile, PROFILES)
-    fn = bang_bang_profile if profile == "bang_bang" else smooth_profile
-    return fn(waypoints, v_max=v_max, a_max=a_max, start_time=start_time, hold_start=hold_start)
+    yaw = v.real_scalar("yaw", yaw)
+    if profile == "min_snap":
+        from .min_snap import min_snap_profile  # noqa: PLC0415  (min_snap imports this module)
+        fn = min_snap_profile
+    else:
+        fn = bang_bang_profile if profile == "bang_bang" else smooth_profile
+    return fn(waypoints, v_max=v_max, a_max=a_max, start_time=start_time, hold_start=hold_start).with_yaw(yaw)

@@ -7,6 +7,12 @@ file, and a suggestion), then loaded into a mutable twin of the schema (same
 fields; tuples become lists), and finally the frozen classes are built from the
 twin's values, bottom-up, so that every validation error names its dotted key
 and the file.
+
+A field typed ``Union[float, tuple[float, ...]]`` takes one number or a list of
+numbers (a weight given as a scalar or as a diagonal): it is loaded as a list and
+handed to the dataclass as a float (one number) or a tuple. A config class may name
+keys it no longer has in a class attribute ``renamed_keys`` ({old key: what to use
+instead}); such a key is an error that says so.
 """
 
 from __future__ import annotations
@@ -19,7 +25,7 @@ import types
 import typing
 from pathlib import Path
 
-from pydrake.common.yaml import yaml_load, yaml_load_typed
+from pydrake.common.yaml import yaml_dump, yaml_load, yaml_load_typed
 
 __all__ = [
     "ConfigError",
@@ -42,7 +48,17 @@ def _unwrap_optional(tp):
     return None
 
 
+def _is_number_or_list(tp) -> bool:
+    """True for Union[float, tuple[float, ...]] (in either order)."""
+    if typing.get_origin(tp) not in (typing.Union, types.UnionType):
+        return False
+    args = set(typing.get_args(tp))
+    return args == {float, tuple[float, ...]}
+
+
 def _twin_type(tp):
+    if _is_number_or_list(tp):
+        return list[float]
     opt = _unwrap_optional(tp)
     if opt is not None:
         return typing.Optional[_twin_type(opt)]
@@ -66,7 +82,9 @@ def _twin(cls):
             specs.append((f.name, _twin_type(hints[f.name]),
                           dataclasses.field(default_factory=lambda v=value: _to_twin(v))))
         elif default is not dataclasses.MISSING:
-            if isinstance(default, tuple):
+            if _is_number_or_list(hints[f.name]) and not isinstance(default, tuple):
+                specs.append((f.name, list[float], dataclasses.field(default_factory=lambda d=default: [d])))
+            elif isinstance(default, tuple):
                 specs.append((f.name, _twin_type(hints[f.name]),
                               dataclasses.field(default_factory=lambda d=default: list(d))))
             else:
@@ -80,12 +98,15 @@ def _twin(cls):
     return dataclasses.make_dataclass(f"_Mutable{cls.__name__}", specs)
 
 
-def _to_twin(obj):
+def _to_twin(obj, tp=None):
     if dataclasses.is_dataclass(obj):
         twin = _twin(type(obj))
-        return twin(**{f.name: _to_twin(getattr(obj, f.name)) for f in dataclasses.fields(obj)})
+        hints = typing.get_type_hints(type(obj))
+        return twin(**{f.name: _to_twin(getattr(obj, f.name), hints[f.name]) for f in dataclasses.fields(obj)})
     if isinstance(obj, tuple):
         return list(obj)
+    if tp is not None and _is_number_or_list(tp):
+        return [obj]
     return obj
 
 
@@ -97,6 +118,8 @@ def _from_twin(cls, twin, where: str, prefix: str):
         tp = _unwrap_optional(hints[f.name]) or hints[f.name]
         if value is not None and dataclasses.is_dataclass(tp):
             value = _from_twin(tp, value, where, f"{prefix}{f.name}.")
+        elif _is_number_or_list(hints[f.name]) and isinstance(value, list) and len(value) == 1:
+            value = value[0]
         elif isinstance(value, list):
             value = tuple(value)
         kwargs[f.name] = value
@@ -111,7 +134,10 @@ def _check_keys(cls, data, where: str, prefix: str = ""):
         raise ConfigError(f"{where}: {prefix.rstrip('.') or 'the document'} must be a mapping of keys to values")
     hints = typing.get_type_hints(cls)
     names = [f.name for f in dataclasses.fields(cls)]
+    renamed = getattr(cls, "renamed_keys", {})
     for key, value in data.items():
+        if key in renamed and key not in names:
+            raise ConfigError(f"{where}: key '{prefix}{key}' was replaced: {renamed[key]}")
         if key not in names:
             hint = difflib.get_close_matches(str(key), names, n=1)
             suggestion = f" (did you mean '{prefix}{hint[0]}'?)" if hint else ""
@@ -134,6 +160,15 @@ _KIND = {float: ("a number", (int, float)), int: ("an integer", (int,)), str: ("
 
 def _check_scalar_type(tp, value, where: str, key: str):
     """Name the key when a YAML value has the wrong type (before yaml_load_typed does, less clearly)."""
+    if _is_number_or_list(tp):
+        if isinstance(value, list):
+            if not value:
+                raise ConfigError(f"{where}: {key}: expected a number or a list of numbers, got an empty list")
+            for x in value:
+                _check_scalar_type(float, x, where, key)
+        else:
+            _check_scalar_type(float, value, where, key)
+        return
     if typing.get_origin(tp) is tuple:
         item = typing.get_args(tp)[0]
         if not isinstance(value, list):
@@ -147,6 +182,21 @@ def _check_scalar_type(tp, value, where: str, key: str):
             raise ConfigError(f"{where}: {key}: expected {label}, got {value!r}")
         if tp is float and isinstance(value, int) and abs(value) > 1.7976931348623157e308:
             raise ConfigError(f"{where}: {key}: must be finite, got an integer of {len(str(abs(value)))} digits")
+
+
+def _listify_number_or_list(cls, data: dict) -> bool:
+    """Turn the scalars of number-or-list fields into one-element lists (in place), as the
+    twin's list fields need; True if anything changed."""
+    hints = typing.get_type_hints(cls)
+    changed = False
+    for key, value in data.items():
+        tp = _unwrap_optional(hints[key]) or hints[key]
+        if _is_number_or_list(hints[key]) and not isinstance(value, list):
+            data[key] = [value]
+            changed = True
+        elif dataclasses.is_dataclass(tp) and isinstance(value, dict):
+            changed = _listify_number_or_list(tp, value) or changed
+    return changed
 
 
 def load_config(cls, *, filename: str | os.PathLike | None = None, data: str | None = None):
@@ -172,7 +222,10 @@ def load_config(cls, *, filename: str | os.PathLike | None = None, data: str | N
         raw = yaml_load(data=text) if text.strip() else {}
     except Exception as e:  # the YAML parser's own error types
         raise ConfigError(f"{where}: not valid YAML: {e}") from None
-    _check_keys(cls, raw if raw is not None else {}, where)
+    raw = raw if raw is not None else {}
+    _check_keys(cls, raw, where)
+    if _listify_number_or_list(cls, raw):
+        text = yaml_dump(raw)
     twin_cls = _twin(cls)
     try:
         twin = yaml_load_typed(schema=twin_cls, data=text if text.strip() else "{}",

@@ -86,7 +86,8 @@ def _path_spec(shape: str, profile: str, smoke: bool) -> PathSpec:
 def scenario_for(shape: str, setting: str, plant: str = "nonlinear", *, smoke: bool = False) -> Scenario:
     N, terminal, beta, preview, profile, _ = SETTINGS[setting]
     return Scenario(plant=plant, path=_path_spec(shape, profile, smoke),
-                    controller=ControllerSpec(horizon=N, terminal=terminal, beta=beta, preview=preview))
+                    controller=ControllerSpec(horizon=N, terminal=terminal, beta=beta,
+                                              tracking="preview" if preview else "target"))
 
 
 def runs(*, smoke: bool) -> list[tuple[str, str, str]]:

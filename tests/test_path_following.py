@@ -44,7 +44,8 @@ PREVIEW_GAIN = 0.8  # preview RMSE ≤ 80 % of the RMSE without
 
 def _scenario(shape, *, terminal="cost", preview=False):
     return Scenario(path=PathSpec(shape=shape, profile="bang_bang", v_max=1.0, a_max=1.0),
-                    controller=ControllerSpec(horizon=N, terminal=terminal, beta=BETA, preview=preview))
+                    controller=ControllerSpec(horizon=N, terminal=terminal, beta=BETA,
+                                              tracking="preview" if preview else "target"))
 
 
 def _fly(scenario):

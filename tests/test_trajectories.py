@@ -92,8 +92,10 @@ def test_path_from_spec():
     np.testing.assert_array_equal(pa.path_from_spec("helix"), pa.helix_path())
     np.testing.assert_array_equal(pa.path_from_spec("zigzag"), pa.zigzag_path())
     np.testing.assert_array_equal(pa.path_from_spec("lissajous", every=4), pa.subsample(pa.lissajous_path(), 4))
+    np.testing.assert_array_equal(pa.path_from_spec("circle"), pa.circle_path())
+    np.testing.assert_array_equal(pa.path_from_spec("figure_eight"), pa.figure_eight_path())
     with pytest.raises(ValueError, match="^shape"):
-        pa.path_from_spec("circle")
+        pa.path_from_spec("square")
     with pytest.raises(ValueError, match="^file"):
         pa.path_from_spec("file")
     with pytest.raises(ValueError, match="^file"):

@@ -1,0 +1,147 @@
+"""TrackingReference: the flat full-state reference of a trajectory, per MPC stage, offset-free.
+
+For a trajectory (position and yaw; ``trajectories.ReferenceTrajectory``), the
+reference of stage k = 0…N at control time t is the flat state and input
+(``flatness.flat_state_input``) of the flat outputs at t + k·dt: position, velocity,
+attitude, body rates, thrust and torques that make the nominal plant follow the
+trajectory exactly. Outside the trajectory's time range the reference is held (its
+first point before start_time, hover at its final point after end_time).
+
+The law that keeps the loop offset-free, with the disturbance estimate d̂ (3) of this
+tick held over the horizon:
+
+* output model (d̂ in m; the sensor reads y = C·x + d): the true position must reach
+  y_ref − d̂ for the measured output to reach y_ref, so every stage's position is
+  p(t + k·dt) − d̂; nothing else changes (a constant offset needs no force);
+* input (force) model (d̂ in N, a world-frame force on the body): every stage's
+  thrust and attitude compensate it, x_ref, u_ref = flat_state_input(…, force = d̂):
+  the thrust vector becomes m(p̈ + g·e3) − d̂. The vertical part of the force used is
+  capped so that the thrust keeps pointing at least ``MIN_THRUST_FRACTION``·m·g upwards
+  at every stage (an estimate that large only arises in a diverging flight, where the
+  attitude would otherwise be undefined);
+* none: d̂ is not used.
+"""
+
+from __future__ import annotations
+
+import numpy as np
+from pydrake.systems.framework import BasicVector, LeafSystem
+
+from . import _validation as v
+from .dynamics import NUM_INPUTS, NUM_STATES, POSITION
+from .flatness import FlatReference, flat_state_input
+from .ots import DISTURBANCE_MODELS
+from .params import QuadrotorParams
+from .trajectories import ReferenceTrajectory
+
+__all__ = [
+    "MIN_THRUST_FRACTION",
+    "TrackingReference",
+]
+
+MIN_THRUST_FRACTION = 0.1  # smallest vertical thrust (× m·g) the force compensation may leave
+
+
+class TrackingReference(LeafSystem):
+    """Per-stage flat references x_ref, u_ref for an MPC with preview (see the module docstring).
+
+    .. pydrake_system::
+
+        name: TrackingReference
+        input_ports:
+        - d_hat (optional)
+        output_ports:
+        - x_ref
+        - u_ref
+        - y_ref
+
+    Input ports:
+        d_hat (3): disturbance estimate (m for the output model, N for the input model).
+            Optional: zero when not connected.
+
+    Output ports (direct feedthrough of time and d_hat; computed once per tick):
+        x_ref ((N+1)·12): absolute states of stages k = 0…N, stage-major (entries
+            12k…12k+11 are stage k: position m, velocity m/s, φ, θ, ψ rad, body rates rad/s).
+        u_ref ((N+1)·4): absolute inputs of stages k = 0…N (N, N, N, N·m).
+        y_ref (3): the trajectory's position at the context's time, m (for logging).
+
+    Args:
+        trajectory: the ReferenceTrajectory (any profile; min_snap is the one whose
+            derivatives up to snap are continuous, so its reference is dynamically
+            consistent everywhere; bang_bang's attitude jumps where its acceleration does).
+        params: the nominal quadrotor (the controller's).
+        dt: stage spacing, s (> 0), normally the control period.
+        horizon: N ≥ 0 (N = 0: one stage, for a controller without preview, e.g. the LQR).
+        disturbance_model: "output", "input" or "none" (how d_hat is used).
+    """
+
+    def __init__(self, trajectory: ReferenceTrajectory, params: QuadrotorParams | None = None, *, dt: float,
+                 horizon: int, disturbance_model: str = "none"):
+        super().__init__()
+        if not isinstance(trajectory, ReferenceTrajectory):
+            raise ValueError(f"trajectory: must be a ReferenceTrajectory, got {type(trajectory).__name__}")
+        self.trajectory = trajectory
+        self.params = QuadrotorParams() if params is None else params
+        if not isinstance(self.params, QuadrotorParams):
+            raise ValueError(f"params: must be a QuadrotorParams, got {type(self.params).__name__}")
+        self.dt = v.positive_finite("dt", dt)
+        self.horizon = v.positive_int("horizon", horizon, minimum=0)
+        self.disturbance_model = v.one_of("disturbance_model", disturbance_model, DISTURBANCE_MODELS)
+        self.stages = self.horizon + 1
+        self._offsets = self.dt * np.arange(self.stages)
+        self._key, self._value = None, None
+        self._d_hat = self.DeclareVectorInputPort("d_hat", 3)
+        self._x_ref = self.DeclareVectorOutputPort(
+            "x_ref", BasicVector(NUM_STATES * self.stages), lambda c, o: o.SetFromVector(self._stages(c)[0]))
+        self._u_ref = self.DeclareVectorOutputPort(
+            "u_ref", BasicVector(NUM_INPUTS * self.stages), lambda c, o: o.SetFromVector(self._stages(c)[1]))
+        self._y_ref = self.DeclareVectorOutputPort(
+            "y_ref", BasicVector(3), lambda c, o: o.SetFromVector(self.trajectory.position(c.get_time())),
+            prerequisites_of_calc={self.time_ticket()})
+
+    # -- the law ---------------------------------------------------------------------------
+
+    def reference(self, t: float, d_hat=None) -> FlatReference:
+        """The per-stage reference at time t (s) for the estimate d_hat (3; default zero):
+        a FlatReference with state (N+1, 12) and input (N+1, 4)."""
+        d_hat = np.zeros(3) if d_hat is None else v.finite_port_value("TrackingReference", "d_hat", d_hat)
+        derivs, yaw = self.trajectory.flat_outputs(v.real_scalar("t", t) + self._offsets)
+        force = None
+        if self.disturbance_model == "input" and d_hat.any():
+            force = self._capped_force(derivs[2], d_hat)
+        ref = flat_state_input(derivs, yaw, self.params, force=force)
+        if self.disturbance_model == "output" and d_hat.any():
+            ref.state[:, POSITION] -= d_hat
+        return ref
+
+    def _capped_force(self, acceleration: np.ndarray, d_hat: np.ndarray) -> np.ndarray:
+        m, g = self.params.mass, self.params.gravity
+        # t_z = m(p̈_z + g) − w_z ≥ MIN_THRUST_FRACTION·m·g at every stage.
+        w_z_max = float(np.min(m * (acceleration[:, 2] + g))) - MIN_THRUST_FRACTION * m * g
+        force = d_hat.copy()
+        force[2] = min(force[2], w_z_max)
+        return force
+
+    def _stages(self, context):
+        t = context.get_time()
+        d_hat = self._d_hat.Eval(context) if self._d_hat.HasValue(context) else np.zeros(3)
+        key = (t, d_hat.tobytes())
+        if key != self._key:  # x_ref and u_ref share one evaluation per tick
+            ref = self.reference(t, d_hat)
+            self._value = (ref.state.ravel(), ref.input.ravel())
+            self._key = key
+        return self._value
+
+    # -- ports -------------------------------------------------------------------------------
+
+    def get_input_port_d_hat(self):
+        return self._d_hat
+
+    def get_output_port_x_ref(self):
+        return self._x_ref
+
+    def get_output_port_u_ref(self):
+        return self._u_ref
+
+    def get_output_port_y_ref(self):
+        return self._y_ref
