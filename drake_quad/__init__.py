@@ -15,10 +15,13 @@ The public API (see README.md)::
 from .closed_loop import ClosedLoop, build_closed_loop, run, simulate
 from .constraints import Polytope, input_polytope, project_input, state_polytope
 from .dynamics import INPUT_NAMES, STATE_NAMES, quadrotor_dynamics, rotation_matrix
+from .feasibility import ReferenceExtremes, ReferenceInfeasibleError, check_reference, reference_extremes
+from .flatness import FlatnessError, FlatReference, flat_state_input, hover_reference
 from .linear_model import LinearModel, hover_linear_model
 from .linear_plant import LinearQuadrotorPlant
 from .lqr import LqrController, LqrStep
 from .metrics import summarize
+from .min_snap import min_snap_polynomial, min_snap_profile, peak_speed_and_acceleration
 from .mpc import (
     Fallback,
     MpcConfig,
@@ -39,16 +42,28 @@ from .path_metrics import (
     tracking_max_error,
     tracking_rmse,
 )
-from .paths import PATH_SHAPES, helix_path, lissajous_path, load_path, path_from_spec, subsample, zigzag_path
+from .paths import (
+    PATH_SHAPES,
+    circle_path,
+    figure_eight_path,
+    helix_path,
+    lissajous_path,
+    load_path,
+    path_from_spec,
+    subsample,
+    zigzag_path,
+)
+from .piecewise_eval import DerivativeTable
 from .plant import QuadrotorPlant, QuadrotorPlant_, hover_state
 from .plots import save_standard_plots
 from .reference import ReferencePreview, ReferenceSource
 from .results import ResultFileError, SimulationResult
-from .scenario import ControllerSpec, DisturbanceSpec, PathSpec, PlantErrors, Scenario
+from .scenario import TRACKING_MODES, ControllerSpec, DisturbanceSpec, PathSpec, PlantErrors, Scenario
 from .sensor import GaussianNoise, OutputSensor
 from .stage_models import pack_stage_models, unpack_stage_models
 from .state import QuadrotorInput, QuadrotorState
 from .terminal import Lqr, SetCheck, TerminalSet, terminal_level_set, terminal_set
+from .tracking_reference import TrackingReference, trajectory_reference
 from .trajectories import (
     PROFILES,
     ReferenceTrajectory,
@@ -64,6 +79,8 @@ from .yaml_io import ConfigError, load_config
 __all__ = [
     "bang_bang_profile",
     "build_closed_loop",
+    "check_reference",
+    "circle_path",
     "ClosedLoop",
     "ConfigError",
     "constant_reference",
@@ -73,12 +90,18 @@ __all__ = [
     "ControllerSpec",
     "DEFAULT_Q_WEIGHT",
     "DEFAULT_R_WEIGHT",
+    "DerivativeTable",
     "DisturbanceObserver",
     "DisturbanceSpec",
     "Fallback",
+    "figure_eight_path",
+    "flat_state_input",
+    "FlatnessError",
+    "FlatReference",
     "GaussianNoise",
     "helix_path",
     "hover_linear_model",
+    "hover_reference",
     "hover_state",
     "INPUT_NAMES",
     "input_polytope",
@@ -92,6 +115,8 @@ __all__ = [
     "LqrController",
     "LqrStep",
     "make_meshcat",
+    "min_snap_polynomial",
+    "min_snap_profile",
     "MpcConfig",
     "MpcController",
     "MpcInfeasibleError",
@@ -105,6 +130,7 @@ __all__ = [
     "path_from_spec",
     "PATH_SHAPES",
     "PathSpec",
+    "peak_speed_and_acceleration",
     "PlantErrors",
     "Polytope",
     "PROFILES",
@@ -117,6 +143,9 @@ __all__ = [
     "QuadrotorScene",
     "QuadrotorState",
     "QuadrotorVisualizer",
+    "reference_extremes",
+    "ReferenceExtremes",
+    "ReferenceInfeasibleError",
     "ReferencePreview",
     "ReferenceSource",
     "ReferenceTrajectory",
@@ -144,7 +173,10 @@ __all__ = [
     "time_parametrize",
     "time_to_reach_end",
     "tracking_max_error",
+    "TRACKING_MODES",
     "tracking_rmse",
+    "TrackingReference",
+    "trajectory_reference",
     "unpack_stage_models",
     "zigzag_path",
 ]

@@ -36,6 +36,11 @@ __all__ = [
 ]
 
 USAGE_ERROR = 2
+# The choices of the fly flags, spelled out so that ``--help`` does not import the library
+# (tests/test_cli.py checks them against paths.PATH_SHAPES, trajectories.PROFILES, scenario.TRACKING_MODES).
+PATH_CHOICES = ("lissajous", "helix", "zigzag", "figure_eight", "circle", "file")
+PROFILE_CHOICES = ("bang_bang", "smooth", "min_snap")
+TRACKING_CHOICES = ("target", "preview", "feedforward")
 FLIGHT_FAILED = 3
 
 EXIT_CODES_HELP = (
@@ -103,10 +108,12 @@ def _add_fly(sub):
     p.add_argument("--out", metavar="DIR", required=True, help="output folder (created if missing)")
     g = p.add_argument_group("reference (one of)")
     g.add_argument("--target", nargs=3, type=float, metavar=("X", "Y", "Z"), help="fixed target y_ref, m")
-    g.add_argument("--path", choices=["lissajous", "helix", "zigzag", "file"], help="path to follow")
+    g.add_argument("--path", choices=PATH_CHOICES, help="path to follow")
     g.add_argument("--path-file", metavar="FILE", help="waypoints (.npy/.csv, M×3 or 3×M, m) for --path file")
-    g.add_argument("--profile", choices=["bang_bang", "smooth"], help="time-parametrisation of the path "
-                   "(default bang_bang)")
+    g.add_argument("--profile", choices=PROFILE_CHOICES, help="time-parametrisation of the path "
+                   "(default bang_bang; min_snap for --tracking feedforward)")
+    g.add_argument("--yaw", type=float, metavar="RAD", help="the reference's constant yaw, rad (path.yaw, or "
+                   "target_yaw with a fixed target; default 0)")
     g.add_argument("--v-max", type=float, metavar="M_PER_S", help="path speed limit, m/s (default 1.0)")
     g.add_argument("--a-max", type=float, metavar="M_PER_S2", help="path acceleration limit, m/s² (default 1.0)")
     c = p.add_argument_group("controller")
@@ -115,7 +122,17 @@ def _add_fly(sub):
     c.add_argument("--terminal", choices=["none", "cost", "set", "cost+set"],
                    help="terminal ingredients (default cost+set)")
     c.add_argument("--beta", type=float, help="terminal cost scale β ≥ 0 (default 1.0)")
-    c.add_argument("--preview", action="store_true", default=None, help="one target per stage (reference preview)")
+    c.add_argument("--tracking", choices=TRACKING_CHOICES,
+                   help="how the reference reaches the controller: target (one hover target, the paper's), "
+                        "preview (a hover target per stage) or feedforward (the flat full-state reference per "
+                        "stage) (default target)")
+    c.add_argument("--preview", action="store_true", default=None, help=argparse.SUPPRESS)  # replaced: an error
+    c.add_argument("--max-tilt", type=float, metavar="RAD", help="bound on |roll| and |pitch|, rad, in (0, π/2) "
+                   "(default π/9)")
+    c.add_argument("--q-weight", type=float, nargs="+", metavar="W", help="state weight: one number (Q = w·I) "
+                   "or 12 (the diagonal) (default 0.1)")
+    c.add_argument("--r-weight", type=float, nargs="+", metavar="W", help="input weight: one number (R = w·I) "
+                   "or 4 (the diagonal) (default 0.01)")
     c.add_argument("--solver", help="auto, osqp, clarabel, scs, ... (default auto)")
     d = p.add_argument_group("disturbance and noise")
     d.add_argument("--output-offset", nargs=3, type=float, metavar=("DX", "DY", "DZ"),
@@ -130,6 +147,8 @@ def _add_fly(sub):
     s.add_argument("--duration", type=float, metavar="S", help="simulated time, s (default 10 s, or a path's "
                    "duration + 5 s)")
     s.add_argument("--dt", type=float, metavar="S", help="control period, s (default 0.1)")
+    s.add_argument("--discretization", choices=("euler", "zoh"), help="the controller's model: euler (eq. (5), "
+                   "the paper's) or zoh (exact zero-order hold; better for fast references) (default euler)")
     s.add_argument("--seed", type=int, help="noise seed, integer ≥ 0 (default 0)")
     o = p.add_argument_group("outputs")
     o.add_argument("--no-replay", action="store_true", help="do not write replay.html")
@@ -143,14 +162,23 @@ def scenario_from_args(args):
     from .scenario import Scenario
     scenario = Scenario.load(args.scenario) if args.scenario else Scenario()
     top, controller, disturbance, path = {}, {}, {}, None
+    if args.preview:
+        raise CliError("drake-quad fly: --preview was replaced by --tracking preview")
     for flag, key in (("plant", "plant"), ("duration", "duration"), ("dt", "dt"), ("seed", "seed"),
-                      ("noise", "noise_std")):
+                      ("noise", "noise_std"), ("discretization", "discretization")):
         if getattr(args, flag) is not None:
             top[key] = getattr(args, flag)
     for flag, key in (("controller", "kind"), ("horizon", "horizon"), ("terminal", "terminal"), ("beta", "beta"),
-                      ("preview", "preview"), ("solver", "solver")):
+                      ("tracking", "tracking"), ("max_tilt", "max_tilt"), ("solver", "solver")):
         if getattr(args, flag) is not None:
             controller[key] = getattr(args, flag)
+    for flag, key, n in (("q_weight", "q_weight", 12), ("r_weight", "r_weight", 4)):
+        value = getattr(args, flag)
+        if value is not None:
+            if len(value) not in (1, n):
+                raise CliError(f"drake-quad fly: --{flag.replace('_', '-')}: give one number or {n}, "
+                               f"got {len(value)}")
+            controller[key] = value[0] if len(value) == 1 else tuple(value)
     for flag, key in (("output_offset", "output_offset"), ("wind", "wind_force"),
                       ("disturbance_model", "model")):
         if getattr(args, flag) is not None:
@@ -158,16 +186,21 @@ def scenario_from_args(args):
             disturbance[key] = tuple(value) if isinstance(value, list) else value
     if args.target is not None and args.path is not None:
         raise CliError("drake-quad fly: give --target or --path, not both")
-    if args.path is not None or any(getattr(args, f) is not None for f in ("path_file", "profile", "v_max", "a_max")):
+    path_flags = ("path_file", "profile", "v_max", "a_max")
+    on_path = args.target is None and (args.path is not None or any(getattr(args, f) is not None for f in path_flags)
+                                       or (scenario.path is not None and args.yaw is not None))
+    if on_path:
         from .scenario import PathSpec
         base = scenario.path or PathSpec(shape=args.path or "lissajous", file=args.path_file or "")
         changes = {k: getattr(args, f) for f, k in (("path", "shape"), ("path_file", "file"), ("profile", "profile"),
-                                                    ("v_max", "v_max"), ("a_max", "a_max"))
+                                                    ("v_max", "v_max"), ("a_max", "a_max"), ("yaw", "yaw"))
                    if getattr(args, f) is not None}
         path = dataclasses.replace(base, **changes)
-        top["path"], top["target"] = path, None
+        top["path"], top["target"], top["target_yaw"] = path, None, None
     if args.target is not None:
         top["target"], top["path"] = tuple(args.target), None
+    if args.yaw is not None and not on_path:
+        top["target_yaw"] = args.yaw
     if controller:
         top["controller"] = dataclasses.replace(scenario.controller, **controller)
     if disturbance:
@@ -254,6 +287,11 @@ def fly(scenario, out_dir, *, replay: bool = True, plots: bool = True, progress=
 
 def _fly(args) -> int:
     scenario = scenario_from_args(args)
+    from .closed_loop import check_scenario
+    try:  # before the output folder is made: a bad path or reference leaves nothing behind
+        check_scenario(scenario)
+    except ValueError as e:
+        raise CliError(f"drake-quad: error: {args.scenario + ': ' if args.scenario else ''}{e}") from None
     out = check_output_folder(args.out)
     bar = None if args.quiet else ProgressBar("flying")
     outcome = fly(scenario, out, replay=not args.no_replay, plots=not args.no_plots, progress=bar)

@@ -29,6 +29,8 @@ therefore takes the held outputs of row k from the sample at t_{k+1}.
 
 from __future__ import annotations
 
+import functools
+import os
 from dataclasses import dataclass, field
 
 import numpy as np
@@ -51,7 +53,7 @@ from .paths import path_from_spec
 from .plant import QuadrotorPlant
 from .reference import ReferencePreview, ReferenceSource
 from .results import SimulationResult
-from .scenario import Scenario
+from .scenario import PathSpec, Scenario
 from .sensor import OutputSensor
 from .tracking_reference import TrackingReference
 from .trajectories import ReferenceTrajectory, constant_reference, time_parametrize
@@ -62,7 +64,9 @@ __all__ = [
     "TARGET_DURATION",
     "build_closed_loop",
     "build_trajectory",
+    "check_scenario",
     "check_tracking_reference",
+    "controller_model",
     "initial_state",
     "make_simulator",
     "run",
@@ -112,16 +116,61 @@ class ClosedLoop:
 
 
 def build_trajectory(scenario: Scenario) -> ReferenceTrajectory | None:
-    """The path's time-parametrised reference, or None for a fixed target."""
+    """The path's time-parametrised reference, or None for a fixed target.
+
+    Errors of the time-parametrisation (e.g. waypoints too close for min_snap) are
+    prefixed "path:". The last few trajectories are cached by their PathSpec (and the
+    waypoint file's size and modification time), since a min_snap allocation takes a
+    fraction of a second and ``check_scenario`` builds the same one the flight uses.
+    """
     if scenario.path is None:
         return None
     spec = scenario.path
+    stamp = None
+    if spec.shape == "file":
+        try:
+            st = os.stat(spec.file)
+            stamp = (st.st_size, st.st_mtime_ns)
+        except OSError:
+            stamp = None  # load_path reports the problem
+    return _cached_trajectory(spec, stamp)
+
+
+@functools.lru_cache(maxsize=8)
+def _cached_trajectory(spec: PathSpec, _file_stamp) -> ReferenceTrajectory:
     waypoints = path_from_spec(spec.shape, file=spec.file or None, every=spec.every)
     try:
         return time_parametrize(waypoints, profile=spec.profile, v_max=spec.v_max, a_max=spec.a_max,
                                 hold_start=spec.hold_start, yaw=spec.yaw)
     except ValueError as e:
         raise ValueError(f"path: {e}") from None
+
+
+def _flight_duration(scenario: Scenario, trajectory: ReferenceTrajectory | None) -> float:
+    if scenario.duration is not None:
+        return scenario.duration
+    if trajectory is not None:
+        return trajectory.end_time + PATH_SETTLE_TIME
+    return TARGET_DURATION
+
+
+def controller_model(scenario: Scenario, params: QuadrotorParams) -> LinearModel:
+    """The controller's hover model: the scenario's dt and discretization, |φ|, |θ| ≤
+    controller.max_tilt, linearized at the reference's yaw."""
+    return hover_linear_model(params, dt=scenario.dt, discretization=scenario.discretization,
+                              angle_limit=scenario.controller.max_tilt, yaw=scenario.reference_yaw)
+
+
+def check_scenario(scenario: Scenario, *, params: QuadrotorParams | None = None) -> None:
+    """Everything about the scenario that can be checked before building the loop:
+    the path's time-parametrisation and, with ``tracking: feedforward``, the flat
+    reference's tilt, inputs and rotor speeds. Raises ValueError ("path: ..." or
+    "target: ...") naming what is wrong; otherwise returns None."""
+    nominal = QuadrotorParams() if params is None else params
+    trajectory = build_trajectory(scenario)
+    if scenario.controller.tracking == "feedforward":
+        flat = tracking_trajectory(scenario, trajectory, _flight_duration(scenario, trajectory))
+        check_tracking_reference(scenario, flat, controller_model(scenario, nominal), nominal)
 
 
 def tracking_trajectory(scenario: Scenario, trajectory: ReferenceTrajectory | None,
@@ -188,15 +237,9 @@ def build_closed_loop(scenario: Scenario, *, params: QuadrotorParams | None = No
     nominal = QuadrotorParams() if params is None else params
     true_params = scenario.plant_errors.apply(nominal)
     spec = scenario.controller
-    model = hover_linear_model(nominal, dt=scenario.dt, discretization=scenario.discretization,
-                               angle_limit=spec.max_tilt, yaw=scenario.reference_yaw)
+    model = controller_model(scenario, nominal)
     trajectory = build_trajectory(scenario)
-    if scenario.duration is not None:
-        duration = scenario.duration
-    elif trajectory is not None:
-        duration = trajectory.end_time + PATH_SETTLE_TIME
-    else:
-        duration = TARGET_DURATION
+    duration = _flight_duration(scenario, trajectory)
     x0 = initial_state(scenario, trajectory)
     feedforward = spec.tracking == "feedforward"
     flat_trajectory = None
@@ -231,7 +274,7 @@ def build_closed_loop(scenario: Scenario, *, params: QuadrotorParams | None = No
     ots = None
     if feedforward:
         reference = builder.AddNamedSystem("tracking_reference", TrackingReference(
-            flat_trajectory, nominal, dt=scenario.dt, horizon=stages - 1, disturbance_model=dist.model))
+            flat_trajectory, model, horizon=stages - 1, disturbance_model=dist.model))
         y_ref_port = reference.get_output_port_y_ref()
         x_ref_port, u_ref_port = reference.get_output_port_x_ref(), reference.get_output_port_u_ref()
         d_hat_port = reference.get_input_port_d_hat()

@@ -14,11 +14,26 @@ tick held over the horizon:
   y_ref − d̂ for the measured output to reach y_ref, so every stage's position is
   p(t + k·dt) − d̂; nothing else changes (a constant offset needs no force);
 * input (force) model (d̂ in N, a world-frame force on the body): every stage's
-  thrust and attitude compensate it, x_ref, u_ref = flat_state_input(…, force = d̂):
-  the thrust vector becomes m(p̈ + g·e3) − d̂. The vertical part of the force used is
-  capped so that the thrust keeps pointing at least ``MIN_THRUST_FRACTION``·m·g upwards
-  at every stage (an estimate that large only arises in a diverging flight, where the
-  attitude would otherwise be undefined);
+  thrust and attitude compensate it. Two laws (``force_law``):
+
+  - "model" (the default): the flat reference of the nominal trajectory plus the
+    steady-state shift that compensates d̂ in the controller's own linear model,
+    (Δx, Δu) = M⁺ [B_force·d̂; 0] with M = [I − A, −B; C, 0] (what the target selection
+    of eq. (8) adds for d̂: a tilt into the force and a thrust change, the output kept).
+    The observer estimates d̂ with that same model, so at any steady state the
+    reference is an equilibrium of the model the MPC predicts with, and the loop is
+    offset-free (the standard argument of offset-free MPC); on a moving reference what
+    remains is of second order (speed² × force; measured 0.2 mm on a 0.5 m/s circle in
+    a 0.58 N wind).
+  - "flat": the exact nonlinear compensation, flat_state_input(…, force = d̂): thrust
+    vector m(p̈ + g·e3) − d̂. Exact if d̂ were the true force, but the hover model's
+    observer biases d̂ by the model's own error at a tilted equilibrium, so the reference
+    is not an equilibrium of the MPC's model: measured 3.4 mm of steady offset in hover
+    and 4.4 mm on a 1 m/s circle, against 0.9 mm and 1.9 mm with "model". It is the law
+    for a model linearized along the reference, where the two agree to first order.
+    The vertical part of the force used is capped so that the thrust keeps pointing at
+    least ``MIN_THRUST_FRACTION``·m·g upwards at every stage (an estimate that large only
+    arises in a diverging flight, where the attitude would otherwise be undefined);
 * none: d̂ is not used.
 """
 
@@ -30,16 +45,44 @@ from pydrake.systems.framework import BasicVector, LeafSystem
 from . import _validation as v
 from .dynamics import NUM_INPUTS, NUM_STATES, POSITION
 from .flatness import FlatReference, flat_state_input
+from .linear_model import LinearModel
 from .ots import DISTURBANCE_MODELS
 from .params import QuadrotorParams
 from .trajectories import ReferenceTrajectory
 
 __all__ = [
+    "FORCE_LAWS",
     "MIN_THRUST_FRACTION",
     "TrackingReference",
+    "trajectory_reference",
 ]
 
-MIN_THRUST_FRACTION = 0.1  # smallest vertical thrust (× m·g) the force compensation may leave
+MIN_THRUST_FRACTION = 0.1  # smallest vertical thrust (× m·g) the "flat" force compensation may leave
+FORCE_LAWS = ("model", "flat")
+
+
+def trajectory_reference(trajectory: ReferenceTrajectory, t, params: QuadrotorParams | None = None, *,
+                         force=None) -> FlatReference:
+    """The flat state and input of ``trajectory`` at time(s) t (s), held outside its range.
+
+    state t.shape + (12,), input t.shape + (4,) (see ``flatness.FlatReference``); ``force``
+    (3,) N is a constant world-frame force to compensate. This is what a controller that
+    linearizes the plant along the reference needs: (x_ref, u_ref) at any times, e.g. once
+    on the whole tick grid before the flight.
+    """
+    if not isinstance(trajectory, ReferenceTrajectory):
+        raise ValueError(f"trajectory: must be a ReferenceTrajectory, got {type(trajectory).__name__}")
+    derivs, yaw = trajectory.flat_outputs(t)
+    return flat_state_input(derivs, yaw, params, force=force)
+
+
+def _force_shift_matrix(model: LinearModel) -> np.ndarray:
+    """(16×3): d̂ ↦ (Δx, Δu), the least-norm change of the model's steady state that
+    compensates a force d̂ and keeps the output: [I − A, −B; C, 0] [Δx; Δu] = [B_force d̂; 0]."""
+    n, m = model.num_states, model.num_inputs
+    A, B, C, Bf = (np.asarray(a) for a in (model.A, model.B, model.C, model.B_force))
+    M = np.block([[np.eye(n) - A, -B], [C, np.zeros((C.shape[0], m))]])
+    return np.linalg.pinv(M)[:, :n] @ Bf
 
 
 class TrackingReference(LeafSystem):
@@ -69,24 +112,28 @@ class TrackingReference(LeafSystem):
         trajectory: the ReferenceTrajectory (any profile; min_snap is the one whose
             derivatives up to snap are continuous, so its reference is dynamically
             consistent everywhere; bang_bang's attitude jumps where its acceleration does).
-        params: the nominal quadrotor (the controller's).
-        dt: stage spacing, s (> 0), normally the control period.
+        model: the controller's linear model: its params (the nominal quadrotor) give the
+            flat reference, its dt the stage spacing, and its A, B, B_force, C the
+            "model" force law.
         horizon: N ≥ 0 (N = 0: one stage, for a controller without preview, e.g. the LQR).
         disturbance_model: "output", "input" or "none" (how d_hat is used).
+        force_law: "model" or "flat", for the input model (see the module docstring).
     """
 
-    def __init__(self, trajectory: ReferenceTrajectory, params: QuadrotorParams | None = None, *, dt: float,
-                 horizon: int, disturbance_model: str = "none"):
+    def __init__(self, trajectory: ReferenceTrajectory, model: LinearModel, *, horizon: int,
+                 disturbance_model: str = "none", force_law: str = "model"):
         super().__init__()
         if not isinstance(trajectory, ReferenceTrajectory):
             raise ValueError(f"trajectory: must be a ReferenceTrajectory, got {type(trajectory).__name__}")
-        self.trajectory = trajectory
-        self.params = QuadrotorParams() if params is None else params
-        if not isinstance(self.params, QuadrotorParams):
-            raise ValueError(f"params: must be a QuadrotorParams, got {type(self.params).__name__}")
-        self.dt = v.positive_finite("dt", dt)
+        if not isinstance(model, LinearModel):
+            raise ValueError(f"model: must be a LinearModel, got {type(model).__name__}")
+        self.trajectory, self.model = trajectory, model
+        self.params = model.params
+        self.dt = model.dt
         self.horizon = v.positive_int("horizon", horizon, minimum=0)
         self.disturbance_model = v.one_of("disturbance_model", disturbance_model, DISTURBANCE_MODELS)
+        self.force_law = v.one_of("force_law", force_law, FORCE_LAWS)
+        self._force_shift = _force_shift_matrix(model)
         self.stages = self.horizon + 1
         self._offsets = self.dt * np.arange(self.stages)
         self._key, self._value = None, None
@@ -106,10 +153,13 @@ class TrackingReference(LeafSystem):
         a FlatReference with state (N+1, 12) and input (N+1, 4)."""
         d_hat = np.zeros(3) if d_hat is None else v.finite_port_value("TrackingReference", "d_hat", d_hat)
         derivs, yaw = self.trajectory.flat_outputs(v.real_scalar("t", t) + self._offsets)
-        force = None
-        if self.disturbance_model == "input" and d_hat.any():
-            force = self._capped_force(derivs[2], d_hat)
+        compensate = self.disturbance_model == "input" and d_hat.any()
+        force = self._capped_force(derivs[2], d_hat) if compensate and self.force_law == "flat" else None
         ref = flat_state_input(derivs, yaw, self.params, force=force)
+        if compensate and self.force_law == "model":
+            shift = self._force_shift @ d_hat
+            ref.state[:] += shift[:NUM_STATES]
+            ref.input[:] += shift[NUM_STATES:]
         if self.disturbance_model == "output" and d_hat.any():
             ref.state[:, POSITION] -= d_hat
         return ref
