@@ -25,7 +25,7 @@ import numpy as np
 
 from . import _validation as v
 from .dynamics import PITCH, ROLL
-from .flatness import FlatnessError, flat_state_input
+from .flatness import flat_state_input
 from .params import QuadrotorParams
 from .trajectories import FLAT_ORDER, ReferenceTrajectory
 
@@ -79,23 +79,34 @@ def _samples(trajectory: ReferenceTrajectory):
 
 
 def _evaluate(trajectory, params):
+    """(times, flat reference, (time, p̈_z) of the first sample whose thrust cannot point
+    upwards, or None): the flat map is evaluated on the samples where it is defined."""
     if not isinstance(trajectory, ReferenceTrajectory):
         raise ValueError(f"trajectory: must be a ReferenceTrajectory, got {type(trajectory).__name__}")
     t, pos, yaw = _samples(trajectory)
-    try:
-        ref = flat_state_input(pos, yaw, params)
-    except FlatnessError:
-        bad = int(np.argmax(pos[2][:, 2] + params.gravity <= 0.0))
-        raise ReferenceInfeasibleError(
-            f"the reference needs a downward acceleration p̈_z = {pos[2][bad, 2]:.3g} m/s² at t = {t[bad]:.2f} s, "
-            f"at or beyond free fall (−g = {-params.gravity:.4g} m/s²): the thrust cannot point upwards") from None
-    return t, ref
+    upward = pos[2][:, 2] + params.gravity > 0.0
+    fall = None
+    if not upward.all():
+        k = int(np.argmin(upward))
+        fall = (float(t[k]), float(pos[2][k, 2]))
+        t, pos, yaw = t[upward], pos[:, upward], yaw[:, upward]
+    ref = flat_state_input(pos, yaw, params) if len(t) else None
+    return t, ref, fall
 
 
 def reference_extremes(trajectory: ReferenceTrajectory, params: QuadrotorParams | None = None) -> ReferenceExtremes:
     """The reference's largest tilt, inputs and rotor speeds (no limits applied)."""
     params = QuadrotorParams() if params is None else params
-    return _extremes(*_evaluate(trajectory, params))
+    t, ref, fall = _evaluate(trajectory, params)
+    if fall is not None:
+        raise ReferenceInfeasibleError(_fall_message(fall, params))
+    return _extremes(t, ref)
+
+
+def _fall_message(fall, params) -> str:
+    time, accel = fall
+    return (f"the reference needs a downward acceleration p̈_z = {accel:.3g} m/s² at t = {time:.2f} s, at or "
+            f"beyond free fall (−g = {-params.gravity:.4g} m/s²): the thrust cannot point upwards")
 
 
 def _extremes(t, ref) -> ReferenceExtremes:
@@ -127,34 +138,38 @@ def check_reference(trajectory: ReferenceTrajectory, params: QuadrotorParams | N
     max_tilt = v.positive_finite("max_tilt", max_tilt)
     lower = np.array(v.finite_vector("u_lower", u_lower, 4))
     upper = np.array(v.finite_vector("u_upper", u_upper, 4))
-    t, ref = _evaluate(trajectory, params)
+    t, ref, fall = _evaluate(trajectory, params)
     w2_max = params.max_rotor_speed**2
-    violations = []  # (time index, message)
+    violations = []  # (time, message)
+    if fall is not None:
+        violations.append((fall[0], _fall_message(fall, params)))
+    if ref is None:
+        raise ReferenceInfeasibleError(f"the reference needs {violations[0][1]}")
     for col, name in ((ROLL, "roll φ"), (PITCH, "pitch θ")):
         bad = np.flatnonzero(np.abs(ref.state[:, col]) > max_tilt)
         if bad.size:
             k = bad[0]
-            violations.append((k, f"{name} = {ref.state[k, col]:.3g} rad at t = {t[k]:.2f} s, beyond "
+            violations.append((t[k], f"{name} = {ref.state[k, col]:.3g} rad at t = {t[k]:.2f} s, beyond "
                                   f"{max_tilt_field} = {max_tilt:.3g} rad"))
     for j in range(4):
         for bad, bound, word in ((np.flatnonzero(ref.input[:, j] > upper[j]), upper[j], "above the upper"),
                                  (np.flatnonzero(ref.input[:, j] < lower[j]), lower[j], "below the lower")):
             if bad.size:
                 k = bad[0]
-                violations.append((k, f"{_INPUT_NAMES[j]} = {ref.input[k, j]:.4g} {_INPUT_UNITS[j]} at t = "
+                violations.append((t[k], f"{_INPUT_NAMES[j]} = {ref.input[k, j]:.4g} {_INPUT_UNITS[j]} at t = "
                                       f"{t[k]:.2f} s, {word} input bound {bound:.4g} {_INPUT_UNITS[j]}"))
     w2 = ref.rotor_speeds_squared
     for j in range(4):
         low, high = np.flatnonzero(w2[:, j] < 0.0), np.flatnonzero(w2[:, j] > w2_max)
         if low.size:
             k = low[0]
-            violations.append((k, f"rotor {j + 1} speed² Ω² = {w2[k, j]:.4g} rad²/s² at t = {t[k]:.2f} s, below 0 "
+            violations.append((t[k], f"rotor {j + 1} speed² Ω² = {w2[k, j]:.4g} rad²/s² at t = {t[k]:.2f} s, below 0 "
                                   "(the rotor would have to spin backwards)"))
         if high.size:
             k = high[0]
-            violations.append((k, f"rotor {j + 1} speed Ω = {math.sqrt(w2[k, j]):.4g} rad/s at t = {t[k]:.2f} s, "
+            violations.append((t[k], f"rotor {j + 1} speed Ω = {math.sqrt(w2[k, j]):.4g} rad/s at t = {t[k]:.2f} s, "
                                   f"above max_rotor_speed = {params.max_rotor_speed:.4g} rad/s"))
     if violations:
-        k, message = min(violations, key=lambda item: item[0])
+        _, message = min(violations, key=lambda item: item[0])  # the earliest (stable: tilt, inputs, rotors)
         raise ReferenceInfeasibleError(f"the reference needs {message}")
     return _extremes(t, ref)

@@ -101,7 +101,7 @@ def test_help_explains_every_flag_with_units_and_defaults():
 def test_diagrams_command_writes_dot_files(tmp_path):
     assert main(["diagrams", "--out", str(tmp_path)]) == 0
     dots = sorted(p.name for p in tmp_path.glob("*.dot"))
-    assert "offset_free_mpc.dot" in dots and len(dots) == 5
+    assert "offset_free_mpc.dot" in dots and len(dots) == 6
     text = (tmp_path / "offset_free_mpc.dot").read_text()
     for block in ("plant", "controller", "target_selection", "observer", "sensor"):
         assert block in text

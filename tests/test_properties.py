@@ -41,6 +41,7 @@ from drake_quad.paths import PATH_SHAPES
 from drake_quad.scenario import (
     INTEGRATORS,
     PLANTS,
+    TRACKING_MODES,
     ControllerSpec,
     DisturbanceSpec,
     PathSpec,
@@ -116,8 +117,8 @@ def controllers(draw, fixed_level: bool) -> ControllerSpec:
         beta=draw(_floats(0.0, 10.0)),
         level_method=draw(st.sampled_from(LEVEL_METHODS)) if fixed_level else "exact",
         input_constraints=draw(st.sampled_from(INPUT_CONSTRAINTS)),
-        preview=draw(st.booleans()),
-        q_weight=draw(st.sampled_from((0.1, 0.1, 0.01, 1.0))),
+        tracking=draw(st.sampled_from(TRACKING_MODES if kind == "mpc" else ("target", "feedforward"))),
+        q_weight=draw(st.sampled_from((0.1, 0.1, 0.01, 1.0, (1.0,) * 3 + (0.1,) * 9))),
         r_weight=draw(st.sampled_from((0.01, 0.01, 0.001, 0.1))),
         fallback=draw(st.sampled_from(FALLBACKS)),
         fault_injection_period=draw(st.sampled_from((0, 0, 0, 2, 3, 7))),
@@ -274,6 +275,28 @@ def vector(n, optional=False):
     return _without_none(s) if optional else s
 
 
+def real(optional=False):
+    """Not a finite real number."""
+    s = st.one_of(GARBAGE, NON_FINITE)
+    return _without_none(s) if optional else s
+
+
+def weight_list(n, bad_number):
+    """A weight given as one number or n numbers: bad numbers, lists of another length,
+    lists of n with one bad entry (lists of one valid number are valid)."""
+    def valid(value):
+        try:
+            return isinstance(value, list) and len(value) == 1 and float(value[0]) >= 0.0
+        except (TypeError, ValueError):
+            return False
+    wrong_length = st.integers(2, 2 * n).filter(lambda k: k != n).flatmap(
+        lambda k: st.lists(_floats(0.1, 1.0), min_size=k, max_size=k))
+    one_bad = st.tuples(st.lists(_floats(0.1, 1.0), min_size=n, max_size=n), st.integers(0, n - 1),
+                        bad_number.filter(lambda x: isinstance(x, (int, float)) and not isinstance(x, bool))).map(
+        lambda t: [*t[0][:t[1]], t[2], *t[0][t[1] + 1:]])
+    return st.one_of(bad_number.filter(lambda x: not valid(x)), wrong_length, one_bad, st.just([]))
+
+
 def weight(n, definite):
     """Q (PSD) or R (PD): negative scalars, indefinite diagonals, wrong shapes,
     asymmetric and non-finite matrices, strings."""
@@ -315,8 +338,9 @@ INVALID = {
         "beta": nonnegative(), "level_method": choice(LEVEL_METHODS), "input_constraints": choice(INPUT_CONSTRAINTS),
         "solver": st.one_of(choice(("auto", "osqp", "clarabel", "scs", "drake_osqp", "ipopt", "snopt", "mosek",
                                     "gurobi")), st.sampled_from(("mosek", "gurobi", "osqp", "drake_osqp"))),
-        "preview": boolean(), "q_weight": nonnegative(), "r_weight": positive(), "fallback": choice(FALLBACKS),
-        "fault_injection_period": integer(0),
+        "tracking": choice(TRACKING_MODES), "max_tilt": st.one_of(positive(), st.floats(min_value=math.pi / 2)),
+        "q_weight": weight_list(12, nonnegative()), "r_weight": weight_list(4, positive()),
+        "fallback": choice(FALLBACKS), "fault_injection_period": integer(0),
     },
     DisturbanceSpec: {
         "output_offset": vector(3), "output_step_time": nonnegative(), "wind_force": vector(3),
@@ -325,13 +349,14 @@ INVALID = {
     PathSpec: {
         "shape": choice(PATH_SHAPES), "profile": choice(PROFILES), "v_max": positive(), "a_max": positive(),
         "subsample": integer(1).filter(lambda x: x is not None), "hold_start": nonnegative(),
+        "yaw": real(),
     },
     PlantErrors: {"mass_scale": positive(), "inertia_scale": positive()},
     Scenario: {
         "plant": choice(PLANTS), "dt": positive(),
         "duration": st.one_of(positive(optional=True), st.floats(min_value=1e-6, max_value=0.0999)),
         "discretization": choice(DISCRETIZATIONS), "initial_position": vector(3, optional=True),
-        "initial_state": initial_states(), "target": vector(3, optional=True),
+        "initial_state": initial_states(), "target": vector(3, optional=True), "target_yaw": real(optional=True),
         "path": _without_none(NOT_A_SPEC), "controller": NOT_A_SPEC, "disturbance": NOT_A_SPEC,
         "plant_errors": NOT_A_SPEC, "noise_std": nonnegative(),
         "observer_gain": st.one_of(GARBAGE, NON_FINITE, st.floats(min_value=2.0, allow_nan=False),
