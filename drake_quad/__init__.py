@@ -57,6 +57,7 @@ from .piecewise_eval import DerivativeTable
 from .plant import QuadrotorPlant, QuadrotorPlant_, hover_state
 from .plots import save_standard_plots
 from .reference import ReferencePreview, ReferenceSource
+from .reference_linearization import ReferenceLinearization, linearize_along
 from .results import ResultFileError, SimulationResult
 from .scenario import TRACKING_MODES, ControllerSpec, DisturbanceSpec, PathSpec, PlantErrors, Scenario
 from .sensor import GaussianNoise, OutputSensor
@@ -106,6 +107,7 @@ __all__ = [
     "INPUT_NAMES",
     "input_polytope",
     "InputDisturbanceObserver",
+    "linearize_along",
     "LinearModel",
     "LinearQuadrotorPlant",
     "lissajous_path",
@@ -146,6 +148,7 @@ __all__ = [
     "reference_extremes",
     "ReferenceExtremes",
     "ReferenceInfeasibleError",
+    "ReferenceLinearization",
     "ReferencePreview",
     "ReferenceSource",
     "ReferenceTrajectory",
