@@ -92,7 +92,7 @@ class TrackingReference(LeafSystem):
 
         name: TrackingReference
         input_ports:
-        - d_hat (optional)
+        - d_hat
         output_ports:
         - x_ref
         - u_ref

@@ -43,6 +43,7 @@ FACTORIES = {
     "ReferenceSource": (lambda: drake_quad.ReferenceSource(TRAJECTORY),) * 2,
     "ReferencePreview": (lambda: drake_quad.ReferencePreview(TRAJECTORY, dt=0.1, horizon=3),) * 2,
     "QuadrotorVisualizer": (lambda: _visualizer(), lambda: _visualizer(horizon=3)),
+    "TrackingReference": (lambda: drake_quad.TrackingReference(TRAJECTORY, MODEL, horizon=3),) * 2,
     "ReferenceLinearization": (lambda: drake_quad.ReferenceLinearization(
         [0.0], np.zeros((1, 12)), [MODEL.u_op], dt=0.1, horizon=3),) * 2,
 }
