@@ -39,6 +39,8 @@ tick held over the horizon:
 
 from __future__ import annotations
 
+import math
+
 import numpy as np
 from pydrake.systems.framework import BasicVector, LeafSystem
 
@@ -136,6 +138,8 @@ class TrackingReference(LeafSystem):
         self._force_shift = _force_shift_matrix(model)
         self.stages = self.horizon + 1
         self._offsets = self.dt * np.arange(self.stages)
+        self._stage_index = np.arange(self.stages)
+        self._build_grid()
         self._key, self._value = None, None
         self._d_hat = self.DeclareVectorInputPort("d_hat", 3)
         self._x_ref = self.DeclareVectorOutputPort(
@@ -148,21 +152,50 @@ class TrackingReference(LeafSystem):
 
     # -- the law ---------------------------------------------------------------------------
 
-    def reference(self, t: float, d_hat=None) -> FlatReference:
+    def reference(self, t: float, d_hat=None) -> tuple[np.ndarray, np.ndarray]:
         """The per-stage reference at time t (s) for the estimate d_hat (3; default zero):
-        a FlatReference with state (N+1, 12) and input (N+1, 4)."""
+        (x_ref (N+1, 12), u_ref (N+1, 4)), new arrays.
+
+        On the control grid (t a multiple of dt, as at every tick) the nominal flat
+        reference comes from a table computed once over the whole trajectory, so a tick
+        costs a few microseconds; elsewhere, and for the "flat" force law (which depends on
+        d̂ nonlinearly), the flat map is evaluated for the N + 1 stage times.
+        """
+        t = v.real_scalar("t", t)
         d_hat = np.zeros(3) if d_hat is None else v.finite_port_value("TrackingReference", "d_hat", d_hat)
-        derivs, yaw = self.trajectory.flat_outputs(v.real_scalar("t", t) + self._offsets)
         compensate = self.disturbance_model == "input" and d_hat.any()
-        force = self._capped_force(derivs[2], d_hat) if compensate and self.force_law == "flat" else None
-        ref = flat_state_input(derivs, yaw, self.params, force=force)
+        flat_law = compensate and self.force_law == "flat"
+        rows = None if flat_law else self._grid_rows(t)
+        if rows is not None:
+            state, inputs = self._grid_state[rows], self._grid_input[rows]  # fancy indexing: copies
+        else:
+            derivs, yaw = self.trajectory.flat_outputs(t + self._offsets)
+            force = self._capped_force(derivs[2], d_hat) if flat_law else None
+            ref = flat_state_input(derivs, yaw, self.params, force=force)
+            state, inputs = ref.state, ref.input
         if compensate and self.force_law == "model":
             shift = self._force_shift @ d_hat
-            ref.state[:] += shift[:NUM_STATES]
-            ref.input[:] += shift[NUM_STATES:]
+            state += shift[:NUM_STATES]
+            inputs += shift[NUM_STATES:]
         if self.disturbance_model == "output" and d_hat.any():
-            ref.state[:, POSITION] -= d_hat
-        return ref
+            state[:, POSITION] -= d_hat
+        return state, inputs
+
+    def _build_grid(self):
+        """The nominal flat reference at every grid time j·dt from just before start_time to
+        just after end_time (held beyond: a tick's later stages clamp to the last row)."""
+        traj, dt = self.trajectory, self.dt
+        self._j0 = math.floor(traj.start_time / dt)
+        self._j1 = math.ceil(traj.end_time / dt) + 1
+        ref = trajectory_reference(traj, dt * np.arange(self._j0, self._j1 + 1), self.params)
+        self._grid_state, self._grid_input = ref.state, ref.input
+
+    def _grid_rows(self, t: float):
+        """Table rows of the N + 1 stages at time t, or None when t is off the grid."""
+        j = round(t / self.dt)
+        if abs(t - j * self.dt) > 1e-9 * max(1.0, abs(t)):
+            return None
+        return np.clip(j + self._stage_index, self._j0, self._j1) - self._j0
 
     def _capped_force(self, acceleration: np.ndarray, d_hat: np.ndarray) -> np.ndarray:
         m, g = self.params.mass, self.params.gravity
@@ -177,8 +210,8 @@ class TrackingReference(LeafSystem):
         d_hat = self._d_hat.Eval(context) if self._d_hat.HasValue(context) else np.zeros(3)
         key = (t, d_hat.tobytes())
         if key != self._key:  # x_ref and u_ref share one evaluation per tick
-            ref = self.reference(t, d_hat)
-            self._value = (ref.state.ravel(), ref.input.ravel())
+            state, inputs = self.reference(t, d_hat)
+            self._value = (state.ravel(), inputs.ravel())
             self._key = key
         return self._value
 

@@ -12,7 +12,7 @@ from drake_quad.flatness import flat_state_input
 from drake_quad.linear_model import hover_linear_model
 from drake_quad.min_snap import min_snap_profile
 from drake_quad.ots import TargetSelector
-from drake_quad.paths import circle_path, figure_eight_path
+from drake_quad.paths import figure_eight_path
 from drake_quad.scenario import ControllerSpec, DisturbanceSpec, PathSpec, PlantErrors, Scenario
 from drake_quad.tracking_reference import TrackingReference, trajectory_reference
 from drake_quad.trajectories import constant_reference
@@ -44,18 +44,22 @@ def test_ports_and_sizes():
     assert TrackingReference(TRAJ, MODEL, horizon=0).get_output_port_x_ref().size() == 12
 
 
-def test_stage_k_is_the_flat_reference_at_t_plus_k_dt():
+@pytest.mark.parametrize("t", [7.3, 7.349])  # on the control grid (the precomputed table) and off it
+def test_stage_k_is_the_flat_reference_at_t_plus_k_dt(t):
     system = TrackingReference(TRAJ, MODEL, horizon=N)
-    x_ref, u_ref, y_ref = _eval(system, 7.3)  # d_hat unconnected: zero
-    times = 7.3 + MODEL.dt * np.arange(N + 1)
+    x_ref, u_ref, y_ref = _eval(system, t)  # d_hat unconnected: zero
+    times = t + MODEL.dt * np.arange(N + 1)
     expected = flat_state_input(*TRAJ.flat_outputs(times), MODEL.params)
     np.testing.assert_allclose(x_ref, expected.state, rtol=0, atol=1e-12)
     np.testing.assert_allclose(u_ref, expected.input, rtol=0, atol=1e-12)
-    np.testing.assert_allclose(y_ref, TRAJ.position(7.3), atol=1e-12)
+    np.testing.assert_allclose(y_ref, TRAJ.position(t), atol=1e-12)
     np.testing.assert_allclose(x_ref[:, YAW], 0.3)
     assert np.abs(x_ref[:, 6:8]).max() > 0.02 and np.abs(x_ref[:, 3:6]).max() > 0.5  # moving and tilted
     ref = trajectory_reference(TRAJ, times, MODEL.params)
     np.testing.assert_allclose(ref.state, x_ref, atol=1e-12)
+    state, inputs = system.reference(t)
+    np.testing.assert_array_equal(state, x_ref)
+    np.testing.assert_array_equal(inputs, u_ref)
 
 
 def test_before_the_start_and_after_the_end_the_reference_is_held_in_hover():
