@@ -6,8 +6,8 @@ position is the first/final point of the trajectory and the velocity is zero.
 For t > end_time that hold comes from Drake itself: ``PiecewisePolynomial``
 clamps the evaluation time to its range, and ``TrajectorySource`` with
 ``zero_derivatives_beyond_limits=True`` (the default) outputs zero derivatives
-there; no constant piece needs to be appended. Both profiles of
-``trajectories`` end at rest, so the held state is the state at end_time.
+there; no constant piece needs to be appended. Every profile of
+``trajectories`` ends at rest, so the held state is the state at end_time.
 """
 
 from __future__ import annotations

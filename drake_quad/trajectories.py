@@ -22,8 +22,8 @@ or the final (after) waypoint and the velocity is zero. ``PiecewisePolynomial``
 already clamps its *value* to the end of its time range (Drake evaluates it "at
 the closest point of the valid range"), but its derivatives do not vanish there;
 ``ReferenceTrajectory.velocity`` and ``reference.ReferenceSource`` (via
-``TrajectorySource(zero_derivatives_beyond_limits=True)``) zero them. Both
-profiles end at rest, so the held state is consistent.
+``TrajectorySource(zero_derivatives_beyond_limits=True)``) zero them. Every
+profile ends at rest, so the held state is consistent.
 """
 
 from __future__ import annotations
