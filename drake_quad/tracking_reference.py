@@ -189,6 +189,8 @@ class TrackingReference(LeafSystem):
         self._j1 = math.ceil(traj.end_time / dt) + 1
         ref = trajectory_reference(traj, dt * np.arange(self._j0, self._j1 + 1), self.params)
         self._grid_state, self._grid_input = ref.state, ref.input
+        self._grid_state.setflags(write=False)
+        self._grid_input.setflags(write=False)
 
     def _grid_rows(self, t: float):
         """Table rows of the N + 1 stages at time t, or None when t is off the grid."""
@@ -214,6 +216,26 @@ class TrackingReference(LeafSystem):
             self._value = (state.ravel(), inputs.ravel())
             self._key = key
         return self._value
+
+    # -- the table -----------------------------------------------------------------------------
+
+    @property
+    def grid_times(self) -> np.ndarray:
+        """The control-grid times j·dt (s) of the precomputed nominal reference (J,): from the
+        last grid time ≤ start_time to the first one after end_time. A model linearized along
+        the reference (``ReferenceLinearization``) built on these rows sees exactly the
+        reference this system serves."""
+        return self.dt * np.arange(self._j0, self._j1 + 1)
+
+    @property
+    def grid_states(self) -> np.ndarray:
+        """The nominal flat states at ``grid_times`` (J×12), read-only."""
+        return self._grid_state
+
+    @property
+    def grid_inputs(self) -> np.ndarray:
+        """The nominal flat inputs at ``grid_times`` (J×4), read-only."""
+        return self._grid_input
 
     # -- ports -------------------------------------------------------------------------------
 

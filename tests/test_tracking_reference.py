@@ -180,3 +180,21 @@ def test_output_model_makes_the_measured_output_track_the_reference():
     position, measured, _ = _tracking_errors(scenario, steady_from=25.0)
     assert float(np.sqrt(np.mean(measured**2))) <= 1e-3 and measured.max() <= 3e-3
     np.testing.assert_allclose(position, 0.5, atol=3e-3)
+
+
+def test_the_grid_table_is_the_reference_served_at_the_ticks():
+    """grid_times / grid_states / grid_inputs (what a model linearized along the reference is
+    built from) are the flat reference at j·dt, cover the trajectory, and are what a tick gets."""
+    system = TrackingReference(TRAJ, MODEL, horizon=N)
+    times = system.grid_times
+    assert times[0] <= TRAJ.start_time and times[-1] > TRAJ.end_time
+    np.testing.assert_allclose(np.diff(times), MODEL.dt)
+    ref = trajectory_reference(TRAJ, times, MODEL.params)
+    np.testing.assert_array_equal(system.grid_states, ref.state)
+    np.testing.assert_array_equal(system.grid_inputs, ref.input)
+    with pytest.raises(ValueError):
+        system.grid_states[0, 0] = 1.0
+    j = 40
+    x_ref, u_ref, _ = _eval(system, times[j])
+    np.testing.assert_array_equal(x_ref, system.grid_states[j:j + N + 1])
+    np.testing.assert_array_equal(u_ref, system.grid_inputs[j:j + N + 1])
