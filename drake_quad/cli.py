@@ -126,6 +126,9 @@ def _add_fly(sub):
                    help="how the reference reaches the controller: target (one hover target, the paper's), "
                         "preview (a hover target per stage) or feedforward (the flat full-state reference per "
                         "stage) (default target)")
+    c.add_argument("--model", choices=("hover", "along_reference"),
+                   help="the MPC's prediction model: hover (the paper's) or along_reference (the plant "
+                        "linearized at every stage's flat reference; needs --tracking feedforward) (default hover)")
     c.add_argument("--preview", action="store_true", default=None, help=argparse.SUPPRESS)  # replaced: an error
     c.add_argument("--max-tilt", type=float, metavar="RAD", help="bound on |roll| and |pitch|, rad, in (0, π/2) "
                    "(default π/9)")
@@ -169,7 +172,7 @@ def scenario_from_args(args):
         if getattr(args, flag) is not None:
             top[key] = getattr(args, flag)
     for flag, key in (("controller", "kind"), ("horizon", "horizon"), ("terminal", "terminal"), ("beta", "beta"),
-                      ("tracking", "tracking"), ("max_tilt", "max_tilt"), ("solver", "solver")):
+                      ("tracking", "tracking"), ("model", "model"), ("max_tilt", "max_tilt"), ("solver", "solver")):
         if getattr(args, flag) is not None:
             controller[key] = getattr(args, flag)
     for flag, key, n in (("q_weight", "q_weight", 12), ("r_weight", "r_weight", 4)):

@@ -52,6 +52,7 @@ from .params import QuadrotorParams
 from .paths import path_from_spec
 from .plant import QuadrotorPlant
 from .reference import ReferencePreview, ReferenceSource
+from .reference_linearization import ReferenceLinearization
 from .results import SimulationResult
 from .scenario import PathSpec, Scenario
 from .sensor import OutputSensor
@@ -273,8 +274,15 @@ def build_closed_loop(scenario: Scenario, *, params: QuadrotorParams | None = No
 
     ots = None
     if feedforward:
+        along = spec.model == "along_reference"
         reference = builder.AddNamedSystem("tracking_reference", TrackingReference(
-            flat_trajectory, model, horizon=stages - 1, disturbance_model=dist.model))
+            flat_trajectory, model, horizon=stages - 1, disturbance_model=dist.model,
+            force_law="flat" if along else "model"))
+        if along:  # the table is built once, on the reference's own grid, before the flight
+            linearization = builder.AddNamedSystem("reference_linearization", ReferenceLinearization(
+                reference.grid_times, reference.grid_states, reference.grid_inputs, dt=scenario.dt,
+                horizon=spec.horizon, params=nominal, discretization=scenario.discretization))
+            builder.Connect(linearization.get_output_port_stage_model(), controller.get_input_port_stage_model())
         y_ref_port = reference.get_output_port_y_ref()
         x_ref_port, u_ref_port = reference.get_output_port_x_ref(), reference.get_output_port_u_ref()
         d_hat_port = reference.get_input_port_d_hat()
@@ -309,7 +317,12 @@ def build_closed_loop(scenario: Scenario, *, params: QuadrotorParams | None = No
         builder.Connect(sensor.GetOutputPort("y"), observer.GetInputPort("y"))
         builder.Connect(state, observer.GetInputPort("state"))
     elif dist.model == "input":
-        observer = builder.AddNamedSystem("observer", InputDisturbanceObserver(model, scenario.observer_gain))
+        along = spec.model == "along_reference"
+        observer = builder.AddNamedSystem("observer", InputDisturbanceObserver(
+            model, scenario.observer_gain, along_reference=along))
+        if along:  # the estimate and the prediction use one model
+            builder.Connect(builder.GetSubsystemByName("reference_linearization").get_output_port_first_stage_model(),
+                            observer.get_input_port_stage_model())
         builder.Connect(state, observer.GetInputPort("state"))
         builder.Connect(controller.GetOutputPort("u"), observer.GetInputPort("u"))
         builder.Connect(observer.GetOutputPort("d_hat"), controller.GetInputPort("disturbance_force"))

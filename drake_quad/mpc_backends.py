@@ -365,18 +365,23 @@ class CondensedQp:
             T[rk, k * n:(k + 1) * n] = np.eye(n)
         self.Phi, self.Gamma, self.T = Phi, Gamma, T
         self.GammaT = np.ascontiguousarray(Gamma.T)  # f = Γᵀ·P_XX(s − X_ref) − P_UU·U_ref
-        H = self.GammaT @ self.P_XX @ Gamma + self.P_UU
-        self.H = 0.5 * (H + H.T)
         self.s_offset = T @ p.c_stages.ravel()
-        self.s_force = T @ np.tile(np.asarray(p.model.B_force), (N, 1))  # (N·n)×3
+        self.s_force = T.reshape(N * n, N, n).sum(axis=1) @ np.asarray(p.model.B_force)  # (N·n)×3
         # For fixed references the gradient and the cost's constant are affine and quadratic in
         # θ = [x_0, ŵ]: f = F·θ + f_0, constant = θᵀ(½G)θ + gᵀθ + k_0 (f_0, g, k_0: per reference).
         self.PhiW = np.hstack([Phi, self.s_force])
         self.PhiW_T = np.ascontiguousarray(self.PhiW.T)
-        self.M = self.GammaT @ self.P_XX
-        F = self.M @ self.PhiW
+        # P_XX is block-diagonal: every product with it goes stage by stage, as a stack of small
+        # products (one large one is no cheaper, and a threaded BLAS shared with other work can
+        # make it a hundred times slower: 63 ms instead of 0.5 ms measured for N = 10 under load).
+        G_st, W_st = Gamma.reshape(N, n, N * m), self.PhiW.reshape(N, n, n + 3)
+        PG, PW = np.matmul(self.P_blocks, G_st), np.matmul(self.P_blocks, W_st)
+        G_stT = G_st.transpose(0, 2, 1)
+        H = np.matmul(G_stT, PG).sum(axis=0) + self.P_UU
+        self.H = 0.5 * (H + H.T)
+        F = np.matmul(G_stT, PW).sum(axis=0)
         self.F_x, self.F_w = np.ascontiguousarray(F[:, :n]), np.ascontiguousarray(F[:, n:])
-        G = self.PhiW_T @ self.P_XX @ self.PhiW
+        G = np.matmul(W_st.transpose(0, 2, 1), PW).sum(axis=0)
         G[:n, :n] += self.P00
         self.half_G = 0.25 * (G + G.T)  # ½G, symmetrized
         self.version = getattr(self, "version", 0) + 1

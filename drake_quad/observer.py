@@ -13,6 +13,7 @@ from pydrake.systems.framework import LeafSystem
 
 from . import _validation as v
 from .linear_model import LinearModel
+from .stage_models import pack_stage_models, unpack_stage_models
 
 __all__ = [
     "DisturbanceObserver",
@@ -100,7 +101,18 @@ class DisturbanceObserver(LeafSystem):
 
 class InputDisturbanceObserver(LeafSystem):
     """Beyond the paper: estimates a constant world-frame force w in
-    x⁺ = A x + B u + B_force w from the one-step prediction error of the state,
+    x⁺ = A x + B u + c + B_force w from the one-step prediction error of the state,
+
+        ŵ⁺ = ŵ + L·B_force⁺ (x_t − A x_{t−1} − B u_{t−1} − c − B_force ŵ),
+
+    B_force⁺ the pseudo-inverse, (A, B, c) the hover model (c = x_op − A x_op − B u_op), or,
+    with ``along_reference``, the stage model the controller predicted the last step with
+    (read from the ``stage_model`` port each tick and kept for the next one), so that the
+    estimate and the MPC's prediction use one model. For the linear model the error obeys
+    e⁺ = (I − L) e. It absorbs whatever makes the measured motion differ from the
+    model's (wind, a wrong mass or inertia), and the MPC and target selection
+    then compensate it: offset-free for force disturbances, which the output model
+    cannot see.
 
     .. pydrake_system::
 
@@ -108,44 +120,41 @@ class InputDisturbanceObserver(LeafSystem):
         input_ports:
         - state
         - u
+        - stage_model (along_reference only)
         output_ports:
         - d_hat
 
-        ŵ⁺ = ŵ + L·B_force⁺ (x_t − x_op − A (x_{t−1} − x_op) − B (u_{t−1} − u_op) − B_force ŵ),
-
-    B_force⁺ the pseudo-inverse. For the linear model the error obeys
-    e⁺ = (I − L) e. It absorbs whatever makes the measured motion differ from the
-    model's (wind, a wrong mass or inertia), and the MPC and target selection
-    then compensate it: offset-free for force disturbances, which the output model
-    cannot see.
-
     The disturbance is detectable from full-state measurements when
-    rank [I − A, −B_force; I, 0] = 15 (checked; ValueError otherwise).
+    rank [I − A, −B_force; I, 0] = 15 (checked on the hover model; ValueError otherwise).
 
     Input ports:
         state (12): plant state.
         u (4): the input applied over the last period (the controller's held output).
+        stage_model (12·12 + 12·4 + 12): with ``along_reference``, the model of the step that
+            starts now, [A (row-major), B (row-major), c] (ReferenceLinearization's
+            ``first_stage_model``).
 
     Output ports:
         d_hat (3): the force estimate ŵ, N (direct feedthrough; zero until two
             states have been seen).
     """
 
-    def __init__(self, model: LinearModel, L=0.1):
+    def __init__(self, model: LinearModel, L=0.1, *, along_reference: bool = False):
         super().__init__()
         self.L = observer_gain(L)
-        n = model.num_states
+        n, m = model.num_states, model.num_inputs
         A, B, Bf = (np.asarray(a) for a in (model.A, model.B, model.B_force))
         detect = np.block([[np.eye(n) - A, -Bf], [np.eye(n), np.zeros((n, 3))]])
         if np.linalg.matrix_rank(detect) < n + 3:
             raise ValueError("model: the force disturbance is not detectable (rank [I − A, −B_force; I, 0] < 15)")
-        self._A, self._B, self._Bf = A, B, Bf
+        self._n, self._m, self._Bf = n, m, Bf
         self._gain = self.L @ np.linalg.pinv(Bf)
-        self._x_op, self._u_op = np.asarray(model.x_op), np.asarray(model.u_op)
+        hover = pack_stage_models(A[None], B[None], (model.x_op - A @ model.x_op - B @ model.u_op)[None])
         self._x = self.DeclareVectorInputPort("state", n)
-        self._u = self.DeclareVectorInputPort("u", model.num_inputs)
-        # [x_{t−1} (12), ŵ (3), have_previous (1)]
-        self._s = self.DeclareDiscreteState(np.zeros(n + 4))
+        self._u = self.DeclareVectorInputPort("u", m)
+        self._stage = self.DeclareVectorInputPort("stage_model", hover.size) if along_reference else None
+        # [x_{t−1} (12), ŵ (3), have_previous (1), the model of the step from t−1 (A, B, c)]
+        self._s = self.DeclareDiscreteState(np.concatenate([np.zeros(n + 4), hover]))
         self.DeclareVectorOutputPort("d_hat", 3, lambda c, o: o.SetFromVector(self._estimate(c)))
         self.DeclarePeriodicDiscreteUpdateEvent(model.dt, 0.0, self._update)
 
@@ -155,21 +164,31 @@ class InputDisturbanceObserver(LeafSystem):
     def get_input_port_u(self):
         return self.GetInputPort("u")
 
+    def get_input_port_stage_model(self):
+        if self._stage is None:
+            raise RuntimeError("InputDisturbanceObserver: the stage_model port exists only with along_reference")
+        return self._stage
+
     def get_output_port_d_hat(self):
         return self.GetOutputPort("d_hat")
 
     def _estimate(self, context):
         s = context.get_discrete_state(self._s).get_value()
-        n = len(self._x_op)
+        n = self._n
         x_prev, w, have_previous = s[:n], s[n:n + 3], s[n + 3]
         if not have_previous:
             return w
         x = v.finite_port_value("InputDisturbanceObserver", "state", self._x.Eval(context))
         u = v.finite_port_value("InputDisturbanceObserver", "u", self._u.Eval(context))
-        predicted = self._A @ (x_prev - self._x_op) + self._B @ (u - self._u_op) + self._Bf @ w
-        return w + self._gain @ (x - self._x_op - predicted)
+        (A,), (B,), (c,) = unpack_stage_models(s[n + 4:], 1, n, self._m)
+        predicted = A @ x_prev + B @ u + c + self._Bf @ w
+        return w + self._gain @ (x - predicted)
 
     def _update(self, context, discrete_state):
         x = v.finite_port_value("InputDisturbanceObserver", "state", self._x.Eval(context))
         v.finite_port_value("InputDisturbanceObserver", "u", self._u.Eval(context))  # also on the first tick
-        discrete_state.get_mutable_vector(self._s).SetFromVector(np.concatenate([x, self._estimate(context), [1.0]]))
+        old = context.get_discrete_state(self._s).get_value()
+        model = old[self._n + 4:] if self._stage is None else v.finite_port_value(
+            "InputDisturbanceObserver", "stage_model", self._stage.Eval(context))
+        discrete_state.get_mutable_vector(self._s).SetFromVector(
+            np.concatenate([x, self._estimate(context), [1.0], model]))

@@ -5,7 +5,7 @@
 from Drake itself, as the hover model is (``linear_model.hover_linear_model``): the plant
 is discretized by ``DiscreteTimeApproximation`` (one explicit-Euler step of dt, eq. (5), or
 the exact zero-order hold of its continuous linearization) and linearized there by
-``FirstOrderTaylorApproximation`` (AutoDiffXd), which also gives the affine term c_j =
+``FirstOrderTaylorApproximation``'s computation (AutoDiffXd), which also gives the affine term c_j =
 F(x̄_j, ū_j) − A_j x̄_j − B_j ū_j: the reference's one-step defect is inside it, since
 F(x̄_j, ū_j) − x̄_{j+1} need not vanish for a discrete step of a continuous reference.
 
@@ -17,9 +17,10 @@ the model of sample round((t − t_0)/dt) + k (the last sample beyond the table'
 from __future__ import annotations
 
 import numpy as np
+from pydrake.autodiffutils import AutoDiffXd, ExtractGradient, ExtractValue, InitializeAutoDiff
 from pydrake.systems.analysis import DiscreteTimeApproximation, SimulatorConfig
 from pydrake.systems.framework import BasicVector, LeafSystem
-from pydrake.systems.primitives import FirstOrderTaylorApproximation
+from pydrake.systems.primitives import AffineSystem
 
 from . import _validation as v
 from .linear_model import DISCRETIZATIONS
@@ -34,6 +35,12 @@ __all__ = ["ReferenceLinearization", "linearize_along"]
 def linearize_along(states, inputs, *, dt: float, params: QuadrotorParams | None = None,
                     discretization: str = "euler") -> tuple[np.ndarray, np.ndarray, np.ndarray]:
     """Discrete affine models of the plant at each (state, input) pair of a reference.
+
+    What ``FirstOrderTaylorApproximation`` computes, with the AutoDiffXd conversion of the
+    system done once for all samples (it is most of the cost of one call): per sample, the
+    discrete step (Euler) or the time derivative (ZOH) is evaluated on AutoDiffXd values
+    seeded with [x̄_j, ū_j], its gradient is (A, B) and its value gives the affine term; the
+    ZOH model is Drake's ``DiscreteTimeApproximation`` of that continuous affine system.
 
     Args:
         states (J×12), inputs (J×4): the reference's absolute states and inputs.
@@ -54,29 +61,37 @@ def linearize_along(states, inputs, *, dt: float, params: QuadrotorParams | None
     dt = v.positive_finite("dt", dt)
     v.one_of("discretization", discretization, DISCRETIZATIONS)
     plant = QuadrotorPlant(QuadrotorParams() if params is None else params)
+    euler = discretization == "euler"
+    if euler:
+        config = SimulatorConfig(integration_scheme="explicit_euler", max_step_size=dt, use_error_control=False)
+        system = DiscreteTimeApproximation(plant, dt, config).ToAutoDiffXd()
+    else:
+        system = plant.ToAutoDiffXd()
+    context = system.CreateDefaultContext()
+    # By index: the converted DiscreteTimeApproximation renames its ports (wrapped_u, …).
+    u_port, force_port = system.get_input_port(0), system.get_input_port(1)
+    force_port.FixValue(context, np.array([AutoDiffXd(0.0)] * 3))
     J = len(states)
     A = np.empty((J, NUM_STATES, NUM_STATES))
     B = np.empty((J, NUM_STATES, NUM_INPUTS))
     c = np.empty((J, NUM_STATES))
-    if discretization == "euler":
-        config = SimulatorConfig(integration_scheme="explicit_euler", max_step_size=dt, use_error_control=False)
-        system = DiscreteTimeApproximation(plant, dt, config)
-    else:
-        system = plant
-    context = system.CreateDefaultContext()
-    system.GetInputPort("external_force").FixValue(context, np.zeros(3))
-    u_port, x_port = system.GetInputPort("u"), system.GetOutputPort("state")
     for j in range(J):
-        if discretization == "euler":
-            context.SetDiscreteState(states[j])
+        seeded = InitializeAutoDiff(np.concatenate([states[j], inputs[j]])).ravel()
+        u_port.FixValue(context, seeded[NUM_STATES:])
+        if euler:
+            context.SetDiscreteState(seeded[:NUM_STATES])
+            out = system.EvalUniquePeriodicDiscreteUpdate(context).get_vector().CopyToVector()
         else:
-            context.SetContinuousState(states[j])
-        u_port.FixValue(context, inputs[j])
-        affine = FirstOrderTaylorApproximation(system, context, input_port_index=u_port.get_index(),
-                                               output_port_index=x_port.get_index())
-        if discretization == "zoh":
-            affine = DiscreteTimeApproximation(affine, dt)
-        A[j], B[j], c[j] = affine.A(), affine.B(), affine.f0()
+            context.SetContinuousState(seeded[:NUM_STATES])
+            out = system.EvalTimeDerivatives(context).CopyToVector()
+        gradient, value = ExtractGradient(out), ExtractValue(out).ravel()
+        Aj, Bj = gradient[:, :NUM_STATES], gradient[:, NUM_STATES:]
+        cj = value - Aj @ states[j] - Bj @ inputs[j]
+        if not euler:
+            zoh = DiscreteTimeApproximation(AffineSystem(Aj, Bj, cj, np.eye(NUM_STATES), np.zeros((NUM_STATES, 4)),
+                                                         np.zeros(NUM_STATES)), dt)
+            Aj, Bj, cj = zoh.A(), zoh.B(), zoh.f0()
+        A[j], B[j], c[j] = Aj, Bj, cj
     return A, B, c
 
 
@@ -88,11 +103,14 @@ class ReferenceLinearization(LeafSystem):
         name: ReferenceLinearization
         output_ports:
         - stage_model
+        - first_stage_model
 
     Output ports:
         stage_model (N·(12·12 + 12·4 + 12)): at time t, stage k = 0…N−1 is the model of
             sample j = round((t − t_0)/dt) + k (clipped to the table), packed by
             ``stage_models.pack_stage_models``. It depends on time only.
+        first_stage_model (12·12 + 12·4 + 12): stage 0 alone (the step that starts now), for
+            an observer that predicts with the controller's model.
 
     Args:
         times (J,): the sample times t_0 + j·dt, s (uniform, step dt).
@@ -120,6 +138,10 @@ class ReferenceLinearization(LeafSystem):
         self._rows = pack_stage_models(self.A, self.B, self.c).reshape(len(times), -1)
         self.DeclareVectorOutputPort("stage_model", BasicVector(stage_model_size(self.horizon)), self._calc,
                                      prerequisites_of_calc={self.time_ticket()})
+        self.DeclareVectorOutputPort(
+            "first_stage_model", BasicVector(stage_model_size(1)),
+            lambda context, output: output.SetFromVector(self._rows[self.stage_indices(context.get_time())[0]]),
+            prerequisites_of_calc={self.time_ticket()})
 
     def stage_indices(self, t: float) -> np.ndarray:
         """The samples of stages 0…N−1 at time t."""
@@ -135,3 +157,6 @@ class ReferenceLinearization(LeafSystem):
 
     def get_output_port_stage_model(self):
         return self.GetOutputPort("stage_model")
+
+    def get_output_port_first_stage_model(self):
+        return self.GetOutputPort("first_stage_model")

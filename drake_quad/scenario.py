@@ -30,7 +30,7 @@ from pydrake.common.yaml import yaml_dump
 from . import _validation as v
 from .constraints import INPUT_CONSTRAINTS
 from .linear_model import DISCRETIZATIONS
-from .mpc_config import FALLBACKS, SOLVERS, TERMINAL_MODES, MpcConfig
+from .mpc_config import FALLBACKS, PREDICTION_MODELS, SOLVERS, TERMINAL_MODES, MpcConfig
 from .ots import DISTURBANCE_MODELS
 from .params import QuadrotorParams
 from .paths import PATH_SHAPES
@@ -141,6 +141,13 @@ class ControllerSpec:
             attitude, body rates, thrust and torques; ``TrackingReference``), corrected
             by the disturbance estimate. With kind "lqr" the LQR tracks its stage 0
             (u = u_ref + K(x − x_ref)).
+    model: the MPC's prediction model: "hover" (default, the paper's: one model linearized at
+        hover) or "along_reference" (the plant linearized by Drake at the flat reference of
+        every stage, A_k, B_k and the affine term with the reference's one-step defect,
+        precomputed along the trajectory before the flight; ``ReferenceLinearization``).
+        "along_reference" needs kind "mpc", tracking "feedforward" and terminal "none" or
+        "cost"; with the force model the feed-forward compensates d̂ exactly (force_law
+        "flat" of TrackingReference) and the observer predicts with the same stage models.
     max_tilt: the bound on |φ| and |θ|, rad, in (0, π/2) (default π/9, the paper's); the
         MPC's state bound, and with ``tracking: feedforward`` a limit the reference is
         checked against before the flight.
@@ -156,6 +163,7 @@ class ControllerSpec:
     input_constraints: str = "box"
     solver: str = "auto"
     tracking: str = "target"
+    model: str = "hover"
     max_tilt: float = DEFAULT_MAX_TILT
     q_weight: Union[float, tuple[float, ...]] = DEFAULT_Q_WEIGHT
     r_weight: Union[float, tuple[float, ...]] = DEFAULT_R_WEIGHT
@@ -175,6 +183,14 @@ class ControllerSpec:
         v.one_of("tracking", self.tracking, TRACKING_MODES)
         if self.kind == "lqr" and self.tracking == "preview":
             raise ValueError("tracking: 'preview' needs kind 'mpc' (the LQR has no horizon to preview over)")
+        v.one_of("model", self.model, PREDICTION_MODELS)
+        if self.model == "along_reference":
+            if self.kind != "mpc" or self.tracking != "feedforward":
+                raise ValueError("model: 'along_reference' needs kind 'mpc' and tracking 'feedforward' (the model "
+                                 "is linearized at the flat reference of every stage)")
+            if self.terminal in ("set", "cost+set"):
+                raise ValueError(f"model: 'along_reference' cannot use terminal {self.terminal!r}: the terminal "
+                                 f"set is admissible only for the hover model's LQR law (use 'cost' or 'none')")
         tilt = v.positive_finite("max_tilt", self.max_tilt)
         if tilt >= math.pi / 2:
             raise ValueError(f"max_tilt: must be in (0, π/2) rad (the Euler angles are singular at π/2), got {tilt}")
@@ -203,6 +219,7 @@ class ControllerSpec:
             horizon=self.horizon, Q=self.Q, R=self.R, terminal=self.terminal, beta=self.beta,
             level_method=self.level_method, input_constraints=self.input_constraints, solver=self.solver,
             fallback=self.fallback, fault_injection_period=self.fault_injection_period, preview=self.per_stage,
+            prediction_model=self.model,
         )
 
 

@@ -83,3 +83,33 @@ def test_bad_tables_name_the_field():
         linearize_along(np.zeros((3, 11)), np.zeros((3, 4)), dt=0.1)
     with pytest.raises(ValueError, match="^states, inputs: every entry must be finite"):
         linearize_along(np.full((1, 12), np.nan), np.zeros((1, 4)), dt=0.1)
+
+
+@pytest.mark.parametrize("discretization", ["euler", "zoh"])
+def test_it_is_drakes_first_order_taylor_approximation(discretization):
+    from pydrake.systems.analysis import DiscreteTimeApproximation, SimulatorConfig
+    from pydrake.systems.primitives import FirstOrderTaylorApproximation
+
+    from drake_quad.plant import QuadrotorPlant
+    x, u = flying_point()
+    plant = QuadrotorPlant(P)
+    if discretization == "euler":
+        system = DiscreteTimeApproximation(plant, 0.1, SimulatorConfig(
+            integration_scheme="explicit_euler", max_step_size=0.1, use_error_control=False))
+    else:
+        system = plant
+    context = system.CreateDefaultContext()
+    system.GetInputPort("external_force").FixValue(context, np.zeros(3))
+    system.GetInputPort("u").FixValue(context, u)
+    if discretization == "euler":
+        context.SetDiscreteState(x)
+    else:
+        context.SetContinuousState(x)
+    taylor = FirstOrderTaylorApproximation(system, context, input_port_index=system.GetInputPort("u").get_index(),
+                                           output_port_index=system.GetOutputPort("state").get_index())
+    if discretization == "zoh":
+        taylor = DiscreteTimeApproximation(taylor, 0.1)
+    A, B, c = linearize_along(x[None], u[None], dt=0.1, discretization=discretization)
+    np.testing.assert_allclose(A[0], taylor.A(), atol=1e-12)
+    np.testing.assert_allclose(B[0], taylor.B(), atol=1e-12)
+    np.testing.assert_allclose(c[0], taylor.f0(), atol=1e-12)

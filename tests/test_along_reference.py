@@ -1,0 +1,96 @@
+"""controller.model: along_reference — the MPC predicts with the plant linearized at every
+stage's flat reference, and the force observer estimates with the same model."""
+
+import numpy as np
+import pytest
+from pydrake.systems.analysis import Simulator
+
+from drake_quad import cli
+from drake_quad.closed_loop import build_closed_loop, simulate
+from drake_quad.linear_model import hover_linear_model
+from drake_quad.observer import InputDisturbanceObserver
+from drake_quad.scenario import ControllerSpec, DisturbanceSpec, PathSpec, Scenario
+from drake_quad.stage_models import pack_stage_models
+from drake_quad.yaml_io import ConfigError
+
+MODEL = hover_linear_model()
+FIG8 = PathSpec(shape="figure_eight", profile="min_snap", v_max=1.0, a_max=1.0)
+ALONG = ControllerSpec(horizon=10, terminal="cost", tracking="feedforward", model="along_reference")
+
+
+def tracking_rmse_after(result, t0=2.0):
+    e = np.linalg.norm(result.position - result.y_ref, axis=1)[result.t >= t0]
+    return float(np.sqrt(np.mean(e**2)))
+
+
+def test_the_loop_wires_the_linearization_to_the_controller_and_the_observer():
+    loop = build_closed_loop(Scenario(path=FIG8, controller=ALONG, disturbance=DisturbanceSpec(model="input")),
+                             loggers=False)
+    lin = loop.diagram.GetSubsystemByName("reference_linearization")
+    assert loop.controller.config.prediction_model == "along_reference"
+    assert lin.get_output_port_stage_model().size() == loop.controller.get_input_port_stage_model().size()
+    assert loop.observer.get_input_port_stage_model().size() == 12 * 12 + 12 * 4 + 12
+    # The table is the tracking reference's own grid: the model of a stage is taken at its reference.
+    ref = loop.diagram.GetSubsystemByName("tracking_reference")
+    np.testing.assert_array_equal(lin.stage_indices(ref.grid_times[3]), 3 + np.arange(10))
+
+
+def test_along_the_reference_a_figure_eight_is_tracked_far_closer_than_with_the_hover_model():
+    # ZOH: the stage models are the plant's own one-step maps to first order. (With Euler they
+    # are eq. (5)'s Euler steps, which the continuous plant does not take: no better than hover.)
+    bound = 1e-3
+    base = Scenario(path=FIG8, discretization="zoh", controller=ALONG, disturbance=DisturbanceSpec(model="none"))
+    along = tracking_rmse_after(simulate(base, log_plan=False))
+    hover = tracking_rmse_after(simulate(base.replace(controller=ControllerSpec(
+        horizon=10, terminal="cost", tracking="feedforward")), log_plan=False))
+    assert along < bound and along < 0.6 * hover, (along, hover)
+
+
+def test_the_observer_predicts_with_the_stage_model_it_is_given():
+    """With a stage model (A, B, c) that is not the hover model, a constant force is recovered at
+    the rate (1 − L) when the plant is that model; the hover observer would be biased."""
+    rng = np.random.default_rng(4)
+    A = np.asarray(MODEL.A) + 0.02 * rng.standard_normal((12, 12)) * (np.asarray(MODEL.A) != 0)
+    B = np.asarray(MODEL.B) * 1.1
+    c = 0.01 * rng.standard_normal(12)
+    L, w = 0.3, np.array([0.2, -0.4, 0.1])
+    obs = InputDisturbanceObserver(MODEL, L, along_reference=True)
+    ctx = obs.CreateDefaultContext()
+    sim = Simulator(obs, ctx)
+    obs.get_input_port_stage_model().FixValue(ctx, pack_stage_models(A[None], B[None], c[None]))
+    x, u_prev, errors = np.zeros(12), MODEL.u_op, []
+    for k in range(10):
+        obs.get_input_port_state().FixValue(ctx, x)
+        obs.get_input_port_u().FixValue(ctx, u_prev)
+        errors.append(np.linalg.norm(w - obs.get_output_port_d_hat().Eval(ctx)))
+        sim.AdvanceTo(k * MODEL.dt + 1e-9)
+        u = MODEL.u_op + rng.uniform(-0.1, 0.1, 4)
+        x, u_prev = A @ x + B @ u + c + MODEL.B_force @ w, u
+    for k in range(2, 10):
+        assert errors[k] == pytest.approx((1 - L) * errors[k - 1], rel=1e-9, abs=1e-12)
+
+
+@pytest.mark.parametrize("text,needle", [
+    ("controller: {model: exact}", "controller.model: must be one of 'hover', 'along_reference'"),
+    ("controller: {model: along_reference}", "controller.model: 'along_reference' needs kind 'mpc' and tracking"),
+    ("controller: {model: along_reference, tracking: feedforward}",
+     "controller.model: 'along_reference' cannot use terminal 'cost+set'"),
+    ("controller: {model: along_reference, tracking: feedforward, kind: lqr, terminal: cost}",
+     "needs kind 'mpc'"),
+])
+def test_bad_model_settings_name_the_key_and_file(tmp_path, text, needle):
+    f = tmp_path / "s.yaml"
+    f.write_text(text + "\n")
+    with pytest.raises(ConfigError) as info:
+        Scenario.load(f)
+    assert str(info.value).startswith(f"{f}: ") and needle in str(info.value), str(info.value)
+
+
+def test_the_model_flag(tmp_path, capsys):
+    args = cli.build_parser().parse_args(["fly", "--out", "x", "--path", "figure_eight", "--profile", "min_snap",
+                                          "--tracking", "feedforward", "--model", "along_reference",
+                                          "--terminal", "cost"])
+    assert cli.scenario_from_args(args).controller.model == "along_reference"
+    assert cli.main(["fly", "--out", str(tmp_path / "x"), "--model", "along_reference"]) == 2
+    err = capsys.readouterr().err.strip().splitlines()
+    assert len(err) == 1 and "model: 'along_reference' needs kind 'mpc' and tracking 'feedforward'" in err[0]
