@@ -124,12 +124,13 @@ ALONG_GAIN = 2.0  # "along the reference pays off" = at least 2× lower RMSE tha
 
 SMOKE_PATHS = ("figure_eight", "lissajous")
 SMOKE_SPEEDS = (5.0,)
-SMOKE_DURATION = 3.0  # s, every smoke flight (cut)
+SMOKE_DURATION = 2.5  # s, every smoke flight (cut)
+SMOKE_EULER_CONDITIONS = ("nominal",)
 # (condition, observer gain, Q's position weight) of the hard case's flights
 HARD_CASE_RUNS = ([(c, g, DEFAULT_Q) for c in SPLIT for g in OBSERVER_GAINS]
                   + [("wind_mass", g, q) for q in POSITION_WEIGHTS for g in OBSERVER_GAINS]
                   + [("nominal", DEFAULT_GAIN, q) for q in POSITION_WEIGHTS])
-SMOKE_HARD_CASE_RUNS = [("mass", 0.1, DEFAULT_Q), ("mass", 1.0, DEFAULT_Q), ("wind_mass", 1.0, 10.0)]
+SMOKE_HARD_CASE_RUNS = [("mass", 1.0, DEFAULT_Q), ("wind_mass", 1.0, 10.0)]
 
 
 # ----------------------------------------------------------------------------
@@ -180,17 +181,20 @@ def scenario_for(shape: str, speed: float, mode: str, condition: str, *, observe
                     plant_errors=PlantErrors(mass_scale=mass), observer_gain=observer_gain, noise_std=0.0)
 
 
-def cases(feasible: dict, *, smoke: bool) -> list[Case]:
-    """Every flight, in order. ``feasible[(path, speed)]`` is False for a reference the
-    feed-forward modes cannot fly (not flown; reported with the checker's message)."""
+def cases(references: dict, *, smoke: bool) -> list[Case]:
+    """Every flight, in order. ``references[(path, speed)]`` is that reference's row of
+    ``feasibility``: its "end_time" sets the flight's duration (+ SETTLE; SMOKE_DURATION
+    in smoke mode), and a reference that is not "feasible" is not flown by the
+    feed-forward modes (it is reported with the checker's message)."""
     paths, speeds = (SMOKE_PATHS, SMOKE_SPEEDS) if smoke else (PATHS, tuple(SPEEDS))
-    duration = SMOKE_DURATION if smoke else None
     out = []
 
     def add(group, shape, speed, mode, condition, gain=DEFAULT_GAIN, discretization=DISCRETIZATION, q=DEFAULT_Q,
             replay=False):
-        if mode in FEEDFORWARD and not feasible[(shape, speed)]:
+        reference = references[(shape, speed)]
+        if mode in FEEDFORWARD and not reference["feasible"]:
             return
+        duration = SMOKE_DURATION if smoke else reference["end_time"] + SETTLE
         s = scenario_for(shape, speed, mode, condition, observer_gain=gain, discretization=discretization,
                          q_position=q, duration=duration)
         out.append(Case(group, shape, speed, mode, condition, gain, discretization, q, s, replay))
@@ -206,7 +210,7 @@ def cases(feasible: dict, *, smoke: bool) -> list[Case]:
     euler_path = "figure_eight"
     for speed in speeds:
         for mode in FEEDFORWARD:
-            for condition in CONDITIONS:
+            for condition in SMOKE_EULER_CONDITIONS if smoke else CONDITIONS:
                 add("euler", euler_path, speed, mode, condition, discretization="euler")
     for condition, gain, q in SMOKE_HARD_CASE_RUNS if smoke else HARD_CASE_RUNS:
         add("hard_case", hard_path, hard_speed, "feedforward_along", condition, gain=gain, q=q)
@@ -232,6 +236,7 @@ def feasibility(args: tuple[str, float, float]) -> dict:
     model = controller_model(scenario, params)
     v_peak, a_peak = peak_speed_and_acceleration(trajectory.position_trajectory)
     row = {"path": shape, "v_max": speed, "a_max": a_max, "max_tilt": max_tilt, "duration": trajectory.duration,
+           "end_time": trajectory.end_time,
            "waypoints": int(len(trajectory.waypoints)), "peak_speed": v_peak, "peak_acceleration": a_peak}
     try:
         extremes = check_reference(trajectory, params, max_tilt=max_tilt, u_lower=model.u_lower,
@@ -272,28 +277,43 @@ def lag(trajectory, t, position) -> tuple[float, float, bool]:
     return tau, float(values[j]), bool(tau <= lo + 1e-9 or tau >= hi - 1e-9)
 
 
-def contour_errors(trajectory, position) -> np.ndarray:
+def contour_errors(trajectory, position, t=None) -> np.ndarray:
     """Distance (m) from each flown point to the reference's curve, whatever the time.
 
-    The nearest of the curve's samples every CONTOUR_COARSE s, then the distance to the
-    polyline of samples every CONTOUR_FINE s around it (±CONTOUR_COARSE): segments at most
-    5 mm long at 5 m/s, whose chords depart from these curves by less than 1e-6 m.
+    The curve is sampled every CONTOUR_FINE s (chords at most 5 mm long at 5 m/s, whose
+    sagitta on these curves is below 1e-6 m) and, every CONTOUR_COARSE s, coarsely. For
+    each point, every coarse sample within (nearest coarse distance + the longest coarse
+    chord) is a candidate, since the curve's nearest point is within a chord of some
+    coarse sample; the distance is the smallest to the fine polyline around any candidate
+    (± one coarse step). So a second branch of the curve nearby (the circle's second
+    turn, the figure-eight's crossing) is never mistaken for the nearest. With the flown
+    points' times t (s), never more than the time-aligned error ‖p(t) − y_ref(t)‖.
     """
-    ts = np.append(np.arange(trajectory.start_time, trajectory.end_time, CONTOUR_COARSE), trajectory.end_time)
-    curve = trajectory.position(ts)
-    nearest = np.empty(len(position), dtype=int)
-    block = max(1, 2_000_000 // len(curve))
+    position = np.asarray(position, dtype=float)
+    fine_t = np.append(np.arange(trajectory.start_time, trajectory.end_time, CONTOUR_FINE), trajectory.end_time)
+    fine = trajectory.position(fine_t)
+    stride = int(round(CONTOUR_COARSE / CONTOUR_FINE))
+    coarse = fine[::stride]
+    chord = float(np.max(np.linalg.norm(np.diff(coarse, axis=0), axis=1))) if len(coarse) > 1 else 0.0
+    window = np.arange(-stride, stride + 1)
+    out = np.full(len(position), np.inf)
+    block = max(1, 2_000_000 // len(coarse))
     for start in range(0, len(position), block):
         p = position[start:start + block]
-        d2 = np.sum(p**2, axis=1)[:, None] - 2.0 * p @ curve.T + np.sum(curve**2, axis=1)[None, :]
-        nearest[start:start + block] = np.argmin(d2, axis=1)
-    offsets = np.arange(-CONTOUR_COARSE, CONTOUR_COARSE + 1e-12, CONTOUR_FINE)
-    local = trajectory.position(ts[nearest][:, None] + offsets[None, :])  # (T, K, 3), held at the ends
-    a, d = local[:, :-1], np.diff(local, axis=1)  # segments (T, K − 1, 3)
-    rel = position[:, None, :] - a
-    dd = np.sum(d * d, axis=2)
-    s = np.clip(np.sum(rel * d, axis=2) / np.where(dd > 0.0, dd, 1.0), 0.0, 1.0)
-    return np.sqrt(np.min(np.sum((rel - s[..., None] * d) ** 2, axis=2), axis=1))
+        d2 = np.maximum(np.sum(p**2, axis=1)[:, None] - 2.0 * p @ coarse.T + np.sum(coarse**2, axis=1)[None, :], 0.0)
+        reach = (np.sqrt(d2.min(axis=1)) + chord)[:, None]
+        rows, cols = np.nonzero(d2 <= reach**2)
+        idx = np.clip(cols[:, None] * stride + window[None, :], 0, len(fine) - 1)  # (pairs, K)
+        local = fine[idx]
+        a, d = local[:, :-1], np.diff(local, axis=1)
+        rel = p[rows][:, None, :] - a
+        dd = np.sum(d * d, axis=2)
+        u = np.clip(np.sum(rel * d, axis=2) / np.where(dd > 0.0, dd, 1.0), 0.0, 1.0)
+        dist = np.sqrt(np.min(np.sum((rel - u[..., None] * d) ** 2, axis=2), axis=1))
+        np.minimum.at(out, start + rows, dist)
+    if t is not None:
+        out = np.minimum(out, np.linalg.norm(position - trajectory.position(np.asarray(t)), axis=1))
+    return out
 
 
 def flight_numbers(case: Case, result, trajectory) -> dict:
@@ -304,7 +324,7 @@ def flight_numbers(case: Case, result, trajectory) -> dict:
     e = error[moving]
     late = moving & (t >= 0.5 * (WINDOW_START + min(trajectory.end_time, t[-1])))
     tau, tau_rms, at_bound = lag(trajectory, t[moving], p[moving])
-    contour = contour_errors(trajectory, p[moving])
+    contour = contour_errors(trajectory, p[moving], t[moving])
     m = result.metrics
     solve = np.asarray(result.solve_time)
     d_hat = np.asarray(result.d_hat)[late]
@@ -314,7 +334,7 @@ def flight_numbers(case: Case, result, trajectory) -> dict:
         "condition": case.condition, "observer_gain": case.observer_gain, "discretization": case.discretization,
         "q_position": case.q_position,
         "a_max": case.scenario.path.a_max, "max_tilt": case.scenario.controller.max_tilt,
-        "duration": float(t[-1] + DT), "reference_end_time": trajectory.end_time,
+        "duration": float(t[-1]), "reference_end_time": trajectory.end_time,
         "window": [float(t[moving][0]), float(t[moving][-1])], "window_ticks": int(moving.sum()),
         "rmse": float(np.sqrt(np.mean(e**2))), "max_error": float(e.max()),
         "late_rmse": float(np.sqrt(np.mean(error[late] ** 2))),
@@ -359,8 +379,8 @@ def run(output: StudyOutput, *, smoke: bool = False, executor=None) -> StudyResu
     if not smoke:
         checks += [(p, s, a) for s, alternatives in ALTERNATIVE_A_MAX.items() for a in alternatives for p in paths]
     references = run_tasks(feasibility, checks, executor=executor, label="tracking references")
-    feasible = {(r["path"], r["v_max"]): r["feasible"] for r in references if r["a_max"] == SPEEDS[r["v_max"]][0]}
-    todo = cases(feasible, smoke=smoke)
+    chosen = {(r["path"], r["v_max"]): r for r in references if r["a_max"] == SPEEDS[r["v_max"]][0]}
+    todo = cases(chosen, smoke=smoke)
     flights = run_tasks(fly, todo, executor=executor, label="tracking flights")
     rows = [f["numbers"] for f in flights]
     numbers = {
@@ -589,7 +609,8 @@ def _error_figure(output, numbers, by, speed):
         ax.set(ylabel="‖p − y_ref‖ (m)", title=f"{shape} at v_max = {speed:g} m/s{note}")
         ax.grid(alpha=0.3, which="both")
     axes[-1][0].set_xlabel("time (s); gray lines: the measured window (2 s to the reference's end)")
-    axes[0][0].legend(fontsize=7, ncol=2, loc="upper right")
+    handles, labels = axes[0][0].get_legend_handles_labels()
+    fig.legend(handles, labels, loc="outside lower center", ncol=2, fontsize=8, frameon=False)
     fig.suptitle(f"Tracking error over time at {speed:g} m/s (nonlinear plant, N = 10, ZOH; log scale)")
     output.figure(fig, f"error_over_time_{speed:g}ms.png", dpi=90)
 
@@ -612,7 +633,7 @@ def _bars_figure(output, numbers):
                     if np.isnan(value) and mode in FEEDFORWARD:
                         ax.text(xi, 1e-3, "infeasible", rotation=90, fontsize=6, ha="center", va="bottom")
             for (shape, s), cm in TARGET_CM.items():
-                if s == speed and shape in paths:
+                if s == speed and shape in paths and condition == "nominal":
                     xi = paths.index(shape)
                     ax.hlines(cm / 100.0, xi - 0.45, xi + 0.45, color="black", ls="--", lw=1.0)
             if speed == HARD_CASE[1] and condition == "wind_mass" and HARD_CASE[0] in paths:
@@ -621,9 +642,10 @@ def _bars_figure(output, numbers):
             ax.set_yscale("log")
             ax.set_xticks(np.arange(len(paths)), paths, fontsize=8)
             ax.set_title(f"{speed:g} m/s, {CONDITIONS[condition][3]}", fontsize=9)
-            ax.grid(alpha=0.3, axis="y", which="both")
+            ax.grid(alpha=0.3, axis="y")
         axes[i][0].set_ylabel("RMSE (m)")
-    axes[0][-1].legend(fontsize=7, loc="upper right")
+    handles, labels = axes[0][0].get_legend_handles_labels()
+    fig.legend(handles, labels, loc="outside lower center", ncol=len(MODES), fontsize=8, frameon=False)
     fig.suptitle("Time-aligned RMSE per mode, path and speed (log scale; dashed: issue 12's targets)")
     output.figure(fig, "rmse_bars.png", dpi=90)
 
@@ -688,14 +710,19 @@ def _hard_case_figure(output, by, todo):
                     color="black" if c.condition == "nominal" else colors[c.observer_gain],
                     lw=widths.get(c.q_position, 0.8), label=label)
     c = mine[0]
+    nominal = by.get(_main_key(c.path, c.speed, "feedforward_along", "nominal"))
+    if nominal is not None:
+        label = f"nominal, Q position {DEFAULT_Q:g}: RMSE {_cm(nominal['numbers']['rmse'])} cm"
+        axes[1][0].semilogy(nominal["series"]["t"], np.maximum(nominal["series"]["error"], 1e-6), "-", color="black",
+                            lw=0.5, label=label)
     axes[0][0].set_title(f"{c.path} at {c.speed:g} m/s, along the reference, force model: what the error comes from "
                          f"(Q = {DEFAULT_Q:g}·I)")
     axes[1][0].set_title("a heavier position weight in Q (wind + 10 % mass; nominal without observer)")
     for ax in axes[:, 0]:
         ax.axhline(HARD_TARGET_CM / 100.0, color="gray", ls="--", lw=0.8, label=f"target {HARD_TARGET_CM:g} cm")
-        ax.set(xlabel="time (s)", ylabel="‖p − y_ref‖ (m)")
-        ax.grid(alpha=0.3, which="both")
-        ax.legend(fontsize=7, ncol=2)
+        ax.set(xlabel="time (s)", ylabel="‖p − y_ref‖ (m)", ylim=(1e-5, 1.0))
+        ax.grid(alpha=0.3)
+        ax.legend(fontsize=7, ncol=2, loc="lower left")
     output.figure(fig, "hard_case.png", dpi=90)
 
 
