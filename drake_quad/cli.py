@@ -1,7 +1,12 @@
 """The ``drake-quad`` command: fly a scenario, redraw the diagrams, reproduce the paper.
 
-Exit codes: 0 success; 2 a bad flag, value, scenario file or output folder (one
-line on stderr, no traceback); 1 a failure while running.
+Exit codes: 0 success; 2 a bad flag, value, scenario file or output folder, or an
+output folder that another run is writing (one line on stderr, no traceback); 1 a
+failure while running (a full disk: one line, the output folder left as it was).
+
+Every output folder is written as a transaction (drake_quad/output_folder.py): a lock
+per folder, a staging folder beside it, one atomic swap at the end, nothing changed
+by a failed or interrupted run.
 """
 
 from __future__ import annotations
@@ -64,13 +69,23 @@ class ProgressBar:
         self.stream.flush()
 
 
-def check_output_folder(path: str | os.PathLike) -> Path:
-    """Create ``path`` if needed and prove a file can be written there; CliError if not."""
-    from .results import writable_folder
+def check_output_folder(path: str | os.PathLike, *, flag: str = "--out", legacy_patterns=()) -> Path:
+    """The checks of an output folder before any work (output_folder.check_output_folder,
+    naming ``flag``); CliError (exit 2) if it cannot be one."""
+    from .output_folder import OutputFolderError
+    from .output_folder import check_output_folder as check
     try:
-        return writable_folder(path, what="output", create=True)
-    except OSError as e:
-        raise CliError(str(e.strerror)) from None
+        return check(path, flag=flag, legacy_patterns=legacy_patterns)
+    except OutputFolderError as e:
+        raise CliError(str(e)) from None
+
+
+def _write_failed(command: str, folder, error: OSError) -> int:
+    """One line for a write that failed while running (a full disk): exit code 1."""
+    reason = os.strerror(error.errno) if error.errno else str(error)
+    print(f"drake-quad {command}: error: writing '{folder}' failed: {reason}; it was left as it was",
+          file=sys.stderr)
+    return 1
 
 
 # -- fly ---------------------------------------------------------------------------------
@@ -83,7 +98,9 @@ def _add_fly(sub):
         formatter_class=argparse.ArgumentDefaultsHelpFormatter)
     p.add_argument("--scenario", metavar="FILE", help="YAML scenario file (see drake_quad/scenario.py); "
                    "default: the paper's point-to-point run")
-    p.add_argument("--out", metavar="DIR", required=True, help="output folder (created if missing)")
+    p.add_argument("--out", metavar="DIR", required=True,
+                   help="output folder (created if missing); written as a whole at the end of the run, so it "
+                        "holds exactly this run's files; refused while another run writes it (exit 2)")
     g = p.add_argument_group("reference (one of)")
     g.add_argument("--target", nargs=3, type=float, metavar=("X", "Y", "Z"), help="fixed target y_ref, m")
     g.add_argument("--path", choices=["lissajous", "helix", "zigzag", "file"], help="path to follow")
@@ -177,42 +194,59 @@ def summary_lines(result) -> list[str]:
     return [f"  {k:<{width}}  {v}" for k, v in rows]
 
 
-def fly(scenario, out_dir, *, replay: bool = True, plots: bool = True, progress=None) -> dict:
-    """Fly ``scenario`` and write its outputs into ``out_dir`` (must be writable).
-    Returns {"result": SimulationResult, "files": [paths]}."""
+FLY_OUTPUTS = ("result.npz", "result.json", "metrics.json", "replay.html", "*.png")
+
+
+def fly(scenario, out_dir, *, replay: bool = True, plots: bool = True, progress=None, flag: str | None = None) -> dict:
+    """Fly ``scenario`` and write its outputs into ``out_dir`` as one transaction.
+
+    The folder's lock is taken before the flight (another writer: ``OutputFolderBusy``);
+    everything is written into a staging folder beside it, which replaces ``out_dir`` only
+    when every file is complete: ``out_dir`` then holds exactly this run's files (no stale
+    replay after ``replay=False``). On any error or interrupt ``out_dir`` is left as it was.
+    ``flag`` names the folder in error messages (the CLI's "--out").
+    Returns {"result": SimulationResult, "files": [final paths], "loop": ClosedLoop}.
+    """
     from .closed_loop import build_closed_loop, run
+    from .output_folder import output_transaction
     from .path_metrics import path_metrics
     from .results import atomic_write_bytes, jsonable
 
-    loop = build_closed_loop(scenario)
-    result = run(loop, progress=progress)
-    if loop.trajectory is not None:
-        ref = loop.trajectory
-        result.metrics.update({k: v for k, v in path_metrics(result.t, result.position, result.y_ref,
-                                                             ref.waypoints).items()
-                               if k not in result.metrics})
+    with output_transaction(out_dir, what="output", flag=flag, legacy_patterns=FLY_OUTPUTS) as staging:
+        loop = build_closed_loop(scenario)
+        result = run(loop, progress=progress)
+        if loop.trajectory is not None:
+            ref = loop.trajectory
+            result.metrics.update({k: v for k, v in path_metrics(result.t, result.position, result.y_ref,
+                                                                 ref.waypoints).items()
+                                   if k not in result.metrics})
+        files = list(result.save(staging / "result"))
+        files.append(atomic_write_bytes(staging / "metrics.json", json.dumps(
+            jsonable(result.metrics, nan_as_string=True), indent=2, sort_keys=True).encode()))
+        reference_path = loop.trajectory.waypoints if loop.trajectory is not None else None
+        if plots:
+            from .plots import save_standard_plots
+            files += save_standard_plots(result, loop.model, staging, reference_path=reference_path)
+        if replay:
+            from .visualization import save_replay
+            files.append(save_replay(result, staging / "replay.html", reference_path=reference_path).path)
     out = Path(out_dir)
-    files = list(result.save(out / "result"))
-    files.append(atomic_write_bytes(out / "metrics.json",
-                                    json.dumps(jsonable(result.metrics), indent=2, sort_keys=True).encode()))
-    reference_path = loop.trajectory.waypoints if loop.trajectory is not None else None
-    if plots:
-        from .plots import save_standard_plots
-        files += save_standard_plots(result, loop.model, out, reference_path=reference_path)
-    if replay:
-        from .visualization import save_replay
-        save_replay(result, out / "replay.html", reference_path=reference_path)
-        files.append(out / "replay.html")
-    return {"result": result, "files": files, "loop": loop}
+    return {"result": result, "files": [out / Path(f).relative_to(staging) for f in files], "loop": loop}
 
 
 def _fly(args) -> int:
+    from .output_folder import OutputFolderError
     scenario = scenario_from_args(args)
-    out = check_output_folder(args.out)
     bar = None if args.quiet else ProgressBar("flying")
-    outcome = fly(scenario, out, replay=not args.no_replay, plots=not args.no_plots, progress=bar)
+    try:
+        outcome = fly(scenario, args.out, replay=not args.no_replay, plots=not args.no_plots, progress=bar,
+                      flag="--out")
+    except OutputFolderError as e:
+        raise CliError(f"drake-quad fly: {e}") from None
+    except OSError as e:  # a full disk, an I/O error: the transaction left the folder as it was
+        return _write_failed("fly", args.out, e)
     if not args.quiet:
-        print(f"drake-quad fly: {len(outcome['files'])} files in {out}")
+        print(f"drake-quad fly: {len(outcome['files'])} files in {args.out}")
         print("\n".join(summary_lines(outcome["result"])))
     return 0
 
@@ -231,9 +265,19 @@ def _add_diagrams(sub):
 
 def _diagrams(args) -> int:
     from .diagrams import write_diagrams
-    out = check_output_folder(args.out)
-    for path in write_diagrams(out, max_depth=args.depth):
-        print(path)
+    from .output_folder import OutputFolderError, output_transaction
+    out = Path(args.out)
+    try:
+        # keep_old_files: without Graphviz only the .dot files are redrawn; the .svg stay
+        with output_transaction(out, what="diagrams", flag="--out", keep_old_files=True,
+                                legacy_patterns=("*.dot", "*.svg")) as staging:
+            written = write_diagrams(staging, max_depth=args.depth)
+    except OutputFolderError as e:
+        raise CliError(f"drake-quad diagrams: {e}") from None
+    except OSError as e:
+        return _write_failed("diagrams", out, e)
+    for path in written:
+        print(out / path.name)
     return 0
 
 
@@ -257,9 +301,14 @@ def _reproduce(args) -> int:
         from drake_quad_experiments.reproduce import reproduce
     except ImportError as e:
         raise CliError(f"drake-quad reproduce: needs the experiments/ folder of the source checkout ({e})") from None
-    out = check_output_folder(args.out)
-    replays = check_output_folder(args.replays)
-    reproduce(out, smoke=args.smoke, workers=args.workers, only=args.only, replays=replays)
+    from .output_folder import OutputFolderError
+    try:
+        reproduce(args.out, smoke=args.smoke, workers=args.workers, only=args.only, replays=args.replays,
+                  flags=("--out", "--replays"))
+    except OutputFolderError as e:
+        raise CliError(f"drake-quad reproduce: {e}") from None
+    except OSError as e:
+        return _write_failed("reproduce", args.out, e)
     return 0
 
 

@@ -296,7 +296,7 @@ def run(loop: ClosedLoop, *, progress=None) -> SimulationResult:
         x_ref=data["x_ref"][now][:, :12], u_ref=data["u_ref"][now][:, :4],
         status=data["status"][held][:, 0], fallback=data["fallback"][held][:, 0],
         solve_time=data["solve_time"][held][:, 0], cost=data["cost"][held][:, 0], plan=plan,
-        scenario=loop.scenario.to_dict(),
+        scenario=loop.scenario,
     )
     spec = loop.scenario.controller
     result.metrics = summarize(result, loop.model, Q=spec.q_weight * np.eye(12), R=spec.r_weight * np.eye(4),

@@ -64,11 +64,11 @@ from collections.abc import Iterable, Iterator
 from pathlib import Path
 
 __all__ = [
+    "FileLock",
     "MARKER",
     "OutputFolderBusy",
     "OutputFolderError",
     "check_output_folder",
-    "file_lock",
     "output_file",
     "output_transaction",
     "writing_into",
@@ -223,8 +223,9 @@ def _describe_holder(lock_path: Path) -> str:
     return "a process writing a file into it"  # shared holders (see _writing_into) leave no info
 
 
-class _Lock:
-    """An flock on a lock file that its holder deletes when done.
+class FileLock:
+    """An ``fcntl.flock`` on a lock file that its holder deletes when done (``take`` it,
+    ``release`` it); the kernel releases it if the process dies.
 
     Deleting lock files is safe because a lock counts only if, once taken, the path still
     names the locked file (checked with fstat/stat); otherwise it is taken again."""
@@ -234,7 +235,7 @@ class _Lock:
 
     @classmethod
     def take(cls, path: Path, *, exclusive: bool = True, blocking: bool = False,
-             create: bool = True) -> _Lock | None:
+             create: bool = True) -> FileLock | None:
         """The lock, or None if another process holds it (and not ``blocking``), or if
         ``create`` is false and there is no lock file."""
         operation = (fcntl.LOCK_EX if exclusive else fcntl.LOCK_SH) | (0 if blocking else fcntl.LOCK_NB)
@@ -283,22 +284,10 @@ class _Lock:
         self.fd = -1
 
 
-@contextlib.contextmanager
-def file_lock(path: str | os.PathLike, *, blocking: bool = True) -> Iterator[bool]:
-    """An exclusive lock on the lock file ``path`` (created, and removed when done) for
-    the ``with`` block; yields True, or False at once if it is held and not ``blocking``."""
-    lock = _Lock.take(Path(path), blocking=blocking)
-    try:
-        yield lock is not None
-    finally:
-        if lock is not None:
-            lock.release()
-
-
-def _lock_folder(lock_path: Path, folder, what: str, flag: str | None) -> _Lock:
+def _lock_folder(lock_path: Path, folder, what: str, flag: str | None) -> FileLock:
     label = _label(folder, what, flag)
     try:
-        lock = _Lock.take(lock_path)
+        lock = FileLock.take(lock_path)
     except OSError as e:
         raise OutputFolderError(f"{label}: is not writable: its lock file cannot be created in "
                                 f"'{lock_path.parent}': {e.strerror or e}") from None
@@ -394,7 +383,7 @@ def _commit(staging: Path, target: Path, old_prefix: str) -> None:
 
 
 # Lock files, temporaries and staging folders of other writers: never carried over.
-_TRANSIENT = re.compile(r"\..+\.(lock|tmp|probe)|\..+\.tmp-[0-9a-f]{12}|\..+\.(staging|old)-[0-9a-f]{12}")
+_TRANSIENT = re.compile(r"\..+\.(lock|tmp|probe)|\..+\.(tmp|saving|staging|old)-[0-9a-f]{12}")
 
 
 def _copy_links(source: Path, destination: Path) -> None:
@@ -471,7 +460,8 @@ def output_transaction(folder: str | os.PathLike, *, what: str = "output", flag:
                                         f"{staging}: {e.strerror or e}") from None
         try:
             yield staging
-            (staging / MARKER).write_text(json.dumps(_holder_info(what)) + "\n")
+            (staging / MARKER).write_text(f"drake_quad {what} folder: written as a whole by one run, and "
+                                          "replaced as a whole by the next one\n")
             _commit(staging, target, old_prefix)
         except BaseException:
             if not resume:
@@ -496,7 +486,7 @@ def writing_into(folder: str | os.PathLike) -> Iterator[None]:
         return
     lock_path = target.parent / _names(target)[0]
     try:
-        lock = _Lock.take(lock_path, exclusive=False)
+        lock = FileLock.take(lock_path, exclusive=False)
     except OSError:
         lock = None
     else:

@@ -132,7 +132,7 @@ def plot_attitude(result: SimulationResult, model: LinearModel) -> Figure:
 def disturbance_unit(result: SimulationResult) -> str:
     """Unit of ``result.d_hat``: "N" when the scenario's disturbance model is a
     force ("input", "force", "wind"), else "m" (the output model)."""
-    scenario = result.scenario if isinstance(result.scenario, dict) else {}
+    scenario = result.scenario_dict or {}
     disturbance = scenario.get("disturbance") if isinstance(scenario.get("disturbance"), dict) else {}
     return "N" if str(disturbance.get("model", "output")).lower() in _FORCE_MODELS else "m"
 

@@ -329,9 +329,11 @@ def test_a_corrupted_npz_is_an_error_or_loads_unchanged(saved, flight, tmp_path_
 
 
 @pytest.mark.parametrize("version,message", [
-    (2, "format version 2 is newer"), (10**6, "is newer"), (0, "format version 0 is not one"),
-    (-1, "is not one drake_quad ever wrote"), (True, "has no format_version"), ("1", "has no format_version"),
-    (1.0, "has no format_version"), (None, "has no format_version"),
+    (3, "format version 3 is newer"), (10**6, "is newer"), (0, "format version 0 is not one"),
+    (-1, "is not one drake_quad ever wrote"), (True, "format_version must be an integer (1, 2, ...), got bool true"),
+    ("1", 'format_version must be an integer (1, 2, ...), got str "1"'),
+    (1.0, "format_version must be an integer (1, 2, ...), got float 1.0"),
+    (None, "format_version must be an integer (1, 2, ...), got NoneType null"),
 ])
 def test_a_wrong_format_version_is_a_clear_error(saved, tmp_path, version, message):
     meta = json.loads(saved[1])
@@ -365,22 +367,37 @@ def test_other_damaged_results_are_clear_errors(saved, flight, tmp_path):
     write(js=None)
     (tmp_path / "run.json").mkdir()  # a folder where the file should be
     fails(r"run\.json: cannot be read")
-    # One array with a row too few: named, as the file's fault.
+    # Damage that the checksums do not see (files written with matching checksums):
+    # one array with a row too few, named as the file's fault.
+    import hashlib
+    import io
+
+    from drake_quad.results import _self_checksum
+
+    def signed(meta, npz=saved[0]):
+        meta = {**meta, "arrays_sha256": hashlib.sha256(npz).hexdigest()}
+        return json.dumps({**meta, "sha256": _self_checksum(meta)}).encode()
+
     arrays = dict(np.load(tmp_path / "run.npz"))
     arrays["u"] = arrays["u"][:-1]
-    import io
     buffer = io.BytesIO()
     np.savez(buffer, **arrays)
-    write(npz=buffer.getvalue())
+    write(npz=buffer.getvalue(), js=signed(json.loads(saved[1]), buffer.getvalue()))
     fails(r"run\.npz: inconsistent arrays: u: expected 11 rows")
     meta = json.loads(saved[1])
     meta["metrics"] = [1, 2]
-    write(js=json.dumps(meta).encode())
+    write(js=signed(meta))
     fails(r"run\.json: 'metrics' and 'scenario' must be mappings")
     meta = json.loads(saved[1])
     meta["num_ticks"] = 5
-    write(js=json.dumps(meta).encode())
+    write(js=signed(meta))
     fails(r"holds 11 ticks, .*run\.json says 5")
+    meta["num_ticks"] = 11
+    meta["scenario"]["dt"] = -1
+    write(js=signed(meta))
+    fails(r"run\.json: its scenario is not a valid Scenario: .*dt")
+    write(js=json.dumps(meta).encode())  # changed without a new checksum
+    fails(r"run\.json: damaged: its checksum does not match its content")
     write(js=b"[]")
     fails("has no format_version")
 

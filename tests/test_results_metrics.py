@@ -43,7 +43,7 @@ def test_save_and_load_round_trip(flight, tmp_path):
     for name in ("t", "state", "u", "plan", "status", "cost"):
         np.testing.assert_array_equal(getattr(back, name), getattr(flight, name))
     assert back.metrics["final_error"] == flight.metrics["final_error"]
-    assert back.scenario["controller"]["horizon"] == 5
+    assert back.scenario == flight.scenario and back.scenario.controller.horizon == 5
     assert not list(tmp_path.glob(".*tmp"))  # no temporary files left
 
 
