@@ -63,7 +63,6 @@ import json
 import os
 import platform
 import sys
-import tempfile
 import time
 import warnings
 from dataclasses import dataclass, field
@@ -732,20 +731,11 @@ def format_table(report: dict) -> str:
     return "\n".join(lines)
 
 
-def write_json(report: dict, path: str) -> None:
-    """Write whole or not at all: a temp file in the same folder, then rename."""
-    folder = os.path.dirname(os.path.abspath(path))
-    os.makedirs(folder, exist_ok=True)
-    fd, tmp = tempfile.mkstemp(prefix=".bench_mpc.", suffix=".json.tmp", dir=folder)
-    try:
-        with os.fdopen(fd, "w") as f:
-            json.dump(report, f, indent=2)
-            f.write("\n")
-        os.replace(tmp, path)
-    except BaseException:
-        if os.path.exists(tmp):
-            os.unlink(tmp)
-        raise
+def write_json(report: dict, path) -> None:
+    """Write the report into ``path`` (a temporary file of :func:`drake_quad.output_folder.output_file`)."""
+    with open(path, "w") as f:
+        json.dump(report, f, indent=2)
+        f.write("\n")
 
 
 def main(argv=None) -> int:
@@ -768,10 +758,20 @@ def main(argv=None) -> int:
     else:
         kw = dict(horizons=args.horizons or DEFAULT_HORIZONS, steps=args.steps or DEFAULT_STEPS,
                   repeats=args.repeats or DEFAULT_REPEATS)
-    report = run_benchmark(osqp_eps=args.osqp_eps, mix_groups=args.mix_groups, cvxpy_repeats=args.cvxpy_repeats, **kw)
-    report["settings"]["smoke"] = bool(args.smoke)
-    print(format_table(report))
-    write_json(report, args.out)
+    from drake_quad.output_folder import OutputFolderError, output_file
+    try:
+        # The JSON is written whole or not at all, one benchmark at a time: its lock is taken before the
+        # benchmark runs (a second one writing the same file is refused at once), the file is written to a
+        # temporary name and renamed at the end; temporaries of killed runs are removed.
+        with output_file(args.out, what="benchmark", flag="--out") as tmp:
+            report = run_benchmark(osqp_eps=args.osqp_eps, mix_groups=args.mix_groups,
+                                   cvxpy_repeats=args.cvxpy_repeats, **kw)
+            report["settings"]["smoke"] = bool(args.smoke)
+            print(format_table(report))
+            write_json(report, tmp)
+    except OutputFolderError as e:
+        print(f"bench_mpc: error: {e}", file=sys.stderr)
+        return 2
     _log(f"[bench_mpc] wrote {args.out}")
     return 0
 

@@ -10,6 +10,7 @@ the numbers do not depend on the executor (tested).
 from __future__ import annotations
 
 import concurrent.futures as cf
+import contextlib
 import json
 import multiprocessing
 import os
@@ -24,6 +25,9 @@ import numpy as np
 from drake_quad.closed_loop import simulate
 from drake_quad.results import SimulationResult, atomic_write_bytes, jsonable
 from drake_quad.scenario import Scenario
+
+# What a study's folder of drake_quad versions before the marker file holds.
+STUDY_PATTERNS = ("*.png", "*.json", "*.html", "*.csv", "*.md")
 
 
 class SerialExecutor(cf.Executor):
@@ -143,7 +147,11 @@ class StudyResult:
 
 class StudyOutput:
     """Where one study writes: ``<out>/<name>/`` for figures and JSON, and
-    ``<replays>/`` for Meshcat replays. Every file is written whole or not at all."""
+    ``<replays>/`` for Meshcat replays. Every file is written whole or not at all.
+
+    Made directly, it writes into those folders as they are (``reproduce`` makes it in
+    its staging folders); :meth:`transaction` makes one whose folders are replaced
+    only when the study has succeeded (a study run on its own)."""
 
     def __init__(self, out: str | os.PathLike, name: str, *, replays: str | os.PathLike | None = None):
         self.name = name
@@ -152,6 +160,30 @@ class StudyOutput:
         self.replays = Path(replays) if replays is not None else self.folder
         self.replays.mkdir(parents=True, exist_ok=True)
         self.files: list[Path] = []
+
+    @classmethod
+    @contextlib.contextmanager
+    def transaction(cls, out: str | os.PathLike, name: str, *, replays: str | os.PathLike | None = None):
+        """A StudyOutput writing into staging folders for ``<out>/<name>/`` (replaced as a
+        whole) and ``replays`` (updated: the other replays are kept), moved into place when
+        the ``with`` block ends normally (see drake_quad/output_folder.py); ``files`` then
+        holds the final paths."""
+        from drake_quad.output_folder import output_transaction
+        folder = Path(out) / name
+        with contextlib.ExitStack() as stack:
+            staging = stack.enter_context(output_transaction(folder, what=f"{name} study",
+                                                             legacy_patterns=STUDY_PATTERNS))
+            staged_replays = None
+            if replays is not None:
+                staged_replays = stack.enter_context(output_transaction(
+                    replays, what="replays", keep_old_files=True, legacy_patterns=("*.html",)))
+            output = cls(staging.parent, staging.name, replays=staged_replays)
+            output.name = name
+            yield output
+        output.files = [Path(replays) / p.name if staged_replays is not None and p.parent == staged_replays
+                        else folder / p.relative_to(staging) for p in output.files]
+        output.folder = folder
+        output.replays = Path(replays) if replays is not None else folder
 
     def figure(self, fig, filename: str, *, dpi: int = 110) -> Path:
         from drake_quad.plots import save_figure
@@ -189,7 +221,8 @@ def study_main(run, name: str, doc: str, argv=None) -> int:
     a = p.parse_args(argv)
     executor = make_executor(a.workers)
     try:
-        study = run(StudyOutput(a.out, name, replays=a.replays), smoke=a.smoke, executor=executor)
+        with StudyOutput.transaction(a.out, name, replays=a.replays) as output:
+            study = run(output, smoke=a.smoke, executor=executor)
     finally:
         executor.shutdown()
     for c in study.claims:

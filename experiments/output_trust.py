@@ -195,7 +195,7 @@ def case_racing_readers(work: Path, seconds: float) -> dict:
             torn += {1.0: "A", 2.0: "B"}.get(float(r.u[0, 0])) != r.metrics["writer"]
         print(json.dumps({"loads": loads, "torn": torn, "errors": errors}))
     """)
-    subprocess.run([sys.executable, "-c", SYNTHETIC + "synthetic('A', ticks=21, horizon=5).save(%r)" % str(stem)],
+    subprocess.run([sys.executable, "-c", SYNTHETIC + f"synthetic('A', ticks=21, horizon=5).save({str(stem)!r})"],
                    env=ENV, check=True)
     writers = [subprocess.Popen([sys.executable, "-c", writer, str(stem), w, str(seconds + 3)], env=ENV)
                for w in ("A", "B")]

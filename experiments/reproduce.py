@@ -6,20 +6,30 @@ Each study is a module of this package with ``run(output, *, smoke, executor) ->
 StudyResult``; this runs them in order, each one's flights in parallel, and writes
 ``<out>/REPORT.md`` (each of the paper's claims against the measured numbers, per
 plant) and ``<out>/summary.json``.
+
+Both folders (``--out`` and ``--replays``) are written as transactions
+(drake_quad/output_folder.py): each is locked for the whole run (a second run is
+refused at once), the run writes into staging folders beside them, starting from
+hard-linked copies of their current contents (``--only`` re-runs some studies and
+keeps the others' outputs), and each is swapped into place only when every study
+and the report have succeeded; a failed or interrupted run changes neither. The
+replays folder is committed first, then the results folder.
 """
 
 from __future__ import annotations
 
 import argparse
+import contextlib
 import importlib
 import json
 import os
 import platform
+import shutil
 import sys
-import tempfile
 import time
 from pathlib import Path
 
+from drake_quad.output_folder import output_transaction
 from drake_quad.results import atomic_write_bytes, jsonable
 
 from .common import Claim, StudyOutput, StudyResult, make_executor, verdict_text
@@ -116,18 +126,27 @@ def render_report(studies: list[StudyResult], *, smoke: bool, seconds: float, ma
     return "\n".join(lines)
 
 
+# What a results or replays folder of drake_quad versions before the marker file holds.
+RESULTS_PATTERNS = (*STUDIES, "REPORT.md", "summary.json", "bench_*.json", "replays")
+REPLAYS_PATTERNS = ("*.html",)
+
+
 def reproduce(out, *, smoke: bool = False, workers: int | None = None, only=None, replays=None,
-              executor=None) -> list[StudyResult]:
+              executor=None, flags=(None, None)) -> list[StudyResult]:
     """Run the studies (all, or ``only``) into ``out`` and write REPORT.md and summary.json there.
 
     Args:
         out: output folder (figures and numbers per study, REPORT.md).
         smoke: tiny configurations (seconds), for tests.
         workers: processes for the flights (default: CPU count; 1 = in-process).
-        only: names of studies to run (see STUDIES).
+        only: names of studies to run (see STUDIES); the other studies' folders are kept.
         replays: folder for the HTML replays (default ``<out>/replays``; the
             repository's is ``meshcat_recordings/``).
         executor: a concurrent.futures-style executor to use instead of a process pool.
+        flags: the command-line flags naming ``out`` and ``replays``, for messages.
+
+    Raises:
+        OutputFolderError: a bad folder, or one another run is writing (before any work).
     """
     out = Path(out)
     names = list(STUDIES) if not only else list(only)
@@ -135,21 +154,24 @@ def reproduce(out, *, smoke: bool = False, workers: int | None = None, only=None
     if unknown:
         raise ValueError(f"only: unknown studies {unknown}; known: {', '.join(STUDIES)}")
     replays = Path(replays) if replays is not None else out / "replays"
-    out.mkdir(parents=True, exist_ok=True)
-    replays.mkdir(parents=True, exist_ok=True)
     start = time.perf_counter()
-    own = executor is None
-    executor = executor or make_executor(workers)
     results = []
-    # Everything is written into a staging folder first and moved into place only when
-    # every study has succeeded: a failed run leaves the previous outputs untouched.
-    with tempfile.TemporaryDirectory(prefix=".reproduce-", dir=out) as staging:
-        staging = Path(staging)
-        staged_replays = staging / "_replays"
+    with contextlib.ExitStack() as stack:
+        staging = stack.enter_context(output_transaction(out, what="results", flag=flags[0], keep_old_files=True,
+                                                         legacy_patterns=RESULTS_PATTERNS))
+        inside = _relative_inside(replays, out)
+        if inside is not None:
+            staged_replays = staging / inside
+        else:
+            staged_replays = stack.enter_context(output_transaction(
+                replays, what="replays", flag=flags[1], keep_old_files=True, legacy_patterns=REPLAYS_PATTERNS))
+        own = executor is None
+        executor = executor or make_executor(workers)
         try:
             for name in names:
                 print(f"[{len(results) + 1}/{len(names)}] {name}", file=sys.stderr, flush=True)
                 t0 = time.perf_counter()
+                shutil.rmtree(staging / name, ignore_errors=True)  # a study's folder is rewritten as a whole
                 output = StudyOutput(staging, name, replays=staged_replays)
                 study = _module(name).run(output, smoke=smoke, executor=executor)
                 study.seconds = time.perf_counter() - t0
@@ -162,8 +184,7 @@ def reproduce(out, *, smoke: bool = False, workers: int | None = None, only=None
         machine = machine_info()
         # Paths in the report and summary are the final ones.
         for study in results:
-            study.files = [(replays / p.name) if p.parent == staged_replays else out / p.relative_to(staging)
-                           for p in study.files]
+            study.files = [_final_path(p, staged_replays, replays, staging, out) for p in study.files]
         report = render_report(results, smoke=smoke, seconds=seconds, machine=machine)
         atomic_write_bytes(staging / "REPORT.md", report.encode())
         summary = {"smoke": smoke, "seconds": seconds, "machine": machine,
@@ -171,25 +192,24 @@ def reproduce(out, *, smoke: bool = False, workers: int | None = None, only=None
                                         "claims": [c.__dict__ for c in s.claims]} for s in results}}
         atomic_write_bytes(staging / "summary.json",
                            json.dumps(jsonable(summary), indent=2, sort_keys=True).encode())
-        _move_into_place(staging, staged_replays, out, replays, names)
     print(f"drake-quad reproduce: {len(results)} studies in {seconds:.0f} s; report: {out / 'REPORT.md'}",
           file=sys.stderr)
     return results
 
 
-def _move_into_place(staging: Path, staged_replays: Path, out: Path, replays: Path, names) -> None:
-    """Replace each study's folder, the replays it wrote, REPORT.md and summary.json."""
-    for name in names:
-        target = out / name
-        if target.exists():
-            old = staging / f"_old_{name}"
-            os.replace(target, old)
-        os.replace(staging / name, target)
-    if staged_replays.is_dir():
-        for html in staged_replays.iterdir():
-            os.replace(html, replays / html.name)
-    for filename in ("REPORT.md", "summary.json"):
-        os.replace(staging / filename, out / filename)
+def _relative_inside(folder: Path, parent: Path) -> Path | None:
+    """``folder`` relative to ``parent`` if it lies inside it (symbolic links followed)."""
+    try:
+        return Path(os.path.realpath(folder)).relative_to(os.path.realpath(parent))
+    except ValueError:
+        return None
+
+
+def _final_path(path: Path, staged_replays: Path, replays: Path, staging: Path, out: Path) -> Path:
+    path = Path(path)
+    if path.parent == staged_replays and _relative_inside(staged_replays, staging) is None:
+        return replays / path.name
+    return out / path.relative_to(staging)
 
 
 def main(argv=None) -> int:
