@@ -36,6 +36,8 @@ class LinearQuadrotorPlant(LeafSystem):
     the port, at the update that reads it.
     """
 
+    __slots__ = ()  # one __dict__, so that the garbage collector can free it (see _systems.py)
+
     def __init__(self, model: LinearModel):
         super().__init__()
         self.model = model

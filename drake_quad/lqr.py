@@ -32,6 +32,8 @@ class LqrController(HeldController):
         horizon: length of the predicted ``plan``, steps (≥ 1).
     """
 
+    __slots__ = ()  # one __dict__, so that the garbage collector can free it (see _systems.py)
+
     def __init__(self, model: LinearModel, *, Q=None, R=None, horizon: int = 20):
         horizon = v.positive_int("horizon", horizon)
         super().__init__(model, horizon, False, MpcStatus.UNCONSTRAINED)

@@ -554,6 +554,8 @@ class HeldController(LeafSystem):
     A non-finite value on an input port raises ValueError naming the port.
     """
 
+    __slots__ = ()  # one __dict__, so that the garbage collector can free it (see _systems.py)
+
     def __init__(self, model: LinearModel, horizon: int, preview: bool, initial_status: int):
         super().__init__()
         self.model = model
@@ -618,6 +620,8 @@ class MpcController(HeldController):
         model: the linear model the controller predicts with.
         config: MpcConfig (default: MpcConfig()).
     """
+
+    __slots__ = ()  # one __dict__, so that the garbage collector can free it (see _systems.py)
 
     def __init__(self, model: LinearModel, config: MpcConfig | None = None):
         config = MpcConfig() if config is None else config

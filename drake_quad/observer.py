@@ -12,6 +12,7 @@ import numpy as np
 from pydrake.systems.framework import LeafSystem
 
 from . import _validation as v
+from ._systems import weak_calc
 from .linear_model import LinearModel
 
 __all__ = [
@@ -60,6 +61,8 @@ class DisturbanceObserver(LeafSystem):
         L: gain (3×3 or a scalar l for l·I), eigenvalues of I − L inside the unit disk.
     """
 
+    __slots__ = ()  # one __dict__, so that the garbage collector can free it (see _systems.py)
+
     def __init__(self, model: LinearModel, L=0.1, *, initial_estimate=(0.0, 0.0, 0.0)):
         super().__init__()
         self.L = observer_gain(L)
@@ -67,8 +70,11 @@ class DisturbanceObserver(LeafSystem):
         self._y = self.DeclareVectorInputPort("y", 3)
         self._x = self.DeclareVectorInputPort("state", model.num_states)
         self._s = self.DeclareDiscreteState(np.array(v.finite_vector("initial_estimate", initial_estimate, 3)))
-        self.DeclareVectorOutputPort("d_hat", 3, lambda c, o: o.SetFromVector(self._estimate(c)))
+        self.DeclareVectorOutputPort("d_hat", 3, weak_calc(self._calc_d_hat))
         self.DeclarePeriodicDiscreteUpdateEvent(model.dt, 0.0, self._update)
+
+    def _calc_d_hat(self, context, output):
+        output.SetFromVector(self._estimate(context))
 
     def _estimate(self, context):
         y = v.finite_port_value("DisturbanceObserver", "y", self._y.Eval(context))
@@ -104,6 +110,8 @@ class InputDisturbanceObserver(LeafSystem):
             states have been seen).
     """
 
+    __slots__ = ()  # one __dict__, so that the garbage collector can free it (see _systems.py)
+
     def __init__(self, model: LinearModel, L=0.1):
         super().__init__()
         self.L = observer_gain(L)
@@ -119,8 +127,11 @@ class InputDisturbanceObserver(LeafSystem):
         self._u = self.DeclareVectorInputPort("u", model.num_inputs)
         # [x_{t−1} (12), ŵ (3), have_previous (1)]
         self._s = self.DeclareDiscreteState(np.zeros(n + 4))
-        self.DeclareVectorOutputPort("d_hat", 3, lambda c, o: o.SetFromVector(self._estimate(c)))
+        self.DeclareVectorOutputPort("d_hat", 3, weak_calc(self._calc_d_hat))
         self.DeclarePeriodicDiscreteUpdateEvent(model.dt, 0.0, self._update)
+
+    def _calc_d_hat(self, context, output):
+        output.SetFromVector(self._estimate(context))
 
     def _estimate(self, context):
         s = context.get_discrete_state(self._s).get_value()

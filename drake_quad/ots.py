@@ -30,6 +30,7 @@ from pydrake.solvers import ClarabelSolver, MathematicalProgram, SolutionResult
 from pydrake.systems.framework import LeafSystem
 
 from . import _validation as v
+from ._systems import weak_calc
 from .constraints import INPUT_CONSTRAINTS, input_polytope, state_polytope
 from .linear_model import LinearModel
 
@@ -185,6 +186,8 @@ class OptimalTargetSelection(LeafSystem):
         strict: raise TargetUnreachableError instead of returning the nearest target.
     """
 
+    __slots__ = ()  # one __dict__, so that the garbage collector can free it (see _systems.py)
+
     def __init__(self, model: LinearModel, *, disturbance_model: str = "output", input_constraints: str = "box",
                  stages: int = 1, strict: bool = False):
         super().__init__()
@@ -195,9 +198,18 @@ class OptimalTargetSelection(LeafSystem):
         self._key = None
         self._yref = self.DeclareVectorInputPort("y_ref", 3 * self.stages)
         self._dhat = self.DeclareVectorInputPort("d_hat", 3)
-        self.DeclareVectorOutputPort("x_ref", n * self.stages, lambda c, o: o.SetFromVector(self._targets(c)[0]))
-        self.DeclareVectorOutputPort("u_ref", m * self.stages, lambda c, o: o.SetFromVector(self._targets(c)[1]))
-        self.DeclareVectorOutputPort("status", 1, lambda c, o: o.SetFromVector([self._targets(c)[2]]))
+        self.DeclareVectorOutputPort("x_ref", n * self.stages, weak_calc(self._calc_x_ref))
+        self.DeclareVectorOutputPort("u_ref", m * self.stages, weak_calc(self._calc_u_ref))
+        self.DeclareVectorOutputPort("status", 1, weak_calc(self._calc_status))
+
+    def _calc_x_ref(self, context, output):
+        output.SetFromVector(self._targets(context)[0])
+
+    def _calc_u_ref(self, context, output):
+        output.SetFromVector(self._targets(context)[1])
+
+    def _calc_status(self, context, output):
+        output.SetFromVector([self._targets(context)[2]])
 
     def _targets(self, context):
         y_ref = self._yref.Eval(context)

@@ -51,6 +51,8 @@ def QuadrotorPlant_(T):
         inputs (a diverged state) raises ``ValueError`` naming the state.
         """
 
+        __slots__ = ()  # one __dict__, so that the garbage collector can free it (see _systems.py)
+
         def _construct(self, params: QuadrotorParams | None = None, saturate_rotors: bool = False,
                        converter=None):
             LeafSystem_[T].__init__(self, converter=converter)

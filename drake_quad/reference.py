@@ -17,6 +17,7 @@ from pydrake.systems.framework import BasicVector, Diagram, DiagramBuilder, Leaf
 from pydrake.systems.primitives import Demultiplexer, TrajectorySource
 
 from . import _validation as v
+from ._systems import weak_calc
 from .trajectories import ReferenceTrajectory
 
 __all__ = ["ReferencePreview", "ReferenceSource"]
@@ -45,6 +46,8 @@ class ReferenceSource(Diagram):
         trajectory: a ``ReferenceTrajectory`` (``bang_bang_profile``,
             ``smooth_profile``, ``constant_reference``, ...).
     """
+
+    __slots__ = ()  # one __dict__, so that the garbage collector can free it (see _systems.py)
 
     def __init__(self, trajectory: ReferenceTrajectory):
         Diagram.__init__(self)
@@ -89,6 +92,8 @@ class ReferencePreview(LeafSystem):
     ticket alone), so it is evaluated once per tick.
     """
 
+    __slots__ = ()  # one __dict__, so that the garbage collector can free it (see _systems.py)
+
     def __init__(self, trajectory: ReferenceTrajectory, *, dt: float, horizon: int):
         LeafSystem.__init__(self)
         self.trajectory = _check_trajectory(trajectory)
@@ -98,7 +103,7 @@ class ReferencePreview(LeafSystem):
         self.DeclareVectorOutputPort(
             "y_ref_preview",
             BasicVector(3 * (self.horizon + 1)),
-            self._calc_preview,
+            weak_calc(self._calc_preview),
             prerequisites_of_calc={self.time_ticket()},
         )
 

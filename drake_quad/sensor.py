@@ -7,6 +7,7 @@ from pydrake.common.value import AbstractValue
 from pydrake.systems.framework import Diagram, DiagramBuilder, LeafSystem
 
 from . import _validation as v
+from ._systems import weak_calc
 from .linear_model import LinearModel
 
 __all__ = [
@@ -19,13 +20,18 @@ __all__ = [
 class _OffsetMeasurement(LeafSystem):
     """y = C·x + d(t) + σ ⊙ n with d(t) = d for t ≥ t_step (else 0) and n unit noise."""
 
+    __slots__ = ()  # one __dict__, so that the garbage collector can free it (see _systems.py)
+
     def __init__(self, C, offset, step_time, noise_std):
         super().__init__()
         self._C, self._d, self._t0, self._sigma = C, offset, step_time, noise_std
         self._x = self.DeclareVectorInputPort("state", C.shape[1])
         self._n = self.DeclareVectorInputPort("unit_noise", 3)
-        self.DeclareVectorOutputPort("y", 3, self._calc_y)
-        self.DeclareVectorOutputPort("d", 3, lambda c, o: o.SetFromVector(self._offset(c.get_time())))
+        self.DeclareVectorOutputPort("y", 3, weak_calc(self._calc_y))
+        self.DeclareVectorOutputPort("d", 3, weak_calc(self._calc_d))
+
+    def _calc_d(self, context, output):
+        output.SetFromVector(self._offset(context.get_time()))
 
     def _offset(self, t):
         return self._d if t >= self._t0 else np.zeros(3)
@@ -61,13 +67,15 @@ class GaussianNoise(LeafSystem):
         v (size): the current unit sample.
     """
 
+    __slots__ = ()  # one __dict__, so that the garbage collector can free it (see _systems.py)
+
     def __init__(self, size: int = 3, *, period: float, seed: int = 0):
         super().__init__()
         self.size, self._seed0 = size, v.positive_int("seed", seed, minimum=0)
         self._seed_idx = self.DeclareAbstractParameter(AbstractValue.Make(self._seed0))
         # [k, sample_k]
         self._state_idx = self.DeclareDiscreteState(np.concatenate([[0.0], gaussian_sample(self._seed0, 0, size)]))
-        self.DeclareVectorOutputPort("v", size, self._calc)
+        self.DeclareVectorOutputPort("v", size, weak_calc(self._calc))
         self.DeclarePeriodicDiscreteUpdateEvent(period, 0.0, self._update)
 
     def _calc(self, context, output):
@@ -111,6 +119,8 @@ class OutputSensor(Diagram):
         sample_period: s, default model.dt.
         seed: the noise stream (integer ≥ 0).
     """
+
+    __slots__ = ()  # one __dict__, so that the garbage collector can free it (see _systems.py)
 
     def __init__(self, model: LinearModel, *, offset=(0.0, 0.0, 0.0), step_time: float = 0.0, noise_std=0.0,
                  sample_period: float | None = None, seed: int = 0):

@@ -570,6 +570,8 @@ class QuadrotorVisualizer(LeafSystem):
         max_trail_points: the flown-path line keeps at most this many points.
     """
 
+    __slots__ = ()  # one __dict__, so that the garbage collector can free it (see _systems.py)
+
     def __init__(
         self,
         meshcat: Meshcat,
