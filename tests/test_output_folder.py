@@ -266,3 +266,137 @@ def test_resume_after_a_killed_run_finds_its_files(tmp_path):
     holder.wait(timeout=10)
     with output_transaction(out, resume=True) as staging:
         assert (staging / "partial.txt").read_text() == "half of the new output"
+
+
+# -- drake-quad fly --out: real processes --------------------------------------------------------------
+
+FLY = [sys.executable, "-m", "drake_quad.cli", "fly", "--quiet"]
+
+
+def old_output(out: Path) -> dict:
+    """A complete earlier output folder (written as one, so it carries the marker)."""
+    with output_transaction(out) as staging:
+        for name in ("result.npz", "result.json", "metrics.json", "replay.html", "position.png"):
+            (staging / name).write_bytes(f"old {name}".encode())
+    return listing(out)
+
+
+def wait_for(predicate, what: str, timeout: float = 60.0):
+    import time
+    end = time.monotonic() + timeout
+    while time.monotonic() < end:
+        value = predicate()
+        if value:
+            return value
+        time.sleep(0.05)
+    raise AssertionError(f"timed out waiting for {what}")
+
+
+def staging_of(out: Path):
+    return [e for e in os.listdir(out.parent) if e.startswith(f".{out.name}.staging-")]
+
+
+def test_a_second_fly_into_a_busy_folder_exits_2_at_once_naming_the_holder(tmp_path):
+    import time
+    out = tmp_path / "out"
+    first = subprocess.Popen([*FLY, "--out", str(out), "--duration", "60", "--no-replay", "--no-plots"],
+                             stderr=subprocess.PIPE, text=True)
+    try:
+        wait_for(lambda: staging_of(out), "the first run's staging folder")
+        start = time.monotonic()
+        second = subprocess.run([*FLY, "--out", str(out), "--target", "2", "2", "2"], capture_output=True,
+                                text=True, timeout=120)
+        # the refusal comes before any flight (the interpreter's start-up is most of it)
+        assert second.returncode == 2 and time.monotonic() - start < 30
+        lines = second.stderr.strip().splitlines()
+        assert len(lines) == 1, second.stderr
+        assert f"--out '{out}'" in lines[0] and "busy" in lines[0]
+        assert f"pid {first.pid}" in lines[0] and "fly --quiet --out" in lines[0] and "since" in lines[0]
+    finally:
+        first.send_signal(signal.SIGINT)
+        first.wait(timeout=60)
+    assert first.returncode == 130 and not out.exists() and hidden_beside(out) == []
+
+
+@pytest.mark.parametrize("sig", [signal.SIGINT, signal.SIGKILL], ids=["SIGINT", "SIGKILL"])
+def test_an_interrupted_flight_leaves_the_old_folder_whole(tmp_path, sig):
+    out = tmp_path / "out"
+    before = old_output(out)
+    p = subprocess.Popen([*FLY, "--out", str(out), "--target", "2", "2", "2", "--duration", "60"],
+                         stderr=subprocess.PIPE, text=True)
+    wait_for(lambda: staging_of(out), "the run's staging folder")
+    p.send_signal(sig)
+    err = p.communicate(timeout=60)[1]
+    assert listing(out) == before  # the old folder, whole and unchanged
+    if sig == signal.SIGINT:
+        assert p.returncode == 130 and "interrupted" in err
+        assert hidden_beside(out) == []  # cleaned up on the way out
+    else:
+        assert staging_of(out)  # a killed process cannot clean up ...
+    done = subprocess.run([*FLY, "--out", str(out), "--duration", "0.5", "--no-replay", "--no-plots"],
+                          capture_output=True, text=True, timeout=120)
+    assert done.returncode == 0, done.stderr
+    assert hidden_beside(out) == []  # ... the next run does
+    assert set(listing(out)) == {MARKER, "result.npz", "result.json", "metrics.json"}
+
+
+def test_a_full_disk_is_one_line_exit_1_and_the_old_folder_stays(tmp_path):
+    import resource
+    out = tmp_path / "out"
+    before = old_output(out)
+
+    def small_files():  # files over 1 MB fail as on a full disk (the replay is ≈ 2.4 MB)
+        resource.setrlimit(resource.RLIMIT_FSIZE, (1_000_000, 1_000_000))
+
+    p = subprocess.run([*FLY, "--out", str(out), "--duration", "0.5", "--no-plots"], capture_output=True,
+                       text=True, timeout=120, preexec_fn=small_files)
+    lines = [line for line in p.stderr.strip().splitlines() if not line.startswith("INFO:drake:")]
+    assert p.returncode == 1 and len(lines) == 1, p.stderr
+    assert lines[0].startswith(f"drake-quad fly: error: writing '{out}' failed: File too large")
+    assert "left as it was" in lines[0]
+    assert listing(out) == before and hidden_beside(out) == []
+
+
+# -- drake-quad fly --out: in process ------------------------------------------------------------------
+
+def test_no_replay_and_no_plots_leave_no_stale_files(tmp_path, capsys):
+    from drake_quad.cli import main
+    out = tmp_path / "out"
+    old_output(out)
+    assert main(["fly", "--out", str(out), "--duration", "0.5", "--no-replay", "--no-plots"]) == 0
+    assert set(listing(out)) == {MARKER, "result.npz", "result.json", "metrics.json"}
+    assert "3 files in" in capsys.readouterr().out
+
+
+@pytest.mark.parametrize("make, needle", [
+    (None, "--out '': empty folder name"),
+    ("file", "is an existing file, not a folder"),
+    ("fifo", "is a FIFO (named pipe), not a folder"),
+    ("foreign", "holds files drake_quad did not write ('notes.txt')"),
+])
+def test_bad_out_folders_are_one_line_exit_2_before_flying(tmp_path, capsys, make, needle):
+    from drake_quad.cli import main
+    target = tmp_path / "target"
+    if make == "file":
+        target.write_text("precious")
+    elif make == "fifo":
+        os.mkfifo(target)
+    elif make == "foreign":
+        target.mkdir()
+        (target / "notes.txt").write_text("precious")
+    assert main(["fly", "--out", "" if make is None else str(target), "--duration", "0.5"]) == 2
+    err = capsys.readouterr().err.strip().splitlines()
+    assert len(err) == 1 and needle in err[0] and err[0].startswith("drake-quad fly: --out")
+    if make == "file":
+        assert target.read_text() == "precious"
+    if make == "foreign":
+        assert os.listdir(target) == ["notes.txt"]
+    assert hidden_beside(target) == []
+
+
+def test_the_current_folder_is_refused(tmp_path, monkeypatch, capsys):
+    from drake_quad.cli import main
+    monkeypatch.chdir(tmp_path)
+    assert main(["fly", "--out", ".", "--duration", "0.5"]) == 2
+    assert "is the current folder" in capsys.readouterr().err
+    assert os.listdir(tmp_path) == []

@@ -1,0 +1,260 @@
+"""Result files (format 2): checksums, concurrent writers and readers, killed saves, round trips."""
+
+import json
+import math
+import os
+import re
+import shutil
+import signal
+import subprocess
+import sys
+import textwrap
+import time
+from pathlib import Path
+
+import numpy as np
+import pytest
+
+import drake_quad as dq
+from drake_quad.output_folder import FileLock
+from drake_quad.results import FORMAT_VERSION, ResultFileError, SimulationResult, jsonable, restore_floats
+
+DATA = Path(__file__).parent / "data"
+
+SYNTHETIC = textwrap.dedent("""
+    import numpy as np
+    from drake_quad.results import SimulationResult
+
+    def synthetic(writer, ticks=41, horizon=10):
+        '''A result whose JSON (metrics["writer"]) and arrays (u[:, 0]) both say who wrote it.'''
+        rng = np.random.default_rng(0 if writer == "A" else 1)
+        T = ticks
+        r = SimulationResult(
+            t=np.arange(T) * 0.1, state=rng.normal(size=(T, 12)), u=rng.normal(size=(T, 4)),
+            y=rng.normal(size=(T, 3)), y_ref=rng.normal(size=(T, 3)), d=np.zeros((T, 3)),
+            d_hat=rng.normal(size=(T, 3)), x_ref=rng.normal(size=(T, 12)), u_ref=rng.normal(size=(T, 4)),
+            status=np.zeros(T, int), fallback=np.zeros(T, int), solve_time=rng.random(T),
+            cost=rng.random(T), plan=rng.normal(size=(T, horizon + 1, 12)),
+            metrics={"writer": writer})
+        r.u[:, 0] = 1.0 if writer == "A" else 2.0
+        return r
+""")
+namespace: dict = {}
+exec(SYNTHETIC, namespace)
+synthetic = namespace["synthetic"]
+
+
+def owner_of_arrays(result) -> str:
+    return {1.0: "A", 2.0: "B"}[float(result.u[0, 0])]
+
+
+@pytest.fixture(scope="module")
+def flight():
+    result = dq.simulate(dq.Scenario(duration=0.5, controller=dq.ControllerSpec(horizon=3, terminal="cost")))
+    result.metrics["a_nan_metric"] = math.nan
+    result.metrics["minus_inf"] = -math.inf
+    return result
+
+
+def test_the_json_carries_both_checksums(flight, tmp_path):
+    import hashlib
+    npz, js = flight.save(tmp_path / "run")
+    meta = json.loads(js.read_text())
+    assert meta["format_version"] == FORMAT_VERSION == 2
+    assert meta["arrays_sha256"] == hashlib.sha256(npz.read_bytes()).hexdigest()
+    assert len(meta["sha256"]) == 64
+    assert sorted(p.name for p in tmp_path.iterdir()) == ["run.json", "run.npz"]  # no lock, no temporaries
+
+
+def test_one_flipped_bit_in_the_json_is_an_error_naming_it_or_changes_nothing(flight, tmp_path):
+    """300 seeded one-bit flips anywhere in result.json: each is a ResultFileError naming the
+    file, or (a flip that leaves the same JSON value, e.g. 1e-05 → 1E-05) loads unchanged."""
+    _, js = flight.save(tmp_path / "run")
+    original = js.read_bytes()
+    rng = np.random.default_rng(14)
+    errors = 0
+    for _ in range(300):
+        i, bit = int(rng.integers(len(original))), int(rng.integers(8))
+        damaged = bytearray(original)
+        damaged[i] ^= 1 << bit
+        js.write_bytes(bytes(damaged))
+        try:
+            back = SimulationResult.load(tmp_path / "run")
+        except ResultFileError as e:
+            assert str(js) in str(e)
+            errors += 1
+            continue
+        assert json.dumps(jsonable(back.metrics, nan_as_string=True), sort_keys=True) == json.dumps(
+            jsonable(flight.metrics, nan_as_string=True), sort_keys=True)
+        assert back.scenario == flight.scenario
+    assert errors >= 290
+
+
+def test_one_flipped_bit_in_the_arrays_is_an_error_naming_them(flight, tmp_path):
+    npz, _ = flight.save(tmp_path / "run")
+    original = npz.read_bytes()
+    rng = np.random.default_rng(15)
+    for _ in range(100):
+        damaged = bytearray(original)
+        damaged[int(rng.integers(len(original)))] ^= 1 << int(rng.integers(8))
+        npz.write_bytes(bytes(damaged))
+        with pytest.raises(ResultFileError, match=re.escape(str(npz))):
+            SimulationResult.load(tmp_path / "run")
+
+
+def test_a_pair_from_two_saves_is_detected(tmp_path):
+    synthetic("A").save(tmp_path / "a")
+    synthetic("B").save(tmp_path / "b")
+    shutil.copy(tmp_path / "b.npz", tmp_path / "a.npz")
+    with pytest.raises(ResultFileError, match=r"a\.npz: damaged: its checksum does not match the one in .*a\.json"):
+        SimulationResult.load(tmp_path / "a")
+
+
+def test_metrics_and_the_scenario_round_trip(flight, tmp_path):
+    flight.save(tmp_path / "run")
+    back = SimulationResult.load(tmp_path / "run.json")
+    assert math.isnan(back.metrics["a_nan_metric"]) and back.metrics["minus_inf"] == -math.inf
+    assert isinstance(back.metrics["settling_time"], float) and back.metrics["settling_time"] == math.inf
+    for key, value in flight.metrics.items():
+        assert type(back.metrics[key]) is type(value), key
+        assert back.metrics[key] == value or (math.isnan(value) and math.isnan(back.metrics[key])), key
+    assert isinstance(back.scenario, dq.Scenario) and back.scenario == flight.scenario
+    assert back.scenario_dict == flight.scenario.to_dict()
+
+
+def test_load_takes_a_fly_out_folder(tmp_path):
+    from drake_quad.cli import main
+    out = tmp_path / "run"
+    assert main(["fly", "--out", str(out), "--duration", "0.5", "--horizon", "2", "--target", "0.3", "0", "0",
+                 "--no-replay", "--no-plots", "--quiet"]) == 0
+    back = SimulationResult.load(out)
+    assert back.num_ticks == 6 and back.scenario.target == (0.3, 0.0, 0.0)
+    assert back.metrics["settling_time"] == math.inf  # 0.5 s is too short to settle: a float, not 'inf'
+    metrics = json.loads((out / "metrics.json").read_text())
+    assert metrics["settling_time"] == "inf"
+    assert restore_floats(metrics)["settling_time"] == math.inf
+
+
+def test_format_1_files_still_load():
+    """tests/data/result_v1.*: written by the format-1 code (main before issue 14)."""
+    back = SimulationResult.load(DATA / "result_v1")
+    assert json.loads((DATA / "result_v1.json").read_text())["format_version"] == 1
+    assert back.metrics["settling_time"] == math.inf
+    assert math.isnan(back.metrics["nan_metric_for_the_test"])  # null in format 1
+    assert isinstance(back.scenario, dq.Scenario) and back.scenario.target == (0.2, 0.0, 0.1)
+    assert back.num_ticks == 6 and back.plan.shape == (6, 4, 12)
+
+
+def test_a_string_format_version_says_what_is_wrong(tmp_path):
+    for name in ("result_v1.npz", "result_v1.json"):
+        shutil.copy(DATA / name, tmp_path / name)
+    meta = json.loads((tmp_path / "result_v1.json").read_text())
+    meta["format_version"] = "1"
+    (tmp_path / "result_v1.json").write_text(json.dumps(meta))
+    with pytest.raises(ResultFileError, match=r'format_version must be an integer \(1, 2, \.\.\.\), got str "1"'):
+        SimulationResult.load(tmp_path / "result_v1")
+
+
+# -- real processes ---------------------------------------------------------------------------------
+
+def run_python(code: str, *args, **kw):
+    return subprocess.Popen([sys.executable, "-c", SYNTHETIC + textwrap.dedent(code), *map(str, args)], **kw)
+
+
+def test_concurrent_saves_never_tear_a_pair_and_readers_never_get_one(tmp_path):
+    """Two processes save A and B to one name in a loop while two others load it: every
+    load is one save's pair (or, rarely, ResultFileError after its retries: counted, must
+    be 0 here) and the pair left on disk is whole."""
+    stem = tmp_path / "result"
+    synthetic("A").save(stem)
+    # Each process says it is ready and waits for "go", so that all four race for the same
+    # 2.5 s however slowly the interpreters start.
+    wait_for_go = """
+        import os, sys, time
+        from pathlib import Path
+        Path(sys.argv[-1], f"ready_{os.getpid()}").touch()
+        while not Path(sys.argv[-1], "go").exists():
+            time.sleep(0.005)
+        end = time.time() + 2.5
+    """
+    writer = wait_for_go + """
+        r = synthetic(sys.argv[1])
+        while time.time() < end:
+            r.save(sys.argv[2])
+    """
+    reader = wait_for_go + """
+        import json
+        from drake_quad.results import SimulationResult, ResultFileError
+        loads = torn = errors = 0
+        while time.time() < end:
+            try:
+                r = SimulationResult.load(sys.argv[1])
+            except ResultFileError:
+                errors += 1
+                continue
+            loads += 1
+            torn += {1.0: "A", 2.0: "B"}[float(r.u[0, 0])] != r.metrics["writer"]
+        print(json.dumps({"loads": loads, "torn": torn, "errors": errors}))
+    """
+    barrier = tmp_path.parent / f"{tmp_path.name}_barrier"
+    barrier.mkdir()
+    writers = [run_python(writer, w, stem, barrier) for w in ("A", "B")]
+    readers = [run_python(reader, stem, barrier, stdout=subprocess.PIPE, text=True) for _ in range(2)]
+    deadline = time.monotonic() + 120
+    while len(list(barrier.glob("ready_*"))) < 4 and time.monotonic() < deadline:
+        time.sleep(0.05)
+    (barrier / "go").touch()
+    counts = [json.loads(p.communicate(timeout=120)[0]) for p in readers]
+    for w in writers:
+        assert w.wait(timeout=120) == 0
+    loads = sum(c["loads"] for c in counts)
+    assert loads > 20 and sum(c["torn"] for c in counts) == 0 and sum(c["errors"] for c in counts) == 0, counts
+    back = SimulationResult.load(stem)
+    assert owner_of_arrays(back) == back.metrics["writer"]
+    assert sorted(p.name for p in tmp_path.iterdir()) == ["result.json", "result.npz"]
+
+
+def test_temporaries_of_killed_saves_are_removed_by_the_next_save(tmp_path):
+    saver = """
+        import sys
+        r = synthetic("A", ticks=301, horizon=20)
+        print("ready", flush=True)
+        while True:
+            r.save(sys.argv[1])
+    """
+    rng = np.random.default_rng(3)
+    left = []
+    for _ in range(6):
+        p = run_python(saver, tmp_path / "result", stdout=subprocess.PIPE, text=True)
+        assert p.stdout.readline().strip() == "ready"
+        time.sleep(0.2 + 0.3 * rng.random())
+        p.send_signal(signal.SIGKILL)
+        p.wait(timeout=30)
+        left = [n for n in os.listdir(tmp_path) if ".saving-" in n]
+        if left:
+            break
+    assert left, "no kill landed in the middle of a save (6 tries)"
+    synthetic("B").save(tmp_path / "result")
+    assert sorted(os.listdir(tmp_path)) == ["result.json", "result.npz"]
+
+
+def test_a_live_writers_temporaries_are_kept(tmp_path):
+    """Temporaries of a stem whose lock another writer holds are not touched by a save of
+    another stem in the same folder; once the lock is free, they are removed."""
+    fake = tmp_path / ".other.npz.saving-0123456789ab"
+    fake.write_bytes(b"being written")
+    lock = FileLock.take(tmp_path / ".other.result.lock")  # a live writer of 'other'
+    try:
+        synthetic("A").save(tmp_path / "mine")
+        assert fake.exists()
+    finally:
+        lock.release()
+    synthetic("A").save(tmp_path / "mine")
+    assert not fake.exists()
+    legacy = tmp_path / ".mine.npz.ab12cd34.tmp"  # what a killed format-1 save left
+    legacy.write_bytes(b"x")
+    synthetic("A").save(tmp_path / "mine")
+    assert legacy.exists()  # too recent to be sure
+    os.utime(legacy, (time.time() - 3600, time.time() - 3600))
+    synthetic("A").save(tmp_path / "mine")
+    assert not legacy.exists()
