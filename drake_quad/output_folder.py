@@ -20,7 +20,8 @@ complete one, never a mix, never a half-written file. In detail:
   the staging name) is then deleted. Where the exchange is unsupported (not Linux, an old
   kernel or a file system without it) the folder is renamed aside and the staging folder
   renamed into place: a reader may then, for that instant, find no folder at all, but never
-  a mix. The new folder gets the old one's permission bits.
+  a mix (if the run is killed in that instant, the next run puts the old folder back). The
+  new folder gets the old one's permission bits.
 * **Roll-back** (an exception, ``KeyboardInterrupt`` included): the staging folder is
   deleted and the folder is left as it was. A run killed outright (SIGKILL) cannot clean
   up; the next run of the same folder deletes its leftovers (``.<name>.staging-*`` and
@@ -178,6 +179,8 @@ def _foreign_entries(target: Path, legacy_patterns: Iterable[str]) -> list[str]:
         entries = sorted(os.listdir(target))
     except FileNotFoundError:
         return []
+    except OSError as e:
+        raise OutputFolderError(f"folder '{target}': cannot be read: {e.strerror or e}") from None
     if not entries or MARKER in entries:
         return []
     patterns = tuple(legacy_patterns)
@@ -442,7 +445,11 @@ def output_transaction(folder: str | os.PathLike, *, what: str = "output", flag:
         foreign = _foreign_entries(target, legacy_patterns)
         if foreign:
             raise OutputFolderError(_foreign_message(folder, what, flag, foreign))
-        for old in _leftovers(parent, old_prefix):
+        olds = sorted(_leftovers(parent, old_prefix), key=lambda p: p.stat().st_mtime)
+        if olds and not os.path.lexists(target):
+            # killed between the two renames of the fallback commit: the old folder is still whole
+            os.rename(olds.pop(), target)
+        for old in olds:
             _remove_tree(old)
         previous = sorted(_leftovers(parent, staging_prefix), key=lambda p: p.stat().st_mtime)
         staging = previous.pop() if (resume and previous) else None
@@ -478,13 +485,18 @@ def writing_into(folder: str | os.PathLike) -> Iterator[None]:
     A shared hold on the folder's transaction lock: transactions of that folder are refused
     (:class:`OutputFolderBusy`) while it lasts, and it is refused while a transaction runs,
     so that a file written into a folder is never lost by the folder being swapped under it.
-    Where the lock file cannot be created (a read-only parent) no transaction can run either,
-    and nothing is held."""
+    Only folders that transactions write (those with the marker file, or a lock file beside
+    them) are held; where the lock file cannot be created (a read-only parent) no transaction
+    can run either, and nothing is held."""
     target = Path(os.path.realpath(folder))
-    if target.parent == target or _STAGING.fullmatch(target.name):
-        yield  # the root folder is never a transaction's; a staging folder is under its lock
-        return
     lock_path = target.parent / _names(target)[0]
+    if target.parent == target or _STAGING.fullmatch(target.name) or not (
+            (target / MARKER).exists() or lock_path.exists()):
+        # The root folder is never a transaction's, a staging folder is under its own lock, and a
+        # folder without the marker or a lock file is no transaction's (no stray lock files beside
+        # every folder a file is saved into).
+        yield
+        return
     try:
         lock = FileLock.take(lock_path, exclusive=False)
     except OSError:

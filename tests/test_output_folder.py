@@ -174,8 +174,13 @@ def test_resume_reuses_the_staging_folder_of_an_interrupted_run(tmp_path):
 
 
 def test_writing_into_a_folder_holds_off_its_transactions_and_vice_versa(tmp_path):
+    plain = tmp_path / "plain"
+    plain.mkdir()
+    with writing_into(plain):  # no transaction's folder: nothing held, no lock file made
+        assert hidden_beside(plain) == []
     out = tmp_path / "out"
-    out.mkdir()
+    with output_transaction(out):
+        pass
     with writing_into(out):
         with pytest.raises(OutputFolderBusy, match="a process writing a file into it"):
             with output_transaction(out):
@@ -187,6 +192,24 @@ def test_writing_into_a_folder_holds_off_its_transactions_and_vice_versa(tmp_pat
             with writing_into(out):
                 pass
     assert hidden_beside(out) == []
+
+
+def test_without_an_atomic_exchange_the_commit_is_two_renames(tmp_path, monkeypatch):
+    import drake_quad.output_folder as of
+    monkeypatch.setattr(of, "_exchange", lambda a, b: False)  # not Linux, or a file system without it
+    out = tmp_path / "out"
+    with output_transaction(out) as staging:
+        (staging / "a.txt").write_text("first")
+    with output_transaction(out) as staging:
+        (staging / "b.txt").write_text("second")
+    assert listing(out).keys() == {MARKER, "b.txt"} and hidden_beside(out) == []
+    # Killed between the two renames: the old folder is aside, none in place; the next run
+    # puts it back (here it then fails, and the old folder is what stays).
+    out.rename(tmp_path / ".out.old-0123456789ab")
+    with pytest.raises(RuntimeError):
+        with output_transaction(out):
+            raise RuntimeError("fails")
+    assert listing(out).keys() == {MARKER, "b.txt"} and hidden_beside(out) == []
 
 
 def test_output_file_is_whole_or_absent(tmp_path):

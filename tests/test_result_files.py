@@ -215,25 +215,24 @@ def test_concurrent_saves_never_tear_a_pair_and_readers_never_get_one(tmp_path):
 
 
 def test_temporaries_of_killed_saves_are_removed_by_the_next_save(tmp_path):
+    """A save SIGKILLed while it writes (held there: its fsync of the .npz temporary says so
+    and waits) leaves its temporary; the next save removes it, so three kills leave one, not
+    three, and a completed save none."""
     saver = """
-        import sys
-        r = synthetic("A", ticks=301, horizon=20)
-        print("ready", flush=True)
-        while True:
-            r.save(sys.argv[1])
+        import os, sys, time
+        def stuck(fd):
+            print("writing", flush=True)
+            time.sleep(60)
+        os.fsync = stuck
+        synthetic("A", ticks=301, horizon=20).save(sys.argv[1])
     """
-    rng = np.random.default_rng(3)
-    left = []
-    for _ in range(6):
+    for _ in range(3):
         p = run_python(saver, tmp_path / "result", stdout=subprocess.PIPE, text=True)
-        assert p.stdout.readline().strip() == "ready"
-        time.sleep(0.2 + 0.3 * rng.random())
+        assert p.stdout.readline().strip() == "writing"
         p.send_signal(signal.SIGKILL)
         p.wait(timeout=30)
         left = [n for n in os.listdir(tmp_path) if ".saving-" in n]
-        if left:
-            break
-    assert left, "no kill landed in the middle of a save (6 tries)"
+        assert len(left) == 1 and left[0].startswith(".result.npz.saving-"), left
     synthetic("B").save(tmp_path / "result")
     assert sorted(os.listdir(tmp_path)) == ["result.json", "result.npz"]
 
