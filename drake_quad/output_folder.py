@@ -223,7 +223,7 @@ def _describe_holder(lock_path: Path) -> str:
         except (OSError, ValueError):
             pass
         time.sleep(0.01)  # taken an instant ago: the info is being written
-    return "a process writing a file into it"  # shared holders (see _writing_into) leave no info
+    return "a process writing a file into it"  # shared holders (see writing_into) leave no info
 
 
 class FileLock:
