@@ -8,7 +8,8 @@ same script measures an older checkout with ``PYTHONPATH=<checkout>``), with rea
 ``--out`` writes the numbers as JSON. Every random choice comes from a fixed seed.
 
 Cases: concurrent_fly, torn_save, racing_readers, interrupt, full_disk, stale_outputs,
-empty_out, file_out, killed_save, json_bit_flips, npz_bit_flips, round_trip, memory.
+empty_out, file_out, killed_save, json_bit_flips, npz_bit_flips, round_trip, memory,
+memory_collected.
 """
 
 from __future__ import annotations
@@ -418,10 +419,11 @@ def case_round_trip(work: Path) -> dict:
     return row
 
 
-def case_memory(work: Path, flights: int) -> dict:
-    """RSS after each of ``flights`` default flights in one process (a fresh interpreter)."""
+def case_memory(work: Path, flights: int, collect: bool = False) -> dict:
+    """RSS after each of ``flights`` default flights in one process (a fresh interpreter),
+    with a full garbage collection after each flight if ``collect``."""
     script = textwrap.dedent(f"""
-        import json
+        import gc, json
         import drake_quad as dq
         def rss():
             for line in open("/proc/self/status"):
@@ -430,6 +432,8 @@ def case_memory(work: Path, flights: int) -> dict:
         out = []
         for i in range({flights}):
             dq.simulate(dq.Scenario(duration=2.0))
+            if {collect}:
+                gc.collect()
             out.append(rss())
         print(json.dumps(out))
     """)
@@ -462,6 +466,7 @@ def main(argv=None) -> int:
         "npz_bit_flips": lambda w: case_npz_bit_flips(w, 50 if q else 300),
         "round_trip": case_round_trip,
         "memory": lambda w: case_memory(w, 20 if q else 50),
+        "memory_collected": lambda w: case_memory(w, 20 if q else 50, collect=True),
     }
     import drake_quad
     results = {"drake_quad": str(Path(drake_quad.__file__).parent)}

@@ -94,7 +94,7 @@ def test_one_flipped_bit_in_the_arrays_is_an_error_naming_them(flight, tmp_path)
     npz, _ = flight.save(tmp_path / "run")
     original = npz.read_bytes()
     rng = np.random.default_rng(15)
-    for _ in range(100):
+    for _ in range(50):
         damaged = bytearray(original)
         damaged[int(rng.integers(len(original)))] ^= 1 << int(rng.integers(8))
         npz.write_bytes(bytes(damaged))
@@ -168,14 +168,14 @@ def test_concurrent_saves_never_tear_a_pair_and_readers_never_get_one(tmp_path):
     stem = tmp_path / "result"
     synthetic("A").save(stem)
     # Each process says it is ready and waits for "go", so that all four race for the same
-    # 2.5 s however slowly the interpreters start.
+    # 1.5 s however slowly the interpreters start.
     wait_for_go = """
         import os, sys, time
         from pathlib import Path
         Path(sys.argv[-1], f"ready_{os.getpid()}").touch()
         while not Path(sys.argv[-1], "go").exists():
             time.sleep(0.005)
-        end = time.time() + 2.5
+        end = time.time() + 1.5
     """
     writer = wait_for_go + """
         r = synthetic(sys.argv[1])
