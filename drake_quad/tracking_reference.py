@@ -45,6 +45,7 @@ import numpy as np
 from pydrake.systems.framework import BasicVector, LeafSystem
 
 from . import _validation as v
+from ._systems import weak_calc
 from .dynamics import NUM_INPUTS, NUM_STATES, POSITION
 from .flatness import FlatReference, flat_state_input
 from .linear_model import LinearModel
@@ -122,6 +123,8 @@ class TrackingReference(LeafSystem):
         force_law: "model" or "flat", for the input model (see the module docstring).
     """
 
+    __slots__ = ()  # one __dict__, so that the garbage collector can free it (see _systems.py)
+
     def __init__(self, trajectory: ReferenceTrajectory, model: LinearModel, *, horizon: int,
                  disturbance_model: str = "none", force_law: str = "model"):
         super().__init__()
@@ -143,12 +146,20 @@ class TrackingReference(LeafSystem):
         self._key, self._value = None, None
         self._d_hat = self.DeclareVectorInputPort("d_hat", 3)
         self._x_ref = self.DeclareVectorOutputPort(
-            "x_ref", BasicVector(NUM_STATES * self.stages), lambda c, o: o.SetFromVector(self._stages(c)[0]))
+            "x_ref", BasicVector(NUM_STATES * self.stages), weak_calc(self._calc_x_ref))
         self._u_ref = self.DeclareVectorOutputPort(
-            "u_ref", BasicVector(NUM_INPUTS * self.stages), lambda c, o: o.SetFromVector(self._stages(c)[1]))
+            "u_ref", BasicVector(NUM_INPUTS * self.stages), weak_calc(self._calc_u_ref))
         self._y_ref = self.DeclareVectorOutputPort(
-            "y_ref", BasicVector(3), lambda c, o: o.SetFromVector(self.trajectory.position(c.get_time())),
-            prerequisites_of_calc={self.time_ticket()})
+            "y_ref", BasicVector(3), weak_calc(self._calc_y_ref), prerequisites_of_calc={self.time_ticket()})
+
+    def _calc_x_ref(self, context, output):
+        output.SetFromVector(self._stages(context)[0])
+
+    def _calc_u_ref(self, context, output):
+        output.SetFromVector(self._stages(context)[1])
+
+    def _calc_y_ref(self, context, output):
+        output.SetFromVector(self.trajectory.position(context.get_time()))
 
     # -- the law ---------------------------------------------------------------------------
 

@@ -18,20 +18,45 @@ def test_a_flown_loop_and_every_system_in_it_are_freed():
         loop = build_closed_loop(scenario)
         run(loop)
         systems = [loop.diagram, loop.plant, loop.controller, loop.ots, loop.sensor, loop.observer, loop.reference]
-        return [weakref.ref(s) for s in systems]
+        return [weakref.ref(s) for s in systems if s is not None]
 
     scenarios = [
         dq.Scenario(duration=0.3, controller=dq.ControllerSpec(horizon=3)),
         dq.Scenario(duration=0.3, controller=dq.ControllerSpec(kind="lqr"), plant="linear",
                     disturbance=dq.DisturbanceSpec(model="input")),
         dq.Scenario(duration=0.3, path=dq.PathSpec(shape="zigzag"), controller=dq.ControllerSpec(horizon=3,
-                                                                                                 preview=True)),
+                                                                                                 tracking="preview")),
+        dq.Scenario(duration=0.3, path=dq.PathSpec(shape="circle", profile="min_snap"),
+                    controller=dq.ControllerSpec(horizon=3, tracking="feedforward")),
     ]
     for scenario in scenarios:
         refs = fly(scenario)
         gc.collect()
         alive = [type(r()).__name__ for r in refs if r() is not None]
         assert alive == [], f"still alive after the flight: {alive}"
+
+
+def test_every_system_class_declares_empty_slots():
+    """A Python subclass of a pydrake system without ``__slots__ = ()`` gets a second __dict__
+    slot, and a diagram holding it is never freed (drake_quad/_systems.py)."""
+    import importlib
+    import pkgutil
+
+    from pydrake.systems.framework import Diagram, LeafSystem, LeafSystem_
+
+    bases = (LeafSystem, Diagram, LeafSystem_[float])
+    classes = set()
+    for info in pkgutil.iter_modules(dq.__path__):
+        module = importlib.import_module(f"drake_quad.{info.name}")
+        for value in vars(module).values():
+            if isinstance(value, type) and issubclass(value, bases) and value.__module__.startswith("drake_quad"):
+                classes.add(value)
+    classes.add(dq.QuadrotorPlant_[float])
+    assert len(classes) >= 12
+    for cls in classes:
+        for klass in cls.__mro__:
+            if klass.__module__.startswith("drake_quad"):
+                assert klass.__dict__.get("__slots__") == (), f"{klass.__qualname__}: no __slots__ = ()"
 
 
 def test_a_visualizer_is_freed_with_its_diagram():
