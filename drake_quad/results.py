@@ -240,7 +240,7 @@ class SimulationResult:
         if scenario is not None:
             from .scenario import Scenario
             try:
-                scenario = Scenario.from_dict(restore_floats(scenario))
+                scenario = Scenario.from_dict(_current_scenario_keys(restore_floats(scenario)))
             except ValueError as e:
                 raise ResultFileError(f"{json_path}: its scenario is not a valid Scenario: {e}") from None
         try:
@@ -260,6 +260,18 @@ def _stem(path) -> Path:
     if stem.suffix in (".npz", ".json"):
         stem = stem.with_suffix("")
     return stem
+
+
+def _current_scenario_keys(scenario: dict) -> dict:
+    """A stored scenario with the keys renamed since it was written (the YAML loader refuses
+    the old names): ``controller.preview`` (a bool, before issue 12) is ``controller.tracking``."""
+    controller = scenario.get("controller")
+    if isinstance(controller, dict) and "preview" in controller:
+        controller = dict(controller)
+        if controller.pop("preview") is True:
+            controller.setdefault("tracking", "preview")
+        scenario = {**scenario, "controller": controller}
+    return scenario
 
 
 def _lock_path(stem: Path) -> Path:
