@@ -165,9 +165,9 @@ def test_fly_with_the_tracking_flags(tmp_path):
                      "--horizon", "10", "--terminal", "cost", "--discretization", "zoh", "--duration", "6",
                      "--no-replay", "--no-plots", "--quiet", "--out", str(out)]) == 0
     result = SimulationResult.load(out / "result")
-    c, p = result.scenario["controller"], result.scenario["path"]
-    assert c["tracking"] == "feedforward" and c["max_tilt"] == 0.5 and c["q_weight"] == [1.0] * 3 + [0.1] * 9
-    assert p["profile"] == "min_snap" and p["yaw"] == 0.3 and result.scenario["discretization"] == "zoh"
+    c, p = result.scenario.controller, result.scenario.path
+    assert c.tracking == "feedforward" and c.max_tilt == 0.5 and c.q_weight == (1.0,) * 3 + (0.1,) * 9
+    assert p.profile == "min_snap" and p.yaw == 0.3 and result.scenario.discretization == "zoh"
     assert json.loads((out / "metrics.json").read_text())["contour_rmse"] < 0.01
     target = cli.scenario_from_args(cli.build_parser().parse_args(
         ["fly", "--out", "x", "--target", "1", "2", "3", "--yaw", "0.4"]))
