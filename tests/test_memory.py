@@ -28,6 +28,10 @@ def test_a_flown_loop_and_every_system_in_it_are_freed():
                                                                                                  tracking="preview")),
         dq.Scenario(duration=0.3, path=dq.PathSpec(shape="circle", profile="min_snap"),
                     controller=dq.ControllerSpec(horizon=3, tracking="feedforward")),
+        dq.Scenario(duration=0.3, path=dq.PathSpec(shape="circle", profile="min_snap"),
+                    disturbance=dq.DisturbanceSpec(model="input"),
+                    controller=dq.ControllerSpec(horizon=3, tracking="feedforward", model="along_reference",
+                                                 terminal="cost")),
     ]
     for scenario in scenarios:
         refs = fly(scenario)
