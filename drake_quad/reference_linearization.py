@@ -5,7 +5,7 @@
 from Drake itself, as the hover model is (``linear_model.hover_linear_model``): the plant
 is discretized by ``DiscreteTimeApproximation`` (one explicit-Euler step of dt, eq. (5), or
 the exact zero-order hold of its continuous linearization) and linearized there by
-``FirstOrderTaylorApproximation``'s computation (AutoDiffXd), which also gives the affine term c_j =
+``FirstOrderTaylorApproximation``'s computation (AutoDiffXd), giving the affine term c_j =
 F(x̄_j, ū_j) − A_j x̄_j − B_j ū_j: the reference's one-step defect is inside it, since
 F(x̄_j, ū_j) − x̄_{j+1} need not vanish for a discrete step of a continuous reference.
 
