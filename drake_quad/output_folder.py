@@ -20,7 +20,8 @@ complete one, never a mix, never a half-written file. In detail:
   the staging name) is then deleted. Where the exchange is unsupported (not Linux, an old
   kernel or a file system without it) the folder is renamed aside and the staging folder
   renamed into place: a reader may then, for that instant, find no folder at all, but never
-  a mix. The new folder gets the old one's permission bits.
+  a mix (if the run is killed in that instant, the next run puts the old folder back). The
+  new folder gets the old one's permission bits.
 * **Roll-back** (an exception, ``KeyboardInterrupt`` included): the staging folder is
   deleted and the folder is left as it was. A run killed outright (SIGKILL) cannot clean
   up; the next run of the same folder deletes its leftovers (``.<name>.staging-*`` and
@@ -64,11 +65,11 @@ from collections.abc import Iterable, Iterator
 from pathlib import Path
 
 __all__ = [
+    "FileLock",
     "MARKER",
     "OutputFolderBusy",
     "OutputFolderError",
     "check_output_folder",
-    "file_lock",
     "output_file",
     "output_transaction",
     "writing_into",
@@ -178,6 +179,8 @@ def _foreign_entries(target: Path, legacy_patterns: Iterable[str]) -> list[str]:
         entries = sorted(os.listdir(target))
     except FileNotFoundError:
         return []
+    except OSError as e:
+        raise OutputFolderError(f"folder '{target}': cannot be read: {e.strerror or e}") from None
     if not entries or MARKER in entries:
         return []
     patterns = tuple(legacy_patterns)
@@ -220,11 +223,12 @@ def _describe_holder(lock_path: Path) -> str:
         except (OSError, ValueError):
             pass
         time.sleep(0.01)  # taken an instant ago: the info is being written
-    return "a process writing a file into it"  # shared holders (see _writing_into) leave no info
+    return "a process writing a file into it"  # shared holders (see writing_into) leave no info
 
 
-class _Lock:
-    """An flock on a lock file that its holder deletes when done.
+class FileLock:
+    """An ``fcntl.flock`` on a lock file that its holder deletes when done (``take`` it,
+    ``release`` it); the kernel releases it if the process dies.
 
     Deleting lock files is safe because a lock counts only if, once taken, the path still
     names the locked file (checked with fstat/stat); otherwise it is taken again."""
@@ -234,7 +238,7 @@ class _Lock:
 
     @classmethod
     def take(cls, path: Path, *, exclusive: bool = True, blocking: bool = False,
-             create: bool = True) -> _Lock | None:
+             create: bool = True) -> FileLock | None:
         """The lock, or None if another process holds it (and not ``blocking``), or if
         ``create`` is false and there is no lock file."""
         operation = (fcntl.LOCK_EX if exclusive else fcntl.LOCK_SH) | (0 if blocking else fcntl.LOCK_NB)
@@ -283,22 +287,10 @@ class _Lock:
         self.fd = -1
 
 
-@contextlib.contextmanager
-def file_lock(path: str | os.PathLike, *, blocking: bool = True) -> Iterator[bool]:
-    """An exclusive lock on the lock file ``path`` (created, and removed when done) for
-    the ``with`` block; yields True, or False at once if it is held and not ``blocking``."""
-    lock = _Lock.take(Path(path), blocking=blocking)
-    try:
-        yield lock is not None
-    finally:
-        if lock is not None:
-            lock.release()
-
-
-def _lock_folder(lock_path: Path, folder, what: str, flag: str | None) -> _Lock:
+def _lock_folder(lock_path: Path, folder, what: str, flag: str | None) -> FileLock:
     label = _label(folder, what, flag)
     try:
-        lock = _Lock.take(lock_path)
+        lock = FileLock.take(lock_path)
     except OSError as e:
         raise OutputFolderError(f"{label}: is not writable: its lock file cannot be created in "
                                 f"'{lock_path.parent}': {e.strerror or e}") from None
@@ -394,7 +386,7 @@ def _commit(staging: Path, target: Path, old_prefix: str) -> None:
 
 
 # Lock files, temporaries and staging folders of other writers: never carried over.
-_TRANSIENT = re.compile(r"\..+\.(lock|tmp|probe)|\..+\.tmp-[0-9a-f]{12}|\..+\.(staging|old)-[0-9a-f]{12}")
+_TRANSIENT = re.compile(r"\..+\.(lock|tmp|probe)|\..+\.(tmp|saving|staging|old)-[0-9a-f]{12}")
 
 
 def _copy_links(source: Path, destination: Path) -> None:
@@ -453,7 +445,11 @@ def output_transaction(folder: str | os.PathLike, *, what: str = "output", flag:
         foreign = _foreign_entries(target, legacy_patterns)
         if foreign:
             raise OutputFolderError(_foreign_message(folder, what, flag, foreign))
-        for old in _leftovers(parent, old_prefix):
+        olds = sorted(_leftovers(parent, old_prefix), key=lambda p: p.stat().st_mtime)
+        if olds and not os.path.lexists(target):
+            # killed between the two renames of the fallback commit: the old folder is still whole
+            os.rename(olds.pop(), target)
+        for old in olds:
             _remove_tree(old)
         previous = sorted(_leftovers(parent, staging_prefix), key=lambda p: p.stat().st_mtime)
         staging = previous.pop() if (resume and previous) else None
@@ -471,7 +467,8 @@ def output_transaction(folder: str | os.PathLike, *, what: str = "output", flag:
                                         f"{staging}: {e.strerror or e}") from None
         try:
             yield staging
-            (staging / MARKER).write_text(json.dumps(_holder_info(what)) + "\n")
+            (staging / MARKER).write_text(f"drake_quad {what} folder: written as a whole by one run, and "
+                                          "replaced as a whole by the next one\n")
             _commit(staging, target, old_prefix)
         except BaseException:
             if not resume:
@@ -488,15 +485,20 @@ def writing_into(folder: str | os.PathLike) -> Iterator[None]:
     A shared hold on the folder's transaction lock: transactions of that folder are refused
     (:class:`OutputFolderBusy`) while it lasts, and it is refused while a transaction runs,
     so that a file written into a folder is never lost by the folder being swapped under it.
-    Where the lock file cannot be created (a read-only parent) no transaction can run either,
-    and nothing is held."""
+    Only folders that transactions write (those with the marker file, or a lock file beside
+    them) are held; where the lock file cannot be created (a read-only parent) no transaction
+    can run either, and nothing is held."""
     target = Path(os.path.realpath(folder))
-    if target.parent == target or _STAGING.fullmatch(target.name):
-        yield  # the root folder is never a transaction's; a staging folder is under its lock
-        return
     lock_path = target.parent / _names(target)[0]
+    if target.parent == target or _STAGING.fullmatch(target.name) or not (
+            (target / MARKER).exists() or lock_path.exists()):
+        # The root folder is never a transaction's, a staging folder is under its own lock, and a
+        # folder without the marker or a lock file is no transaction's (no stray lock files beside
+        # every folder a file is saved into).
+        yield
+        return
     try:
-        lock = _Lock.take(lock_path, exclusive=False)
+        lock = FileLock.take(lock_path, exclusive=False)
     except OSError:
         lock = None
     else:

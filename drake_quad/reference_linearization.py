@@ -5,7 +5,7 @@
 from Drake itself, as the hover model is (``linear_model.hover_linear_model``): the plant
 is discretized by ``DiscreteTimeApproximation`` (one explicit-Euler step of dt, eq. (5), or
 the exact zero-order hold of its continuous linearization) and linearized there by
-``FirstOrderTaylorApproximation``'s computation (AutoDiffXd), which also gives the affine term c_j =
+``FirstOrderTaylorApproximation``'s computation (AutoDiffXd), giving the affine term c_j =
 F(x̄_j, ū_j) − A_j x̄_j − B_j ū_j: the reference's one-step defect is inside it, since
 F(x̄_j, ū_j) − x̄_{j+1} need not vanish for a discrete step of a continuous reference.
 
@@ -23,6 +23,7 @@ from pydrake.systems.framework import BasicVector, LeafSystem
 from pydrake.systems.primitives import AffineSystem
 
 from . import _validation as v
+from ._systems import weak_calc
 from .linear_model import DISCRETIZATIONS
 from .params import QuadrotorParams
 from .plant import QuadrotorPlant
@@ -121,6 +122,8 @@ class ReferenceLinearization(LeafSystem):
     The table is computed once, here (``linearize_along``); a tick only slices it.
     """
 
+    __slots__ = ()  # one __dict__, so that the garbage collector can free it (see _systems.py)
+
     def __init__(self, times, states, inputs, *, dt: float, horizon: int, params: QuadrotorParams | None = None,
                  discretization: str = "euler"):
         super().__init__()
@@ -136,12 +139,13 @@ class ReferenceLinearization(LeafSystem):
                                                  discretization=discretization)
         # One packed row per sample: a tick takes N consecutive rows.
         self._rows = pack_stage_models(self.A, self.B, self.c).reshape(len(times), -1)
-        self.DeclareVectorOutputPort("stage_model", BasicVector(stage_model_size(self.horizon)), self._calc,
+        self.DeclareVectorOutputPort("stage_model", BasicVector(stage_model_size(self.horizon)), weak_calc(self._calc),
                                      prerequisites_of_calc={self.time_ticket()})
-        self.DeclareVectorOutputPort(
-            "first_stage_model", BasicVector(stage_model_size(1)),
-            lambda context, output: output.SetFromVector(self._rows[self.stage_indices(context.get_time())[0]]),
-            prerequisites_of_calc={self.time_ticket()})
+        self.DeclareVectorOutputPort("first_stage_model", BasicVector(stage_model_size(1)),
+                                     weak_calc(self._calc_first), prerequisites_of_calc={self.time_ticket()})
+
+    def _calc_first(self, context, output):
+        output.SetFromVector(self._rows[self.stage_indices(context.get_time())[0]])
 
     def stage_indices(self, t: float) -> np.ndarray:
         """The samples of stages 0…N−1 at time t."""
