@@ -48,8 +48,10 @@ Two side tables:
 * The hard case: the circle at 5 m/s along the reference with the force model, split
   into wind only, mass only and both, at observer gains L = 0.1 (the default), 0.3 and 1.
   A mass error on a tilted, turning vehicle is a force −(1 − 1/1.1)·u1·R·e3 that turns
-  with the thrust (here ≈ 0.8 N turning once per lap, 3.8 s), while the observer models
-  a constant world-frame force; a larger gain follows it more closely.
+  with the thrust (once per lap), while the observer models a constant world-frame force;
+  a larger gain follows it more closely, a heavier position weight in Q (1 and 10 instead
+  of 0.1, the other nine entries unchanged) makes the loop stiffer against what is left.
+  These are studied parameters, shown beside the headline, not instead of it.
 
 Issue 12's targets (reported met or missed with the number): figure-eight at 1 m/s
 ≤ 1 cm RMSE, at 2 m/s ≤ 2 cm (the feed-forward along the reference, nominal); the circle
@@ -73,6 +75,7 @@ from drake_quad.closed_loop import run as run_loop
 from drake_quad.feasibility import ReferenceInfeasibleError, check_reference, reference_extremes
 from drake_quad.min_snap import peak_speed_and_acceleration
 from drake_quad.params import QuadrotorParams
+from drake_quad.paths import path_from_spec
 from drake_quad.scenario import ControllerSpec, DisturbanceSpec, PathSpec, PlantErrors, Scenario
 
 from .common import Claim, StudyOutput, StudyResult, new_figure, run_tasks, study_main
@@ -468,6 +471,13 @@ def _cm(x: float | None, digits: int = 2) -> str:
     return f"{value:.{digits}f}" if value >= 10 ** -digits else f"{value:.1e}"
 
 
+def _sig(x: float | None) -> str:
+    """m → cm with three significant digits."""
+    if x is None:
+        return "—"
+    return "∞" if not math.isfinite(x) else f"{100.0 * x:.3g}"
+
+
 def _lag(r: dict) -> str:
     text = f"{r['lag']:.2f}"
     return ("≥ " if r["lag"] > 0 else "≤ ") + text if r["lag_at_bound"] else text
@@ -496,7 +506,7 @@ def main_table(numbers: dict) -> dict:
                     if r is None:
                         cells.append("infeasible" if mode in FEEDFORWARD and not ref["feasible"] else "—")
                     else:
-                        cells.append(f"{_cm(r['rmse'])} / {_cm(r['max_error'])}")
+                        cells.append(f"{_sig(r['rmse'])} / {_sig(r['max_error'])}")
                 along = _main(numbers, shape, speed, "feedforward_along", condition)
                 late = [_main(numbers, shape, speed, m, condition) for m in FEEDFORWARD]
                 present = [r for r in (_main(numbers, shape, speed, m, condition) for m in MODES) if r]
@@ -505,8 +515,8 @@ def main_table(numbers: dict) -> dict:
                 p95 = max(r["solve_time_p95"] for r in present)
                 verdicts = "/".join(r["verdict"] for r in present)
                 rows.append([shape, f"{speed:g} ({ref['peak_speed']:.2f})", CONDITIONS[condition][3], *cells,
-                             " / ".join(_cm(r["late_rmse"]) if r else "—" for r in late),
-                             _cm(along["contour_rmse"], 3) if along else "—", lags,
+                             " / ".join(_sig(r["late_rmse"]) if r else "—" for r in late),
+                             _sig(along["contour_rmse"]) if along else "—", lags,
                              f"{1e3 * solve:.3f} / {1e3 * p95:.3f}", verdicts])
     return {
         "title": ("Tracking (beyond the paper): min-snap references, nonlinear plant, dt = 0.1 s, N = 10, terminal "
@@ -542,7 +552,7 @@ def euler_table(numbers: dict) -> dict:
                 zoh = _main(numbers, "figure_eight", speed, mode, condition)
                 euler = _one(numbers, group="euler", path="figure_eight", speed=speed, mode=mode,
                              condition=condition)
-                cells += [_cm(euler["rmse"]) if euler else "—", _cm(zoh["rmse"]) if zoh else "—"]
+                cells += [_sig(euler["rmse"]) if euler else "—", _sig(zoh["rmse"]) if zoh else "—"]
             if any(c != "—" for c in cells):
                 rows.append([f"{speed:g}", CONDITIONS[condition][3], *cells])
     return {"title": "Tracking: the discretization of the controller's model (figure-eight, feed-forward): RMSE cm",
@@ -566,6 +576,37 @@ def hard_case_table(numbers: dict) -> dict:
             "columns": ["case", "disturbance", "L", "Q position", "RMSE cm", "max cm", "late RMSE cm",
                         "d̂ swing N", "verdict"],
             "rows": rows}
+
+
+def readme_tables(numbers: dict) -> str:
+    """The README's tables (markdown), from the study's numbers: RMSE per path, speed and
+    mode (nominal; and the feed-forward modes under wind + mass, with the late RMSE), and
+    Euler vs ZOH on the figure-eight. tests/test_tracking_study.py checks that README.md
+    carries exactly these for results/tracking/numbers.json."""
+    lines = ["| path | v_max m/s (peak) | target | preview | feedforward, hover model | feedforward, along the "
+             "reference | wind + mass: hover model (late) | wind + mass: along the reference (late) |",
+             "|---|---|---|---|---|---|---|---|"]
+    for shape in numbers["paths"]:
+        for speed in (s["v_max"] for s in numbers["speeds"].values()):
+            ref = _reference(numbers, shape, speed)
+            cells = []
+            for mode in MODES:
+                r = _main(numbers, shape, speed, mode, "nominal")
+                cells.append(_sig(r["rmse"]) if r else "infeasible")
+            for mode in FEEDFORWARD:
+                r = _main(numbers, shape, speed, mode, "wind_mass")
+                cells.append(f"{_sig(r['rmse'])} ({_sig(r['late_rmse'])})" if r else "infeasible")
+            lines.append(f"| {shape} | {speed:g} ({ref['peak_speed']:.2f}) | " + " | ".join(cells) + " |")
+    lines += ["", "| figure-eight, nominal | hover model, Euler | hover model, ZOH | along the reference, Euler | "
+              "along the reference, ZOH |", "|---|---|---|---|---|"]
+    for speed in (s["v_max"] for s in numbers["speeds"].values()):
+        cells = []
+        for mode in FEEDFORWARD:
+            for group in ("euler", "main"):
+                r = _one(numbers, group=group, path="figure_eight", speed=speed, mode=mode, condition="nominal")
+                cells.append(_sig(r["rmse"]) if r else "—")
+        lines.append(f"| {speed:g} m/s | " + " | ".join(cells) + " |")
+    return "\n".join(lines) + "\n"
 
 
 # ----------------------------------------------------------------------------
@@ -792,6 +833,10 @@ def _hard_case_claims(numbers) -> list[Claim]:
         f"L = {g:g} {_cm(runs[(c, g, DEFAULT_Q)]['rmse'])} cm (late {_cm(runs[(c, g, DEFAULT_Q)]['late_rmse'])})"
         for g in OBSERVER_GAINS if (c, g, DEFAULT_Q) in runs) for c in SPLIT)
     holds = r["rmse"] * 100.0 <= HARD_TARGET_CM
+    ref = _reference(numbers, hard_path, hard_speed)
+    force = (MASS_SCALE - 1.0) * ref["thrust_max"]  # = (1 − 1/s)·u1 with the heavier vehicle's thrust s·u1
+    radius = float(np.linalg.norm(path_from_spec(hard_path)[0][:2]))
+    lap = 2.0 * math.pi * radius / ref["peak_speed"]
     headline = Claim(
         0, f"Issue 12's target: the circle at 5 m/s with wind [0.5, −0.3, 0] N and +10 % mass, along the reference "
            f"with the force model, within {HARD_TARGET_CM:g} cm RMSE.", "nonlinear",
@@ -799,9 +844,10 @@ def _hard_case_claims(numbers) -> list[Claim]:
         f"{_cm(nominal['rmse']) if nominal else '—'} cm. Split (Q = 0.1·I): {split}.", holds,
         f"{'met' if holds else 'missed'}: {_cm(r['rmse'])} cm vs ≤ {HARD_TARGET_CM:g} cm. The wind is a constant "
         "world-frame force, which the force observer models: its error is the observer's transient and decays. The "
-        "mass error is not: along the reference's model it is a force −(1 − 1/1.1)·u1·R·e3 (≈ 0.8 N at 5 m/s) that "
-        "turns with the thrust once per lap (3.8 s), and an observer of a constant force follows it late and "
-        f"attenuated (the horizontal d̂ swings by {r['d_hat_late_swing']:.2f} N). Removing it needs a disturbance "
+        f"mass error is not: along the reference's model it is a force −(1 − 1/{MASS_SCALE:g})·u1·R·e3 (up to "
+        f"{force:.2f} N here) that turns with the thrust once per lap ({lap:.1f} s at the peak speed), and an observer "
+        "of a constant force follows it late and attenuated (the horizontal d̂ swings by "
+        f"{r['d_hat_late_swing']:.2f} N). Removing it needs a disturbance "
         "model that scales with the thrust (a mass or thrust-gain estimate), which the library does not have.")
     remedies = [x for (c, _, q), x in runs.items() if c == "wind_mass" and (q != DEFAULT_Q or x is not r)]
     if not remedies:

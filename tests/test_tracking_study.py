@@ -132,7 +132,7 @@ def test_tables_and_claims_follow_from_the_numbers(smoke):
     main = n["report_tables"][0]
     along = study_module._main(n, "figure_eight", 5.0, "feedforward_along", "nominal")
     row = next(r for r in main["rows"] if r[0] == "figure_eight" and r[2] == "nominal")
-    assert row[6] == f"{100 * along['rmse']:.2f} / {100 * along['max_error']:.2f}"
+    assert row[6] == f"{100 * along['rmse']:.3g} / {100 * along['max_error']:.3g}"
     solve = next(c for c in study.claims if "median solve" in c.text)
     assert solve.holds == (max(r["solve_time_median"] for r in n["runs"]) <= 1e-3)
     lag = next(c for c in study.claims if "removes the lag" in c.text)
@@ -191,3 +191,38 @@ def test_lag_recovers_a_delay_and_flags_the_bound():
     tau, _, at_bound = study_module.lag(trajectory, t, trajectory.position(t - 9.0))
     assert at_bound and tau == pytest.approx(study_module.LAG_RANGE[1])
     assert math.isfinite(tau)
+
+
+README = os.path.join(os.path.dirname(__file__), os.pardir, "README.md")
+RESULTS = os.path.join(os.path.dirname(__file__), os.pardir, "results", "tracking", "numbers.json")
+
+
+def test_readme_tables_are_the_studys_measured_numbers():
+    """README.md's tracking tables are exactly those of results/tracking/numbers.json
+    (regenerate with experiments.tracking.readme_tables after `drake-quad reproduce`)."""
+    with open(RESULTS) as f:
+        numbers = json.load(f)
+    assert not numbers["settings"]["smoke_duration"]  # the committed results are a full run
+    with open(README) as f:
+        readme = f.read()
+    assert study_module.readme_tables(numbers) in readme
+
+
+def test_readme_tracking_examples_are_valid_scenarios():
+    import re
+
+    from drake_quad.cli import build_parser, scenario_from_args
+    from drake_quad.closed_loop import check_scenario
+    with open(README) as f:
+        readme = f.read()
+    section = readme[readme.index("### Tracking a trajectory"):readme.index("### Every flight gets a verdict")]
+    yaml = re.search(r"```yaml\n# fig8.yaml\n(.*?)```", section, re.S).group(1)
+    from_file = Scenario.loads(yaml)
+    command = re.search(r"(drake-quad fly --path figure_eight .*?--out out/fig8)", section, re.S).group(1)
+    argv = command.replace("\\\n", " ").split()[1:]
+    from_flags = scenario_from_args(build_parser().parse_args(argv))
+    for scenario in (from_file, from_flags):
+        assert scenario.controller.model == "along_reference" and scenario.controller.tracking == "feedforward"
+        assert scenario.discretization == "zoh" and scenario.controller.horizon == 10
+        assert scenario.path.shape == "figure_eight" and scenario.path.profile == "min_snap"
+        check_scenario(scenario)  # the reference is feasible
