@@ -627,6 +627,16 @@ def figures(output: StudyOutput, numbers: dict, todo: list[Case], flights: list[
     _hard_case_figure(output, by, todo)
 
 
+def _figure_legend(fig, axes, *, ncol: int) -> None:
+    """One legend under the figure with every label of the panels (each once, in order)."""
+    entries = {}
+    for ax in axes:
+        for handle, label in zip(*ax.get_legend_handles_labels()):
+            entries.setdefault(label, handle)
+    fig.legend(list(entries.values()), list(entries), loc="outside lower center", ncol=ncol, fontsize=8,
+               frameon=False)
+
+
 def _main_key(shape, speed, mode, condition):
     return ("main", shape, speed, mode, condition, DEFAULT_GAIN, DISCRETIZATION, DEFAULT_Q)
 
@@ -650,8 +660,7 @@ def _error_figure(output, numbers, by, speed):
         ax.set(ylabel="‖p − y_ref‖ (m)", title=f"{shape} at v_max = {speed:g} m/s{note}")
         ax.grid(alpha=0.3, which="both")
     axes[-1][0].set_xlabel("time (s); gray lines: the measured window (2 s to the reference's end)")
-    handles, labels = axes[0][0].get_legend_handles_labels()
-    fig.legend(handles, labels, loc="outside lower center", ncol=2, fontsize=8, frameon=False)
+    _figure_legend(fig, axes[:, 0], ncol=2)
     fig.suptitle(f"Tracking error over time at {speed:g} m/s (nonlinear plant, N = 10, ZOH; log scale)")
     output.figure(fig, f"error_over_time_{speed:g}ms.png", dpi=90)
 
@@ -685,8 +694,7 @@ def _bars_figure(output, numbers):
             ax.set_title(f"{speed:g} m/s, {CONDITIONS[condition][3]}", fontsize=9)
             ax.grid(alpha=0.3, axis="y")
         axes[i][0].set_ylabel("RMSE (m)")
-    handles, labels = axes[0][0].get_legend_handles_labels()
-    fig.legend(handles, labels, loc="outside lower center", ncol=len(MODES), fontsize=8, frameon=False)
+    _figure_legend(fig, axes.ravel(), ncol=len(MODES))
     fig.suptitle("Time-aligned RMSE per mode, path and speed (log scale; dashed: issue 12's targets)")
     output.figure(fig, "rmse_bars.png", dpi=90)
 
@@ -737,7 +745,7 @@ def _hard_case_figure(output, by, todo):
     mine = [c for c in todo if c.group == "hard_case"]
     if not mine:
         return
-    fig, axes = new_figure(2, 1, width=10.0, height=3.4)
+    fig, axes = new_figure(2, 1, width=10.0, height=4.6)
     gains = sorted({c.observer_gain for c in mine})
     colors = {g: f"C{i}" for i, g in enumerate(gains)}
     widths = {DEFAULT_Q: 0.8, **{q: 0.8 + 0.6 * (i + 1) for i, q in enumerate(POSITION_WEIGHTS)}}
@@ -763,7 +771,7 @@ def _hard_case_figure(output, by, todo):
         ax.axhline(HARD_TARGET_CM / 100.0, color="gray", ls="--", lw=0.8, label=f"target {HARD_TARGET_CM:g} cm")
         ax.set(xlabel="time (s)", ylabel="‖p − y_ref‖ (m)", ylim=(1e-5, 1.0))
         ax.grid(alpha=0.3)
-        ax.legend(fontsize=7, ncol=2, loc="lower left")
+        ax.legend(fontsize=7, ncol=2, loc="upper center", bbox_to_anchor=(0.5, -0.14), frameon=False)
     output.figure(fig, "hard_case.png", dpi=90)
 
 
