@@ -162,6 +162,9 @@ def _add_fly(sub):
                    help="constant world-frame force on the body, N (default 0 0 0)")
     d.add_argument("--disturbance-model", choices=["output", "input", "none"],
                    help="the controller's disturbance model (default output)")
+    d.add_argument("--thrust-offset", action="store_true", default=None,
+                   help="with --disturbance-model input and --tracking feedforward, also estimate and compensate a "
+                        "thrust offset (a mass error on an accelerating reference)")
     d.add_argument("--noise", type=float, metavar="STD", help="measurement noise σ per axis, m (default 0)")
     s = p.add_argument_group("simulation")
     s.add_argument("--plant", choices=["nonlinear", "linear"], help="plant in the loop (default nonlinear)")
@@ -201,7 +204,7 @@ def scenario_from_args(args):
                                f"got {len(value)}")
             controller[key] = value[0] if len(value) == 1 else tuple(value)
     for flag, key in (("output_offset", "output_offset"), ("wind", "wind_force"),
-                      ("disturbance_model", "model")):
+                      ("disturbance_model", "model"), ("thrust_offset", "thrust_offset")):
         if getattr(args, flag) is not None:
             value = getattr(args, flag)
             disturbance[key] = tuple(value) if isinstance(value, list) else value

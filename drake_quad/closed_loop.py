@@ -319,10 +319,13 @@ def build_closed_loop(scenario: Scenario, *, params: QuadrotorParams | None = No
     elif dist.model == "input":
         along = spec.model == "along_reference"
         observer = builder.AddNamedSystem("observer", InputDisturbanceObserver(
-            model, scenario.observer_gain, along_reference=along))
+            model, scenario.observer_gain, along_reference=along, thrust_offset=dist.thrust_offset))
         if along:  # the estimate and the prediction use one model
             builder.Connect(builder.GetSubsystemByName("reference_linearization").get_output_port_first_stage_model(),
                             observer.get_input_port_stage_model())
+        if dist.thrust_offset:  # the prediction and the feed-forward both compensate δT̂
+            builder.Connect(observer.get_output_port_input_disturbance(), controller.get_input_port_input_disturbance())
+            builder.Connect(observer.get_output_port_input_disturbance(), reference.get_input_port_input_disturbance())
         builder.Connect(state, observer.GetInputPort("state"))
         builder.Connect(controller.GetOutputPort("u"), observer.GetInputPort("u"))
         builder.Connect(observer.GetOutputPort("d_hat"), controller.GetInputPort("disturbance_force"))

@@ -57,7 +57,7 @@ class ControllerStep(Protocol):
     plan_age: int
 
 
-INPUT_PORTS = ("state", "x_ref", "u_ref", "disturbance_force")
+INPUT_PORTS = ("state", "x_ref", "u_ref", "disturbance_force", "input_disturbance")
 OUTPUT_PORTS = ("u", "status", "fallback", "fallback_count", "solve_time", "cost", "plan", "input_plan")
 
 
@@ -73,6 +73,7 @@ class HeldController(LeafSystem):
         - x_ref
         - u_ref
         - disturbance_force
+        - input_disturbance
         output_ports:
         - u
         - status
@@ -89,6 +90,9 @@ class HeldController(LeafSystem):
         u_ref (4, or (N+1)·4 with per-stage references): target input(s), absolute (N, N, N, N·m).
         disturbance_force (3): estimated external force ŵ in the world frame, N,
             added to the prediction through B_force (the input-disturbance model).
+            Optional: zero when not connected.
+        input_disturbance (4): estimated offset δû of the applied input, (N, N, N, N·m): the
+            plant is predicted to act on u + δû (a thrust deficit from an unknown mass, say).
             Optional: zero when not connected.
 
     Output ports (all held in discrete state, updated every dt from t = 0):
@@ -115,6 +119,7 @@ class HeldController(LeafSystem):
         self._xref_port = self.DeclareVectorInputPort("x_ref", n * (N + 1) if per_stage_references else n)
         self._uref_port = self.DeclareVectorInputPort("u_ref", m * (N + 1) if per_stage_references else m)
         self._force_port = self.DeclareVectorInputPort("disturbance_force", 3)
+        self._input_disturbance_port = self.DeclareVectorInputPort("input_disturbance", m)
 
         u0 = np.asarray(model.u_op, float)
         self._u_idx = self.DeclareDiscreteState(u0)
@@ -147,6 +152,9 @@ class HeldController(LeafSystem):
     def get_input_port_disturbance_force(self):
         return self._force_port
 
+    def get_input_port_input_disturbance(self):
+        return self._input_disturbance_port
+
     def get_output_port_u(self):
         return self.GetOutputPort("u")
 
@@ -173,7 +181,7 @@ class HeldController(LeafSystem):
 
     # -- the update -----------------------------------------------------------------
 
-    def _step(self, context, x, x_ref, u_ref, w, prev_input_plan, age: int, index: int) -> ControllerStep:
+    def _step(self, context, x, x_ref, u_ref, w, du, prev_input_plan, age: int, index: int) -> ControllerStep:
         raise NotImplementedError
 
     def _update(self, context, discrete_state):
@@ -183,9 +191,12 @@ class HeldController(LeafSystem):
         u_ref = v.finite_port_value(name, "u_ref", self._uref_port.Eval(context))
         w = self._force_port.Eval(context) if self._force_port.HasValue(context) else np.zeros(3)
         w = v.finite_port_value(name, "disturbance_force", w)
+        du = None
+        if self._input_disturbance_port.HasValue(context):
+            du = v.finite_port_value(name, "input_disturbance", self._input_disturbance_port.Eval(context))
         age, index = context.get_discrete_state(self._book_idx).get_value()
         prev = context.get_discrete_state(self._uplan_idx).get_value()
-        step = self._step(context, x, x_ref, u_ref, w, prev, int(age), int(index))
+        step = self._step(context, x, x_ref, u_ref, w, du, prev, int(age), int(index))
         count = context.get_discrete_state(self._count_idx).get_value()[0] + (step.fallback != Fallback.NONE)
         values = (
             (self._u_idx, step.u), (self._status_idx, [float(step.status)]),

@@ -45,6 +45,7 @@ class LqrController(HeldController):
         - x_ref
         - u_ref
         - disturbance_force
+        - input_disturbance
         output_ports:
         - u
         - status
@@ -74,25 +75,27 @@ class LqrController(HeldController):
         super().__init__(model, horizon=horizon, per_stage_references=False, initial_status=MpcStatus.UNCONSTRAINED)
         self.design = lqr(model, Q, R)
 
-    def solve(self, x, x_ref, u_ref, *, disturbance_force=None) -> LqrStep:
+    def solve(self, x, x_ref, u_ref, *, disturbance_force=None, input_disturbance=None) -> LqrStep:
         """The LQR input and prediction for absolute x (12,), x_ref (12,), u_ref (4,)."""
         x = v.finite_port_value("LqrController", "state", x)
         x_ref = v.finite_port_value("LqrController", "x_ref", x_ref)
         u_ref = v.finite_port_value("LqrController", "u_ref", u_ref)
         w = np.zeros(3) if disturbance_force is None else v.finite_port_value(
             "LqrController", "disturbance_force", disturbance_force)
-        return self._law(x, x_ref, u_ref, w)
+        du = None if input_disturbance is None else v.finite_port_value(
+            "LqrController", "input_disturbance", input_disturbance)
+        return self._law(x, x_ref, u_ref, w, du)
 
-    def _step(self, context, x, x_ref, u_ref, w, prev_input_plan, age, index) -> LqrStep:
-        return self._law(x, x_ref, u_ref, w)
+    def _step(self, context, x, x_ref, u_ref, w, du, prev_input_plan, age, index) -> LqrStep:
+        return self._law(x, x_ref, u_ref, w, du)
 
-    def _law(self, x, x_ref, u_ref, w) -> LqrStep:
+    def _law(self, x, x_ref, u_ref, w, du=None) -> LqrStep:
         start = time.perf_counter()
         K, P = self.design.K, self.design.P
         plan, inputs = [x], []
         for _ in range(self.horizon):
             inputs.append(u_ref + K @ (plan[-1] - x_ref))
-            plan.append(self.model.step(plan[-1], inputs[-1], w))
+            plan.append(self.model.step(plan[-1], inputs[-1] if du is None else inputs[-1] + du, w))
         e = x - x_ref
         return LqrStep(u=inputs[0], plan=np.array(plan), input_plan=np.array(inputs), cost=float(e @ P @ e),
                        solve_time=time.perf_counter() - start)

@@ -92,6 +92,7 @@ class MpcController(HeldController):
         - x_ref
         - u_ref
         - disturbance_force
+        - input_disturbance
         - stage_model (along_reference only)
         output_ports:
         - u
@@ -146,13 +147,14 @@ class MpcController(HeldController):
 
     # -- the step --------------------------------------------------------------
 
-    def solve(self, x, x_ref, u_ref, *, disturbance_force=None, stage_model=None,
+    def solve(self, x, x_ref, u_ref, *, disturbance_force=None, input_disturbance=None, stage_model=None,
               previous: MpcSolution | None = None, solve_index: int | None = None) -> MpcSolution:
         """Solve one step from state ``x`` for the target (``x_ref``, ``u_ref``).
 
         Args:
             x (12,), x_ref (12,) or (N+1, 12), u_ref (4,) or (N+1, 4): absolute values.
             disturbance_force (3,): estimated world-frame force, N (default zero).
+            input_disturbance (4,): estimated offset of the applied input (default zero).
             stage_model: with along_reference, the packed per-stage model (as on the
                 ``stage_model`` port); default: keep the last one (at first, hover).
             previous: the last step's solution, for the shifted-plan fallback.
@@ -164,13 +166,15 @@ class MpcController(HeldController):
         u_ref = v.finite_port_value("MpcController", "u_ref", u_ref)
         w = np.zeros(3) if disturbance_force is None else v.finite_port_value(
             "MpcController", "disturbance_force", disturbance_force)
+        du = None if input_disturbance is None else v.finite_port_value(
+            "MpcController", "input_disturbance", input_disturbance)
         if stage_model is not None:
             self._set_stage_model(v.finite_port_value("MpcController", "stage_model", stage_model))
         prev_plan, age = None, self.config.horizon
         if previous is not None:
             prev_plan, age = previous.input_plan, previous.plan_age
         index = self.problem.num_solves if solve_index is None else solve_index
-        return self._solve(x, x_ref, u_ref, w, prev_plan, age, index)
+        return self._solve(x, x_ref, u_ref, w, du, prev_plan, age, index)
 
     def _set_stage_model(self, packed) -> None:
         if self._stage_model_port is None:
@@ -179,23 +183,23 @@ class MpcController(HeldController):
         A, B, c = unpack_stage_models(packed, self.config.horizon, self.model.num_states, self.model.num_inputs)
         self.problem.set_stage_models(A, B, c)
 
-    def _step(self, context, x, x_ref, u_ref, w, prev_input_plan, age: int, index: int) -> MpcSolution:
+    def _step(self, context, x, x_ref, u_ref, w, du, prev_input_plan, age: int, index: int) -> MpcSolution:
         if self._stage_model_port is not None:
             self._set_stage_model(v.finite_port_value(
                 "MpcController", "stage_model", self._stage_model_port.Eval(context)))
-        return self._solve(x, x_ref, u_ref, w, prev_input_plan, age, index)
+        return self._solve(x, x_ref, u_ref, w, du, prev_input_plan, age, index)
 
-    def _solve(self, x, x_ref, u_ref, w, prev_input_plan, age: int, index: int) -> MpcSolution:
+    def _solve(self, x, x_ref, u_ref, w, du, prev_input_plan, age: int, index: int) -> MpcSolution:
         start = time.perf_counter()
         cfg, problem = self.config, self.problem
         xs, us = problem.stage_references(x_ref, u_ref)
         period = cfg.fault_injection_period
         if period and (index + 1) % period == 0:
             problem.num_solves += 1
-            problem.record_step(x, xs, us, w)
+            problem.record_step(x, xs, us, w, du)
             status, detail, level = MpcStatus.SOLVER_FAILED, "injected fault", np.nan
         else:
-            outcome = problem.solve(x, xs, us, w)
+            outcome = problem.solve(x, xs, us, w, du)
             status, detail, level = outcome.status, outcome.detail, problem._step.level
             if outcome.plan is not None and status in (MpcStatus.OPTIMAL, MpcStatus.INACCURATE):
                 u = project_input(self.model, outcome.input_plan[0], cfg.input_constraints)
@@ -211,15 +215,15 @@ class MpcController(HeldController):
             fallback = Fallback.SHIFTED_PLAN
         else:
             age, inputs, fallback = N, np.zeros((0, 4)), Fallback.CLIPPED_LQR
-        plan, input_plan = self._rollout(x, inputs, xs, us, w)
+        plan, input_plan = self._rollout(x, inputs, xs, us, w, du)
         # The stored plan keeps its original indexing so that ``age`` still points into it.
         stored = np.asarray(prev_input_plan, float).reshape(N, 4) if fallback == Fallback.SHIFTED_PLAN else input_plan
         return MpcSolution(u=input_plan[0], plan=plan, input_plan=stored, cost=np.nan, status=status,
                            fallback=fallback, solve_time=time.perf_counter() - start, level=level,
                            plan_age=age, detail=detail)
 
-    def _rollout(self, x, inputs, xs, us, w):
-        """Predict with the given inputs, then the clipped LQR law; all inputs in 𝕌."""
+    def _rollout(self, x, inputs, xs, us, w, du):
+        """Predict (with the hover model) the given inputs, then the clipped LQR law; all inputs in 𝕌."""
         N, K, kind = self.config.horizon, self.problem.lqr.K, self.config.input_constraints
         plan, input_plan = [np.asarray(x, float)], []
         for k in range(N):
@@ -229,7 +233,7 @@ class MpcController(HeldController):
                 u = us[k] + K @ (plan[-1] - xs[k])
             u = project_input(self.model, u, kind)
             input_plan.append(u)
-            plan.append(self.model.step(plan[-1], u, w))
+            plan.append(self.model.step(plan[-1], u if du is None else u + du, w))
         return np.array(plan), np.array(input_plan)
 
     def diagnose(self, x, xs, us, status, detail) -> str:

@@ -294,7 +294,8 @@ class CondensedStep:
 
 
 class CondensedQp:
-    """The program with the states eliminated: X = [x_1 … x_N] = Γ U + s, s = Φ x_0 + T·(c + B_force ŵ).
+    """The program with the states eliminated: X = [x_1 … x_N] = Γ U + s, s = Φ x_0 + S_c + S_d·[ŵ, δû]
+    (S_c the offsets' and S_d the disturbances' contributions, E_k = [B_force, B_k] per stage).
 
     The cost is ½UᵀHU + fᵀU + constant with H = ΓᵀP_XXΓ + P_UU and f = ΓᵀP_XX(s − X_ref) −
     P_UU U_ref, where P_XX, P_UU are the blocks of the sparse QP's Hessian (the costs are the
@@ -349,32 +350,37 @@ class CondensedQp:
         p = self.problem
         N, n, m = p.horizon, p.num_states, p.num_inputs
         A_st, B_st = p.A_stages, p.B_stages
+        Bf = np.asarray(p.model.B_force)
+        nd = Bf.shape[1] + m  # the disturbance [ŵ, δû]
         Phi = np.zeros((N * n, n))
         Gamma = np.zeros((N * n, N * m))
-        T = np.zeros((N * n, N * n))  # x_k's dependence on the offsets c_0 … c_{k−1}
+        s_offset = np.zeros(N * n)
+        s_dist = np.zeros((N * n, nd))
         prev = np.eye(n)
-        for k in range(N):  # block row k is x_{k+1}
+        for k in range(N):  # block row k is x_{k+1} = A_k x_k + B_k u_k + c_k + E_k d
             rk = slice(k * n, (k + 1) * n)
             Phi[rk] = A_st[k] @ prev
             prev = Phi[rk]
+            E_k = np.hstack([Bf, B_st[k]])
             if k:
                 rp = slice((k - 1) * n, k * n)
                 Gamma[rk, : k * m] = A_st[k] @ Gamma[rp, : k * m]
-                T[rk, : k * n] = A_st[k] @ T[rp, : k * n]
+                s_offset[rk] = A_st[k] @ s_offset[rp] + p.c_stages[k]
+                s_dist[rk] = A_st[k] @ s_dist[rp] + E_k
+            else:
+                s_offset[rk], s_dist[rk] = p.c_stages[k], E_k
             Gamma[rk, k * m:(k + 1) * m] = B_st[k]
-            T[rk, k * n:(k + 1) * n] = np.eye(n)
-        self.Phi, self.Gamma, self.T = Phi, Gamma, T
+        self.Phi, self.Gamma = Phi, Gamma
         self.GammaT = np.ascontiguousarray(Gamma.T)  # f = Γᵀ·P_XX(s − X_ref) − P_UU·U_ref
-        self.s_offset = T @ p.c_stages.ravel()
-        self.s_force = T.reshape(N * n, N, n).sum(axis=1) @ np.asarray(p.model.B_force)  # (N·n)×3
+        self.s_offset, self.s_dist = s_offset, s_dist
         # For fixed references the gradient and the cost's constant are affine and quadratic in
-        # θ = [x_0, ŵ]: f = F·θ + f_0, constant = θᵀ(½G)θ + gᵀθ + k_0 (f_0, g, k_0: per reference).
-        self.PhiW = np.hstack([Phi, self.s_force])
+        # θ = [x_0, ŵ, δû]: f = F·θ + f_0, constant = θᵀ(½G)θ + gᵀθ + k_0 (f_0, g, k_0: per reference).
+        self.PhiW = np.hstack([Phi, self.s_dist])
         self.PhiW_T = np.ascontiguousarray(self.PhiW.T)
         # P_XX is block-diagonal: every product with it goes stage by stage, as a stack of small
         # products (one large one is no cheaper, and a threaded BLAS shared with other work can
         # make it a hundred times slower: 63 ms instead of 0.5 ms measured for N = 10 under load).
-        G_st, W_st = Gamma.reshape(N, n, N * m), self.PhiW.reshape(N, n, n + 3)
+        G_st, W_st = Gamma.reshape(N, n, N * m), self.PhiW.reshape(N, n, n + nd)
         PG, PW = np.matmul(self.P_blocks, G_st), np.matmul(self.P_blocks, W_st)
         G_stT = G_st.transpose(0, 2, 1)
         H = np.matmul(G_stT, PG).sum(axis=0) + self.P_UU
@@ -396,10 +402,10 @@ class CondensedQp:
         self.A_rows = np.vstack([Gamma[self.state_index], self.input_rows])
 
     def prediction_offset(self, step: StepData) -> np.ndarray:
-        """s = Φ x_0 + T(c + B_force ŵ): the states for U = 0, (N·12,)."""
+        """s = Φ x_0 + S_c + S_d·[ŵ, δû]: the states for U = 0, (N·12,)."""
         s = self.Phi @ step.x0 + self.s_offset
-        if step.has_force:
-            s = s + self.s_force @ step.w
+        if step.has_disturbance:
+            s = s + self.s_dist @ step.disturbance
         return s
 
     def for_step(self, step: StepData) -> CondensedStep:
@@ -449,7 +455,7 @@ class DaqpBackend:
 
     The per-step work is one affine map of the measurement: for fixed references, the
     gradient f, the prediction offset s, the state rows' bounds, the inputs-free rows and the
-    cost's x_0-dependent term are all K_x·x_0 (+ K_w·ŵ) + k, with K_x, K_w built when the
+    cost's x_0-dependent term are all K_x·x_0 (+ K_d·[ŵ, δû]) + k, with K_x, K_d built when the
     models change and k when the references do (``CondensedQp.for_step`` is the same
     computation written plainly; the tests hold the two together).
     """
@@ -470,7 +476,7 @@ class DaqpBackend:
     # -- the affine map of a step -------------------------------------------------------------
 
     def _build_map(self) -> None:
-        """K_x, K_w and the views of the step buffer: [f | s | h | lower | upper | free]."""
+        """K_x, K_d and the views of the step buffer: [f | s | h | lower | upper | free]."""
         c, n = self.condensed, self._n
         nU, nX = self._nU, self._N * n
         ns, nb, ni = c.num_simple_bounds, len(c.state_index), len(c.input_rows_lower)
@@ -483,10 +489,10 @@ class DaqpBackend:
             return bounds, M[c.free_index]
 
         bx, fx = rows(c.Phi)
-        bw, fw = rows(c.s_force)
+        bw, fw = rows(c.s_dist)
         self._K_x = np.ascontiguousarray(np.vstack([c.F_x, c.Phi, half_G[:n, :n], bx, bx, fx]))
-        self._K_w = np.ascontiguousarray(np.vstack([c.F_w, c.s_force, 2.0 * half_G[:n, n:], bw, bw, fw]))
-        self._half_G_ww = np.ascontiguousarray(half_G[n:, n:])
+        self._K_d = np.ascontiguousarray(np.vstack([c.F_w, c.s_dist, 2.0 * half_G[:n, n:], bw, bw, fw]))
+        self._half_G_dd = np.ascontiguousarray(half_G[n:, n:])
         nl = ns + nb + ni
         edges = np.cumsum([0, nU, nX, n, nl, nl, nf])
         self._buf = np.empty(edges[-1])
@@ -495,7 +501,7 @@ class DaqpBackend:
         self._ref_key = (None, None, None)
 
     def _references(self, step: StepData):
-        """k (the buffer's constant part), g_w and k_0 for the step's references, cached while the
+        """k (the buffer's constant part), g_d and k_0 for the step's references, cached while the
         references and the models stay (MpcProblem.stage_references returns the same arrays
         while the references do)."""
         c = self.condensed
@@ -524,13 +530,14 @@ class DaqpBackend:
 
     def _fill(self, step: StepData) -> float:
         """Write the step's vectors into the buffer; return the cost's constant."""
-        k, g_w, k0 = self._references(step)
+        k, g_d, k0 = self._references(step)
         np.matmul(self._K_x, step.x0, out=self._buf)
         self._buf += k
         constant = k0
-        if step.has_force:
-            self._buf += self._K_w @ step.w
-            constant += step.w.dot(self._half_G_ww @ step.w + g_w)
+        if step.has_disturbance:
+            d = step.disturbance
+            self._buf += self._K_d @ d
+            constant += d.dot(self._half_G_dd @ d + g_d)
         return constant + step.x0.dot(self._h)
 
     def _setup(self) -> None:

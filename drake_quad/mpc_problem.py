@@ -6,7 +6,7 @@ The program, in absolute values (as on the ports), for one model and config:
     min  Σ_{k=0}^{N−1} (x_k − x_ref,k)ᵀQ(x_k − x_ref,k) + (u_k − u_ref,k)ᵀR(u_k − u_ref,k)
          + (x_N − x_ref,N)ᵀ βP (x_N − x_ref,N)                       (terminal cost)
     s.t. x_0 = x                                                     (the measured state)
-         x_{k+1} = A_k x_k + B_k u_k + c_k + B_force ŵ                (dynamics, per stage)
+         x_{k+1} = A_k x_k + B_k (u_k + δû) + c_k + B_force ŵ         (dynamics, per stage)
          u_k ∈ 𝕌 (k = 0…N−1),  x_k ∈ 𝕏 (k = 1…N)
          ‖Lᵀ(x_N − x_ref,N)‖ ≤ √c  with P = L·Lᵀ                      (terminal set, a Lorentz cone)
 
@@ -47,24 +47,31 @@ class StepData:
 
     x0 (12,): measured state. xs ((N+1)×12), us ((N+1)×4): references per stage (stage N's
     pair is the centre of the terminal set; its input is not applied). w (3,): force
-    estimate ŵ, N (has_force: ŵ ≠ 0). level: the terminal level c (NaN without a terminal
-    set). c_stages (N×12), B_force (12×3): for ``offsets``.
+    estimate ŵ, N; du (4,): input-disturbance estimate δû (N, N, N, N·m), added to the
+    applied input in the prediction. disturbance (7,) = [ŵ, δû]; has_disturbance: it is not
+    zero. level: the terminal level c (NaN without a terminal set). c_stages (N×12), B_force
+    (12×3), B_stages (N×12×4): for ``offsets``.
     """
 
     x0: np.ndarray
     xs: np.ndarray
     us: np.ndarray
     w: np.ndarray
-    has_force: bool
+    du: np.ndarray
+    disturbance: np.ndarray
+    has_disturbance: bool
     level: float
     c_stages: np.ndarray
     B_force: np.ndarray
+    B_stages: np.ndarray
 
     @property
     def offsets(self) -> np.ndarray:
-        """c_k + B_force ŵ (N×12), the dynamics' right-hand sides (computed when asked: the
-        condensed back end does not need them)."""
-        return self.c_stages + self.B_force @ self.w if self.has_force else self.c_stages
+        """c_k + B_force ŵ + B_k δû (N×12), the dynamics' right-hand sides (computed when asked:
+        the condensed back end does not need them)."""
+        if not self.has_disturbance:
+            return self.c_stages
+        return self.c_stages + self.B_force @ self.w + self.B_stages @ self.du
 
 
 class QpOutcome(NamedTuple):
@@ -177,7 +184,7 @@ class MpcProblem:
             self.terminal_set = prog.AddLorentzConeConstraint(self._cone_A, np.zeros(n + 1), self.x_vars[N])
 
     def _dynamics_matrix(self, k: int) -> np.ndarray:
-        """[−A_k, −B_k, I] on [x_k, u_k, x_{k+1}]: the stage's dynamics as rows = c_k + B_force ŵ."""
+        """[−A_k, −B_k, I] on [x_k, u_k, x_{k+1}]: the stage's dynamics as rows = c_k + B_force ŵ + B_k δû."""
         return np.hstack([-self.A_stages[k], -self.B_stages[k], np.eye(self.num_states)])
 
     @property
@@ -274,22 +281,28 @@ class MpcProblem:
         """b of the terminal cone A·x_N + b: [√c, −Lᵀ x_ref,N]."""
         return np.concatenate([[np.sqrt(step.level)], -self._cone_A[1:] @ step.xs[self.horizon]])
 
-    def step_data(self, x, xs, us, w) -> StepData:
-        """The data of one step (see StepData); absolute x (12,), xs, us per stage, ŵ (3,)."""
+    def step_data(self, x, xs, us, w, du=None) -> StepData:
+        """The data of one step (see StepData); absolute x (12,), xs, us per stage, ŵ (3,), δû (4,)."""
         level = self.terminal_level(xs[self.horizon], us[self.horizon]) if self._has_terminal_set else np.nan
-        return StepData(x0=x, xs=xs, us=us, w=w, has_force=w.dot(w) != 0.0, level=level, c_stages=self.c_stages,
-                        B_force=self._B_force)
+        if du is None:
+            du, disturbance, nonzero = _NO_INPUT_DISTURBANCE, np.concatenate((w, _NO_INPUT_DISTURBANCE)), w.dot(w)
+        else:
+            disturbance = np.concatenate((w, du))
+            nonzero = disturbance.dot(disturbance)
+        return StepData(x0=x, xs=xs, us=us, w=w, du=du, disturbance=disturbance, has_disturbance=nonzero != 0.0,
+                        level=level, c_stages=self.c_stages, B_force=self._B_force, B_stages=self.B_stages)
 
-    def solve(self, x, xs, us, w) -> QpOutcome:
+    def solve(self, x, xs, us, w, du=None) -> QpOutcome:
         """One step from the measured x (12,) for the per-stage references xs, us (see
-        ``stage_references``) and the force estimate ŵ (3,), N."""
-        self._step = step = self.step_data(x, xs, us, w)
+        ``stage_references``), the force estimate ŵ (3,), N, and the input-disturbance
+        estimate δû (4,; None: zero)."""
+        self._step = step = self.step_data(x, xs, us, w, du)
         self.num_solves += 1
         return self.backend.solve(step)
 
-    def record_step(self, x, xs, us, w) -> None:
+    def record_step(self, x, xs, us, w, du=None) -> None:
         """Remember a step's data without solving it (an injected fault), for ``prog``."""
-        self._step = self.step_data(x, xs, us, w)
+        self._step = self.step_data(x, xs, us, w, du)
 
     def condensed_qp(self):
         """The condensed form (``mpc_backends.CondensedQp``): the back end's own with DAQP,
@@ -312,6 +325,10 @@ class MpcProblem:
                 self.model.x_op, self.model.u_op), np.zeros(3))
             condensed = self.condensed_qp().for_step(step)
         return QpData(sparse=sparse, condensed=condensed)
+
+
+_NO_INPUT_DISTURBANCE = np.zeros(4)
+_NO_INPUT_DISTURBANCE.setflags(write=False)
 
 
 def _set_error_cost(binding, W, target) -> None:

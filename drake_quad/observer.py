@@ -120,6 +120,17 @@ class InputDisturbanceObserver(LeafSystem):
     then compensate it: offset-free for force disturbances, which the output model
     cannot see.
 
+    With ``thrust_offset`` the disturbance is instead a horizontal world-frame force
+    (w_x, w_y) and a thrust offset δT (N) in the plant's x⁺ = A x + B(u + [δT, 0, 0, 0]) + c
+    + B_force [w_x, w_y, 0], with E = [B_force e_x, B_force e_y, B e_u1] in place of B_force.
+    A mass error is such an offset (the thrust the plant needs differs from the model's by
+    the mass ratio): on an accelerating reference its effect turns with the thrust, which a
+    constant world-frame force cannot follow. A vertical world force (rarer than a mass
+    error) is then seen as a thrust offset, which is the same thing in hover. (Estimating
+    both a vertical force and δT is ill-posed: in hover their columns are parallel, and a
+    pseudo-inverse divides by the small angle between them.) E is well conditioned at any
+    attitude: the thrust is never horizontal.
+
     .. pydrake_system::
 
         name: InputDisturbanceObserver
@@ -129,8 +140,9 @@ class InputDisturbanceObserver(LeafSystem):
         - stage_model (along_reference only)
         output_ports:
         - d_hat
+        - input_disturbance (thrust_offset only)
 
-    The disturbance is detectable from full-state measurements when
+    The force is detectable from full-state measurements when
     rank [I − A, −B_force; I, 0] = 15 (checked on the hover model; ValueError otherwise).
 
     Input ports:
@@ -143,31 +155,34 @@ class InputDisturbanceObserver(LeafSystem):
     Output ports:
         d_hat (3): the force estimate ŵ, N (direct feedthrough; zero until two
             states have been seen).
+        input_disturbance (4): with ``thrust_offset``, [δT̂, 0, 0, 0] (N), for the MPC's and
+            the tracking reference's ``input_disturbance`` ports (d_hat is then [ŵ_x, ŵ_y, 0]).
     """
 
     __slots__ = ()  # one __dict__, so that the garbage collector can free it (see _systems.py)
 
-    def __init__(self, model: LinearModel, L=0.1, *, along_reference: bool = False):
+    def __init__(self, model: LinearModel, L=0.1, *, along_reference: bool = False, thrust_offset: bool = False):
         super().__init__()
-        self.L = observer_gain(L)
         n, m = model.num_states, model.num_inputs
         A, B, Bf = (np.asarray(a) for a in (model.A, model.B, model.B_force))
         detect = np.block([[np.eye(n) - A, -Bf], [np.eye(n), np.zeros((n, 3))]])
         if np.linalg.matrix_rank(detect) < n + 3:
             raise ValueError("model: the force disturbance is not detectable (rank [I − A, −B_force; I, 0] < 15)")
+        self._thrust = bool(thrust_offset)
+        self._nd = 3  # [w_x, w_y, w_z], or [w_x, w_y, δT] with thrust_offset
+        self.L = observer_gain(L)
         self._n, self._m, self._Bf = n, m, Bf
-        self._gain = self.L @ np.linalg.pinv(Bf)
+        self._force_gain = self.L @ np.linalg.pinv(Bf) if not self._thrust else None
         hover = pack_stage_models(A[None], B[None], (model.x_op - A @ model.x_op - B @ model.u_op)[None])
         self._x = self.DeclareVectorInputPort("state", n)
         self._u = self.DeclareVectorInputPort("u", m)
         self._stage = self.DeclareVectorInputPort("stage_model", hover.size) if along_reference else None
-        # [x_{t−1} (12), ŵ (3), have_previous (1), the model of the step from t−1 (A, B, c)]
-        self._s = self.DeclareDiscreteState(np.concatenate([np.zeros(n + 4), hover]))
-        self.DeclareVectorOutputPort("d_hat", 3, weak_calc(self._calc_d_hat))
+        # [x_{t−1} (12), d̂ (3 or 4), have_previous (1), the model of the step from t−1 (A, B, c)]
+        self._s = self.DeclareDiscreteState(np.concatenate([np.zeros(n + self._nd + 1), hover]))
+        self.DeclareVectorOutputPort("d_hat", 3, weak_calc(self._calc_force))
+        if self._thrust:
+            self.DeclareVectorOutputPort("input_disturbance", m, weak_calc(self._calc_input_disturbance))
         self.DeclarePeriodicDiscreteUpdateEvent(model.dt, 0.0, self._update)
-
-    def _calc_d_hat(self, context, output):
-        output.SetFromVector(self._estimate(context))
 
     def get_input_port_state(self):
         return self.GetInputPort("state")
@@ -183,23 +198,39 @@ class InputDisturbanceObserver(LeafSystem):
     def get_output_port_d_hat(self):
         return self.GetOutputPort("d_hat")
 
+    def get_output_port_input_disturbance(self):
+        if not self._thrust:
+            raise RuntimeError("InputDisturbanceObserver: the input_disturbance port exists only with thrust_offset")
+        return self.GetOutputPort("input_disturbance")
+
+    def _calc_force(self, context, output):
+        d = self._estimate(context)
+        output.SetFromVector(d if not self._thrust else [d[0], d[1], 0.0])
+
+    def _calc_input_disturbance(self, context, output):
+        output.SetFromVector([self._estimate(context)[2], 0.0, 0.0, 0.0])
+
     def _estimate(self, context):
+        """d̂ after this tick's measurement: ŵ, or [ŵ_x, ŵ_y, δT̂] with thrust_offset."""
         s = context.get_discrete_state(self._s).get_value()
-        n = self._n
-        x_prev, w, have_previous = s[:n], s[n:n + 3], s[n + 3]
+        n, nd = self._n, self._nd
+        x_prev, d, have_previous = s[:n], s[n:n + nd], s[n + nd]
         if not have_previous:
-            return w
+            return d
         x = v.finite_port_value("InputDisturbanceObserver", "state", self._x.Eval(context))
         u = v.finite_port_value("InputDisturbanceObserver", "u", self._u.Eval(context))
-        (A,), (B,), (c,) = unpack_stage_models(s[n + 4:], 1, n, self._m)
-        predicted = A @ x_prev + B @ u + c + self._Bf @ w
-        return w + self._gain @ (x - predicted)
+        (A,), (B,), (c,) = unpack_stage_models(s[n + nd + 1:], 1, n, self._m)
+        if self._thrust:
+            E = np.column_stack([self._Bf[:, :2], B[:, 0]])
+            return d + self.L @ np.linalg.pinv(E) @ (x - (A @ x_prev + B @ u + c + E @ d))
+        return d + self._force_gain @ (x - (A @ x_prev + B @ u + c + self._Bf @ d))
 
     def _update(self, context, discrete_state):
         x = v.finite_port_value("InputDisturbanceObserver", "state", self._x.Eval(context))
         v.finite_port_value("InputDisturbanceObserver", "u", self._u.Eval(context))  # also on the first tick
         old = context.get_discrete_state(self._s).get_value()
-        model = old[self._n + 4:] if self._stage is None else v.finite_port_value(
+        model = old[self._n + self._nd + 1:] if self._stage is None else v.finite_port_value(
             "InputDisturbanceObserver", "stage_model", self._stage.Eval(context))
         discrete_state.get_mutable_vector(self._s).SetFromVector(
             np.concatenate([x, self._estimate(context), [1.0], model]))
+

@@ -233,6 +233,10 @@ class DisturbanceSpec:
     wind_step_time: when the wind starts, s (≥ 0).
     model: the controller's disturbance model: "output" (the paper's observer of d),
         "input" (a force observer, beyond the paper) or "none" (no observer).
+    thrust_offset: with model "input" and tracking "feedforward", also estimate a thrust
+        offset δT (N; what a mass error is on an accelerating reference, where its effect turns
+        with the thrust) and compensate it in the prediction and the feed-forward (see
+        observer.InputDisturbanceObserver). Default false.
     """
 
     output_offset: tuple[float, ...] = (0.0, 0.0, 0.0)
@@ -240,6 +244,7 @@ class DisturbanceSpec:
     wind_force: tuple[float, ...] = (0.0, 0.0, 0.0)
     wind_step_time: float = 0.0
     model: str = "output"
+    thrust_offset: bool = False
 
     def __post_init__(self):
         object.__setattr__(self, "output_offset", v.finite_vector("output_offset", self.output_offset, 3))
@@ -247,6 +252,10 @@ class DisturbanceSpec:
         object.__setattr__(self, "output_step_time", v.nonnegative_finite("output_step_time", self.output_step_time))
         object.__setattr__(self, "wind_step_time", v.nonnegative_finite("wind_step_time", self.wind_step_time))
         v.one_of("model", self.model, DISTURBANCE_MODELS)
+        if not isinstance(self.thrust_offset, bool):
+            raise ValueError(f"thrust_offset: must be true or false, got {self.thrust_offset!r}")
+        if self.thrust_offset and self.model != "input":
+            raise ValueError(f"thrust_offset: needs model 'input' (the force observer), got model {self.model!r}")
 
 
 @dataclass(frozen=True)
@@ -345,6 +354,9 @@ class Scenario:
                           ("plant_errors", PlantErrors)):
             if not isinstance(getattr(self, name), cls):
                 raise ValueError(f"{name}: must be a {cls.__name__}, got {type(getattr(self, name)).__name__}")
+        if self.disturbance.thrust_offset and self.controller.tracking != "feedforward":
+            raise ValueError("disturbance.thrust_offset: needs controller.tracking 'feedforward' (the flat reference "
+                             "compensates the offset; a hover target has no thrust to correct)")
         set_("noise_std", v.nonnegative_finite("noise_std", self.noise_std))
         gain = v.real_scalar("observer_gain", self.observer_gain)
         if not 0.0 < gain < 2.0:

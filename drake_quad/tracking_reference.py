@@ -96,12 +96,17 @@ class TrackingReference(LeafSystem):
         name: TrackingReference
         input_ports:
         - d_hat
+        - input_disturbance
         output_ports:
         - x_ref
         - u_ref
         - y_ref
 
     Input ports:
+        input_disturbance (4): an estimated offset δû of the applied input (N, N, N, N·m; e.g.
+            the thrust deficit of an unknown mass): every stage's u_ref is lowered by it, so that
+            the input the plant acts on, u + δû, is the flat one. Optional: zero when not
+            connected.
         d_hat (3): disturbance estimate (m for the output model, N for the input model).
             Optional: zero when not connected.
 
@@ -145,6 +150,7 @@ class TrackingReference(LeafSystem):
         self._build_grid()
         self._key, self._value = None, None
         self._d_hat = self.DeclareVectorInputPort("d_hat", 3)
+        self._input_disturbance = self.DeclareVectorInputPort("input_disturbance", NUM_INPUTS)
         self._x_ref = self.DeclareVectorOutputPort(
             "x_ref", BasicVector(NUM_STATES * self.stages), weak_calc(self._calc_x_ref))
         self._u_ref = self.DeclareVectorOutputPort(
@@ -163,9 +169,9 @@ class TrackingReference(LeafSystem):
 
     # -- the law ---------------------------------------------------------------------------
 
-    def reference(self, t: float, d_hat=None) -> tuple[np.ndarray, np.ndarray]:
-        """The per-stage reference at time t (s) for the estimate d_hat (3; default zero):
-        (x_ref (N+1, 12), u_ref (N+1, 4)), new arrays.
+    def reference(self, t: float, d_hat=None, input_disturbance=None) -> tuple[np.ndarray, np.ndarray]:
+        """The per-stage reference at time t (s) for the estimate d_hat (3; default zero) and
+        the input offset δû (4; default zero): (x_ref (N+1, 12), u_ref (N+1, 4)), new arrays.
 
         On the control grid (t a multiple of dt, as at every tick) the nominal flat
         reference comes from a table computed once over the whole trajectory, so a tick
@@ -190,6 +196,8 @@ class TrackingReference(LeafSystem):
             inputs += shift[NUM_STATES:]
         if self.disturbance_model == "output" and d_hat.any():
             state[:, POSITION] -= d_hat
+        if input_disturbance is not None:
+            inputs -= v.finite_port_value("TrackingReference", "input_disturbance", input_disturbance)
         return state, inputs
 
     def _build_grid(self):
@@ -221,9 +229,10 @@ class TrackingReference(LeafSystem):
     def _stages(self, context):
         t = context.get_time()
         d_hat = self._d_hat.Eval(context) if self._d_hat.HasValue(context) else np.zeros(3)
-        key = (t, d_hat.tobytes())
+        du = self._input_disturbance.Eval(context) if self._input_disturbance.HasValue(context) else None
+        key = (t, d_hat.tobytes(), None if du is None else du.tobytes())
         if key != self._key:  # x_ref and u_ref share one evaluation per tick
-            state, inputs = self.reference(t, d_hat)
+            state, inputs = self.reference(t, d_hat, du)
             self._value = (state.ravel(), inputs.ravel())
             self._key = key
         return self._value
@@ -252,6 +261,9 @@ class TrackingReference(LeafSystem):
 
     def get_input_port_d_hat(self):
         return self._d_hat
+
+    def get_input_port_input_disturbance(self):
+        return self._input_disturbance
 
     def get_output_port_x_ref(self):
         return self._x_ref

@@ -9,7 +9,7 @@ from drake_quad import cli
 from drake_quad.closed_loop import build_closed_loop, simulate
 from drake_quad.linear_model import hover_linear_model
 from drake_quad.observer import InputDisturbanceObserver
-from drake_quad.scenario import ControllerSpec, DisturbanceSpec, PathSpec, Scenario
+from drake_quad.scenario import ControllerSpec, DisturbanceSpec, PathSpec, PlantErrors, Scenario
 from drake_quad.stage_models import pack_stage_models
 from drake_quad.yaml_io import ConfigError
 
@@ -94,3 +94,70 @@ def test_the_model_flag(tmp_path, capsys):
     assert cli.main(["fly", "--out", str(tmp_path / "x"), "--model", "along_reference"]) == 2
     err = capsys.readouterr().err.strip().splitlines()
     assert len(err) == 1 and "model: 'along_reference' needs kind 'mpc' and tracking 'feedforward'" in err[0]
+
+
+def test_the_thrust_offset_observer_recovers_a_horizontal_force_and_a_thrust_offset():
+    """[w_x, w_y, δT] through E = [B_force e_x, B_force e_y, B e_u1], at the rate (1 − L) on the
+    linear model whatever the inputs; d_hat carries [ŵ_x, ŵ_y, 0], input_disturbance [δT̂, 0, 0, 0]."""
+    rng = np.random.default_rng(8)
+    L, w, dT = 0.3, np.array([0.4, -0.25, 0.0]), -0.6
+    obs = InputDisturbanceObserver(MODEL, L, thrust_offset=True)
+    ctx = obs.CreateDefaultContext()
+    sim = Simulator(obs, ctx)
+    x, u_prev, errors = np.zeros(12), MODEL.u_op, []
+    for k in range(10):
+        obs.get_input_port_state().FixValue(ctx, x)
+        obs.get_input_port_u().FixValue(ctx, u_prev)
+        force, du = obs.get_output_port_d_hat().Eval(ctx), obs.get_output_port_input_disturbance().Eval(ctx)
+        assert force[2] == 0.0 and np.all(du[1:] == 0.0)
+        errors.append(np.linalg.norm(np.r_[force[:2] - w[:2], du[0] - dT]))
+        sim.AdvanceTo(k * MODEL.dt + 1e-9)
+        u = MODEL.u_op + rng.uniform(-0.2, 0.2, 4)
+        x, u_prev = MODEL.step(x, u + [dT, 0, 0, 0], w), u
+    for k in range(2, 10):
+        assert errors[k] == pytest.approx((1 - L) * errors[k - 1], rel=1e-8, abs=1e-12)
+
+
+def test_a_mass_error_on_a_fast_circle_needs_the_thrust_offset():
+    """+10 % mass at 5 m/s on the 3 m circle (40° of tilt): a constant world-frame force cannot
+    follow a disturbance that turns with the thrust; the thrust offset can."""
+    base = Scenario(dt=0.1, discretization="zoh", observer_gain=0.3, duration=9.0,
+                    path=PathSpec(shape="circle", profile="min_snap", v_max=5.0, a_max=10.0),
+                    controller=ControllerSpec(horizon=10, terminal="cost", tracking="feedforward",
+                                              model="along_reference", max_tilt=0.8),
+                    disturbance=DisturbanceSpec(model="input"), plant_errors=PlantErrors(mass_scale=1.1))
+    force_only = tracking_rmse_after(simulate(base, log_plan=False), 4.0)
+    with_thrust = tracking_rmse_after(simulate(base.replace(disturbance=DisturbanceSpec(
+        model="input", thrust_offset=True)), log_plan=False), 4.0)
+    assert with_thrust < 0.02 < 0.1 < force_only, (with_thrust, force_only)
+
+
+@pytest.mark.parametrize("text,needle", [
+    ("disturbance: {thrust_offset: true}", "disturbance.thrust_offset: needs model 'input'"),
+    ("disturbance: {thrust_offset: true, model: input}", "disturbance.thrust_offset: needs controller.tracking"),
+    ("disturbance: {thrust_offset: 1, model: input}", "disturbance.thrust_offset: expected true or false"),
+])
+def test_bad_thrust_offset_settings_name_the_key(tmp_path, text, needle):
+    f = tmp_path / "s.yaml"
+    f.write_text(text + "\n")
+    with pytest.raises(ConfigError) as info:
+        Scenario.load(f)
+    assert needle in str(info.value), str(info.value)
+
+
+def test_the_input_disturbance_port_enters_the_prediction():
+    from drake_quad.mpc import MpcConfig, MpcController
+    controller = MpcController(MODEL, MpcConfig(horizon=5, terminal="cost"))
+    context = controller.CreateDefaultContext()
+    x, target, du = np.zeros(12), np.r_[1.0, 1.0, 1.0, np.zeros(9)], np.array([-0.5, 0.0, 0.0, 0.0])
+    controller.get_input_port_state().FixValue(context, x)
+    controller.get_input_port_x_ref().FixValue(context, target)
+    controller.get_input_port_u_ref().FixValue(context, MODEL.u_op)
+    controller.get_input_port_input_disturbance().FixValue(context, du)
+    simulator = Simulator(controller, context)
+    simulator.AdvanceTo(1e-9)
+    expected = MpcController(MODEL, MpcConfig(horizon=5, terminal="cost")).solve(x, target, MODEL.u_op,
+                                                                              input_disturbance=du)
+    np.testing.assert_allclose(controller.get_output_port_u().Eval(simulator.get_context()), expected.u, atol=1e-12)
+    plan = expected.plan
+    np.testing.assert_allclose(plan[1], MODEL.step(x, expected.input_plan[0] + du), atol=1e-9)

@@ -124,7 +124,7 @@ def test_lqr_controller_matches_the_law_and_shares_the_ports():
     for sys_ in (lq, mpc):
         names_in = [sys_.get_input_port(i).get_name() for i in range(sys_.num_input_ports())]
         names_out = [sys_.get_output_port(i).get_name() for i in range(sys_.num_output_ports())]
-        assert names_in == ["state", "x_ref", "u_ref", "disturbance_force"]
+        assert names_in == ["state", "x_ref", "u_ref", "disturbance_force", "input_disturbance"]
         assert names_out == ["u", "status", "fallback", "fallback_count", "solve_time", "cost", "plan", "input_plan"]
 
 

@@ -125,13 +125,13 @@ def test_the_condensed_qp_reproduces_the_program_at_random_inputs():
         np.testing.assert_allclose(hi - rows, c.state_upper - bounded, atol=1e-9)
 
 
-def independent_time_varying_solve(x0, xs, us, A, B, c, w, *, N, beta):
+def independent_time_varying_solve(x0, xs, us, A, B, c, w, *, N, beta, du=np.zeros(4)):  # noqa: B008
     """The time-varying problem from scratch in cvxpy (absolute variables), Clarabel at 1e-10."""
     Q, R, P = 0.1 * np.eye(12), 0.01 * np.eye(4), lqr(MODEL).P
     X, U = cp.Variable((N + 1, 12)), cp.Variable((N, 4))
     cons, cost = [X[0] == x0], 0
     for k in range(N):
-        cons += [X[k + 1] == A[k] @ X[k] + B[k] @ U[k] + c[k] + MODEL.B_force @ w,
+        cons += [X[k + 1] == A[k] @ X[k] + B[k] @ (U[k] + du) + c[k] + MODEL.B_force @ w,
                  U[k] >= MODEL.u_lower, U[k] <= MODEL.u_upper, cp.abs(X[k + 1][[ROLL, PITCH]]) <= math.pi / 9]
         cost += cp.quad_form(X[k] - xs[k], Q) + cp.quad_form(U[k] - us[k], R)
     cost += beta * cp.quad_form(X[N] - xs[N], P)
@@ -156,16 +156,18 @@ def test_per_stage_models_match_an_independent_solve(solver):
                                                 prediction_model="along_reference", eps_abs=1e-9, eps_rel=1e-9))
     xs, us = moving_references(N)
     w = np.array([0.1, -0.2, 0.0])
-    for _ in range(3):  # new models every tick: the in-place updates must take each one
+    for tick in range(3):  # new models every tick: the in-place updates must take each one
         A, B, c = random_stage_models(N)
         x0 = start(0.2)
-        sol = controller.solve(x0, xs, us, disturbance_force=w, stage_model=pack_stage_models(A, B, c))
-        u0, value = independent_time_varying_solve(x0, xs, us, A, B, c, w, N=N, beta=beta)
+        du = np.array([-0.4, 0.01, 0.0, 0.002]) * tick  # a thrust deficit, small torque offsets
+        sol = controller.solve(x0, xs, us, disturbance_force=w, input_disturbance=du,
+                               stage_model=pack_stage_models(A, B, c))
+        u0, value = independent_time_varying_solve(x0, xs, us, A, B, c, w, N=N, beta=beta, du=du)
         assert sol.status == MpcStatus.OPTIMAL
         np.testing.assert_array_less(np.abs(sol.input_plan[0] - u0) / U_RANGE, 1e-5)
         assert sol.cost == pytest.approx(value, rel=1e-5)
         for k in range(N):  # the plan obeys the stage models
-            np.testing.assert_allclose(sol.plan[k + 1], A[k] @ sol.plan[k] + B[k] @ sol.input_plan[k] + c[k]
+            np.testing.assert_allclose(sol.plan[k + 1], A[k] @ sol.plan[k] + B[k] @ (sol.input_plan[k] + du) + c[k]
                                        + MODEL.B_force @ w, atol=1e-5)
 
 
@@ -288,7 +290,8 @@ def test_the_daqp_step_map_equals_the_plain_condensing(preview):
     for k in range(4):
         xs, us = moving_references(N, speed=0.3 * k) if preview else (TARGET, MODEL.u_op)
         w = np.zeros(3) if k % 2 else RNG.normal(size=3)
-        sol = controller.solve(start(0.3), xs, us, disturbance_force=w)
+        du = None if k < 2 else 0.1 * RNG.normal(size=4)
+        sol = controller.solve(start(0.3), xs, us, disturbance_force=w, input_disturbance=du)
         step = controller.problem.condensed_qp().for_step(controller.problem._step)
         np.testing.assert_allclose(backend._f, step.f, rtol=1e-12, atol=1e-10)
         np.testing.assert_allclose(backend._lower, step.lower, rtol=1e-12, atol=1e-12)

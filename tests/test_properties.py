@@ -347,6 +347,7 @@ INVALID = {
     DisturbanceSpec: {
         "output_offset": vector(3), "output_step_time": nonnegative(), "wind_force": vector(3),
         "wind_step_time": nonnegative(), "model": choice(DISTURBANCE_MODELS),
+        "thrust_offset": st.one_of(boolean(), st.just(True)),  # True alone: the default model is 'output'
     },
     PathSpec: {
         "shape": choice(PATH_SHAPES), "profile": choice(PROFILES), "v_max": positive(), "a_max": positive(),

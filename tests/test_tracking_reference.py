@@ -34,12 +34,14 @@ def _eval(system, t, d_hat=None):
 
 def test_ports_and_sizes():
     system = TrackingReference(TRAJ, MODEL, horizon=N)
-    assert [system.get_input_port(i).get_name() for i in range(system.num_input_ports())] == ["d_hat"]
+    assert [system.get_input_port(i).get_name() for i in range(system.num_input_ports())] == [
+        "d_hat", "input_disturbance"]
     assert [system.get_output_port(i).get_name() for i in range(system.num_output_ports())] == [
         "x_ref", "u_ref", "y_ref"]
     assert system.get_output_port_x_ref().size() == (N + 1) * 12
     assert system.get_output_port_u_ref().size() == (N + 1) * 4
     assert system.get_input_port_d_hat().size() == 3 and system.get_output_port_y_ref().size() == 3
+    assert system.get_input_port_input_disturbance().size() == 4
     assert ".. pydrake_system::" in TrackingReference.__doc__
     assert TrackingReference(TRAJ, MODEL, horizon=0).get_output_port_x_ref().size() == 12
 
@@ -198,3 +200,12 @@ def test_the_grid_table_is_the_reference_served_at_the_ticks():
     x_ref, u_ref, _ = _eval(system, times[j])
     np.testing.assert_array_equal(x_ref, system.grid_states[j:j + N + 1])
     np.testing.assert_array_equal(u_ref, system.grid_inputs[j:j + N + 1])
+
+
+def test_an_input_offset_lowers_every_stage_input_by_it():
+    system = TrackingReference(TRAJ, MODEL, horizon=N)
+    du = np.array([-0.4, 0.01, -0.02, 0.003])
+    x0, u0 = system.reference(7.3)
+    x1, u1 = system.reference(7.3, input_disturbance=du)
+    np.testing.assert_array_equal(x1, x0)
+    np.testing.assert_allclose(u1, u0 - du, atol=1e-15)
