@@ -14,7 +14,9 @@ DAQP on the condensed QP, the exact ZOH model) in four modes:
 
 under two conditions: ``nominal`` (nothing disturbs the flight; no observer) and
 ``wind + mass``: a constant wind [0.5, −0.3, 0] N and a plant 10 % heavier than the
-controller's model, with the force observer (``disturbance.model: input``, L = 0.1).
+controller's model, with the force observer (``disturbance.model: input``, L = 0.1); the
+feed-forward modes also fly wind + mass with the force observer's thrust offset
+(``disturbance.thrust_offset``: a horizontal world force and a thrust offset estimated).
 
 Speeds (v_max, a_max, max_tilt), one a_max per speed:
 
@@ -106,6 +108,11 @@ SPLIT = {
     "mass": ((0.0, 0.0, 0.0), MASS_SCALE, "input", "+10 % mass only"),
     "wind_mass": CONDITIONS["wind_mass"],
 }
+# wind + mass with the force observer's thrust offset (disturbance.thrust_offset: it estimates
+# a horizontal world force and a thrust offset): flown by the feed-forward modes only
+THRUST = "wind_mass_thrust"
+ALL_CONDITIONS = {**CONDITIONS, **SPLIT,
+                  THRUST: (WIND, MASS_SCALE, "input", "wind + 10 % mass, force model with thrust offset")}
 OBSERVER_GAINS = (0.1, 0.3, 1.0)
 DEFAULT_GAIN = 0.1
 DEFAULT_Q = 0.1  # the default state weight (every diagonal entry of Q)
@@ -130,7 +137,7 @@ SMOKE_SPEEDS = (5.0,)
 SMOKE_DURATION = 2.5  # s, every smoke flight (cut)
 SMOKE_EULER_CONDITIONS = ("nominal",)
 # (condition, observer gain, Q's position weight) of the hard case's flights
-HARD_CASE_RUNS = ([(c, g, DEFAULT_Q) for c in SPLIT for g in OBSERVER_GAINS]
+HARD_CASE_RUNS = ([(c, g, DEFAULT_Q) for c in (*SPLIT, THRUST) for g in OBSERVER_GAINS]
                   + [("wind_mass", g, q) for q in POSITION_WEIGHTS for g in OBSERVER_GAINS]
                   + [("nominal", DEFAULT_GAIN, q) for q in POSITION_WEIGHTS])
 SMOKE_HARD_CASE_RUNS = [("mass", 1.0, DEFAULT_Q), ("wind_mass", 1.0, 10.0)]
@@ -172,7 +179,7 @@ def scenario_for(shape: str, speed: float, mode: str, condition: str, *, observe
     """The flight (duration: the reference's + SETTLE unless given)."""
     a_max, max_tilt = SPEEDS[speed]
     tracking, model, _ = MODES[mode]
-    wind, mass, disturbance_model, _ = {**CONDITIONS, **SPLIT}[condition]
+    wind, mass, disturbance_model, _ = ALL_CONDITIONS[condition]
     path = path_spec(shape, speed)
     if duration is None:
         duration = build_trajectory(Scenario(path=path)).end_time + SETTLE
@@ -180,7 +187,8 @@ def scenario_for(shape: str, speed: float, mode: str, condition: str, *, observe
     return Scenario(plant="nonlinear", dt=DT, duration=duration, discretization=discretization, path=path,
                     controller=ControllerSpec(horizon=HORIZON, terminal=TERMINAL, tracking=tracking, model=model,
                                               max_tilt=max_tilt, q_weight=q_weight),
-                    disturbance=DisturbanceSpec(wind_force=wind, model=disturbance_model),
+                    disturbance=DisturbanceSpec(wind_force=wind, model=disturbance_model,
+                                                thrust_offset=condition == THRUST),
                     plant_errors=PlantErrors(mass_scale=mass), observer_gain=observer_gain, noise_std=0.0)
 
 
@@ -210,6 +218,8 @@ def cases(references: dict, *, smoke: bool) -> list[Case]:
                     add("main", shape, speed, mode, condition,
                         replay=(shape, speed, mode, condition) == (hard_path, hard_speed, "feedforward_along",
                                                                    "wind_mass"))
+            for mode in FEEDFORWARD:
+                add("main", shape, speed, mode, THRUST)
     euler_path = "figure_eight"
     for speed in speeds:
         for mode in FEEDFORWARD:
@@ -389,8 +399,7 @@ def run(output: StudyOutput, *, smoke: bool = False, executor=None) -> StudyResu
     numbers = {
         "paths": list(paths), "speeds": {f"{s:g}": {"v_max": s, "a_max": SPEEDS[s][0], "max_tilt": SPEEDS[s][1]}
                                          for s in speeds},
-        "modes": {k: v[2] for k, v in MODES.items()}, "conditions": {k: v[3] for k, v in {**CONDITIONS,
-                                                                                           **SPLIT}.items()},
+        "modes": {k: v[2] for k, v in MODES.items()}, "conditions": {k: v[3] for k, v in ALL_CONDITIONS.items()},
         "settings": {"dt": DT, "horizon": HORIZON, "terminal": TERMINAL, "discretization": DISCRETIZATION,
                      "solver": "auto (DAQP, condensed QP)", "plant": "nonlinear", "wind": WIND,
                      "mass_scale": MASS_SCALE, "observer_gain": DEFAULT_GAIN, "settle": SETTLE,
@@ -499,7 +508,10 @@ def main_table(numbers: dict) -> dict:
     for shape in numbers["paths"]:
         for speed in (s["v_max"] for s in numbers["speeds"].values()):
             ref = _reference(numbers, shape, speed)
-            for condition in CONDITIONS:
+            for condition in (*CONDITIONS, THRUST):
+                present = [r for r in (_main(numbers, shape, speed, m, condition) for m in MODES) if r]
+                if not present:
+                    continue  # the thrust offset is flown by the feed-forward modes only
                 cells = []
                 for mode in MODES:
                     r = _main(numbers, shape, speed, mode, condition)
@@ -509,12 +521,11 @@ def main_table(numbers: dict) -> dict:
                         cells.append(f"{_sig(r['rmse'])} / {_sig(r['max_error'])}")
                 along = _main(numbers, shape, speed, "feedforward_along", condition)
                 late = [_main(numbers, shape, speed, m, condition) for m in FEEDFORWARD]
-                present = [r for r in (_main(numbers, shape, speed, m, condition) for m in MODES) if r]
                 lags = " / ".join(_lag(r) for r in present)
                 solve = max(r["solve_time_median"] for r in present)
                 p95 = max(r["solve_time_p95"] for r in present)
                 verdicts = "/".join(r["verdict"] for r in present)
-                rows.append([shape, f"{speed:g} ({ref['peak_speed']:.2f})", CONDITIONS[condition][3], *cells,
+                rows.append([shape, f"{speed:g} ({ref['peak_speed']:.2f})", ALL_CONDITIONS[condition][3], *cells,
                              " / ".join(_sig(r["late_rmse"]) if r else "—" for r in late),
                              _sig(along["contour_rmse"]) if along else "—", lags,
                              f"{1e3 * solve:.3f} / {1e3 * p95:.3f}", verdicts])
@@ -522,8 +533,9 @@ def main_table(numbers: dict) -> dict:
         "title": ("Tracking (beyond the paper): min-snap references, nonlinear plant, dt = 0.1 s, N = 10, terminal "
                   "cost, ZOH model, DAQP. Time-aligned RMSE / max error from 2 s to the reference's end, cm; late: "
                   "the RMSE over that window's second half (after the observer's transient); lag s and verdicts "
-                  "in the order target / preview / feedforward (hover) / feedforward (along); solve ms per tick: "
-                  "the largest median / p95 over the modes"),
+                  "in the order of the modes flown (target / preview / feedforward hover / feedforward along; the "
+                  "thrust offset is flown by the feed-forward modes only); solve ms per tick: the largest median / "
+                  "p95 over the modes"),
         "columns": ["path", "v_max m/s (peak)", "condition", *(MODES[m][2] for m in MODES),
                     "late RMSE cm (ff hover / along)", "contour RMSE cm (along)", "lag s", "solve ms", "verdicts"],
         "rows": rows,
@@ -564,7 +576,7 @@ def euler_table(numbers: dict) -> dict:
 def hard_case_table(numbers: dict) -> dict:
     rows = []
     for r in _rows(numbers, group="hard_case"):
-        label = {**CONDITIONS, **SPLIT}[r["condition"]][3]
+        label = ALL_CONDITIONS[r["condition"]][3]
         gain = f"{r['observer_gain']:g}" if r["condition"] != "nominal" else "— (no observer)"
         rows.append([f"{r['path']} {r['speed']:g} m/s", label, gain, f"{r['q_position']:g}", _cm(r["rmse"]),
                      _cm(r["max_error"]), _cm(r["late_rmse"]),
@@ -580,12 +592,14 @@ def hard_case_table(numbers: dict) -> dict:
 
 def readme_tables(numbers: dict) -> str:
     """The README's tables (markdown), from the study's numbers: RMSE per path, speed and
-    mode (nominal; and the feed-forward modes under wind + mass, with the late RMSE), and
+    mode (nominal; and the feed-forward modes under wind + mass, with the late RMSE; and
+    along the reference with the thrust offset), and
     Euler vs ZOH on the figure-eight. tests/test_tracking_study.py checks that README.md
     carries exactly these for results/tracking/numbers.json."""
     lines = ["| path | v_max m/s (peak) | target | preview | feedforward, hover model | feedforward, along the "
-             "reference | wind + mass: hover model (late) | wind + mass: along the reference (late) |",
-             "|---|---|---|---|---|---|---|---|"]
+             "reference | wind + mass: hover model (late) | wind + mass: along the reference (late) | wind + mass, "
+             "thrust offset: along the reference (late) |",
+             "|---|---|---|---|---|---|---|---|---|"]
     for shape in numbers["paths"]:
         for speed in (s["v_max"] for s in numbers["speeds"].values()):
             ref = _reference(numbers, shape, speed)
@@ -593,8 +607,8 @@ def readme_tables(numbers: dict) -> str:
             for mode in MODES:
                 r = _main(numbers, shape, speed, mode, "nominal")
                 cells.append(_sig(r["rmse"]) if r else "infeasible")
-            for mode in FEEDFORWARD:
-                r = _main(numbers, shape, speed, mode, "wind_mass")
+            for mode, condition in (*((m, "wind_mass") for m in FEEDFORWARD), ("feedforward_along", THRUST)):
+                r = _main(numbers, shape, speed, mode, condition)
                 cells.append(f"{_sig(r['rmse'])} ({_sig(r['late_rmse'])})" if r else "infeasible")
             lines.append(f"| {shape} | {speed:g} ({ref['peak_speed']:.2f}) | " + " | ".join(cells) + " |")
     lines += ["", "| figure-eight, nominal | hover model, Euler | hover model, ZOH | along the reference, Euler | "
@@ -615,7 +629,7 @@ def readme_tables(numbers: dict) -> str:
 
 _COLORS = {"target": "tab:red", "preview": "tab:orange", "feedforward_hover": "tab:blue",
            "feedforward_along": "tab:green"}
-_STYLES = {"nominal": "-", "wind_mass": "--", "wind": ":", "mass": "-."}
+_STYLES = {"nominal": "-", "wind_mass": "--", "wind": ":", "mass": "-.", THRUST: (0, (8, 2, 1, 2, 1, 2))}
 
 
 def figures(output: StudyOutput, numbers: dict, todo: list[Case], flights: list[dict]) -> None:
@@ -646,13 +660,13 @@ def _error_figure(output, numbers, by, speed):
     fig, axes = new_figure(len(paths), 1, width=10.0, height=2.6)
     for ax, shape in zip(axes[:, 0], paths):
         for mode in MODES:
-            for condition in CONDITIONS:
+            for condition in (*CONDITIONS, THRUST):
                 f = by.get(_main_key(shape, speed, mode, condition))
                 if f is None:
                     continue
                 s = f["series"]
-                ax.semilogy(s["t"], np.maximum(s["error"], 1e-6), _STYLES[condition], color=_COLORS[mode], lw=1.0,
-                            label=f"{MODES[mode][2]}, {CONDITIONS[condition][3]}")
+                ax.semilogy(s["t"], np.maximum(s["error"], 1e-6), linestyle=_STYLES[condition], color=_COLORS[mode],
+                            lw=1.0, label=f"{MODES[mode][2]}, {ALL_CONDITIONS[condition][3]}")
         ref = _reference(numbers, shape, speed)
         ax.axvline(WINDOW_START, color="gray", lw=0.6)
         ax.axvline(ref["duration"], color="gray", lw=0.6)
@@ -668,17 +682,21 @@ def _error_figure(output, numbers, by, speed):
 def _bars_figure(output, numbers):
     paths, speeds = numbers["paths"], [s["v_max"] for s in numbers["speeds"].values()]
     fig, axes = new_figure(len(CONDITIONS), len(speeds), width=5.0 * len(speeds), height=3.4, sharey=True)
-    width = 0.8 / len(MODES)
     for i, condition in enumerate(CONDITIONS):
+        # (mode, condition flown, label, hatch): under wind + mass also the thrust offset
+        series = [(m, condition, MODES[m][2], "") for m in MODES]
+        if condition == "wind_mass":
+            series += [(m, THRUST, f"{MODES[m][2]}, with thrust offset", "///") for m in FEEDFORWARD]
+        width = 0.8 / len(series)
         for j, speed in enumerate(speeds):
             ax = axes[i][j]
-            for k, mode in enumerate(MODES):
-                x = np.arange(len(paths)) + (k - (len(MODES) - 1) / 2) * width
+            for k, (mode, flown, label, hatch) in enumerate(series):
+                x = np.arange(len(paths)) + (k - (len(series) - 1) / 2) * width
                 values = []
                 for shape in paths:
-                    r = _main(numbers, shape, speed, mode, condition)
+                    r = _main(numbers, shape, speed, mode, flown)
                     values.append(r["rmse"] if r else np.nan)
-                ax.bar(x, values, width, color=_COLORS[mode], label=MODES[mode][2], edgecolor="black", lw=0.3)
+                ax.bar(x, values, width, color=_COLORS[mode], label=label, edgecolor="black", lw=0.3, hatch=hatch)
                 for xi, value in zip(x, values):
                     if np.isnan(value) and mode in FEEDFORWARD:
                         ax.text(xi, 1e-3, "infeasible", rotation=90, fontsize=6, ha="center", va="bottom")
@@ -694,7 +712,7 @@ def _bars_figure(output, numbers):
             ax.set_title(f"{speed:g} m/s, {CONDITIONS[condition][3]}", fontsize=9)
             ax.grid(alpha=0.3, axis="y")
         axes[i][0].set_ylabel("RMSE (m)")
-    _figure_legend(fig, axes.ravel(), ncol=len(MODES))
+    _figure_legend(fig, axes.ravel(), ncol=3)
     fig.suptitle("Time-aligned RMSE per mode, path and speed (log scale; dashed: issue 12's targets)")
     output.figure(fig, "rmse_bars.png", dpi=90)
 
@@ -722,15 +740,16 @@ def _hardest_figure(output, numbers, by, todo):
     axy = fig.add_subplot(1, 2, 2)
     ax3.plot(*curve.T, ":", color="black", lw=1.5, label="reference")
     axy.plot(curve[:, 0], curve[:, 1], ":", color="black", lw=1.5, label="reference")
-    for mode in MODES:
-        f = by.get(_main_key(shape, speed, mode, "wind_mass"))
+    for mode, condition in (*((m, "wind_mass") for m in MODES), ("feedforward_along", THRUST)):
+        f = by.get(_main_key(shape, speed, mode, condition))
         if f is None:
             continue
         p = f["series"]["position"]
         r = f["numbers"]
-        ax3.plot(*p.T, color=_COLORS[mode], lw=1.0)
-        axy.plot(p[:, 0], p[:, 1], color=_COLORS[mode], lw=1.0,
-                 label=f"{MODES[mode][2]}: RMSE {_cm(r['rmse'])} cm, lag {_lag(r)} s")
+        style = dict(color=_COLORS[mode], lw=1.0, linestyle=_STYLES[condition] if condition == THRUST else "-")
+        ax3.plot(*p.T, **style)
+        label = MODES[mode][2] + (", with thrust offset" if condition == THRUST else "")
+        axy.plot(p[:, 0], p[:, 1], **style, label=f"{label}: RMSE {_cm(r['rmse'])} cm, lag {_lag(r)} s")
     ax3.set(xlabel="x (m)", ylabel="y (m)", zlabel="z (m)", title="3-D")
     axy.set(xlabel="x (m)", ylabel="y (m)", title="top view")
     axy.set_aspect("equal", adjustable="datalim")
@@ -752,7 +771,7 @@ def _hard_case_figure(output, by, todo):
     for c in mine:
         f = by[c.key]
         ax = axes[0][0] if c.q_position == DEFAULT_Q else axes[1][0]
-        label = f"{({**CONDITIONS, **SPLIT})[c.condition][3]}"
+        label = ALL_CONDITIONS[c.condition][3]
         label += f", L = {c.observer_gain:g}" if c.condition != "nominal" else ""
         label += f", Q position {c.q_position:g}: RMSE {_cm(f['numbers']['rmse'])} cm"
         ax.semilogy(f["series"]["t"], np.maximum(f["series"]["error"], 1e-6), _STYLES[c.condition],
@@ -855,8 +874,8 @@ def _hard_case_claims(numbers) -> list[Claim]:
         f"mass error is not: along the reference's model it is a force −(1 − 1/{MASS_SCALE:g})·u1·R·e3 (up to "
         f"{force:.2f} N here) that turns with the thrust once per lap ({lap:.1f} s at the peak speed), and an observer "
         "of a constant force follows it late and attenuated (the horizontal d̂ swings by "
-        f"{r['d_hat_late_swing']:.2f} N). Removing it needs a disturbance "
-        "model that scales with the thrust (a mass or thrust-gain estimate), which the library does not have.")
+        f"{r['d_hat_late_swing']:.2f} N). What removes it is a disturbance that scales with the thrust: the force "
+        "model's thrust offset (disturbance.thrust_offset), a separate row below.")
     remedies = [x for (c, _, q), x in runs.items() if c == "wind_mass" and (q != DEFAULT_Q or x is not r)]
     if not remedies:
         return [headline]
@@ -879,7 +898,28 @@ def _hard_case_claims(numbers) -> list[Claim]:
         "act on the residual of a force that the observer models as constant: a larger L follows the turning force "
         "with less lag (with a noisy state, L near 1 would pass the noise into d̂; this study has no noise), a "
         "stiffer position loop shrinks the error a given residual force makes. Neither removes the cause.")
-    return [headline, remedy]
+    return [headline, remedy, *_thrust_offset_claims(numbers, runs)]
+
+
+def _thrust_offset_claims(numbers, runs) -> list[Claim]:
+    hard_path, hard_speed = HARD_CASE
+    r = _main(numbers, hard_path, hard_speed, "feedforward_along", THRUST)
+    if r is None:
+        return []
+    holds = r["rmse"] * 100.0 <= HARD_TARGET_CM
+    rows = [runs[(THRUST, g, DEFAULT_Q)] for g in OBSERVER_GAINS if (THRUST, g, DEFAULT_Q) in runs]
+    gains = ", ".join(f"L = {x['observer_gain']:g} {_cm(x['rmse'])} cm (late {_cm(x['late_rmse'])}, max "
+                      f"{_cm(x['max_error'])})" for x in rows)
+    return [Claim(
+        0, f"The same target with the force model's thrust offset (disturbance.thrust_offset: the observer estimates a "
+           f"horizontal world force and a thrust offset; a separate row, not the headline), at L = {DEFAULT_GAIN:g}.",
+        "nonlinear",
+        f"{_cm(r['rmse'])} cm (max {_cm(r['max_error'])} cm, late {_cm(r['late_rmse'])} cm), against "
+        f"{_cm(_main(numbers, hard_path, hard_speed, 'feedforward_along', 'wind_mass')['rmse'])} cm without it. "
+        f"Observer gain: {gains}.", holds,
+        f"{'met' if holds else 'missed'} at the default gain: {_cm(r['rmse'])} cm vs ≤ {HARD_TARGET_CM:g} cm. A mass "
+        "error is a thrust offset, which the observer now estimates (it does not turn with the thrust), so what is "
+        "left is the observer's transient from the start (compare the late RMSE), which a larger gain shortens.")]
 
 
 def _euler_claim(numbers) -> Claim | None:
@@ -924,9 +964,13 @@ def _mass_claim(numbers) -> Claim | None:
         return None
     worse = [a["late_rmse"] > h["late_rmse"] for a, h in pairs]
     holds = True if all(worse) else (False if not any(worse) else None)
+    def thrust(a):
+        t = _main(numbers, a["path"], a["speed"], "feedforward_along", THRUST)
+        return f"; along with the thrust offset {_cm(t['late_rmse'])} cm" if t else ""
+
     measured = "; ".join(f"{a['path']} {a['speed']:g} m/s: hover {_cm(h['late_rmse'])} cm, d̂ swing "
                          f"{h['d_hat_late_swing']:.3f} N; along {_cm(a['late_rmse'])} cm, swing "
-                         f"{a['d_hat_late_swing']:.3f} N" for a, h in pairs)
+                         f"{a['d_hat_late_swing']:.3f} N{thrust(a)}" for a, h in pairs)
     return Claim(0, "With the force model and a mass error, the feed-forward along the reference ends with a larger "
                     "error than with the hover model at 1 and 2 m/s (late RMSE, wind + 10 % mass).", "nonlinear",
                  measured + ".", holds,
@@ -935,7 +979,8 @@ def _mass_claim(numbers) -> Claim | None:
                  "horizontal d̂ hardly swings). Along the reference the model's acceleration is u1·R·e3/m, so the "
                  "same mass error is a force along the tilted, turning thrust, which the constant-force observer "
                  "follows late (its d̂ swings). At 5 m/s the hover model's own error dominates and along the "
-                 "reference is better again (see the main table).")
+                 "reference is better again (see the main table). The force model's thrust offset estimates the "
+                 "mass error as what it is.")
 
 
 def main(argv=None) -> int:
