@@ -11,6 +11,7 @@ import math
 import numpy as np
 
 from .constraints import input_polytope
+from .dynamics import PITCH, ROLL
 from .linear_model import LinearModel
 from .mpc import Fallback, MpcStatus
 
@@ -18,6 +19,7 @@ __all__ = [
     "angle_violation",
     "input_violation",
     "lyapunov_decrease",
+    "max_tilt",
     "position_errors",
     "rmse",
     "settling_time",
@@ -54,6 +56,17 @@ def angle_violation(state, model: LinearModel) -> float:
     idx = model.bounded_states
     over = np.maximum(x[:, idx] - model.x_upper[idx], model.x_lower[idx] - x[:, idx])
     return float(max(0.0, over.max())) if len(x) else 0.0
+
+
+def max_tilt(state) -> float:
+    """Largest tilt of the body's z axis from the vertical over all ticks, rad:
+    acos(cos φ · cos θ) (the angle between R·e3 and e3 for ZYX Euler angles; yaw
+    does not tilt). 0 for no ticks."""
+    x = np.asarray(state, float)
+    if not len(x):
+        return 0.0
+    cos_tilt = np.clip(np.cos(x[:, ROLL]) * np.cos(x[:, PITCH]), -1.0, 1.0)
+    return float(np.max(np.arccos(cos_tilt)))
 
 
 def input_violation(u, model: LinearModel, kind: str = "box") -> float:
@@ -95,6 +108,7 @@ def summarize(result, model: LinearModel, *, Q=None, R=None, input_constraints: 
         (true position; see final_output_error for the offset case).
     rmse: RMS of ‖p − y_ref‖ over the flight, m.
     max_angle_violation (rad), max_input_violation.
+    max_tilt: largest tilt of the body from the vertical, acos(cos φ cos θ), rad.
     solver_failures: ticks whose status was INFEASIBLE or SOLVER_FAILED.
     fallback_count: ticks that applied a fallback input.
     lyapunov_checked / lyapunov_violations / lyapunov_max_excess: see lyapunov_decrease;
@@ -102,7 +116,7 @@ def summarize(result, model: LinearModel, *, Q=None, R=None, input_constraints: 
         a noisy d̂) the decrease need not hold even for a perfect model.
     final_disturbance_error: ‖d − d̂‖ at the last tick, m (output model; NaN for
         the force model, whose d̂ is in N).
-    solve_time_median / _p95 / _max: s.
+    solve_time_median / _p95 / _p99 / _max: s.
     """
     Q = 0.1 * np.eye(12) if Q is None else np.asarray(Q)
     R = 0.01 * np.eye(4) if R is None else np.asarray(R)
@@ -121,6 +135,7 @@ def summarize(result, model: LinearModel, *, Q=None, R=None, input_constraints: 
         "max_error": float(err.max()),
         "max_angle_violation": angle_violation(result.state, model),
         "max_input_violation": input_violation(result.u, model, input_constraints),
+        "max_tilt": max_tilt(result.state),
         "solver_failures": int(np.sum((status == MpcStatus.INFEASIBLE) | (status == MpcStatus.SOLVER_FAILED))),
         "fallback_count": int(np.sum(result.fallback.astype(int) != Fallback.NONE)),
         "lyapunov_checked": lyap["checked"],
@@ -130,6 +145,7 @@ def summarize(result, model: LinearModel, *, Q=None, R=None, input_constraints: 
                                     if disturbance_model == "output" else math.nan),
         "solve_time_median": float(np.median(result.solve_time)),
         "solve_time_p95": float(np.percentile(result.solve_time, 95)),
+        "solve_time_p99": float(np.percentile(result.solve_time, 99)),
         "solve_time_max": float(np.max(result.solve_time)),
         "num_ticks": int(len(t)),
     }

@@ -19,12 +19,13 @@ import types
 import typing
 from pathlib import Path
 
-from pydrake.common.yaml import yaml_load, yaml_load_typed
+from pydrake.common.yaml import yaml_dump, yaml_load, yaml_load_typed
 
 __all__ = [
     "ConfigError",
     "dump_dict",
     "load_config",
+    "load_config_mapping",
 ]
 
 
@@ -180,6 +181,19 @@ def load_config(cls, *, filename: str | os.PathLike | None = None, data: str | N
     except (RuntimeError, ValueError, TypeError) as e:
         raise ConfigError(f"{where}: {e}") from None
     return _from_twin(cls, twin, where, "")
+
+
+def load_config_mapping(cls, data, *, where: str, prefix: str = ""):
+    """Build ``cls`` from an already parsed YAML mapping ``data`` that sits under the
+    dotted key ``prefix`` of the file ``where`` (e.g. a campaign file's ``base:``).
+    Same checks and messages as load_config, with keys named ``<prefix><key>``."""
+    data = {} if data is None else data
+    _check_keys(cls, data, where, prefix)
+    try:
+        twin = yaml_load_typed(schema=_twin(cls), data=yaml_dump(data), defaults=_to_twin(cls()))
+    except (RuntimeError, ValueError, TypeError) as e:
+        raise ConfigError(f"{where}: {prefix}{e}") from None
+    return _from_twin(cls, twin, where, prefix)
 
 
 def dump_dict(obj) -> dict:

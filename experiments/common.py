@@ -1,17 +1,17 @@
 """What every study shares: running many flights, writing outputs, stating claims.
 
-Studies run their independent simulations through an executor: by default a
-``concurrent.futures.ProcessPoolExecutor`` (spawned workers, one per core), or any
-object with the same ``submit`` (a cluster's, e.g. Dask's ``Client.get_executor()``),
-or in-process with ``workers=1``. A flight is a pure function of its Scenario, so
-the numbers do not depend on the executor (tested).
+Studies run their independent simulations through an executor of
+``drake_quad.executors``: by default a ``concurrent.futures.ProcessPoolExecutor``
+(spawned workers, one per core), a Dask cluster (``make_executor(scheduler=...)``
+or ``local="dask"``), or in-process with ``workers=1``. A flight is a pure function
+of its Scenario, so the numbers do not depend on the executor (tested, Dask
+included).
 """
 
 from __future__ import annotations
 
 import concurrent.futures as cf
 import json
-import multiprocessing
 import os
 import sys
 import time
@@ -22,35 +22,9 @@ from pathlib import Path
 import numpy as np
 
 from drake_quad.closed_loop import simulate
+from drake_quad.executors import SerialExecutor, make_executor
 from drake_quad.results import SimulationResult, atomic_write_bytes, jsonable
 from drake_quad.scenario import Scenario
-
-
-class SerialExecutor(cf.Executor):
-    """Runs each task at submit time in this process (no pickling, no workers)."""
-
-    def submit(self, fn, /, *args, **kwargs):
-        future = cf.Future()
-        try:
-            future.set_result(fn(*args, **kwargs))
-        except BaseException as e:  # the caller's .result() re-raises it
-            future.set_exception(e)
-        return future
-
-
-def make_executor(workers: int | None = None) -> cf.Executor:
-    """A process pool of ``workers`` spawned processes (default: the CPU count), or
-    a SerialExecutor for workers == 1."""
-    if workers is None:
-        workers = os.cpu_count() or 1
-    if workers <= 1:
-        return SerialExecutor()
-    # Spawned workers read the environment when they load numpy: one BLAS thread each,
-    # since the matrices are small and threads only fight over the cores (4–10× slower
-    # under load, measured on Algorithm 2).
-    for var in ("OPENBLAS_NUM_THREADS", "OMP_NUM_THREADS", "MKL_NUM_THREADS"):
-        os.environ.setdefault(var, "1")
-    return cf.ProcessPoolExecutor(max_workers=workers, mp_context=multiprocessing.get_context("spawn"))
 
 
 class Progress:
@@ -185,9 +159,11 @@ def study_main(run, name: str, doc: str, argv=None) -> int:
     p.add_argument("--out", default="results", help="output folder (a subfolder per study)")
     p.add_argument("--replays", default=None, help="folder for the HTML replay (default: the study's folder)")
     p.add_argument("--smoke", action="store_true", help="a tiny configuration, seconds")
-    p.add_argument("--workers", type=int, default=None, help="worker processes (default: the CPU count)")
+    g = p.add_mutually_exclusive_group()
+    g.add_argument("--workers", type=int, default=None, help="worker processes (default: the CPU count)")
+    g.add_argument("--scheduler", default=None, help="a Dask scheduler's address, e.g. tcp://host:8786")
     a = p.parse_args(argv)
-    executor = make_executor(a.workers)
+    executor = make_executor(a.workers, a.scheduler)
     try:
         study = run(StudyOutput(a.out, name, replays=a.replays), smoke=a.smoke, executor=executor)
     finally:

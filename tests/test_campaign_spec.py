@@ -1,0 +1,220 @@
+"""Campaign files: parsing, deterministic draws, grids, and every kind of bad input."""
+
+import dataclasses
+import textwrap
+
+import numpy as np
+import pytest
+
+from drake_quad.campaign_spec import MAX_FLIGHTS, CampaignSpec, Vary, apply_values, scenario_fields
+from drake_quad.scenario import Scenario
+from drake_quad.yaml_io import ConfigError
+
+ISSUE_EXAMPLE = """
+base:
+  target: [1.0, 1.0, 1.0]
+  duration: 15.0
+  controller: {horizon: 10, terminal: cost, beta: 4.0}
+  disturbance: {model: input}
+count: 200
+seed: 7
+vary:
+  plant_errors.mass_scale: {uniform: [0.8, 1.2]}
+  disturbance.wind_force: {normal: {mean: [0.0, 0.0, 0.0], std: [0.3, 0.3, 0.0]}}
+  initial_position: {uniform: [[-1.0, -1.0, 0.0], [1.0, 1.0, 1.0]]}
+  controller.horizon: {choice: [5, 10, 20]}
+"""
+
+
+def _write(tmp_path, text, name="campaign.yaml"):
+    path = tmp_path / name
+    path.write_text(textwrap.dedent(text))
+    return path
+
+
+def _spec(vary: str = "", *, count: int = 20, seed: int = 1, base: str = "{duration: 2.0}") -> CampaignSpec:
+    return CampaignSpec.loads(f"base: {base}\ncount: {count}\nseed: {seed}\nvary:\n{textwrap.indent(vary, '  ')}"
+                              if vary else f"base: {base}\ncount: {count}\nseed: {seed}\n")
+
+
+def test_the_issue_example_loads_and_every_flight_is_a_valid_scenario(tmp_path):
+    spec = CampaignSpec.load(_write(tmp_path, ISSUE_EXAMPLE))
+    assert spec.count == 200 and spec.seed == 7 and spec.grid_size == 1
+    assert spec.base.controller.horizon == 10 and spec.base.disturbance.model == "input"
+    flights = spec.flights()
+    assert [f.index for f in flights] == list(range(200))
+    mass = np.array([f.scenario.plant_errors.mass_scale for f in flights])
+    assert mass.min() >= 0.8 and mass.max() <= 1.2 and mass.std() > 0.08  # uniform on [0.8, 1.2]: σ = 0.115
+    start = np.array([f.scenario.initial_position for f in flights])
+    assert np.all(start >= [-1, -1, 0]) and np.all(start <= [1, 1, 1])
+    wind = np.array([f.scenario.disturbance.wind_force for f in flights])
+    np.testing.assert_array_equal(wind[:, 2], 0.0)  # std 0: exactly the mean
+    assert 0.22 < wind[:, 0].std() < 0.38  # σ = 0.3 from 200 draws (±25 % covers > 99.9 %)
+    assert {f.scenario.controller.horizon for f in flights} == {5, 10, 20}
+    # Everything that is not varied is the base's.
+    assert {f.scenario.duration for f in flights} == {15.0}
+    assert {f.scenario.controller.beta for f in flights} == {4.0}
+    # The varied values are those of the Scenario.
+    f = flights[17]
+    assert f.values["plant_errors.mass_scale"] == f.scenario.plant_errors.mass_scale
+    assert f.values["initial_position"] == f.scenario.initial_position
+
+
+def test_draws_depend_only_on_seed_index_and_field():
+    vary = "plant_errors.mass_scale: {uniform: [0.8, 1.2]}\ncontroller.horizon: {choice: [5, 10, 20]}\n"
+    a = _spec(vary, count=50)
+    # Another count, another field added before them: flight i's draws are unchanged.
+    b = _spec("noise_std: {uniform: [0.0, 0.1]}\n" + vary, count=7)
+    for i in range(7):
+        for key in ("plant_errors.mass_scale", "controller.horizon"):
+            assert a.values(i)[key] == b.values(i)[key]
+    assert a.values(3) == a.values(3)  # a pure function
+    # Another seed gives other draws; flights differ from each other.
+    c = _spec(vary, count=50, seed=2)
+    assert a.values(0)["plant_errors.mass_scale"] != c.values(0)["plant_errors.mass_scale"]
+    assert len({a.values(i)["plant_errors.mass_scale"] for i in range(50)}) == 50
+    # The documented stream: default_rng([seed, index, crc32(field)]).
+    import zlib
+    rng = np.random.default_rng([1, 4, zlib.crc32(b"plant_errors.mass_scale")])
+    assert a.values(4)["plant_errors.mass_scale"] == rng.uniform(0.8, 1.2)
+
+
+def test_integer_uniform_is_inclusive_and_choice_is_equally_likely():
+    spec = _spec("controller.horizon: {uniform: [3, 5]}\nseed: {choice: [11, 22]}\n", count=600)
+    horizons = [spec.values(i)["controller.horizon"] for i in range(600)]
+    assert set(horizons) == {3, 4, 5} and all(isinstance(h, int) for h in horizons)
+    seeds = [spec.values(i)["seed"] for i in range(600)]
+    assert abs(seeds.count(11) - 300) < 60  # binomial(600, 0.5): σ ≈ 12
+
+
+def test_grid_is_a_full_factorial_repeated_over_count():
+    spec = _spec("disturbance.model: {grid: [output, input]}\n"
+                 "plant_errors.mass_scale: {grid: {start: 0.8, stop: 1.2, num: 3}}\n"
+                 "noise_std: {uniform: [0.0, 0.01]}\n", count=12)
+    assert spec.grid_size == 6
+    points = [(spec.values(i)["disturbance.model"], spec.values(i)["plant_errors.mass_scale"]) for i in range(12)]
+    expected = [(m, s) for m in ("output", "input") for s in (0.8, 1.0, 1.2)]
+    assert [m for m, _ in points[:6]] == [m for m, _ in expected]
+    np.testing.assert_allclose([s for _, s in points[:6]], [s for _, s in expected], rtol=0, atol=1e-15)
+    assert points[6:] == points[:6]  # i mod G
+    assert spec.values(0)["noise_std"] != spec.values(6)["noise_std"]  # random fields still drawn per flight
+    # Without count, a grid flies each point once.
+    only = CampaignSpec.loads("vary:\n  controller.horizon: {grid: [5, 10]}\n")
+    assert only.count == 2 and [f.scenario.controller.horizon for f in only.flights()] == [5, 10]
+
+
+def test_vectors_and_strings_apply_to_nested_fields():
+    s = apply_values(Scenario(), {"disturbance.wind_force": (0.1, 0.2, 0.3), "disturbance.model": "input",
+                                  "plant_errors.mass_scale": 1.1, "controller.horizon": 7})
+    assert s.disturbance == dataclasses.replace(s.disturbance, wind_force=(0.1, 0.2, 0.3), model="input")
+    assert s.plant_errors.mass_scale == 1.1 and s.controller.horizon == 7
+    assert "plant_errors.mass_scale" in scenario_fields() and "controller" not in scenario_fields()
+
+
+def test_spec_round_trips_through_its_dict_and_fingerprint(tmp_path):
+    spec = CampaignSpec.load(_write(tmp_path, ISSUE_EXAMPLE))
+    again = CampaignSpec.from_dict(spec.to_dict())
+    assert again.fingerprint() == spec.fingerprint()
+    assert [again.values(i) for i in range(5)] == [spec.values(i) for i in range(5)]
+    assert dataclasses.replace(spec, seed=8).fingerprint() != spec.fingerprint()
+
+
+def test_relative_path_file_is_relative_to_the_campaign_file(tmp_path):
+    folder = tmp_path / "sub"
+    folder.mkdir()
+    np.save(folder / "square.npy", np.array([[0, 0, 1], [1, 0, 1], [1, 1, 1.0]]))
+    spec = CampaignSpec.load(_write(folder, "base: {path: {shape: file, file: square.npy}}\ncount: 1\n"))
+    assert spec.base.path.file == str(folder / "square.npy")
+
+
+# -- bad input: each names the key, field, flight or file ------------------------------------------
+
+@pytest.mark.parametrize("text, message", [
+    ("count: 3\nsead: 1\n", "unknown key 'sead' (did you mean 'seed'?)"),
+    ("count: 3\nbase: {duraton: 2.0}\n", "unknown key 'base.duraton' (did you mean 'base.duration'?)"),
+    ("count: 3\nbase: {controller: {horizon: 0}}\n", "base.controller.horizon"),
+    ("count: 3\nbase: {duration: fast}\n", "base.duration: expected a number"),
+    ("count: 3\nvary:\n  plant_errors.mas_scale: {uniform: [0.8, 1.2]}\n",
+     "vary: unknown scenario field 'plant_errors.mas_scale' (did you mean 'plant_errors.mass_scale'?)"),
+    ("count: 3\nvary:\n  controller: {choice: [1]}\n", "vary.controller: is a group of fields"),
+    ("count: 3\nvary:\n  noise_std: {unifrom: [0.0, 0.1]}\n",
+     "vary.noise_std: unknown distribution 'unifrom' (did you mean 'uniform'?); known: uniform, normal, choice, grid"),
+    ("count: 3\nvary:\n  noise_std: {poisson: 3}\n", "vary.noise_std: unknown distribution 'poisson'"),
+    ("count: 3\nvary:\n  noise_std: {uniform: [0.1, 0.0]}\n",
+     "vary.noise_std: uniform bounds in the wrong order: low 0.1 > high 0.0"),
+    ("count: 3\nvary:\n  initial_position: {uniform: [[0, 0, 1], [1, 1, 0]]}\n",
+     "vary.initial_position: uniform bounds in the wrong order"),
+    ("count: 3\nvary:\n  noise_std: {uniform: [-0.1, 0.1]}\n",
+     "vary.noise_std: uniform low is not a valid value: noise_std: must be >= 0"),
+    ("count: 3\nvary:\n  disturbance.model: {choice: [output, wind]}\n",
+     "vary.disturbance.model: choice value #2 ('wind') is not a valid value: disturbance.model: must be one of"),
+    ("count: 3\nvary:\n  controller.horizon: {choice: [5, 0]}\n",
+     "vary.controller.horizon: choice value #2 (0) is not a valid value: controller.horizon"),
+    ("count: 3\nvary:\n  plant_errors.mass_scale: {choice: []}\n", "must be a non-empty list of values"),
+    ("count: 3\nvary:\n  controller.horizon: {normal: {mean: 10, std: 2}}\n",
+     "vary.controller.horizon: normal: needs a real-valued field"),
+    ("count: 3\nvary:\n  noise_std: {normal: {mean: 0.01, std: -1}}\n", "vary.noise_std: normal: std must be >= 0"),
+    ("count: 3\nvary:\n  noise_std: {normal: {mean: 0.01}}\n", "vary.noise_std: normal: must be {mean: m, std: s}"),
+    ("count: 3\nvary:\n  disturbance.model: {uniform: [a, b]}\n", "vary.disturbance.model: uniform: needs a numeric"),
+    ("count: 3\nvary:\n  controller.horizon: {uniform: [2.5, 9]}\n", "bounds of the integer field must be integers"),
+    ("count: 3\nvary:\n  initial_position: {uniform: [0.0, 1.0]}\n",
+     "vary.initial_position: uniform low must be a list of numbers"),
+    ("count: 3\nvary:\n  initial_position: {uniform: [[0, 0], [1, 1]]}\n",
+     "vary.initial_position: uniform low is not a valid value: initial_position: must be 3 numbers"),
+    ("count: 3\nvary:\n  noise_std: {uniform: [0.0, 0.1], normal: {mean: 0, std: 1}}\n",
+     "vary.noise_std: must be one distribution"),
+    ("count: 3\nvary:\n  path.v_max: {uniform: [0.5, 1.0]}\n", "vary.path.v_max: the base scenario has no path"),
+    ("count: 3\nvary: [noise_std]\n", "vary: must be a mapping"),
+    ("count: 0\n", "count: must be >= 1, got 0"),
+    ("count: -5\n", "count: must be >= 1"),
+    (f"count: {MAX_FLIGHTS + 1}\n", f"count: at most {MAX_FLIGHTS} flights per campaign"),
+    ("count: 100000000000000000000\n", "count: at most"),
+    ("count: 2.5\n", "count: must be an integer"),
+    ("count: true\n", "count: must be an integer"),
+    ("seed: 1\n", "count: required"),
+    ("count: 3\nseed: -1\n", "seed: must be >= 0"),
+    ("count: 3\nvary:\n  disturbance.model: {grid: [output, input]}\n", "count: must be a multiple of the grid's 2"),
+    ("- 1\n- 2\n", "the document must be a mapping"),
+    ("count: [1\n", "not valid YAML"),
+])
+def test_bad_campaign_files_name_the_file_and_the_key(tmp_path, text, message):
+    path = _write(tmp_path, text)
+    with pytest.raises(ConfigError) as e:
+        CampaignSpec.load(path)
+    assert str(e.value).startswith(f"{path}: "), str(e.value)
+    assert message in str(e.value), str(e.value)
+
+
+def test_a_missing_file_is_named(tmp_path):
+    with pytest.raises(ConfigError, match="nope.yaml: no such file"):
+        CampaignSpec.load(tmp_path / "nope.yaml")
+    with pytest.raises(ConfigError, match="not a file"):
+        CampaignSpec.load(tmp_path)
+
+
+def test_an_invalid_draw_names_the_flight_index_and_the_field():
+    # A normal around 0.02 with σ = 0.05 gives negative noise_std for some flights.
+    spec = _spec("noise_std: {normal: {mean: 0.02, std: 0.05}}\n", count=40)
+    bad = next(i for i in range(40) if spec.values(i)["noise_std"] < 0)
+    with pytest.raises(ConfigError) as e:
+        spec.flights()
+    text = str(e.value)
+    assert f"flight {bad}: noise_std: must be >= 0" in text and "drawn: noise_std = -" in text
+    with pytest.raises(ConfigError, match=f"flight {bad}: noise_std"):
+        spec.scenario(bad)
+    # A nested field is named with its dotted path.
+    spec = _spec("plant_errors.mass_scale: {normal: {mean: 0.1, std: 0.2}}\n", count=40)
+    with pytest.raises(ConfigError, match=r"flight \d+: plant_errors\.mass_scale: must be > 0"):
+        spec.flights()
+
+
+def test_specs_built_in_python_are_checked_too():
+    with pytest.raises(ConfigError, match="vary.noise_std: uniform bounds in the wrong order"):
+        CampaignSpec(base=Scenario(), count=3, vary=(Vary("noise_std", "uniform", low=0.2, high=0.1),))
+    with pytest.raises(ConfigError, match="vary.noise_std: varied twice"):
+        v = Vary("noise_std", "uniform", low=0.0, high=0.1)
+        CampaignSpec(base=Scenario(), count=3, vary=(v, v))
+    with pytest.raises(ConfigError, match="base: must be a Scenario"):
+        CampaignSpec(base={"duration": 2.0}, count=3)
+    with pytest.raises(ValueError, match=r"index: must be an integer in \[0, 3\)"):
+        CampaignSpec(base=Scenario(), count=3).values(3)
