@@ -1,4 +1,4 @@
-"""The ``drake-quad`` command: fly a scenario, redraw the diagrams, reproduce the paper.
+"""The ``drake-quad`` command: fly a scenario, redraw the diagrams, reproduce the paper, fly a campaign.
 
 Exit codes: 0 success; 2 a bad flag, value, scenario file or output folder (one
 line on stderr, no traceback); 1 a failure while running.
@@ -19,6 +19,7 @@ __all__ = [
     "ProgressBar",
     "USAGE_ERROR",
     "build_parser",
+    "campaign_lines",
     "check_output_folder",
     "fly",
     "main",
@@ -46,19 +47,22 @@ class ProgressBar:
         self.label, self.width = label, width
         self.stream = stream or sys.stderr
         self.enabled = force or self.stream.isatty()
-        self._last = -1
+        self._last = None
         self._start = time.perf_counter()
 
-    def __call__(self, fraction: float) -> None:
+    def __call__(self, fraction: float, detail: str = "") -> None:
+        """Draw ``fraction`` done (0…1), with an optional ``detail`` after the time."""
         if not self.enabled:
             return
         filled = int(round(self.width * max(0.0, min(1.0, fraction))))
         percent = int(100 * fraction)
-        if percent == self._last:
+        if (percent, detail) == self._last:
             return
-        self._last = percent
+        self._last = (percent, detail)
         elapsed = time.perf_counter() - self._start
-        self.stream.write(f"\r{self.label} [{'#' * filled}{'.' * (self.width - filled)}] {percent:3d}% {elapsed:5.1f}s")
+        tail = f" {detail}" if detail else ""
+        self.stream.write(f"\r{self.label} [{'#' * filled}{'.' * (self.width - filled)}] {percent:3d}% "
+                          f"{elapsed:5.1f}s{tail}\x1b[K")
         if fraction >= 1.0:
             self.stream.write("\n")
         self.stream.flush()
@@ -242,12 +246,13 @@ def _diagrams(args) -> int:
 def _add_reproduce(sub):
     p = sub.add_parser("reproduce", help="reproduce every numerical study of the paper (§V) and write REPORT.md",
                        description="Run every experiment of experiments/, write its figures, JSON and replays, "
-                                   "and REPORT.md with each of the paper's claims against the measured numbers.",
-                       formatter_class=argparse.ArgumentDefaultsHelpFormatter)
-    p.add_argument("--out", metavar="DIR", default="results", help="output folder: figures, numbers, REPORT.md")
-    p.add_argument("--replays", metavar="DIR", default="meshcat_recordings", help="folder for the HTML replays")
+                                   "and REPORT.md with each of the paper's claims against the measured numbers.")
+    p.add_argument("--out", metavar="DIR", default="results",
+                   help="output folder: figures, numbers, REPORT.md (default: results)")
+    p.add_argument("--replays", metavar="DIR", default="meshcat_recordings",
+                   help="folder for the HTML replays (default: meshcat_recordings)")
     p.add_argument("--smoke", action="store_true", help="tiny versions of every study (seconds, for tests)")
-    p.add_argument("--workers", type=int, default=None, help="worker processes (default: the CPU count)")
+    _add_engine_flags(p, local="processes")
     p.add_argument("--only", nargs="+", metavar="STUDY", help="run only these studies")
     p.set_defaults(run=_reproduce)
 
@@ -259,8 +264,131 @@ def _reproduce(args) -> int:
         raise CliError(f"drake-quad reproduce: needs the experiments/ folder of the source checkout ({e})") from None
     out = check_output_folder(args.out)
     replays = check_output_folder(args.replays)
-    reproduce(out, smoke=args.smoke, workers=args.workers, only=args.only, replays=replays)
+    executor = _executor("reproduce", args.workers, args.scheduler, local="processes")
+    try:
+        reproduce(out, smoke=args.smoke, only=args.only, replays=replays, executor=executor)
+    finally:
+        executor.shutdown(wait=False, cancel_futures=True)
     return 0
+
+
+def _positive_int(text: str) -> int:
+    try:
+        value = int(text)
+    except ValueError:
+        raise argparse.ArgumentTypeError(f"must be an integer >= 1, got {text!r}") from None
+    if value < 1:
+        raise argparse.ArgumentTypeError(f"must be an integer >= 1, got {value}")
+    return value
+
+
+def _add_engine_flags(p, *, local: str) -> None:
+    g = p.add_mutually_exclusive_group()
+    where = ("a Dask LocalCluster of K worker processes; 1 = in this process, without Dask" if local == "dask"
+             else "worker processes on this machine; 1 = in this process")
+    g.add_argument("--workers", type=_positive_int, metavar="K", default=None,
+                   help=f"{where} (default: the CPU count)")
+    g.add_argument("--scheduler", metavar="ADDRESS", default=None,
+                   help="run on an existing Dask cluster, e.g. tcp://host:8786 (needs the cluster extra: "
+                        "pip install -e \".[cluster]\"; its workers need drake_quad installed)")
+
+
+def _executor(command: str, workers, scheduler, *, local: str):
+    """The executor of --workers/--scheduler; CliError naming the flag if it cannot be made."""
+    from .executors import ExecutorError, make_executor
+    try:
+        return make_executor(workers, scheduler, local=local)
+    except ExecutorError as e:
+        raise CliError(_engine_message(command, e, workers, scheduler)) from None
+
+
+def _engine_message(command: str, e, workers, scheduler) -> str:
+    if e.field == "scheduler":
+        return f"drake-quad {command}: --scheduler {scheduler}: {e.reason}"
+    if workers is None:
+        return (f"drake-quad {command}: running on this machine's cores: {e.reason}; or --workers 1 to fly in "
+                "this process")
+    return f"drake-quad {command}: --workers {workers}: {e.reason}; or --workers 1 to fly in this process"
+
+
+# -- campaign --------------------------------------------------------------------------------
+
+def _add_campaign(sub):
+    p = sub.add_parser(
+        "campaign", help="fly a Monte-Carlo campaign (many flights with drawn plant errors, wind, starts, ...)",
+        description="Fly every flight of a campaign file (a base scenario, a count, a seed and the varied fields; "
+                    "see drake_quad/campaign_spec.py) on Dask, and write flights.csv, campaign.json, figures and "
+                    "worst.yaml to --out. A flight that fails is recorded with its error and verdict; the exit "
+                    "code is 0 whatever the verdicts (2: bad input, 1: the run itself failed, 130: interrupted, "
+                    "finished flights kept for --resume).")
+    p.add_argument("--spec", metavar="FILE", required=True, help="campaign file (YAML)")
+    p.add_argument("--out", metavar="DIR", required=True, help="output folder (replaced as a whole at the end)")
+    _add_engine_flags(p, local="dask")
+    p.add_argument("--resume", action="store_true",
+                   help="carry on an interrupted campaign of the same spec into the same --out, without flying "
+                        "its finished flights again")
+    p.add_argument("--no-figures", action="store_true", help="do not draw the PNG figures")
+    p.add_argument("--quiet", action="store_true", help="no progress bar or summary")
+    p.set_defaults(run=_campaign)
+
+
+def _campaign(args) -> int:
+    from .campaign_run import run_campaign
+    from .campaign_spec import CampaignSpec
+    from .executors import ExecutorError, require_distributed
+
+    try:
+        spec = CampaignSpec.load(args.spec)
+    except ValueError as e:
+        raise CliError(f"drake-quad campaign: --spec {e}") from None
+    if args.scheduler is not None or (args.workers or os.cpu_count() or 1) > 1:
+        try:  # say what to install before validating thousands of flights
+            require_distributed("a scheduler address" if args.scheduler else "a local Dask cluster",
+                                field="scheduler" if args.scheduler else "workers")
+        except ExecutorError as e:
+            raise CliError(_engine_message("campaign", e, args.workers, args.scheduler)) from None
+    bar = None if args.quiet else ProgressBar("campaign")
+
+    def progress(done, total, failed):
+        if bar is not None:
+            bar(done / max(1, total), f"{done}/{total} flights, {failed} failed")
+
+    try:
+        run = run_campaign(spec, args.out, workers=args.workers, scheduler=args.scheduler, resume=args.resume,
+                           progress=progress, flag="--out", figures=not args.no_figures)
+    except ExecutorError as e:
+        raise CliError(_engine_message("campaign", e, args.workers, args.scheduler)) from None
+    except KeyboardInterrupt:
+        print("\ndrake-quad campaign: interrupted; the finished flights are kept: run the same command with "
+              "--resume to carry on", file=sys.stderr)
+        raise
+    if not args.quiet:
+        print("\n".join(campaign_lines(run)))
+    return 0
+
+
+def campaign_lines(run) -> list[str]:
+    """The summary ``drake-quad campaign`` prints."""
+    s, n = run.summary, len(run.records)
+    engine = run.executor.get("engine", "?")
+    where = {"serial": "in this process", "dask": f"on Dask ({run.executor.get('workers')} workers"
+             + (", local cluster)" if run.executor.get("local_cluster") else f" at {run.executor.get('scheduler')})")}
+    flown = n - run.resumed
+    lines = [f"drake-quad campaign: {n} flights ({flown} flown in {run.seconds:.1f} s "
+             f"{where.get(engine, engine)}" + (f", {run.resumed} from the interrupted run" if run.resumed else "")
+             + f") in {run.out}",
+             f"  ok {100 * s['success_rate']:.1f} %, degraded {100 * s['degraded_rate']:.1f} %, "
+             f"failed {100 * s['failure_rate']:.1f} % ({s['raised']} raised)"]
+    for metric in ("final_error", "rmse", "settling_time", "max_tilt"):
+        m = s["metrics"].get(metric, {})
+        if m.get("flights"):
+            lines.append(f"  {metric:<14} median {m['p50']:.3g}, p95 {m['p95']:.3g}, max {m['max']:.3g} {m['unit']}")
+    worst = s.get("worst")
+    if worst:
+        why = ", ".join(worst["reasons"]) or "no reasons"
+        lines.append(f"  worst: flight {worst['index']} ({worst['verdict']}: {why}), scenario in "
+                     f"{run.out / 'worst.yaml'}")
+    return lines
 
 
 def build_parser() -> argparse.ArgumentParser:
@@ -269,6 +397,7 @@ def build_parser() -> argparse.ArgumentParser:
     _add_fly(sub)
     _add_diagrams(sub)
     _add_reproduce(sub)
+    _add_campaign(sub)
     return parser
 
 

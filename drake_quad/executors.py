@@ -180,7 +180,7 @@ def _local_cluster(workers: int) -> DaskExecutor:
 
 
 def make_executor(workers: int | None = None, scheduler: str | None = None, *, local: str = "processes",
-                  connect_timeout: float = CONNECT_TIMEOUT) -> cf.Executor:
+                  connect_timeout: float | None = None) -> cf.Executor:
     """An executor for independent tasks.
 
     Args:
@@ -190,7 +190,8 @@ def make_executor(workers: int | None = None, scheduler: str | None = None, *, l
             ``host:8786`` means tcp). Exclusive with ``workers``.
         local: the engine for workers > 1: "processes" (a spawned
             ``ProcessPoolExecutor``) or "dask" (a Dask ``LocalCluster``).
-        connect_timeout: s to wait for the scheduler (and for its first worker).
+        connect_timeout: s to wait for the scheduler (and for its first worker);
+            default CONNECT_TIMEOUT.
 
     Raises:
         ExecutorError (a ValueError) naming ``workers`` or ``scheduler``: a bad
@@ -204,7 +205,7 @@ def make_executor(workers: int | None = None, scheduler: str | None = None, *, l
         if workers is not None:
             raise ExecutorError("workers", "give workers or a scheduler address, not both (the cluster at "
                                            "the address has its own workers)")
-        return _connect(_check_address(scheduler), connect_timeout)
+        return _connect(_check_address(scheduler), CONNECT_TIMEOUT if connect_timeout is None else connect_timeout)
     if workers is None:
         workers = os.cpu_count() or 1
     if workers == 1:

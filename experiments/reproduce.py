@@ -1,6 +1,7 @@
 """Reproduce every numerical study of §V and write REPORT.md.
 
-    drake-quad reproduce [--out results] [--replays meshcat_recordings] [--smoke] [--workers N] [--only STUDY ...]
+    drake-quad reproduce [--out results] [--replays meshcat_recordings] [--smoke]
+                         [--workers N | --scheduler ADDRESS] [--only STUDY ...]
 
 Each study is a module of this package with ``run(output, *, smoke, executor) ->
 StudyResult``; this runs them in order, each one's flights in parallel, and writes
@@ -117,13 +118,15 @@ def render_report(studies: list[StudyResult], *, smoke: bool, seconds: float, ma
 
 
 def reproduce(out, *, smoke: bool = False, workers: int | None = None, only=None, replays=None,
-              executor=None) -> list[StudyResult]:
+              executor=None, scheduler: str | None = None) -> list[StudyResult]:
     """Run the studies (all, or ``only``) into ``out`` and write REPORT.md and summary.json there.
 
     Args:
         out: output folder (figures and numbers per study, REPORT.md).
         smoke: tiny configurations (seconds), for tests.
         workers: processes for the flights (default: CPU count; 1 = in-process).
+        scheduler: the address of a Dask scheduler to run the flights on instead
+            (``tcp://host:8786``; needs ``dask[distributed]``).
         only: names of studies to run (see STUDIES).
         replays: folder for the HTML replays (default ``<out>/replays``; the
             repository's is ``meshcat_recordings/``).
@@ -139,7 +142,7 @@ def reproduce(out, *, smoke: bool = False, workers: int | None = None, only=None
     replays.mkdir(parents=True, exist_ok=True)
     start = time.perf_counter()
     own = executor is None
-    executor = executor or make_executor(workers)
+    executor = executor or make_executor(workers, scheduler)
     results = []
     # Everything is written into a staging folder first and moved into place only when
     # every study has succeeded: a failed run leaves the previous outputs untouched.
@@ -197,10 +200,12 @@ def main(argv=None) -> int:
     p.add_argument("--out", default="results")
     p.add_argument("--replays", default=None)
     p.add_argument("--smoke", action="store_true")
-    p.add_argument("--workers", type=int, default=None)
+    g = p.add_mutually_exclusive_group()
+    g.add_argument("--workers", type=int, default=None)
+    g.add_argument("--scheduler", default=None, help="a Dask scheduler's address, e.g. tcp://host:8786")
     p.add_argument("--only", nargs="+")
     a = p.parse_args(argv)
-    reproduce(a.out, smoke=a.smoke, workers=a.workers, only=a.only, replays=a.replays)
+    reproduce(a.out, smoke=a.smoke, workers=a.workers, only=a.only, replays=a.replays, scheduler=a.scheduler)
     return 0
 
 

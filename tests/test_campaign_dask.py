@@ -1,0 +1,106 @@
+"""Campaigns and studies on a real 2-worker Dask LocalCluster: the same numbers as in-process.
+
+One cluster for the module (starting one costs a few seconds)."""
+
+import csv
+import json
+import math
+
+import pytest
+
+pytest.importorskip("distributed")
+
+from drake_quad.campaign_run import TIMING_FIELDS, run_campaign  # noqa: E402
+from drake_quad.campaign_spec import CampaignSpec  # noqa: E402
+from drake_quad.cli import main  # noqa: E402
+from drake_quad.executors import DaskExecutor, describe_executor, make_executor  # noqa: E402
+
+SPEC = """
+base:
+  duration: 2.0
+  controller: {horizon: 5, terminal: cost, beta: 4.0}
+  noise_std: 0.01
+count: 8
+seed: 5
+vary:
+  plant_errors.mass_scale: {uniform: [0.8, 1.2]}
+  plant_errors.inertia_scale: {uniform: [0.7, 1.5]}
+  disturbance.wind_force: {normal: {mean: [0.0, 0.0, 0.0], std: [0.3, 0.3, 0.0]}}
+  initial_position: {uniform: [[-0.5, -0.5, 0.0], [0.5, 0.5, 0.5]]}
+  seed: {uniform: [0, 1000000]}
+  disturbance.model: {grid: [output, input]}
+"""
+
+
+@pytest.fixture(scope="module")
+def cluster():
+    executor = make_executor(2, local="dask")
+    assert isinstance(executor, DaskExecutor)
+    yield executor
+    executor.shutdown()
+
+
+def _rows(path):
+    rows = list(csv.DictReader(path.open()))
+    return [{k: v for k, v in r.items() if k not in TIMING_FIELDS} for r in rows]
+
+
+def _same(a, b):
+    for k in set(a) | set(b):
+        if k in TIMING_FIELDS:
+            continue
+        x, y = a[k], b[k]
+        if not (x == y or (isinstance(x, float) and math.isnan(x) and math.isnan(y))):
+            return False
+    return True
+
+
+def test_the_cluster_has_two_worker_processes(cluster):
+    info = describe_executor(cluster)
+    assert info["engine"] == "dask" and info["workers"] == 2 and info["local_cluster"] is True
+    memory = cluster.worker_memory()
+    assert len(memory) == 2 and all(rss > 10e6 for rss in memory.values())
+
+
+def test_a_campaign_gives_the_same_numbers_serially_on_the_cluster_and_via_its_address(cluster, tmp_path):
+    path = tmp_path / "spec.yaml"
+    path.write_text(SPEC)
+    spec = CampaignSpec.load(path)
+    from distributed import get_task_stream
+
+    serial = run_campaign(spec, tmp_path / "serial", workers=1, figures=False)
+    with get_task_stream(client=cluster.client) as stream:
+        local = run_campaign(spec, tmp_path / "local", executor=cluster, figures=False)
+    # The cluster's two workers flew them, not this process.
+    flown = [t for t in stream.data if t["key"].startswith("fly_flight")]
+    assert len(flown) == 8 and len({t["worker"] for t in flown}) == 2
+    remote = run_campaign(spec, tmp_path / "remote", scheduler=cluster.address, figures=False)
+    assert remote.executor["engine"] == "dask" and remote.executor["scheduler"] == cluster.address
+    assert not remote.executor["local_cluster"]  # connected by address, as to a remote cluster
+    for other in (local, remote):
+        assert all(_same(a, b) for a, b in zip(serial.records, other.records))
+        assert _rows(tmp_path / "serial" / "flights.csv") == _rows(other.out / "flights.csv")
+    assert len({r["final_error"] for r in serial.records}) == 8
+    # The executor given in is not shut down by the campaign.
+    assert cluster.submit(pow, 3, 3).result() == 27
+
+
+def test_cli_campaign_on_the_scheduler(cluster, tmp_path, capsys):
+    path = tmp_path / "spec.yaml"
+    path.write_text(SPEC.replace("count: 8", "count: 2"))
+    out = tmp_path / "out"
+    assert main(["campaign", "--spec", str(path), "--out", str(out), "--scheduler", cluster.address,
+                 "--no-figures"]) == 0
+    assert f"on Dask (2 workers at {cluster.address})" in capsys.readouterr().out
+    assert len(_rows(out / "flights.csv")) == 2
+
+
+def test_reproduce_on_the_scheduler_gives_todays_numbers(cluster, tmp_path):
+    """A study (robustness, smoke) in-process and on the cluster: identical numbers.json."""
+    common = ["reproduce", "--smoke", "--only", "robustness"]
+    assert main(common + ["--workers", "1", "--out", str(tmp_path / "a"), "--replays", str(tmp_path / "ra")]) == 0
+    assert main(common + ["--scheduler", cluster.address, "--out", str(tmp_path / "b"),
+                          "--replays", str(tmp_path / "rb")]) == 0
+    a = json.loads((tmp_path / "a" / "robustness" / "numbers.json").read_text())
+    b = json.loads((tmp_path / "b" / "robustness" / "numbers.json").read_text())
+    assert a == b and len(a["runs"]) == 8
