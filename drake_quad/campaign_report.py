@@ -39,6 +39,7 @@ from .results import atomic_write_bytes, jsonable
 __all__ = [
     "MAIN_METRICS",
     "analysis_columns",
+    "boundary",
     "flight_table",
     "summarize",
     "versions",
@@ -161,23 +162,69 @@ def _rates_by_bin(column: dict, verdicts: list[str]) -> dict:
     return rows
 
 
-def _boundary(column: dict, verdicts: list[str]) -> dict:
-    """Where along this column flights stop being ok: the ok-only stretch at each end
-    (every flight with a value at or below ``ok_up_to`` is ok; likewise at or above
-    ``ok_from``), for a numeric column; None where the first (last) flight is not ok."""
-    if isinstance(column["values"], list):
-        return {}
-    x = column["values"]
-    bad = np.asarray(verdicts) != "ok"
-    if not bad.any():
-        return {"ok_up_to": float(x.max()), "ok_from": float(x.min()), "all_ok": True}
+def _nominal(run: CampaignRun, column: str, info: dict) -> float | None:
+    """The base scenario's value of an analysis column (a start position left unset is
+    the origin, where closed_loop starts a fixed-target flight)."""
+    field = info["field"]
+    value = run.spec.base
+    for part in field.split("."):
+        value = getattr(value, part, None) if value is not None else None
+    first = run.flights[0].values[field] if run.flights else None
+    if value is None and isinstance(first, tuple):
+        value = (0.0,) * len(first)
+    if value is None or isinstance(value, (str, bool)):
+        return None
+    if column.startswith("|"):
+        return float(np.linalg.norm(value))
+    if column.endswith("]"):
+        return float(value[int(column[column.rindex("[") + 1:-1])])
+    return float(value)
+
+
+def boundary(values, verdicts, nominal: float, bad=("failed",), *, window: int | None = None) -> dict:
+    """Where along one varied column flights start failing: walking outward from the
+    base's value ``nominal``, the first place where at least half of the ``window``
+    flights nearest in this column have a verdict in ``bad``.
+
+    The flights are sorted by the column; each run of ``window`` consecutive flights
+    (default max(10, n/8)) has a bad share and a centre (its median value). Returns
+    nominal; share_at_nominal (the run nearest to it); below / above: the centre of
+    the first run with a bad share ≥ 0.5 on that side (None: no such run, the flights
+    there are mostly fine); sampled ([min, max]); window; bad_flights.
+
+    It is a 1-D view of a joint campaign: it finds the fields that drive the failures
+    on their own (a field whose failures come from the other fields shows none).
+    """
+    x = np.asarray(values, float)
+    is_bad = np.isin(np.asarray(verdicts), bad).astype(float)
+    n = len(x)
+    out = {"nominal": nominal, "bad": list(bad), "bad_flights": int(is_bad.sum()), "below": None, "above": None,
+           "share_at_nominal": None, "sampled": [float(x.min()), float(x.max())] if n else None}
+    if not n:
+        return out
+    w = int(min(n, window or max(10, n // 8)))
     order = np.argsort(x, kind="stable")
-    first_bad, last_bad = np.flatnonzero(bad[order])[[0, -1]]
-    return {"ok_up_to": float(x[order][first_bad - 1]) if first_bad > 0 else None,
-            "first_not_ok": float(x[order][first_bad]),
-            "last_not_ok": float(x[order][last_bad]),
-            "ok_from": float(x[order][last_bad + 1]) if last_bad + 1 < len(x) else None,
-            "all_ok": False}
+    xs, bs = x[order], is_bad[order]
+    share = np.convolve(bs, np.ones(w) / w, mode="valid")  # runs [i, i + w)
+    centre = np.array([np.median(xs[i:i + w]) for i in range(len(share))])
+    here = int(np.argmin(np.abs(centre - nominal)))
+    out.update(window=w, share_at_nominal=float(share[here]))
+    below = [j for j in range(here, -1, -1) if centre[j] <= nominal and share[j] >= 0.5]
+    above = [j for j in range(here, len(share)) if centre[j] >= nominal and share[j] >= 0.5]
+    out["below"] = float(centre[below[0]]) if below else None
+    out["above"] = float(centre[above[0]]) if above else None
+    return out
+
+
+def _boundaries(run: CampaignRun, columns: dict, verdicts: list[str]) -> dict:
+    out = {}
+    for name, info in columns.items():
+        nominal = _nominal(run, name, info)
+        if info["categorical"] and not isinstance(info["values"], np.ndarray) or nominal is None:
+            continue
+        out[name] = {"failed": boundary(info["values"], verdicts, nominal, ("failed",)),
+                     "not_ok": boundary(info["values"], verdicts, nominal, ("failed", "degraded"))}
+    return out
 
 
 def worst_index(run: CampaignRun) -> int | None:
@@ -209,7 +256,9 @@ def _stats(values) -> dict:
 def summarize(run: CampaignRun) -> dict:
     """campaign.json's summary: counts and rates of each verdict, percentiles of the
     main metrics (over the flights that did not raise), the rates per bin of each
-    varied field, the ok-only stretches (the failure boundary), reason counts, the worst flight.
+    varied field, the failure boundary along each numeric varied field (``boundary``,
+    for the verdict "failed" and for "not ok"),
+    reason counts, the worst flight.
     Percentiles are observed values (the inverted CDF), so that a flight that never
     settled (inf) does not turn a percentile into NaN."""
     n = len(run.records)
@@ -230,7 +279,7 @@ def summarize(run: CampaignRun) -> dict:
         "metrics": {m: {"unit": _UNITS.get(m, ""), **_stats([r[m] for r in flown])} for m in MAIN_METRICS},
         "reasons": dict(sorted(reasons.items(), key=lambda kv: -kv[1])),
         "by_field": {name: _rates_by_bin(c, verdicts) for name, c in columns.items()},
-        "boundary": {name: _boundary(c, verdicts) for name, c in columns.items() if not c["categorical"]},
+        "boundary": _boundaries(run, columns, verdicts),
     }
     if worst is not None:
         record = run.records[worst]

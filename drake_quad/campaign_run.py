@@ -44,6 +44,7 @@ __all__ = [
     "JOURNAL_NAME",
     "TIMING_FIELDS",
     "VERDICTS",
+    "fly_campaign",
     "fly_flight",
     "read_journal",
     "run_campaign",
@@ -220,7 +221,7 @@ def _window(executor) -> int | None:
     return None
 
 
-def _fly_all(todo: list[Flight], executor, journal: _Journal, on_record) -> list[dict]:
+def _fly_all(todo: list[Flight], executor, on_record) -> list[dict]:
     window = _window(executor) or max(1, len(todo))
     queue = iter(todo)
     pending: dict[cf.Future, int] = {}
@@ -244,7 +245,6 @@ def _fly_all(todo: list[Flight], executor, journal: _Journal, on_record) -> list
                 except Exception as e:  # a worker died, the task was lost or cancelled
                     record = _failed_record(f"{type(e).__name__}: {e}")
                     record.update(index=index, wall_time=math.nan)
-                journal.append(record)
                 records.append(record)
                 on_record(record)
             fill()
@@ -292,6 +292,43 @@ def run_campaign(spec: CampaignSpec, out: str | os.PathLike, *, executor=None, w
             executor.shutdown(wait=False, cancel_futures=True)
 
 
+def fly_campaign(spec: CampaignSpec, executor, *, flights: list[Flight] | None = None,
+                 done: dict[int, dict] | None = None, progress=None, journal=None) -> CampaignRun:
+    """Fly the flights of ``spec`` on ``executor`` and return the records, without
+    writing anything (run_campaign adds the output folder, the journal and resume).
+
+    Args:
+        flights: spec.flights(), if already built.
+        done: records already flown, by index (they are not flown again).
+        progress: optional callable(done, total, failed) after each flight.
+        journal: internal: where run_campaign appends each record.
+    """
+    flights = spec.flights() if flights is None else flights
+    done = done or {}
+    todo = [f for f in flights if f.index not in done]
+    described = describe_executor(executor)
+    failed = sum(r["verdict"] == "failed" for r in done.values())
+    finished = len(done)
+    if progress is not None:
+        progress(finished, spec.count, failed)
+
+    def on_record(record):
+        nonlocal finished, failed
+        finished += 1
+        failed += record["verdict"] == "failed"
+        if journal is not None:
+            journal.append(record)
+        if progress is not None:
+            progress(finished, spec.count, failed)
+
+    start = time.perf_counter()
+    new = _fly_all(todo, executor, on_record)
+    seconds = time.perf_counter() - start
+    by_index = {**done, **{r["index"]: r for r in new}}
+    return CampaignRun(spec=spec, records=[by_index[f.index] for f in flights], flights=flights, seconds=seconds,
+                       resumed=len(done), executor=described)
+
+
 def _run(spec, flights, out, executor, *, resume, progress, flag, figures) -> CampaignRun:
     from .campaign_report import write_outputs
     from .output_folder import output_transaction
@@ -303,31 +340,12 @@ def _run(spec, flights, out, executor, *, resume, progress, flag, figures) -> Ca
         if not resume:
             _empty(staging)
         done = read_journal(journal_path, spec, flag="--resume" if flag else "resume") if resume else {}
-        todo = [f for f in flights if f.index not in done]
-        described = describe_executor(executor)
-        failed = sum(r["verdict"] == "failed" for r in done.values())
-        finished = len(done)
-        if progress is not None:
-            progress(finished, spec.count, failed)
-
-        def on_record(record):
-            nonlocal finished, failed
-            finished += 1
-            failed += record["verdict"] == "failed"
-            if progress is not None:
-                progress(finished, spec.count, failed)
-
-        start = time.perf_counter()
         journal = _Journal(journal_path, spec, fresh=not done)
         try:
-            new = _fly_all(todo, executor, journal, on_record)
+            run = fly_campaign(spec, executor, flights=flights, done=done, progress=progress, journal=journal)
         finally:
             journal.close()
-        seconds = time.perf_counter() - start
-        by_index = {**done, **{r["index"]: r for r in new}}
-        records = [by_index[f.index] for f in flights]
-        run = CampaignRun(spec=spec, records=records, flights=flights, seconds=seconds, resumed=len(done),
-                          executor=described, out=Path(out))
+        run.out = Path(out)
         journal_path.unlink()
         written = write_outputs(staging, run, figures=figures)
     run.files = [Path(out) / p.relative_to(staging) for p in written]
