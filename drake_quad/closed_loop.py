@@ -25,17 +25,19 @@ from dataclasses import dataclass, field
 
 import numpy as np
 from pydrake.systems.analysis import ApplySimulatorConfig, Simulator, SimulatorConfig
-from pydrake.systems.framework import DiagramBuilder
+from pydrake.systems.framework import DiagramBuilder, EventStatus
 from pydrake.systems.primitives import ConstantVectorSource, LogVectorOutput, TrajectorySource
 from pydrake.trajectories import PiecewisePolynomial
 
+from . import limits
+from .dynamics import BODY_RATES, PITCH, POSITION, ROLL
 from .linear_model import LinearModel, hover_linear_model
 from .linear_plant import LinearQuadrotorPlant
 from .lqr import LqrController
 from .metrics import summarize
-from .mpc import MpcController
+from .mpc import MpcController, MpcInfeasibleError
 from .observer import DisturbanceObserver, InputDisturbanceObserver
-from .ots import OptimalTargetSelection
+from .ots import OptimalTargetSelection, TargetUnreachableError
 from .params import QuadrotorParams
 from .paths import path_from_spec
 from .plant import QuadrotorPlant
@@ -44,11 +46,13 @@ from .results import SimulationResult
 from .scenario import Scenario
 from .sensor import OutputSensor
 from .trajectories import ReferenceTrajectory, time_parametrize
+from .verdict import TUMBLE_ANGLE
 
 __all__ = [
     "ClosedLoop",
     "PATH_SETTLE_TIME",
     "TARGET_DURATION",
+    "Watchdog",
     "build_closed_loop",
     "build_trajectory",
     "initial_state",
@@ -102,6 +106,15 @@ def build_trajectory(scenario: Scenario) -> ReferenceTrajectory | None:
         return None
     spec = scenario.path
     waypoints = path_from_spec(spec.shape, file=spec.file or None, every=spec.every)
+    # Both profiles fly the waypoint polyline at most at v_max: its length/v_max bounds
+    # the reference's duration from below. Refuse one too long to fly before building it
+    # (a reference of 1e20 s is also beyond what PiecewisePolynomial's breaks resolve).
+    length = float(np.sum(np.linalg.norm(np.diff(waypoints, axis=0), axis=1)))
+    shortest = length / spec.v_max + spec.hold_start
+    limits.check(limits.MAX_TICKS, shortest / scenario.dt, "path.v_max",
+                 what=f"a path of {length:.4g} m at v_max = {spec.v_max:g} m/s takes at least {shortest:.3g} s, "
+                      f"{shortest / scenario.dt:.3g} control ticks at dt = {scenario.dt:g} s",
+                 hint="a larger v_max or a shorter path")
     return time_parametrize(waypoints, profile=spec.profile, v_max=spec.v_max, a_max=spec.a_max,
                             hold_start=spec.hold_start)
 
@@ -157,6 +170,15 @@ def build_closed_loop(scenario: Scenario, *, params: QuadrotorParams | None = No
     else:
         duration = TARGET_DURATION
     x0 = initial_state(scenario, trajectory)
+    if spec.kind == "mpc":
+        config = spec.mpc_config()
+        solver, stages = config.resolved_solver, (config.horizon + 1 if config.preview else 1)
+    else:
+        solver, stages = None, 1
+    limits.check_flight(duration=duration, dt=scenario.dt, horizon=spec.horizon, solver=solver,
+                        log_plan=log_plan and loggers and spec.kind == "mpc", stages=stages,
+                        duration_field="duration" if scenario.duration is not None
+                        else "duration (the path's, + 5 s)" if trajectory is not None else "duration (default)")
 
     builder = DiagramBuilder()
     if scenario.plant == "nonlinear":
@@ -168,7 +190,6 @@ def build_closed_loop(scenario: Scenario, *, params: QuadrotorParams | None = No
     builder.Connect(wind.get_output_port(), plant.GetInputPort("external_force"))
 
     if spec.kind == "mpc":
-        config = spec.mpc_config()
         controller = builder.AddNamedSystem("controller", MpcController(model, config))
         preview = config.preview
         stages = config.horizon + 1 if preview else 1
@@ -261,31 +282,125 @@ def make_simulator(loop: ClosedLoop) -> Simulator:
     return simulator
 
 
-def run(loop: ClosedLoop, *, progress=None) -> SimulationResult:
-    """Simulate a built loop and collect its logs into a SimulationResult.
+class Watchdog:
+    """Stops a flight whose simulation has gone wrong, as a Simulator monitor.
 
-    Args:
-        progress: optional callable(fraction_done) called about every simulated second.
+    Called after every integrator step (``Simulator.set_monitor``), it ends the
+    simulation (``EventStatus.ReachedTermination``) when, per ``limits``:
+
+    * integrator_stalled: more than MAX_STEPS_PER_TICK integrator steps within one
+      control tick (an ordinary tick takes 1-20; the step is capped at dt);
+    * non_finite_state: a state entry is NaN or infinite;
+    * tumbled: |φ| or |θ| reaches ``verdict.TUMBLE_ANGLE`` (90°);
+    * body_rate_runaway: |p|, |q| or |r| beyond MAX_BODY_RATE;
+    * position_runaway: farther from the start than RUNAWAY_FACTOR × the task's scale
+      (the largest distance from the start to a reference point), and at least
+      RUNAWAY_MIN_DISTANCE.
+
+    ``stop`` is then {"code", "text", "time"}; None while all is well.
     """
-    if not loop.loggers:
-        raise ValueError("loop: built with loggers=False; build_closed_loop(scenario) to simulate it")
-    simulator = make_simulator(loop)
-    simulator.Initialize()
+
+    def __init__(self, loop: ClosedLoop, integrator):
+        self.loop, self.integrator = loop, integrator
+        self.dt = loop.model.dt
+        self.start = np.asarray(loop.initial_state[POSITION], float)
+        if loop.trajectory is not None:
+            points = np.asarray(loop.trajectory.waypoints, float)
+        else:
+            points = np.asarray(loop.scenario.fixed_target, float)[None, :]
+        scale = float(np.max(np.linalg.norm(points - self.start, axis=1)))
+        self.runaway = max(limits.RUNAWAY_FACTOR.value() * scale, limits.RUNAWAY_MIN_DISTANCE.value())
+        self.max_steps = limits.MAX_STEPS_PER_TICK.value()
+        self.max_rate = limits.MAX_BODY_RATE.value()
+        self.stop: dict | None = None
+        self._tick, self._steps_at_tick = -1, 0
+        self._port = loop.plant.GetOutputPort("state")
+
+    def _trip(self, code: str, text: str, t: float):
+        self.stop = {"code": code, "text": f"{text} at t = {t:.3f} s; the simulation was stopped", "time": t}
+        return EventStatus.ReachedTermination(self.loop.diagram, self.stop["text"])
+
+    def __call__(self, root_context):
+        t = root_context.get_time()
+        x = self._port.Eval(self.loop.plant.GetMyContextFromRoot(root_context))
+        if not np.all(np.isfinite(x)):
+            return self._trip("non_finite_state", "the state is not finite", t)
+        tilt = max(abs(x[ROLL]), abs(x[PITCH]))
+        if tilt >= TUMBLE_ANGLE:
+            return self._trip("tumbled", f"roll or pitch reached {np.degrees(tilt):.0f}° (control lost)", t)
+        rate = float(np.max(np.abs(x[BODY_RATES])))
+        if rate > self.max_rate:
+            return self._trip("body_rate_runaway", f"a body rate reached {rate:.3g} rad/s (limit {self.max_rate:g}; "
+                              f"{limits.MAX_BODY_RATE.env} raises it)", t)
+        distance = float(np.linalg.norm(x[POSITION] - self.start))
+        if distance > self.runaway:
+            return self._trip("position_runaway", f"the vehicle is {distance:.3g} m from its start (limit "
+                              f"{self.runaway:.3g} m)", t)
+        steps = self.integrator.get_num_steps_taken()
+        tick = int(np.floor(t / self.dt + 1e-9))
+        if tick != self._tick:
+            self._tick, self._steps_at_tick = tick, steps
+        elif steps - self._steps_at_tick > self.max_steps:
+            return self._trip("integrator_stalled", f"{steps - self._steps_at_tick} integrator steps within one "
+                              f"control tick (limit {self.max_steps}; {limits.MAX_STEPS_PER_TICK.env} raises it)", t)
+        return EventStatus.Succeeded()
+
+
+def _advance(simulator, loop: ClosedLoop, watchdog: Watchdog | None, progress) -> dict | None:
+    """Advance to one sample beyond the last row (the held outputs of row k are read at
+    t_{k+1}); returns the stop record if the flight was stopped early."""
     K, dt = loop.num_ticks, loop.model.dt
-    # One sample beyond the last row: the held outputs of row k are read at t_{k+1}.
     t_end = K * dt + 0.25 * dt
     step = max(dt, round(1.0 / dt) * dt)
     t = 0.0
     while t < t_end:
         t = min(t + step, t_end)
-        simulator.AdvanceTo(t)
+        try:
+            simulator.AdvanceTo(t)
+        except (MpcInfeasibleError, TargetUnreachableError):
+            raise  # the user asked for strict mode
+        except (RuntimeError, ValueError) as e:  # a Drake-internal failure, a diverged state
+            now = simulator.get_context().get_time()
+            first = str(e).strip().splitlines()[0] if str(e).strip() else type(e).__name__
+            return {"code": "simulation_error", "text": f"{first[:300]} at t = {now:.3f} s", "time": now}
+        if watchdog is not None and watchdog.stop is not None:
+            return watchdog.stop
         if progress is not None:
             progress(min(1.0, t / t_end))
+    return None
+
+
+def run(loop: ClosedLoop, *, progress=None, watchdog: bool = True) -> SimulationResult:
+    """Simulate a built loop and collect its logs into a SimulationResult.
+
+    Args:
+        progress: optional callable(fraction_done) called about every simulated second.
+        watchdog: stop the flight early when its simulation goes wrong (see
+            ``Watchdog``); the result then holds the ticks up to the stop, and its
+            metrics the record ("watchdog") and the verdict "failed".
+    """
+    if not loop.loggers:
+        raise ValueError("loop: built with loggers=False; build_closed_loop(scenario) to simulate it")
+    simulator = make_simulator(loop)
+    dog = Watchdog(loop, simulator.get_integrator()) if watchdog else None
+    if dog is not None:
+        simulator.set_monitor(dog)
+    simulator.Initialize()
+    stop = _advance(simulator, loop, dog, progress)
     context = simulator.get_context()
     data = {name: log.FindLog(context).data().T for name, log in loop.loggers.items()}
     times = loop.loggers["state"].FindLog(context).sample_times()
-    if len(times) < K + 1:
+    K = loop.num_ticks
+    if stop is None and len(times) < K + 1:
         raise RuntimeError(f"simulate: expected {K + 1} log samples, got {len(times)}")
+    if stop is not None:
+        # Stopped between two samples: the held outputs of the last logged row are the
+        # ones on the ports now (the controller has not updated since).
+        K = min(len(times), K)
+        for name, log in loop.loggers.items():
+            if len(data[name]) < K + 1:
+                now = log.get_input_port().Eval(log.GetMyContextFromRoot(context))
+                data[name] = np.vstack([data[name], np.asarray(now, float)[None, :]])
     now, held = slice(0, K), slice(1, K + 1)
     N = loop.controller.horizon
     plan = data["plan"][held].reshape(K, N + 1, 12) if "plan" in data else np.zeros((K, 0, 12))
@@ -301,7 +416,7 @@ def run(loop: ClosedLoop, *, progress=None) -> SimulationResult:
     spec = loop.scenario.controller
     result.metrics = summarize(result, loop.model, Q=spec.q_weight * np.eye(12), R=spec.r_weight * np.eye(4),
                                input_constraints=spec.input_constraints,
-                               disturbance_model=loop.scenario.disturbance.model)
+                               disturbance_model=loop.scenario.disturbance.model, stop=stop)
     result.metrics["duration"] = loop.duration
     return result
 

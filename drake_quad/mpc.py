@@ -46,6 +46,7 @@ from pydrake.solvers import (
 from pydrake.systems.framework import LeafSystem
 
 from . import _validation as v
+from . import limits
 from .constraints import INPUT_CONSTRAINTS, input_polytope, project_input, state_polytope
 from .linear_model import LinearModel
 from .terminal import LEVEL_METHODS, exact_level, lqr, vertices_level
@@ -367,6 +368,7 @@ class MpcProblem:
     def __init__(self, model: LinearModel, config: MpcConfig):
         self.model, self.config = model, config
         n, m, N = model.num_states, model.num_inputs, config.horizon
+        limits.check_mpc_memory(N, config.resolved_solver)  # before allocating anything
         self.layout = L = _Layout(n, m, N)
         self.lqr = lqr(model, config.Q, config.R)
         Q, R, A, B = config.Q, config.R, np.asarray(model.A), np.asarray(model.B)

@@ -15,6 +15,7 @@ from pathlib import Path
 import numpy as np
 
 from . import _validation as v
+from . import limits
 
 __all__ = [
     "PATH_SHAPES",
@@ -157,12 +158,14 @@ def _read_csv(file: Path) -> np.ndarray:
     """Parse a comma- or whitespace-separated text file of numbers.
 
     Blank lines and lines starting with '#' are skipped; the first remaining line
-    is taken as a header if it does not parse as numbers.
+    is taken as a header if it does not parse as numbers. Stops (LimitError) as soon
+    as there are more rows than MAX_WAYPOINTS.
     """
     try:
         text = file.read_text(encoding="utf-8")
-    except UnicodeDecodeError:
-        raise ValueError(f"path file '{file}': not a text file (cannot decode as UTF-8)") from None
+    except UnicodeDecodeError as e:
+        raise ValueError(f"path file '{file}': not a text file (byte {e.start} is not UTF-8)") from None
+    max_rows = limits.MAX_WAYPOINTS.value()
     rows = []
     first = True
     for lineno, line in enumerate(text.splitlines(), start=1):
@@ -186,36 +189,70 @@ def _read_csv(file: Path) -> np.ndarray:
                 f"expected {len(rows[0])} like the lines before it"
             )
         rows.append(values)
+        if len(rows) > max_rows and len(values) == 3:
+            limits.check(limits.MAX_WAYPOINTS, len(rows), f"path file '{file}'",
+                         what=f"more than {max_rows:,} waypoints (line {lineno})")
     if not rows:
         raise ValueError(f"path file '{file}': contains no numbers")
     return np.array(rows, dtype=float)
 
 
+def _npy_header(f, file: Path) -> tuple[tuple, np.dtype]:
+    """Read a .npy header (shape, dtype) without reading the data; check the claimed
+    size against the file's, so that a header claiming 10¹²×3 allocates nothing."""
+    try:
+        version = np.lib.format.read_magic(f)
+        reader = getattr(np.lib.format, "_read_array_header", None)
+        if reader is not None:
+            shape, _, dtype = reader(f, version)
+        elif version == (1, 0):
+            shape, _, dtype = np.lib.format.read_array_header_1_0(f)
+        else:
+            shape, _, dtype = np.lib.format.read_array_header_2_0(f)
+    except (ValueError, OSError, EOFError, SyntaxError) as e:
+        raise ValueError(f"path file '{file}': not a valid .npy file ({v.cut(str(e), 120)})") from None
+    if dtype.hasobject:
+        raise ValueError(
+            f"path file '{file}': holds pickled Python objects (an object array), which "
+            "are not loaded for safety; save a plain float array with np.save"
+        )
+    if dtype.kind not in "iuf":  # no bools, complex, strings, structured records
+        raise ValueError(f"path file '{file}': must hold real numbers, got dtype {dtype}")
+    if len(shape) != 2 or 3 not in shape:
+        raise ValueError(
+            f"path file '{file}': must hold an M×3 or 3×M array of waypoints, got shape {shape}"
+        )
+    rows = shape[0] if shape[1] == 3 else shape[1]
+    limits.check(limits.MAX_WAYPOINTS, rows, f"path file '{file}'", what=f"{rows:,} waypoints (shape {shape})")
+    claimed = math.prod(shape) * dtype.itemsize
+    held = os.fstat(f.fileno()).st_size - f.tell()
+    if claimed != held:
+        raise ValueError(
+            f"path file '{file}': its header claims a {shape[0]}×{shape[1]} {dtype} array "
+            f"({limits.format_bytes(claimed)}) but the file holds {limits.format_bytes(held)} of data (truncated?)"
+        )
+    return shape, dtype
+
+
 def _read_npy(file: Path) -> np.ndarray:
     with open(file, "rb") as f:
         magic = f.read(6)
-    if magic != b"\x93NUMPY":
-        # np.load would take any other bytes for a pickle and refuse them as such.
-        raise ValueError(
-            f"path file '{file}': not a .npy file (no NumPy header; pickles and other "
-            "formats are not loaded); save a float array with np.save"
-        )
+        if magic != b"\x93NUMPY":
+            # np.load would take any other bytes for a pickle and refuse them as such.
+            raise ValueError(
+                f"path file '{file}': not a .npy file (no NumPy header; pickles and other "
+                "formats are not loaded); save a float array with np.save"
+            )
+        f.seek(0)
+        _npy_header(f, file)
     try:
         arr = np.load(file, allow_pickle=False)
     except ValueError as e:
-        # "Object arrays cannot be loaded when allow_pickle=False".
-        if "pickle" in str(e).lower():
-            raise ValueError(
-                f"path file '{file}': holds pickled Python objects (an object array), which "
-                "are not loaded for safety; save a plain float array with np.save"
-            ) from None
-        raise ValueError(f"path file '{file}': not a valid .npy file ({e})") from None
+        raise ValueError(f"path file '{file}': not a valid .npy file ({v.cut(str(e), 120)})") from None
     except (OSError, EOFError) as e:
         raise ValueError(f"path file '{file}': not a valid .npy file ({e})") from None
     if not isinstance(arr, np.ndarray):
         raise ValueError(f"path file '{file}': does not hold a single array")
-    if arr.dtype.kind not in "iuf":  # no bools, complex, strings, structured records
-        raise ValueError(f"path file '{file}': must hold real numbers, got dtype {arr.dtype}")
     return arr.astype(float)
 
 
@@ -233,7 +270,11 @@ def load_path(file: str | os.PathLike) -> np.ndarray:
 
     Raises ``ValueError`` naming the file for: a missing or unreadable file, an
     extension other than .npy/.csv, a pickled .npy, text that is not numbers, a
-    shape that is neither M×3 nor 3×M, a non-finite value, fewer than two points.
+    shape that is neither M×3 nor 3×M, a non-finite value, fewer than two points; a
+    FIFO, folder or device is named as what it is. ``limits.LimitError`` (a ValueError)
+    for a file beyond MAX_PATH_FILE_BYTES, more than MAX_WAYPOINTS waypoints, or a
+    coordinate beyond MAX_COORDINATE; a .npy header is checked (claimed shape against
+    the limits and the file's size) before any data is read.
     """
     path = Path(file)
     ext = path.suffix.lower()
@@ -241,9 +282,10 @@ def load_path(file: str | os.PathLike) -> np.ndarray:
         raise ValueError(
             f"path file '{path}': unsupported extension {path.suffix or '(none)'!r}; use .npy or .csv"
         )
-    if not path.is_file():
-        what = "is a folder, not a file" if path.is_dir() else "does not exist"
-        raise ValueError(f"path file '{path}': {what}")
+    problem = v.file_kind_problem(path)
+    if problem:
+        raise ValueError(f"path file '{path}': {problem}")
+    limits.check(limits.MAX_PATH_FILE_BYTES, path.stat().st_size, f"path file '{path}'")
     try:
         arr = _read_npy(path) if ext == ".npy" else _read_csv(path)
     except PermissionError as e:
@@ -259,6 +301,8 @@ def load_path(file: str | os.PathLike) -> np.ndarray:
         raise ValueError(f"path file '{path}': waypoint {bad} has a non-finite value {arr[bad]}")
     if arr.shape[0] < 2:
         raise ValueError(f"path file '{path}': needs at least two waypoints, got {arr.shape[0]}")
+    limits.check(limits.MAX_WAYPOINTS, arr.shape[0], f"path file '{path}'", what=f"{arr.shape[0]:,} waypoints")
+    limits.check_coordinates(f"path file '{path}'", arr)
     return np.ascontiguousarray(arr)
 
 

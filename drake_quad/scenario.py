@@ -23,9 +23,8 @@ import os
 from dataclasses import dataclass, field
 from typing import Optional
 
-from pydrake.common.yaml import yaml_dump
-
 from . import _validation as v
+from . import limits
 from .constraints import INPUT_CONSTRAINTS
 from .linear_model import DISCRETIZATIONS
 from .mpc import FALLBACKS, SOLVERS, TERMINAL_MODES, MpcConfig
@@ -34,7 +33,7 @@ from .params import QuadrotorParams
 from .paths import PATH_SHAPES
 from .terminal import LEVEL_METHODS
 from .trajectories import PROFILES
-from .yaml_io import dump_dict, load_config
+from .yaml_io import config_from_dict, dump_dict, load_config
 
 __all__ = [
     "CONTROLLER_KINDS",
@@ -237,14 +236,17 @@ class Scenario:
         v.one_of("discretization", self.discretization, DISCRETIZATIONS)
         if self.initial_position is not None:
             set_("initial_position", v.finite_vector("initial_position", self.initial_position, 3))
+            limits.check_coordinates("initial_position", self.initial_position)
         if self.initial_state is not None:
             set_("initial_state", v.finite_vector("initial_state", self.initial_state, 12))
+            limits.check_coordinates("initial_state", self.initial_state[:3])
             if max(abs(self.initial_state[7]), abs(self.initial_state[6])) >= math.pi / 2:
                 raise ValueError("initial_state: roll and pitch must be inside (−π/2, π/2)")
         if self.target is not None and self.path is not None:
             raise ValueError("target: give a target or a path, not both")
         if self.target is not None:
             set_("target", v.finite_vector("target", self.target, 3))
+            limits.check_coordinates("target", self.target)
         if self.path is not None and not isinstance(self.path, PathSpec):
             raise ValueError(f"path: must be a PathSpec, got {type(self.path).__name__}")
         for name, cls in (("controller", ControllerSpec), ("disturbance", DisturbanceSpec),
@@ -279,7 +281,7 @@ class Scenario:
     @staticmethod
     def from_dict(data: dict) -> Scenario:
         """A Scenario from plain dicts (as ``to_dict`` or a parsed YAML give)."""
-        return load_config(Scenario, data=yaml_dump(data))
+        return config_from_dict(Scenario, data, where="scenario")
 
     @staticmethod
     def load(filename: str | os.PathLike) -> Scenario:

@@ -197,8 +197,12 @@ def bang_bang_profile(
         target = w[i + 1]
         delta = target - current
         length = float(np.linalg.norm(delta))
-        if length < _MIN_SEGMENT_LENGTH or 2.0 * math.sqrt(length / a_max) < _MIN_PIECE_DURATION:
+        if length < _MIN_SEGMENT_LENGTH:
             continue  # a repeated waypoint: no motion, passed now
+        if 2.0 * math.sqrt(length / a_max) < _MIN_PIECE_DURATION:
+            raise ValueError(f"a_max: at {a_max:g} m/s² the {length:.3g} m segment to waypoint {i + 1} takes "
+                             f"{2.0 * math.sqrt(length / a_max):.2g} s, below the {_MIN_PIECE_DURATION:g} s "
+                             "resolution of the reference; use a smaller a_max")
         e = delta / length
         t_cruise = (length - v_max**2 / a_max) / v_max
         if t_cruise >= _MIN_PIECE_DURATION:  # trapezoid
