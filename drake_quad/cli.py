@@ -80,13 +80,13 @@ class ProgressBar:
         self.stream.flush()
 
 
-def check_output_folder(path: str | os.PathLike) -> Path:
-    """Create ``path`` if needed and prove a file can be written there; CliError if not."""
-    from .results import writable_folder
+def check_output_folder(path: str | os.PathLike, flag: str = "--out") -> Path:
+    """Create ``path`` if needed and prove a file can be written there; CliError naming the flag if not."""
+    from .output_folder import OutputFolderError, writable_folder
     try:
-        return writable_folder(path, what="output", create=True)
-    except OSError as e:
-        raise CliError(str(e.strerror)) from None
+        return writable_folder(path, what="output", create=True, flag=flag)
+    except OutputFolderError as e:
+        raise CliError(str(e)) from None
 
 
 # -- fly ---------------------------------------------------------------------------------
@@ -314,7 +314,7 @@ def _reproduce(args) -> int:
     except ImportError as e:
         raise CliError(f"drake-quad reproduce: needs the experiments/ folder of the source checkout ({e})") from None
     out = check_output_folder(args.out)
-    replays = check_output_folder(args.replays)
+    replays = check_output_folder(args.replays, "--replays")
     reproduce(out, smoke=args.smoke, workers=args.workers, only=args.only, replays=replays)
     return 0
 

@@ -11,9 +11,10 @@ import math
 import numpy as np
 
 from .constraints import input_polytope
+from .held_controller import Fallback, MpcStatus
 from .linear_model import LinearModel
-from .mpc import Fallback, MpcStatus
 from .verdict import judge
+from .weights import default_weights
 
 __all__ = [
     "angle_violation",
@@ -109,8 +110,9 @@ def summarize(result, model: LinearModel, *, Q=None, R=None, input_constraints: 
         {"skipped": why}): see ``verdict.judge``; ``stop`` is the watchdog's record
         when ``closed_loop.run`` stopped the flight early (also kept as "watchdog").
     """
-    Q = 0.1 * np.eye(12) if Q is None else np.asarray(Q)
-    R = 0.01 * np.eye(4) if R is None else np.asarray(R)
+    Q0, R0 = default_weights()
+    Q = Q0 if Q is None else np.asarray(Q)
+    R = R0 if R is None else np.asarray(R)
     t = result.t
     err = position_errors(result.position, result.y_ref)
     last_second = t >= t[-1] - 1.0 + 1e-9
