@@ -47,20 +47,17 @@ from __future__ import annotations
 import dataclasses
 import difflib
 import hashlib
-import itertools
 import json
 import math
 import os
 import typing
 import zlib
 from dataclasses import dataclass
-from pathlib import Path
 
 import numpy as np
-from pydrake.common.yaml import yaml_load
 
 from .scenario import Scenario
-from .yaml_io import ConfigError, _unwrap_optional, load_config_mapping
+from .yaml_io import ConfigError, _unwrap_optional, load_config_mapping, parse_yaml, read_yaml_file
 
 __all__ = [
     "CampaignSpec",
@@ -309,14 +306,7 @@ class CampaignSpec:
     def load(filename: str | os.PathLike) -> CampaignSpec:
         """Read a campaign file; a relative ``base.path.file`` is relative to its folder."""
         where = str(filename)
-        path = Path(filename)
-        if not path.is_file():
-            raise ConfigError(f"{where}: no such file" if not path.exists() else f"{where}: not a file")
-        try:
-            text = path.read_text()
-        except (OSError, UnicodeDecodeError) as e:
-            raise ConfigError(f"{where}: cannot be read ({getattr(e, 'strerror', None) or e})") from None
-        spec = CampaignSpec.loads(text, source=where)
+        spec = CampaignSpec.from_dict(read_yaml_file(filename), source=where)
         base = spec.base
         if base.path is not None and base.path.shape == "file" and not os.path.isabs(base.path.file):
             folder = os.path.dirname(os.path.abspath(filename))
@@ -327,11 +317,7 @@ class CampaignSpec:
     @staticmethod
     def loads(text: str, *, source: str = "<yaml string>") -> CampaignSpec:
         """Read a campaign from YAML text; errors name ``source``."""
-        try:
-            raw = yaml_load(data=text) if text.strip() else {}
-        except Exception as e:  # the YAML parser's own error types
-            raise ConfigError(f"{source}: not valid YAML: {e}") from None
-        return CampaignSpec.from_dict(raw, source=source)
+        return CampaignSpec.from_dict(parse_yaml(text, source), source=source)
 
     @staticmethod
     def from_dict(data, *, source: str = "campaign") -> CampaignSpec:
@@ -500,8 +486,3 @@ def _replace(obj, changes: dict):
         else:
             kwargs[name] = change
     return dataclasses.replace(obj, **kwargs)
-
-
-def grid_points(spec: CampaignSpec) -> list[tuple]:
-    """The grid's G points in flight order (tuples of the grid fields' values)."""
-    return list(itertools.product(*(v.values for v in spec.grids)))

@@ -33,6 +33,7 @@ from typing import NamedTuple
 import numpy as np
 from pydrake.solvers import MathematicalProgram
 
+from . import limits
 from .constraints import input_polytope, state_polytope
 from .linear_model import LinearModel
 from .mpc_config import MpcConfig
@@ -102,6 +103,7 @@ class MpcProblem:
 
         self.model, self.config = model, config
         n, m, N = model.num_states, model.num_inputs, config.horizon
+        limits.check_mpc_memory(N, config.resolved_solver)  # before allocating anything
         self.num_states, self.num_inputs, self.horizon = n, m, N
         self.lqr = lqr(model, config.Q, config.R)
         self.input_set = input_polytope(model, config.input_constraints)

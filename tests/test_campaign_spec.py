@@ -188,7 +188,7 @@ def test_bad_campaign_files_name_the_file_and_the_key(tmp_path, text, message):
 def test_a_missing_file_is_named(tmp_path):
     with pytest.raises(ConfigError, match="nope.yaml: no such file"):
         CampaignSpec.load(tmp_path / "nope.yaml")
-    with pytest.raises(ConfigError, match="not a file"):
+    with pytest.raises(ConfigError, match="is a folder, not a regular file"):
         CampaignSpec.load(tmp_path)
 
 
