@@ -182,15 +182,19 @@ def _nominal(run: CampaignRun, column: str, info: dict) -> float | None:
 
 
 def boundary(values, verdicts, nominal: float, bad=("failed",), *, window: int | None = None) -> dict:
-    """Where along one varied column flights start failing: walking outward from the
-    base's value ``nominal``, the first place where at least half of the ``window``
-    flights nearest in this column have a verdict in ``bad``.
+    """Where along one varied column flights start failing, on each side of the base's
+    value ``nominal``: the value beyond which most neighbouring flights are bad.
 
     The flights are sorted by the column; each run of ``window`` consecutive flights
-    (default max(10, n/8)) has a bad share and a centre (its median value). Returns
-    nominal; share_at_nominal (the run nearest to it); below / above: the centre of
-    the first run with a bad share ≥ 0.5 on that side (None: no such run, the flights
-    there are mostly fine); sampled ([min, max]); window; bad_flights.
+    (default max(10, n/8)) has a share of verdicts in ``bad`` and a centre (its median
+    value). On each side of ``nominal`` the boundary is the centre of the innermost run
+    such that it and every run farther out have a bad share ≥ 0.5 ("beyond here, most
+    flights are bad"); None when the outermost run is mostly fine. A single unlucky run
+    in the middle of the range is not a boundary.
+
+    Returns nominal, below, above, from_nominal (True when the run nearest the nominal
+    value is already part of a bad stretch: bad everywhere sampled on that side),
+    share_at_nominal, sampled ([min, max]), window, bad_flights, bad.
 
     It is a 1-D view of a joint campaign: it finds the fields that drive the failures
     on their own (a field whose failures come from the other fields shows none).
@@ -199,7 +203,8 @@ def boundary(values, verdicts, nominal: float, bad=("failed",), *, window: int |
     is_bad = np.isin(np.asarray(verdicts), bad).astype(float)
     n = len(x)
     out = {"nominal": nominal, "bad": list(bad), "bad_flights": int(is_bad.sum()), "below": None, "above": None,
-           "share_at_nominal": None, "sampled": [float(x.min()), float(x.max())] if n else None}
+           "from_nominal": False, "share_at_nominal": None,
+           "sampled": [float(x.min()), float(x.max())] if n else None}
     if not n:
         return out
     w = int(min(n, window or max(10, n // 8)))
@@ -209,10 +214,17 @@ def boundary(values, verdicts, nominal: float, bad=("failed",), *, window: int |
     centre = np.array([np.median(xs[i:i + w]) for i in range(len(share))])
     here = int(np.argmin(np.abs(centre - nominal)))
     out.update(window=w, share_at_nominal=float(share[here]))
-    below = [j for j in range(here, -1, -1) if centre[j] <= nominal and share[j] >= 0.5]
-    above = [j for j in range(here, len(share)) if centre[j] >= nominal and share[j] >= 0.5]
-    out["below"] = float(centre[below[0]]) if below else None
-    out["above"] = float(centre[above[0]]) if above else None
+    for side, runs in (("below", [j for j in range(len(share)) if centre[j] <= nominal]),
+                       ("above", [j for j in reversed(range(len(share))) if centre[j] >= nominal])):
+        # runs: outermost first; walk inward while most flights are bad
+        inner = None
+        for j in runs:
+            if share[j] < 0.5:
+                break
+            inner = j
+        if inner is not None:
+            out[side] = float(centre[inner])
+            out["from_nominal"] |= inner == here
     return out
 
 
@@ -228,18 +240,20 @@ def _boundaries(run: CampaignRun, columns: dict, verdicts: list[str]) -> dict:
 
 
 def worst_index(run: CampaignRun) -> int | None:
-    """The worst flight: the most severe verdict, then the largest final error (a flight
-    that raised counts as infinitely far), then the lowest index."""
+    """The position in ``run.records`` of the worst flight: the most severe verdict, then
+    the largest final error (a flight that raised counts as infinitely far), then the
+    lowest flight index."""
     if not run.records:
         return None
 
-    def key(record):
+    def key(k):
+        record = run.records[k]
         e = record.get("final_error")
         e = math.inf if e is None or math.isnan(e) else e
         return (VERDICTS.index(record["verdict"]) if record["verdict"] in VERDICTS else len(VERDICTS), e,
                 -record["index"])
 
-    return max(run.records, key=key)["index"]
+    return max(range(len(run.records)), key=key)
 
 
 def _stats(values) -> dict:
@@ -283,7 +297,8 @@ def summarize(run: CampaignRun) -> dict:
     }
     if worst is not None:
         record = run.records[worst]
-        summary["worst"] = {"index": worst, "verdict": record["verdict"], "reasons": record.get("reasons", []),
+        summary["worst"] = {"index": record["index"], "position": worst, "verdict": record["verdict"],
+                            "reasons": record.get("reasons", []),
                             "final_error": record["final_error"], "error": record.get("error", ""),
                             "values": run.flights[worst].values}
     return summary
@@ -424,8 +439,9 @@ def plot_success_rates(run: CampaignRun, columns: dict):
 
 # -- writing ------------------------------------------------------------------------------------
 
-def _worst_yaml(run: CampaignRun, index: int) -> bytes:
-    record, flight = run.records[index], run.flights[index]
+def _worst_yaml(run: CampaignRun, position: int) -> bytes:
+    record, flight = run.records[position], run.flights[position]
+    index = record["index"]
     lines = [f"# The worst flight of the campaign {run.spec.source or ''} (fingerprint "
              f"{run.spec.fingerprint()[:12]}…): flight {index},",
              f"# verdict {record['verdict']} ({', '.join(record.get('reasons', ())) or 'no reasons'}), "
@@ -437,20 +453,25 @@ def _worst_yaml(run: CampaignRun, index: int) -> bytes:
     return ("\n".join(lines) + "\n" + yaml_dump(flight.scenario.to_dict())).encode()
 
 
-def write_outputs(folder: Path, run: CampaignRun, *, figures: bool = True) -> list[Path]:
-    """Write every output of ``run`` into ``folder`` (each file whole); sets run.summary."""
+def write_outputs(folder: Path, run: CampaignRun, *, figures: bool | str = True) -> list[Path]:
+    """Write every output of ``run`` into ``folder`` (each file whole); sets run.summary.
+
+    figures: True or "all" (every figure), "summary" (histograms.png and
+    success_rate.png only), False (none)."""
+    if figures not in (True, False, "all", "summary"):
+        raise ValueError(f"figures: must be True, False, 'all' or 'summary'; got {figures!r}")
     from .plots import save_figure
 
     folder = Path(folder)
     written = [atomic_write_bytes(folder / "flights.csv", _csv_bytes(*flight_table(run)))]
     run.summary = summarize(run)
-    worst = run.summary.get("worst", {}).get("index")
+    worst = run.summary.get("worst", {}).get("position")
     if worst is not None:
         written.append(atomic_write_bytes(folder / "worst.yaml", _worst_yaml(run, worst)))
     if figures and run.records:
         columns = analysis_columns(run)
         written.append(save_figure(plot_histograms(run), folder / "histograms.png", dpi=100))
-        for v in run.spec.vary:
+        for v in run.spec.vary if figures != "summary" else ():
             if any(c["field"] == v.field for c in columns.values()):
                 written.append(save_figure(plot_against_field(run, v.field, columns), folder / f"vs_{v.field}.png",
                                            dpi=100))

@@ -35,6 +35,7 @@ STUDIES = {
     "fig11_13_disturbance": "fig11_13_disturbance",
     "fig14_17_paths": "fig14_17_paths",
     "robustness": "robustness",
+    "robustness_campaign": "robustness_campaign",
 }
 
 CLAIMS = {
@@ -103,8 +104,9 @@ def render_report(studies: list[StudyResult], *, smoke: bool, seconds: float, ma
             lines.append(f"| {c.plant} | {c.text} {c.measured} | **{verdict_text(c.holds)}** | {c.reason} |")
         lines.append("")
     for s in studies:
-        table = s.numbers.get("report_table")
-        if table:
+        tables = s.numbers.get("report_tables") or ([s.numbers["report_table"]] if s.numbers.get("report_table")
+                                                     else [])
+        for table in tables:
             lines += [f"### {table['title']}", "", "| " + " | ".join(table["columns"]) + " |",
                       "|" + "---|" * len(table["columns"])]
             lines += ["| " + " | ".join(str(x) for x in row) + " |" for row in table["rows"]]

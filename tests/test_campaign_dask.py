@@ -104,3 +104,23 @@ def test_reproduce_on_the_scheduler_gives_todays_numbers(cluster, tmp_path):
     a = json.loads((tmp_path / "a" / "robustness" / "numbers.json").read_text())
     b = json.loads((tmp_path / "b" / "robustness" / "numbers.json").read_text())
     assert a == b and len(a["runs"]) == 8
+
+
+def test_the_benchmark_runs_on_the_cluster_and_writes_its_json(cluster, tmp_path):
+    from experiments import bench_campaign
+
+    out = tmp_path / "bench" / "bench_campaign.json"
+    assert bench_campaign.main(["--count", "4", "--scheduler", cluster.address, "--validate", "100",
+                                "--out", str(out)]) == 0
+    report = json.loads(out.read_text())
+    assert report["settings"]["count"] == 4 and report["settings"]["workers"] == 2
+    res = report["results"]
+    assert res["identical_numbers"] is True
+    assert res["speedup"] == pytest.approx(res["cluster_flights_per_second"] / res["serial_flights_per_second"])
+    assert res["efficiency"] == pytest.approx(res["speedup"] / 2)
+    rep = report["repetitions"][0]
+    assert set(rep["cluster"]["memory"]) == set(cluster.worker_memory())  # one entry per worker
+    assert all(m["start_mb"] > 10 for m in rep["cluster"]["memory"].values())
+    est = report["estimate_10k"]
+    assert est["one_worker_hours"] == pytest.approx(10_000 / res["serial_flights_per_second"] / 3600)
+    assert report["targets"]["efficiency"]["target"] == ">= 0.85"

@@ -5,6 +5,7 @@ import csv
 import json
 import math
 
+import numpy as np
 import pytest
 
 from drake_quad import campaign_run
@@ -243,3 +244,28 @@ def test_cli_campaign(tmp_path, capsys):
         assert main(["campaign", *argv]) == 2, argv
         err = capsys.readouterr().err.strip()
         assert message in err and "\n" not in err, err
+
+
+def test_the_failure_boundary_finds_where_most_flights_go_bad():
+    from drake_quad.campaign_report import boundary
+
+    rng = np.random.default_rng(0)
+    x = rng.uniform(0.5, 2.0, 400)
+    # Every flight below 0.8 fails; elsewhere 10 % fail at random (other causes).
+    verdicts = np.where((x < 0.8) | (rng.uniform(size=400) < 0.1), "failed", "ok")
+    b = boundary(x, verdicts, 1.0)
+    w = b["window"]
+    assert w == 50 and b["above"] is None and not b["from_nominal"]
+    # The innermost mostly-failed run of 50 sorted flights is centred within half a run of 0.8.
+    spacing = 1.5 / 400
+    assert 0.8 - 0.5 * w * spacing - 0.05 <= b["below"] <= 0.8 + 0.05
+    assert b["share_at_nominal"] < 0.5 and b["sampled"] == [x.min(), x.max()]
+    # A bad stretch in the middle, not reaching the end, is not a boundary.
+    mid = np.where(np.abs(x - 1.5) < 0.1, "failed", "ok")
+    assert boundary(x, mid, 1.0)["above"] is None
+    # Bad everywhere: flagged as bad from the nominal value on.
+    everywhere = boundary(x, np.full(400, "degraded"), 1.0, ("failed", "degraded"))
+    assert everywhere["from_nominal"] and everywhere["below"] is not None and everywhere["above"] is not None
+    # All fine: no boundary.
+    fine = boundary(x, np.full(400, "ok"), 1.0)
+    assert fine["below"] is None and fine["above"] is None and fine["bad_flights"] == 0
