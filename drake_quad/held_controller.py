@@ -104,6 +104,8 @@ class HeldController(LeafSystem):
     A non-finite value on an input port raises ValueError naming the port.
     """
 
+    __slots__ = ()  # one __dict__, so that the garbage collector can free it (see _systems.py)
+
     def __init__(self, model: LinearModel, *, horizon: int, per_stage_references: bool, initial_status: int):
         super().__init__()
         self.model = model

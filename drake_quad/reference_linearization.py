@@ -22,6 +22,7 @@ from pydrake.systems.framework import BasicVector, LeafSystem
 from pydrake.systems.primitives import FirstOrderTaylorApproximation
 
 from . import _validation as v
+from ._systems import weak_calc
 from .linear_model import DISCRETIZATIONS
 from .params import QuadrotorParams
 from .plant import QuadrotorPlant
@@ -103,6 +104,8 @@ class ReferenceLinearization(LeafSystem):
     The table is computed once, here (``linearize_along``); a tick only slices it.
     """
 
+    __slots__ = ()  # one __dict__, so that the garbage collector can free it (see _systems.py)
+
     def __init__(self, times, states, inputs, *, dt: float, horizon: int, params: QuadrotorParams | None = None,
                  discretization: str = "euler"):
         super().__init__()
@@ -118,7 +121,7 @@ class ReferenceLinearization(LeafSystem):
                                                  discretization=discretization)
         # One packed row per sample: a tick takes N consecutive rows.
         self._rows = pack_stage_models(self.A, self.B, self.c).reshape(len(times), -1)
-        self.DeclareVectorOutputPort("stage_model", BasicVector(stage_model_size(self.horizon)), self._calc,
+        self.DeclareVectorOutputPort("stage_model", BasicVector(stage_model_size(self.horizon)), weak_calc(self._calc),
                                      prerequisites_of_calc={self.time_ticket()})
 
     def stage_indices(self, t: float) -> np.ndarray:

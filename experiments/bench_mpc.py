@@ -798,9 +798,13 @@ def write_json(report: dict, path: str) -> None:
     from drake_quad.output_folder import output_file
 
     with output_file(path, what="benchmark", flag="--out") as tmp:
-        with open(tmp, "w") as f:
-            json.dump(report, f, indent=2)
-            f.write("\n")
+        _dump_json(report, tmp)
+
+
+def _dump_json(report: dict, path) -> None:
+    with open(path, "w") as f:
+        json.dump(report, f, indent=2)
+        f.write("\n")
 
 
 def main(argv=None) -> int:
@@ -821,10 +825,18 @@ def main(argv=None) -> int:
     else:
         kw = dict(horizons=args.horizons or DEFAULT_HORIZONS, steps=args.steps or DEFAULT_STEPS,
                   repeats=args.repeats or DEFAULT_REPEATS)
-    report = run_benchmark(mix_groups=args.mix_groups, cvxpy_repeats=args.cvxpy_repeats, **kw)
-    report["settings"]["smoke"] = bool(args.smoke)
-    print(format_table(report))
-    write_json(report, args.out)
+    from drake_quad.output_folder import OutputFolderError, output_file
+    try:
+        # The file's lock is taken before the benchmark runs: a second benchmark writing the same
+        # file is refused at once, not after minutes of timing.
+        with output_file(args.out, what="benchmark", flag="--out") as tmp:
+            report = run_benchmark(mix_groups=args.mix_groups, cvxpy_repeats=args.cvxpy_repeats, **kw)
+            report["settings"]["smoke"] = bool(args.smoke)
+            print(format_table(report))
+            _dump_json(report, tmp)
+    except OutputFolderError as e:
+        print(f"bench_mpc: error: {e}", file=sys.stderr)
+        return 2
     _log(f"[bench_mpc] wrote {args.out}")
     return 0
 
