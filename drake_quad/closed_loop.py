@@ -385,8 +385,13 @@ def run(loop: ClosedLoop, *, progress=None, watchdog: bool = True) -> Simulation
     dog = Watchdog(loop, simulator.get_integrator()) if watchdog else None
     if dog is not None:
         simulator.set_monitor(dog)
-    simulator.Initialize()
-    stop = _advance(simulator, loop, dog, progress)
+    try:
+        simulator.Initialize()
+        stop = _advance(simulator, loop, dog, progress)
+    finally:
+        # The monitor holds the loop: a reference cycle through C++ that the garbage
+        # collector cannot see, so every flight's diagram would stay alive.
+        simulator.clear_monitor()
     context = simulator.get_context()
     data = {name: log.FindLog(context).data().T for name, log in loop.loggers.items()}
     times = loop.loggers["state"].FindLog(context).sample_times()
