@@ -25,6 +25,7 @@ serial run, except the wall-clock measurements TIMING_FIELDS.
 from __future__ import annotations
 
 import concurrent.futures as cf
+import gc
 import json
 import math
 import os
@@ -61,6 +62,8 @@ VERDICTS = ("ok", "degraded", "failed")  # drake_quad.verdict's, best first
 JOURNAL_NAME = "journal.jsonl"
 JOURNAL_FORMAT = 1
 _ERROR_CHARS = 500  # of a flight's error message kept in the records
+COLLECT_EVERY = 20  # flights per process between full garbage collections (see fly_flight)
+_flown_here = 0
 
 
 def fly_flight(index: int, scenario) -> dict:
@@ -84,7 +87,20 @@ def fly_flight(index: int, scenario) -> dict:
         record = _failed_record(f"{type(e).__name__}: {e}", where=_where(e))
     record["index"] = int(index)
     record["wall_time"] = time.perf_counter() - start
+    _collect_now_and_then()
     return record
+
+
+def _collect_now_and_then() -> None:
+    """A full garbage collection every COLLECT_EVERY flights of this process. A flown loop
+    is garbage (docs/choices.md, Memory), but Python's collector visits the oldest
+    generation ever more rarely as the heap grows: without this a worker's RSS crept
+    up by ≈ 0.15 MB a flight over 200 flights (≈ 1.5 GB over a 10,000-flight campaign);
+    with it, flat. One collection takes ≈ 50–80 ms, so ≈ 1 % of the flights' time."""
+    global _flown_here
+    _flown_here += 1
+    if _flown_here % COLLECT_EVERY == 0:
+        gc.collect()
 
 
 def _code(reason) -> str:
