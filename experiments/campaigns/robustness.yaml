@@ -12,6 +12,7 @@ base:
   controller: {horizon: 10, terminal: cost, beta: 4.0}
   noise_std: 0.01             # m per axis
   observer_gain: 0.1
+  integrator_accuracy: 1.0e-4 # a third faster than the default 1e-6; all 240 verdicts are the same (checked)
 count: 240
 seed: 2026
 vary:
