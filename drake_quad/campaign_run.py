@@ -7,9 +7,10 @@
     run.records[17]["verdict"], run.summary["success_rate"]
 
 Order of work: every flight's Scenario is built and validated (spec.flights()),
-the output folder is checked and locked, then the executor starts and the flights
-run. A flight that raises (or whose worker dies) is recorded with its error and the
-verdict "failed"; the campaign goes on. Each finished flight is appended to a
+the output folder is checked, the executor starts (a bad address or a missing Dask
+fails here), the folder is locked, and the flights run. A flight that raises (or
+whose worker dies) is recorded with its error and the verdict "failed"; the
+campaign goes on. Each finished flight is appended to a
 journal in the output folder's staging area, so that an interrupted campaign
 (Ctrl-C, a killed process, a lost cluster) resumes with ``resume=True`` without
 flying its finished flights again; the journal names the spec's fingerprint, and
@@ -37,6 +38,7 @@ from pathlib import Path
 
 from .campaign_spec import CampaignSpec, Flight
 from .executors import describe_executor, make_executor
+from .verdict import VERDICTS  # best first
 from .yaml_io import ConfigError
 
 __all__ = [
@@ -58,7 +60,6 @@ FLIGHT_METRICS = (
     "solve_time_median", "solve_time_p99",
 )
 TIMING_FIELDS = ("solve_time_median", "solve_time_p99", "wall_time")  # measurements of the machine, s
-VERDICTS = ("ok", "degraded", "failed")  # drake_quad.verdict's, best first
 JOURNAL_NAME = "journal.jsonl"
 JOURNAL_FORMAT = 1
 _ERROR_CHARS = 500  # of a flight's error message kept in the records
