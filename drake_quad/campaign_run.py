@@ -306,7 +306,7 @@ def run_campaign(spec: CampaignSpec, out: str | os.PathLike, *, executor=None, w
         return _run(spec, flights, out, executor, resume=resume, progress=progress, flag=flag, figures=figures)
     finally:
         if owned:
-            executor.shutdown(wait=False, cancel_futures=True)
+            executor.shutdown(wait=True, cancel_futures=True)
 
 
 def fly_campaign(spec: CampaignSpec, executor, *, flights: list[Flight] | None = None,

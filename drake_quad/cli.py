@@ -373,7 +373,7 @@ def _reproduce(args) -> int:
     except OSError as e:
         return _write_failed("reproduce", args.out, e)
     finally:
-        executor.shutdown(wait=False, cancel_futures=True)
+        executor.shutdown(wait=True, cancel_futures=True)
     return 0
 
 
