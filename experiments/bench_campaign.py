@@ -11,7 +11,8 @@ clock starts every process has flown one warm-up flight (imports, first builds),
 the cluster's start-up is timed on its own. Wall time covers the whole
 ``fly_campaign`` (submission, the flights, collecting the records), not the outputs.
 
-Scaling efficiency = (flights/s on W workers) / (W × flights/s serially); target ≥ 0.85.
+Scaling efficiency = (flights/s on W workers) / (W × flights/s serially), per repetition
+(its two runs are back to back), and the median over the repetitions; target ≥ 0.85.
 Memory: the resident set (RSS) of each worker after the warm-up, at each quarter of the
 campaign and at the end (and this process's for the serial run): it should stay flat.
 The 10,000-flight estimate: 10,000 × the measured serial seconds per flight (one
@@ -167,12 +168,17 @@ def run_benchmark(*, count: int, workers: int, repeats: int, scheduler: str | No
 
     fps_serial = float(np.median([r["serial"]["flights_per_second"] for r in reps]))
     fps_cluster = float(np.median([r["cluster"]["flights_per_second"] for r in reps]))
-    efficiency = fps_cluster / (n_workers * fps_serial)
+    # Each repetition's serial and cluster runs are back to back: their ratio is the
+    # estimate least disturbed by a load that changes over minutes (a shared machine).
+    efficiencies = [r["efficiency"] for r in reps]
+    efficiency = float(np.median(efficiencies))
     records = reps[0]["serial"]["records"]
     walls = np.array([r["wall_time"] for r in records])
     verdicts = [r["verdict"] for r in records]
     per_flight = 1.0 / fps_serial
-    growth = max(m["growth_mb"] for r in reps for m in r["cluster"]["memory"].values())
+    growth = max(m["growth_mb"] for m in reps[-1]["cluster"]["memory"].values())
+    first_to_last = {k: (reps[-1]["cluster"]["memory"][k]["end_mb"] - reps[0]["cluster"]["memory"][k]["start_mb"])
+                     for k in reps[0]["cluster"]["memory"] if k in reps[-1]["cluster"]["memory"]}
     report = {
         "benchmark": "bench_campaign",
         "created_utc": time.strftime("%Y-%m-%dT%H:%M:%SZ", time.gmtime()),
@@ -188,9 +194,10 @@ def run_benchmark(*, count: int, workers: int, repeats: int, scheduler: str | No
         "repetitions": [{k: ({kk: vv for kk, vv in v.items() if kk != "records"} if isinstance(v, dict) else v)
                          for k, v in rep.items()} for rep in reps],
         "results": {"serial_flights_per_second": fps_serial, "cluster_flights_per_second": fps_cluster,
-                    "speedup": fps_cluster / fps_serial, "efficiency": efficiency,
+                    "speedup": efficiency * n_workers, "efficiency": efficiency,
+                    "efficiency_per_repetition": efficiencies,
                     "identical_numbers": all(r["identical"] for r in reps),
-                    "max_worker_rss_growth_mb": growth},
+                    "max_worker_rss_growth_mb": growth, "worker_rss_first_to_last_mb": first_to_last},
         "estimate_10k": {"flights": ESTIMATE_FLIGHTS, "seconds_per_flight_one_worker": per_flight,
                          "one_worker_hours": ESTIMATE_FLIGHTS * per_flight / 3600,
                          f"{n_workers}_workers_hours": ESTIMATE_FLIGHTS * per_flight / (n_workers * efficiency) / 3600,
@@ -218,9 +225,12 @@ def format_table(report: dict) -> str:
             lines.append(f"{name + f' #{i + 1}':<10} | {r['seconds']:>8.1f} | {r['flights_per_second']:>9.2f} | "
                          f"{eff:>10} | {mem}")
     lines += ["", f"speed-up {res['speedup']:.2f} on {w} workers, efficiency {res['efficiency']:.2f} per worker "
-                  f"(target >= {EFFICIENCY_TARGET}: {'met' if report['targets']['efficiency']['met'] else 'NOT met'})",
+                  f"(median of the repetitions' {', '.join(f'{e:.2f}' for e in res['efficiency_per_repetition'])}; "
+                  f"target >= {EFFICIENCY_TARGET}: {'met' if report['targets']['efficiency']['met'] else 'NOT met'})",
               f"identical per-flight numbers serial vs cluster: {res['identical_numbers']}; "
-              f"largest worker RSS growth {res['max_worker_rss_growth_mb']:.1f} MB",
+              f"largest worker RSS growth over the last repetition {res['max_worker_rss_growth_mb']:.1f} MB, from the "
+              f"first to the last sample {', '.join(f'{v:+.0f}' for v in res['worker_rss_first_to_last_mb'].values())}"
+              " MB",
               f"cluster start-up {report['startup']['cluster_seconds']:.1f} s, warm-up "
               f"{report['startup']['warm_up_seconds']:.1f} s",
               f"flight wall time: median {report['flights']['wall_time_s']['median']:.3f} s, p95 "

@@ -116,9 +116,10 @@ def test_the_benchmark_runs_on_the_cluster_and_writes_its_json(cluster, tmp_path
     assert report["settings"]["count"] == 4 and report["settings"]["workers"] == 2
     res = report["results"]
     assert res["identical_numbers"] is True
-    assert res["speedup"] == pytest.approx(res["cluster_flights_per_second"] / res["serial_flights_per_second"])
-    assert res["efficiency"] == pytest.approx(res["speedup"] / 2)
     rep = report["repetitions"][0]
+    assert rep["efficiency"] == pytest.approx(rep["cluster"]["flights_per_second"]
+                                              / (2 * rep["serial"]["flights_per_second"]))
+    assert res["efficiency"] == rep["efficiency"] and res["speedup"] == pytest.approx(2 * rep["efficiency"])
     assert set(rep["cluster"]["memory"]) == set(cluster.worker_memory())  # one entry per worker
     assert all(m["start_mb"] > 10 for m in rep["cluster"]["memory"].values())
     est = report["estimate_10k"]
