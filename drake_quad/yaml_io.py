@@ -17,6 +17,12 @@ or the line) in its error:
    a value of the wrong type names its key;
 4. the values: the frozen classes are built bottom-up from the checked data, so that
    every validation error of their ``__post_init__`` names its dotted key.
+
+A field typed ``Union[float, tuple[float, ...]]`` takes one number or a list of
+numbers (a weight given as a scalar or as a diagonal): the dataclass gets a float (one
+number, also a one-element list) or a tuple. A config class may name
+keys it no longer has in a class attribute ``renamed_keys`` ({old key: what to use
+instead}); such a key is an error that says so.
 """
 
 from __future__ import annotations
@@ -146,9 +152,9 @@ def _walk(root, where: str) -> None:
             number = _float_of(node.value)
             if not math.isfinite(number):
                 spelled = node.value.strip().lower().lstrip("+-") in (".inf", ".nan")
-                why = "is not a finite number" if spelled else "overflows to infinity (beyond ±1.8e308)"
-                raise ConfigError(f"{where}: {key or 'the document'}: {v.cut(node.value, 40)} {why} "
-                                  f"(line {_line(node)}); values must be finite")
+                why = "" if spelled else ", which overflows to infinity (beyond ±1.8e308)"
+                raise ConfigError(f"{where}: {key or 'the document'}: must be finite, got {v.cut(node.value, 40)}"
+                                  f"{why} (line {_line(node)})")
 
 
 def parse_yaml(text: str, where: str = "<yaml string>"):
@@ -206,12 +212,23 @@ def _unwrap_optional(tp):
     return None
 
 
+def _is_number_or_list(tp) -> bool:
+    """True for Union[float, tuple[float, ...]] (in either order)."""
+    if typing.get_origin(tp) not in (typing.Union, types.UnionType):
+        return False
+    args = set(typing.get_args(tp))
+    return args == {float, tuple[float, ...]}
+
+
 def _check_keys(cls, data, where: str, prefix: str = ""):
     if not isinstance(data, dict):
         raise ConfigError(f"{where}: {prefix.rstrip('.') or 'the document'} must be a mapping of keys to values")
     hints = typing.get_type_hints(cls)
     names = [f.name for f in dataclasses.fields(cls)]
+    renamed = getattr(cls, "renamed_keys", {})
     for key, value in data.items():
+        if key in renamed and key not in names:
+            raise ConfigError(f"{where}: key '{prefix}{key}' was replaced: {renamed[key]}")
         if key not in names:
             hint = difflib.get_close_matches(str(key), names, n=1)
             suggestion = f" (did you mean '{prefix}{hint[0]}'?)" if hint else ""
@@ -234,6 +251,15 @@ _KIND = {float: ("a number", (int, float)), int: ("an integer", (int,)), str: ("
 
 def _check_scalar_type(tp, value, where: str, key: str):
     """Name the key when a value has the wrong type."""
+    if _is_number_or_list(tp):
+        if isinstance(value, list):
+            if not value:
+                raise ConfigError(f"{where}: {key}: expected a number or a list of numbers, got an empty list")
+            for x in value:
+                _check_scalar_type(float, x, where, key)
+        else:
+            _check_scalar_type(float, value, where, key)
+        return
     if typing.get_origin(tp) is tuple:
         item = typing.get_args(tp)[0]
         if not isinstance(value, (list, tuple)):
@@ -262,6 +288,8 @@ def _build(cls, data: dict, where: str, prefix: str):
         tp = _unwrap_optional(hints[f.name]) or hints[f.name]
         if value is not None and dataclasses.is_dataclass(tp):
             value = _build(tp, value, where, f"{prefix}{f.name}.")
+        elif _is_number_or_list(hints[f.name]) and isinstance(value, list) and len(value) == 1:
+            value = value[0]  # one number in a list is that number
         elif isinstance(value, list):
             value = tuple(value)
         kwargs[f.name] = value

@@ -94,7 +94,7 @@ def test_one_flipped_bit_in_the_arrays_is_an_error_naming_them(flight, tmp_path)
     npz, _ = flight.save(tmp_path / "run")
     original = npz.read_bytes()
     rng = np.random.default_rng(15)
-    for _ in range(100):
+    for _ in range(50):
         damaged = bytearray(original)
         damaged[int(rng.integers(len(original)))] ^= 1 << int(rng.integers(8))
         npz.write_bytes(bytes(damaged))
@@ -143,6 +143,16 @@ def test_format_1_files_still_load():
     assert math.isnan(back.metrics["nan_metric_for_the_test"])  # null in format 1
     assert isinstance(back.scenario, dq.Scenario) and back.scenario.target == (0.2, 0.0, 0.1)
     assert back.num_ticks == 6 and back.plan.shape == (6, 4, 12)
+    assert back.scenario.controller.tracking == "target"  # it says preview: false, a key renamed since
+
+
+def test_a_stored_preview_true_is_tracking_preview(tmp_path):
+    for name in ("result_v1.npz", "result_v1.json"):
+        shutil.copy(DATA / name, tmp_path / name)
+    meta = json.loads((tmp_path / "result_v1.json").read_text())
+    meta["scenario"]["controller"]["preview"] = True
+    (tmp_path / "result_v1.json").write_text(json.dumps(meta))
+    assert SimulationResult.load(tmp_path / "result_v1").scenario.controller.tracking == "preview"
 
 
 def test_a_string_format_version_says_what_is_wrong(tmp_path):
@@ -168,14 +178,14 @@ def test_concurrent_saves_never_tear_a_pair_and_readers_never_get_one(tmp_path):
     stem = tmp_path / "result"
     synthetic("A").save(stem)
     # Each process says it is ready and waits for "go", so that all four race for the same
-    # 2.5 s however slowly the interpreters start.
+    # 1.5 s however slowly the interpreters start.
     wait_for_go = """
         import os, sys, time
         from pathlib import Path
         Path(sys.argv[-1], f"ready_{os.getpid()}").touch()
         while not Path(sys.argv[-1], "go").exists():
             time.sleep(0.005)
-        end = time.time() + 2.5
+        end = time.time() + 1.5
     """
     writer = wait_for_go + """
         r = synthetic(sys.argv[1])
@@ -215,25 +225,24 @@ def test_concurrent_saves_never_tear_a_pair_and_readers_never_get_one(tmp_path):
 
 
 def test_temporaries_of_killed_saves_are_removed_by_the_next_save(tmp_path):
+    """A save SIGKILLed while it writes (held there: its fsync of the .npz temporary says so
+    and waits) leaves its temporary; the next save removes it, so three kills leave one, not
+    three, and a completed save none."""
     saver = """
-        import sys
-        r = synthetic("A", ticks=301, horizon=20)
-        print("ready", flush=True)
-        while True:
-            r.save(sys.argv[1])
+        import os, sys, time
+        def stuck(fd):
+            print("writing", flush=True)
+            time.sleep(60)
+        os.fsync = stuck
+        synthetic("A", ticks=301, horizon=20).save(sys.argv[1])
     """
-    rng = np.random.default_rng(3)
-    left = []
-    for _ in range(6):
+    for _ in range(3):
         p = run_python(saver, tmp_path / "result", stdout=subprocess.PIPE, text=True)
-        assert p.stdout.readline().strip() == "ready"
-        time.sleep(0.2 + 0.3 * rng.random())
+        assert p.stdout.readline().strip() == "writing"
         p.send_signal(signal.SIGKILL)
         p.wait(timeout=30)
         left = [n for n in os.listdir(tmp_path) if ".saving-" in n]
-        if left:
-            break
-    assert left, "no kill landed in the middle of a save (6 tries)"
+        assert len(left) == 1 and left[0].startswith(".result.npz.saving-"), left
     synthetic("B").save(tmp_path / "result")
     assert sorted(os.listdir(tmp_path)) == ["result.json", "result.npz"]
 

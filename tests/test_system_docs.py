@@ -39,10 +39,12 @@ FACTORIES = {
     "OutputSensor": (lambda: drake_quad.OutputSensor(MODEL),) * 2,
     "GaussianNoise": (lambda: drake_quad.GaussianNoise(3, period=0.1),) * 2,
     "DisturbanceObserver": (lambda: drake_quad.DisturbanceObserver(MODEL),) * 2,
-    "InputDisturbanceObserver": (lambda: drake_quad.InputDisturbanceObserver(MODEL),) * 2,
+    "InputDisturbanceObserver": (lambda: drake_quad.InputDisturbanceObserver(MODEL),
+                                 lambda: drake_quad.InputDisturbanceObserver(MODEL, along_reference=True)),
     "ReferenceSource": (lambda: drake_quad.ReferenceSource(TRAJECTORY),) * 2,
     "ReferencePreview": (lambda: drake_quad.ReferencePreview(TRAJECTORY, dt=0.1, horizon=3),) * 2,
     "QuadrotorVisualizer": (lambda: _visualizer(), lambda: _visualizer(horizon=3)),
+    "TrackingReference": (lambda: drake_quad.TrackingReference(TRAJECTORY, MODEL, horizon=3),) * 2,
     "ReferenceLinearization": (lambda: drake_quad.ReferenceLinearization(
         [0.0], np.zeros((1, 12)), [MODEL.u_op], dt=0.1, horizon=3),) * 2,
 }
