@@ -218,7 +218,7 @@ def claims(numbers: dict, *, smoke: bool) -> list[Claim]:
     ok = force["not_failed"] > 0 and force["not_failed_missing_target"] == 0
     out.append(Claim(
         0, "With the force model, every flight of the random campaign that keeps attitude control reaches its "
-           "target (within 5 cm): mass ×0.7–1.3, wind up to 1.4 N and starts up to 3.6 m away are rejected.",
+           "target (within 5 cm): mass ×0.7–1.3, wind up to 1.4 N and starts up to 3 m away are rejected.",
         "nonlinear",
         f"force model: {force['ok']} of {force['flights']} flights ok ({_pct(force['success_rate'])}), "
         f"{force['failed']} failed; of the {force['not_failed']} not failed, {force['not_failed_missing_target']} "
