@@ -25,9 +25,9 @@ from dataclasses import dataclass, field
 from typing import ClassVar, Optional, Union
 
 import numpy as np
-from pydrake.common.yaml import yaml_dump
 
 from . import _validation as v
+from . import limits
 from .constraints import INPUT_CONSTRAINTS
 from .linear_model import DISCRETIZATIONS
 from .mpc_config import FALLBACKS, PREDICTION_MODELS, SOLVERS, TERMINAL_MODES, MpcConfig
@@ -38,7 +38,7 @@ from .state import PITCH, ROLL
 from .terminal import LEVEL_METHODS
 from .trajectories import PROFILES
 from .weights import DEFAULT_Q_WEIGHT, DEFAULT_R_WEIGHT
-from .yaml_io import dump_dict, load_config
+from .yaml_io import config_from_dict, dump_dict, load_config
 
 __all__ = [
     "CONTROLLER_KINDS",
@@ -336,14 +336,17 @@ class Scenario:
         v.one_of("discretization", self.discretization, DISCRETIZATIONS)
         if self.initial_position is not None:
             set_("initial_position", v.finite_vector("initial_position", self.initial_position, 3))
+            limits.check_coordinates("initial_position", self.initial_position)
         if self.initial_state is not None:
             set_("initial_state", v.finite_vector("initial_state", self.initial_state, 12))
+            limits.check_coordinates("initial_state", self.initial_state[:3])
             if max(abs(self.initial_state[ROLL]), abs(self.initial_state[PITCH])) >= math.pi / 2:
                 raise ValueError("initial_state: roll and pitch must be inside (−π/2, π/2)")
         if self.target is not None and self.path is not None:
             raise ValueError("target: give a target or a path, not both")
         if self.target is not None:
             set_("target", v.finite_vector("target", self.target, 3))
+            limits.check_coordinates("target", self.target)
         if self.target_yaw is not None:
             if self.path is not None:
                 raise ValueError("target_yaw: only for a fixed target; a path carries its yaw in path.yaw")
@@ -392,7 +395,7 @@ class Scenario:
     @staticmethod
     def from_dict(data: dict) -> Scenario:
         """A Scenario from plain dicts (as ``to_dict`` or a parsed YAML give)."""
-        return load_config(Scenario, data=yaml_dump(data))
+        return config_from_dict(Scenario, data, where="scenario")
 
     @staticmethod
     def load(filename: str | os.PathLike) -> Scenario:

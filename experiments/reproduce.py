@@ -1,6 +1,7 @@
 """Reproduce every numerical study of §V and write REPORT.md.
 
-    drake-quad reproduce [--out results] [--replays meshcat_recordings] [--smoke] [--workers N] [--only STUDY ...]
+    drake-quad reproduce [--out results] [--replays meshcat_recordings] [--smoke]
+                         [--workers N | --scheduler ADDRESS] [--only STUDY ...]
 
 Each study is a module of this package with ``run(output, *, smoke, executor) ->
 StudyResult``; this runs them in order, each one's flights in parallel, and writes
@@ -44,6 +45,7 @@ STUDIES = {
     "fig11_13_disturbance": "fig11_13_disturbance",
     "fig14_17_paths": "fig14_17_paths",
     "robustness": "robustness",
+    "robustness_campaign": "robustness_campaign",
     "tracking": "tracking",
 }
 
@@ -113,8 +115,8 @@ def render_report(studies: list[StudyResult], *, smoke: bool, seconds: float, ma
             lines.append(f"| {c.plant} | {c.text} {c.measured} | **{verdict_text(c.holds)}** | {c.reason} |")
         lines.append("")
     for s in studies:
-        tables = [s.numbers["report_table"]] if s.numbers.get("report_table") else []
-        tables += s.numbers.get("report_tables", [])  # a study with several tables
+        tables = s.numbers.get("report_tables") or ([s.numbers["report_table"]] if s.numbers.get("report_table")
+                                                     else [])
         for table in tables:
             lines += [f"### {table['title']}", "", "| " + " | ".join(table["columns"]) + " |",
                       "|" + "---|" * len(table["columns"])]
@@ -134,13 +136,15 @@ REPLAYS_PATTERNS = ("*.html",)
 
 
 def reproduce(out, *, smoke: bool = False, workers: int | None = None, only=None, replays=None,
-              executor=None, flags=(None, None)) -> list[StudyResult]:
+              executor=None, scheduler: str | None = None, flags=(None, None)) -> list[StudyResult]:
     """Run the studies (all, or ``only``) into ``out`` and write REPORT.md and summary.json there.
 
     Args:
         out: output folder (figures and numbers per study, REPORT.md).
         smoke: tiny configurations (seconds), for tests.
         workers: processes for the flights (default: CPU count; 1 = in-process).
+        scheduler: the address of a Dask scheduler to run the flights on instead
+            (``tcp://host:8786``; needs ``dask[distributed]``).
         only: names of studies to run (see STUDIES); the other studies' folders are kept.
         replays: folder for the HTML replays (default ``<out>/replays``; the
             repository's is ``meshcat_recordings/``).
@@ -168,7 +172,7 @@ def reproduce(out, *, smoke: bool = False, workers: int | None = None, only=None
             staged_replays = stack.enter_context(output_transaction(
                 replays, what="replays", flag=flags[1], keep_old_files=True, legacy_patterns=REPLAYS_PATTERNS))
         own = executor is None
-        executor = executor or make_executor(workers)
+        executor = executor or make_executor(workers, scheduler)
         try:
             for name in names:
                 print(f"[{len(results) + 1}/{len(names)}] {name}", file=sys.stderr, flush=True)
@@ -219,10 +223,12 @@ def main(argv=None) -> int:
     p.add_argument("--out", default="results")
     p.add_argument("--replays", default=None)
     p.add_argument("--smoke", action="store_true")
-    p.add_argument("--workers", type=int, default=None)
+    g = p.add_mutually_exclusive_group()
+    g.add_argument("--workers", type=int, default=None)
+    g.add_argument("--scheduler", default=None, help="a Dask scheduler's address, e.g. tcp://host:8786")
     p.add_argument("--only", nargs="+")
     a = p.parse_args(argv)
-    reproduce(a.out, smoke=a.smoke, workers=a.workers, only=a.only, replays=a.replays)
+    reproduce(a.out, smoke=a.smoke, workers=a.workers, only=a.only, replays=a.replays, scheduler=a.scheduler)
     return 0
 
 
