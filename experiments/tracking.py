@@ -140,7 +140,7 @@ SMOKE_EULER_CONDITIONS = ("nominal",)
 HARD_CASE_RUNS = ([(c, g, DEFAULT_Q) for c in (*SPLIT, THRUST) for g in OBSERVER_GAINS]
                   + [("wind_mass", g, q) for q in POSITION_WEIGHTS for g in OBSERVER_GAINS]
                   + [("nominal", DEFAULT_GAIN, q) for q in POSITION_WEIGHTS])
-SMOKE_HARD_CASE_RUNS = [("mass", 1.0, DEFAULT_Q), ("wind_mass", 1.0, 10.0)]
+SMOKE_HARD_CASE_RUNS = [("mass", 1.0, DEFAULT_Q), (THRUST, 0.3, DEFAULT_Q), ("wind_mass", 1.0, 10.0)]
 
 
 # ----------------------------------------------------------------------------
@@ -774,7 +774,7 @@ def _hard_case_figure(output, by, todo):
         label = ALL_CONDITIONS[c.condition][3]
         label += f", L = {c.observer_gain:g}" if c.condition != "nominal" else ""
         label += f", Q position {c.q_position:g}: RMSE {_cm(f['numbers']['rmse'])} cm"
-        ax.semilogy(f["series"]["t"], np.maximum(f["series"]["error"], 1e-6), _STYLES[c.condition],
+        ax.semilogy(f["series"]["t"], np.maximum(f["series"]["error"], 1e-6), linestyle=_STYLES[c.condition],
                     color="black" if c.condition == "nominal" else colors[c.observer_gain],
                     lw=widths.get(c.q_position, 0.8), label=label)
     c = mine[0]
