@@ -15,8 +15,11 @@ DAQP on the condensed QP, the exact ZOH model) in four modes:
 under two conditions: ``nominal`` (nothing disturbs the flight; no observer) and
 ``wind + mass``: a constant wind [0.5, −0.3, 0] N and a plant 10 % heavier than the
 controller's model, with the force observer (``disturbance.model: input``, L = 0.1); the
-feed-forward modes also fly wind + mass with the force observer's thrust offset
-(``disturbance.thrust_offset``: a horizontal world force and a thrust offset estimated).
+feed-forward along the reference also flies wind + mass with the force observer's thrust
+offset (``disturbance.thrust_offset``: a horizontal world force and a thrust offset
+estimated). With the hover model a thrust offset is a vertical force (B·e_u1 ∥ B_force·e_z at
+hover), so it changes nothing there (measured once on the twelve feasible path-speeds: the
+same numbers to 1.3e-13 m), and it is not flown with it.
 
 Speeds (v_max, a_max, max_tilt), one a_max per speed:
 
@@ -109,7 +112,7 @@ SPLIT = {
     "wind_mass": CONDITIONS["wind_mass"],
 }
 # wind + mass with the force observer's thrust offset (disturbance.thrust_offset: it estimates
-# a horizontal world force and a thrust offset): flown by the feed-forward modes only
+# a horizontal world force and a thrust offset): flown along the reference only (see the docstring)
 THRUST = "wind_mass_thrust"
 ALL_CONDITIONS = {**CONDITIONS, **SPLIT,
                   THRUST: (WIND, MASS_SCALE, "input", "wind + 10 % mass, force model with thrust offset")}
@@ -218,8 +221,7 @@ def cases(references: dict, *, smoke: bool) -> list[Case]:
                     add("main", shape, speed, mode, condition,
                         replay=(shape, speed, mode, condition) == (hard_path, hard_speed, "feedforward_along",
                                                                    "wind_mass"))
-            for mode in FEEDFORWARD:
-                add("main", shape, speed, mode, THRUST)
+            add("main", shape, speed, "feedforward_along", THRUST)
     euler_path = "figure_eight"
     for speed in speeds:
         for mode in FEEDFORWARD:
@@ -534,8 +536,8 @@ def main_table(numbers: dict) -> dict:
                   "cost, ZOH model, DAQP. Time-aligned RMSE / max error from 2 s to the reference's end, cm; late: "
                   "the RMSE over that window's second half (after the observer's transient); lag s and verdicts "
                   "in the order of the modes flown (target / preview / feedforward hover / feedforward along; the "
-                  "thrust offset is flown by the feed-forward modes only); solve ms per tick: the largest median / "
-                  "p95 over the modes"),
+                  "thrust offset is flown along the reference only); solve ms per tick: the largest median / p95 "
+                  "over the modes"),
         "columns": ["path", "v_max m/s (peak)", "condition", *(MODES[m][2] for m in MODES),
                     "late RMSE cm (ff hover / along)", "contour RMSE cm (along)", "lag s", "solve ms", "verdicts"],
         "rows": rows,
@@ -686,7 +688,7 @@ def _bars_figure(output, numbers):
         # (mode, condition flown, label, hatch): under wind + mass also the thrust offset
         series = [(m, condition, MODES[m][2], "") for m in MODES]
         if condition == "wind_mass":
-            series += [(m, THRUST, f"{MODES[m][2]}, with thrust offset", "///") for m in FEEDFORWARD]
+            series.append(("feedforward_along", THRUST, f"{MODES['feedforward_along'][2]}, with thrust offset", "///"))
         width = 0.8 / len(series)
         for j, speed in enumerate(speeds):
             ax = axes[i][j]

@@ -66,8 +66,8 @@ def test_cases_cover_modes_conditions_and_side_groups(smoke):
     _, _, study, _ = smoke
     n = study.numbers
     main = study_module._rows(n, group="main")
-    # figure-eight: 4 modes × 2 conditions + the feed-forward modes with the thrust offset; Lissajous: 2 × 2
-    assert len(main) == 4 * 2 + 2 + 2 * 2
+    # figure-eight: 4 modes × 2 conditions + along the reference with the thrust offset; Lissajous: 2 × 2
+    assert len(main) == 4 * 2 + 1 + 2 * 2
     assert len(study_module._rows(n, group="euler")) == 2  # the feed-forward modes, nominal
     assert len(study_module._rows(n, group="hard_case")) == len(study_module.SMOKE_HARD_CASE_RUNS)
     assert n["flights"] == len(n["runs"]) == len(main) + 2 + len(study_module.SMOKE_HARD_CASE_RUNS)
@@ -82,7 +82,7 @@ def test_full_cases_without_flying():
             for p in study_module.PATHS for s in study_module.SPEEDS}
     cases = study_module.cases(refs, smoke=False)
     groups = [c.group for c in cases]
-    assert groups.count("main") == 5 * 3 * 4 * 2 - 3 * 2 * 2 + 12 * 2  # + the thrust offset, feed-forward only
+    assert groups.count("main") == 5 * 3 * 4 * 2 - 3 * 2 * 2 + 12  # + the thrust offset, along the reference
     assert groups.count("euler") == 3 * 2 * 2
     assert groups.count("hard_case") == len(study_module.HARD_CASE_RUNS)
     assert len({c.key for c in cases}) == len(cases)
@@ -100,7 +100,7 @@ def test_full_cases_without_flying():
             assert s.disturbance.model == "input"
             assert s.disturbance.thrust_offset == (c.condition == study_module.THRUST)
         if c.condition == study_module.THRUST:
-            assert c.mode in study_module.FEEDFORWARD
+            assert c.mode == "feedforward_along"
     hard = [c for c in cases if c.group == "hard_case" and c.q_position == 10.0]
     assert hard and all(c.scenario.controller.q_weight == (10.0,) * 3 + (0.1,) * 9 for c in hard)
 
