@@ -194,19 +194,19 @@ _FLOAT = 8  # bytes
 def mpc_memory_estimate(horizon: int, solver: str, *, num_states: int = 12, num_inputs: int = 4) -> int:
     """Estimated peak memory (bytes) of building one MPC program of ``horizon`` steps.
 
-    nz = N·(n + m) decision variables. A Drake solver's program (Clarabel, SCS, ...,
-    every terminal set) holds the Hessian as a dense nz × nz matrix twice (the
-    numpy copy handed to ``AddQuadraticCost`` and Drake's own): 2·nz²·8 bytes, which
-    dominates (measured peaks over the imports: N = 100: 45 MB, 200: 165 MB, 400: 636 MB
-    against 42, 165 and 659 MB estimated; N = 1000: 4.2 GB). The OSQP workspace keeps
-    sparse matrices: 256 floats per variable bound it (N = 200: 13 MB, 1000: 32 MB
-    measured, with the osqp module itself).
+    The program and the sparse back ends (OSQP's workspace, a Drake solver such as
+    Clarabel on the MathematicalProgram) grow linearly in nz = N·(n + m): 384 floats
+    per variable bound them (measured peaks over the imports: OSQP N = 200: 7.8 MiB,
+    N = 1000: 36 MiB; Clarabel N = 200: 7.6 MiB, N = 1000: 38 MiB). DAQP works on the
+    condensed QP, whose matrices are dense in the N·m inputs: 4096·N² bytes (measured
+    N = 100: 42 MiB, N = 200: 151 MiB). (Before the program was compiled sparsely, a
+    Drake solver held the dense nz × nz Hessian twice: 4.2 GB at N = 1000.)
     """
     nz = horizon * (num_states + num_inputs)
-    sparse = 256 * _FLOAT * nz
-    if solver == "osqp":
-        return int(sparse)
-    return int(2 * _FLOAT * nz * nz + sparse)
+    sparse = 384 * _FLOAT * nz
+    if solver == "daqp":
+        return int(sparse + 8 * (num_inputs * horizon) ** 2 * 32)
+    return int(sparse)
 
 
 def log_memory_estimate(num_ticks: int, *, horizon: int, log_plan: bool, stages: int = 1) -> int:
@@ -226,7 +226,7 @@ def check_mpc_memory(horizon: int, solver: str) -> None:
     need = mpc_memory_estimate(horizon, solver)
     check(MAX_MEMORY_BYTES, need, "horizon",
           what=f"{horizon} steps with solver {solver!r} need an estimated {format_bytes(need)}",
-          hint="a Drake solver holds the Hessian densely: a smaller horizon, or terminal 'cost' (the OSQP workspace)")
+          hint="DAQP's condensed QP is dense in the inputs: a smaller horizon, or solver 'osqp' (sparse)")
 
 
 def check_flight(*, duration: float, dt: float, horizon: int, solver: str | None, log_plan: bool,
@@ -242,7 +242,7 @@ def check_flight(*, duration: float, dt: float, horizon: int, solver: str | None
         field = "horizon" if mpc >= logs else duration_field
         parts = f"the MPC program ({solver}, N = {horizon}) {format_bytes(mpc)} + the logs of {ticks:,} ticks " \
                 f"{format_bytes(logs)}"
-        hint = ("a Drake solver holds the Hessian densely: a smaller horizon, or terminal 'cost' (the OSQP "
-                "workspace)" if field == "horizon" else "a shorter duration or a longer dt")
+        hint = ("DAQP's condensed QP is dense in the inputs: a smaller horizon, or solver 'osqp' (sparse)"
+                if field == "horizon" else "a shorter duration or a longer dt")
         check(MAX_MEMORY_BYTES, mpc + logs, field, what=f"an estimated {format_bytes(mpc + logs)} ({parts})",
               hint=hint)
