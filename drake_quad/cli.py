@@ -5,8 +5,9 @@ Exit codes (also in ``drake-quad fly --help`` and the README):
     1  a failure while running (an error the input did not cause);
     2  a bad flag, value, scenario or path file, output folder, or a limit exceeded
        (one line on stderr, no traceback, before any work starts);
-    3  ``fly`` only: the flight ran and its outputs were written, but its verdict is
-       "failed" (diverged, tumbled, stalled, ...; see drake_quad/verdict.py);
+    3  ``fly`` only: the flight failed: it ran and its outputs were written, but its
+       verdict is "failed" (diverged, tumbled, stalled, ...; see drake_quad/verdict.py),
+       or a strict controller (``fallback: strict``) stopped it (no outputs);
     130  interrupted (Ctrl-C).
 """
 
@@ -24,10 +25,12 @@ __all__ = [
     "CliError",
     "ProgressBar",
     "EXIT_CODES_HELP",
+    "FLAG_OF_FIELD",
     "FLIGHT_FAILED",
     "USAGE_ERROR",
     "build_parser",
     "check_output_folder",
+    "flag_message",
     "fly",
     "main",
     "scenario_from_args",
@@ -41,7 +44,8 @@ FLIGHT_FAILED = 3
 EXIT_CODES_HELP = (
     "exit codes: 0 ok (a 'degraded' verdict prints a warning); 1 an unexpected error while running; "
     "2 a bad flag, value or file, or a limit exceeded (nothing was run); 3 the flight ran and its outputs "
-    "were written, but its verdict is 'failed'; 130 interrupted."
+    "were written, but its verdict is 'failed' (or a strict controller stopped it: no outputs); 130 interrupted. "
+    "Limits (drake_quad/limits.py) are raised with environment variables, e.g. DRAKE_QUAD_MAX_TICKS."
 )
 
 
@@ -55,29 +59,56 @@ class _Parser(argparse.ArgumentParser):
 
 
 class ProgressBar:
-    """A plain text progress bar on stderr (silent when stderr is not a terminal
-    and ``force`` is false); callable with the fraction done."""
+    """A text progress line on stderr, callable with the fraction done.
 
-    def __init__(self, label: str, *, stream=None, force: bool = False, width: int = 30):
+    On a terminal: a bar with the percentage (one decimal, so that a long flight
+    visibly moves), the elapsed time and an estimate of the time left, redrawn at most
+    ``refresh`` times a second. Elsewhere (a log file, a pipe) it is silent unless the
+    flight takes long: then one plain line every ``log_period`` seconds of wall time.
+    ``force`` draws the bar on any stream; ``clock`` is for tests.
+    """
+
+    def __init__(self, label: str, *, stream=None, force: bool = False, width: int = 30,
+                 refresh: float = 4.0, log_period: float = 30.0, clock=time.perf_counter):
         self.label, self.width = label, width
         self.stream = stream or sys.stderr
-        self.enabled = force or self.stream.isatty()
-        self._last = -1
-        self._start = time.perf_counter()
+        self.tty = force or self.stream.isatty()
+        self.enabled = True
+        self._clock = clock
+        self._start = self._last_draw = clock()
+        self._min_interval = 1.0 / refresh
+        self._log_period = log_period
+        self._last_text = None
 
     def __call__(self, fraction: float) -> None:
-        if not self.enabled:
-            return
-        filled = int(round(self.width * max(0.0, min(1.0, fraction))))
-        percent = int(100 * fraction)
-        if percent == self._last:
-            return
-        self._last = percent
-        elapsed = time.perf_counter() - self._start
-        self.stream.write(f"\r{self.label} [{'#' * filled}{'.' * (self.width - filled)}] {percent:3d}% {elapsed:5.1f}s")
-        if fraction >= 1.0:
-            self.stream.write("\n")
+        fraction = max(0.0, min(1.0, float(fraction)))
+        now = self._clock()
+        elapsed = now - self._start
+        left = f", ~{_duration_text(elapsed * (1 - fraction) / fraction)} left" if 0.0 < fraction < 1.0 else ""
+        if self.tty:
+            if fraction < 1.0 and now - self._last_draw < self._min_interval:
+                return
+            filled = int(round(self.width * fraction))
+            text = (f"\r{self.label} [{'#' * filled}{'.' * (self.width - filled)}] {100 * fraction:5.1f}% "
+                    f"{_duration_text(elapsed)}{left}   ")
+            if text == self._last_text:
+                return
+            self._last_text, self._last_draw = text, now
+            self.stream.write(text + ("\n" if fraction >= 1.0 else ""))
+        else:
+            if fraction >= 1.0 or now - self._last_draw < self._log_period:
+                return
+            self._last_draw = now
+            self.stream.write(f"{self.label}: {100 * fraction:.1f}% after {_duration_text(elapsed)}{left}\n")
         self.stream.flush()
+
+
+def _duration_text(seconds: float) -> str:
+    if seconds < 60:
+        return f"{seconds:.1f} s"
+    if seconds < 3600:
+        return f"{seconds / 60:.1f} min"
+    return f"{seconds / 3600:.1f} h"
 
 
 def check_output_folder(path: str | os.PathLike, flag: str = "--out") -> Path:
@@ -138,10 +169,46 @@ def _add_fly(sub):
     p.set_defaults(run=_fly)
 
 
+# The flag of each scenario field that ``fly`` sets, so that an error about a value the
+# user typed names the flag (--path-file), not the YAML field (file).
+FLAG_OF_FIELD = {
+    "plant": "plant", "duration": "duration", "dt": "dt", "seed": "seed", "noise_std": "noise",
+    "kind": "controller", "horizon": "horizon", "terminal": "terminal", "beta": "beta", "preview": "preview",
+    "solver": "solver", "output_offset": "output_offset", "wind_force": "wind", "model": "disturbance_model",
+    "shape": "path", "file": "path_file", "profile": "profile", "v_max": "v_max", "a_max": "a_max",
+    "path.v_max": "v_max", "path.a_max": "a_max", "target": "target",
+}
+
+
+def _option(dest: str) -> str:
+    return "--" + dest.replace("_", "-")
+
+
+def flag_message(message: str, args, *, command: str = "drake-quad fly") -> str:
+    """``message`` ("field: ...") with the field replaced by the flag the user typed, if
+    the value came from a flag; else the message as it is, after "drake-quad: error:"."""
+    field = message.split(":", 1)[0].split(" (", 1)[0].strip()
+    dest = FLAG_OF_FIELD.get(field)
+    if field == "file" and "required when shape is 'file'" in message:
+        return f"{command}: --path file needs --path-file FILE (the waypoints, .npy or .csv)"
+    if dest is not None and getattr(args, dest, None) is not None:
+        rest = message.split(":", 1)[1].strip() if ":" in message else message
+        return f"{command}: {_option(dest)}: {rest}"
+    return f"drake-quad: error: {message}"
+
+
 def scenario_from_args(args):
-    """The scenario of ``fly``: the file (or defaults), then the flags on top."""
+    """The scenario of ``fly``: the file (or defaults), then the flags on top. A bad
+    flag value is a CliError naming the flag."""
     from .scenario import Scenario
     scenario = Scenario.load(args.scenario) if args.scenario else Scenario()
+    try:
+        return _apply_flags(scenario, args)
+    except ValueError as e:
+        raise CliError(flag_message(str(e), args)) from None
+
+
+def _apply_flags(scenario, args):
     top, controller, disturbance, path = {}, {}, {}, None
     for flag, key in (("plant", "plant"), ("duration", "duration"), ("dt", "dt"), ("seed", "seed"),
                       ("noise", "noise_std")):
@@ -160,7 +227,7 @@ def scenario_from_args(args):
         raise CliError("drake-quad fly: give --target or --path, not both")
     if args.path is not None or any(getattr(args, f) is not None for f in ("path_file", "profile", "v_max", "a_max")):
         from .scenario import PathSpec
-        base = scenario.path or PathSpec(shape=args.path or "lissajous", file=args.path_file or "")
+        base = scenario.path or PathSpec(shape=args.path if args.path and args.path != "file" else "lissajous")
         changes = {k: getattr(args, f) for f, k in (("path", "shape"), ("path_file", "file"), ("profile", "profile"),
                                                     ("v_max", "v_max"), ("a_max", "a_max"))
                    if getattr(args, f) is not None}
@@ -253,10 +320,19 @@ def fly(scenario, out_dir, *, replay: bool = True, plots: bool = True, progress=
 
 
 def _fly(args) -> int:
+    from .mpc import MpcInfeasibleError
+    from .ots import TargetUnreachableError
     scenario = scenario_from_args(args)
     out = check_output_folder(args.out)
     bar = None if args.quiet else ProgressBar("flying")
-    outcome = fly(scenario, out, replay=not args.no_replay, plots=not args.no_plots, progress=bar)
+    try:
+        outcome = fly(scenario, out, replay=not args.no_replay, plots=not args.no_plots, progress=bar)
+    except (MpcInfeasibleError, TargetUnreachableError) as e:  # fallback: strict, as the user asked
+        print(f"drake-quad fly: error: the strict controller stopped the flight (controller.fallback: strict; "
+              f"no outputs written): {' '.join(str(e).split())}", file=sys.stderr)
+        return FLIGHT_FAILED
+    except ValueError as e:  # a limit or a value found while building: name the flag if one set it
+        raise CliError(flag_message(str(e), args)) from None
     metrics = outcome["result"].metrics
     if not args.quiet:
         print(f"drake-quad fly: {len(outcome['files'])} files in {out}")
@@ -275,13 +351,24 @@ def _fly(args) -> int:
 
 # -- diagrams -------------------------------------------------------------------------------
 
+def _nonnegative_int(text: str) -> int:
+    try:
+        value = int(text)
+    except ValueError:
+        raise argparse.ArgumentTypeError(f"must be an integer >= 0, got {text!r}") from None
+    if value < 0:
+        raise argparse.ArgumentTypeError(f"must be an integer >= 0, got {value}")
+    return value
+
+
 def _add_diagrams(sub):
     p = sub.add_parser("diagrams", help="regenerate the block diagrams (diagrams/)",
                        description="Write the standard closed loops' block diagrams as Graphviz .dot (and .svg "
                                    "when the 'dot' program is installed).",
                        formatter_class=argparse.ArgumentDefaultsHelpFormatter)
     p.add_argument("--out", metavar="DIR", default="diagrams", help="output folder")
-    p.add_argument("--depth", type=int, default=1, help="how many levels of sub-diagrams to open")
+    p.add_argument("--depth", type=_nonnegative_int, default=1, help="how many levels of sub-diagrams to open "
+                   "(an integer ≥ 0)")
     p.set_defaults(run=_diagrams)
 
 
@@ -340,8 +427,16 @@ def main(argv=None) -> int:
         print(str(e), file=sys.stderr)
         return USAGE_ERROR
     except ValueError as e:  # configuration errors name their field or file
-        print(f"drake-quad: error: {e}", file=sys.stderr)
+        print(f"drake-quad: error: {' '.join(str(e).split())}", file=sys.stderr)
         return USAGE_ERROR
+    except OSError as e:  # a full disk, an I/O error while writing: one line, not a traceback
+        print(f"drake-quad: error: {e.strerror or e}{f' ({e.filename})' if e.filename else ''}", file=sys.stderr)
+        return 1
+    except SystemExit as e:
+        if isinstance(e.code, str) and e.code.startswith("Failure at"):  # a Drake-internal assertion
+            print(f"drake-quad: internal error (please report): {' '.join(e.code.split())}", file=sys.stderr)
+            return 1
+        raise
     except KeyboardInterrupt:
         print("drake-quad: interrupted", file=sys.stderr)
         return 130

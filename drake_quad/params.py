@@ -19,6 +19,9 @@ __all__ = [
 ]
 
 
+_MAY_BE_ZERO = ("rotor_inertia",)
+
+
 @dataclass(frozen=True)
 class QuadrotorParams:
     """Rigid-body and rotor parameters of the quadrotor.
@@ -27,15 +30,20 @@ class QuadrotorParams:
         mass: kg.
         ix, iy, iz: principal moments of inertia about the body x, y, z axes, kg·m².
         arm_length: distance from the centre to a rotor, m (l in eq. (4)).
-        rotor_inertia: inertia of one rotor about its spin axis, kg·m² (I_r).
+        rotor_inertia: inertia of one rotor about its spin axis, kg·m² (I_r); 0 drops
+            the gyroscopic term, as in Drake's own QuadrotorPlant.
         thrust_coefficient: K_f, N·s² (thrust of one rotor = K_f·Ω²).
         moment_coefficient: K_M, N·m·s² (drag moment of one rotor = K_M·Ω²).
         gravity: m/s², acting along −z of the world frame.
         max_rotor_speed: Ω_max, rad/s. 600 rad/s is the value behind the
             published input bounds: K_f·Ω_max² = 11.268 N and 4·K_f·Ω_max² = 45.072 N.
 
-    Every field must be finite and > 0; a bad value raises ``ValueError``
-    naming the field.
+    Every field must be finite and > 0, except ``rotor_inertia`` (≥ 0: massless rotors
+    are a common model); a bad value raises ``ValueError`` naming the field. Zero is
+    refused elsewhere because the model breaks, not by convention: a zero mass, inertia,
+    arm length or thrust/moment coefficient makes the dynamics or the mixer singular,
+    Ω_max = 0 leaves no thrust, and g = 0 leaves no hover point (u1 = m·g) to linearize
+    about.
     """
 
     mass: float = 0.65
@@ -51,7 +59,8 @@ class QuadrotorParams:
 
     def __post_init__(self):
         for f in dataclasses.fields(self):
-            object.__setattr__(self, f.name, v.positive_finite(f.name, getattr(self, f.name)))
+            check = v.nonnegative_finite if f.name in _MAY_BE_ZERO else v.positive_finite
+            object.__setattr__(self, f.name, check(f.name, getattr(self, f.name)))
 
     # Derived quantities -----------------------------------------------------
 

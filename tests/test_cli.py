@@ -58,7 +58,7 @@ def test_fly_a_path(tmp_path):
     (["fly", "--out", "x", "--horizon", "five"], "argument --horizon: invalid int value: 'five'"),
     (["fly", "--out", "x", "--terminal", "both"], "argument --terminal: invalid choice: 'both'"),
     (["fly", "--out", "x", "--horizon", "0"], "horizon: must be an integer >= 1, got 0"),
-    (["fly", "--out", "x", "--noise", "-1"], "noise_std: must be >= 0"),
+    (["fly", "--out", "x", "--noise", "-1"], "--noise: must be >= 0"),
     (["fly", "--out", "x", "--target", "1", "1", "1", "--path", "helix"], "give --target or --path, not both"),
     (["fly"], "the following arguments are required: --out"),
 ])

@@ -53,8 +53,28 @@ def test_negative_squared_speed_is_clamped_to_zero():
 @pytest.mark.parametrize("name", FIELDS)
 @pytest.mark.parametrize("bad", [0.0, -1.0, math.nan, math.inf, "1.0", None, True])
 def test_every_invalid_field_raises_naming_it(name, bad):
+    if name == "rotor_inertia" and bad == 0.0:
+        return  # physically fine: see test_a_zero_rotor_inertia_drops_the_gyroscopic_term
     with pytest.raises(ValueError, match=rf"^{name}:"):
         QuadrotorParams(**{name: bad})
+
+
+def test_a_zero_rotor_inertia_drops_the_gyroscopic_term():
+    """Massless rotors (Drake's own QuadrotorPlant has no gyroscopic term): accepted, and
+    then the body rates' derivative no longer depends on the rotors' net speed."""
+    from drake_quad.dynamics import quadrotor_dynamics
+    x = np.zeros(12)
+    x[9:12] = [0.7, -0.4, 0.2]  # p, q, r
+    u = np.array([7.0, 1.0, -0.5, 0.05])  # rotors turning unevenly: ω_r ≠ 0
+    with_rotors = quadrotor_dynamics(x, u, QuadrotorParams())
+    massless = quadrotor_dynamics(x, u, QuadrotorParams(rotor_inertia=0))
+    p = QuadrotorParams()
+    omega_r = p.rotor_relative_speed(u)
+    assert omega_r != 0.0
+    # The gyroscopic torque −ω × [0, 0, I_r ω_r] is (−q, p, 0)·I_r ω_r, divided by Ix, Iy.
+    gyro = np.array([-x[10] * p.rotor_inertia * omega_r / p.ix, x[9] * p.rotor_inertia * omega_r / p.iy, 0.0])
+    np.testing.assert_allclose(with_rotors[9:12] - massless[9:12], gyro, rtol=1e-12, atol=1e-15)
+    np.testing.assert_array_equal(with_rotors[:9], massless[:9])
 
 
 def test_params_are_frozen():

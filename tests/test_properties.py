@@ -299,7 +299,8 @@ NOT_A_SPEC = st.one_of(st.integers(), TEXT, st.dictionaries(TEXT, st.integers(),
                        st.just(QuadrotorParams()))
 
 INVALID = {
-    QuadrotorParams: {f.name: positive() for f in dataclasses.fields(QuadrotorParams)},
+    QuadrotorParams: {f.name: nonnegative() if f.name == "rotor_inertia" else positive()
+                      for f in dataclasses.fields(QuadrotorParams)},
     MpcConfig: {
         "horizon": integer(1), "Q": weight(12, definite=False), "R": weight(4, definite=True),
         "terminal": choice(TERMINAL_MODES), "beta": nonnegative(), "level_method": choice(LEVEL_METHODS),
