@@ -244,7 +244,7 @@ def build_closed_loop(scenario: Scenario, *, params: QuadrotorParams | None = No
         "x_ref": ots.GetOutputPort("x_ref"), "u_ref": ots.GetOutputPort("u_ref"),
         "u": controller.GetOutputPort("u"), "status": controller.GetOutputPort("status"),
         "fallback": controller.GetOutputPort("fallback"), "solve_time": controller.GetOutputPort("solve_time"),
-        "cost": controller.GetOutputPort("cost"),
+        "cost": controller.GetOutputPort("cost"), "wind": wind.get_output_port(),
     }
     if observer is not None:
         ports["d_hat"] = observer.GetOutputPort("d_hat")
@@ -411,7 +411,7 @@ def run(loop: ClosedLoop, *, progress=None, watchdog: bool = True) -> Simulation
         x_ref=data["x_ref"][now][:, :12], u_ref=data["u_ref"][now][:, :4],
         status=data["status"][held][:, 0], fallback=data["fallback"][held][:, 0],
         solve_time=data["solve_time"][held][:, 0], cost=data["cost"][held][:, 0], plan=plan,
-        scenario=loop.scenario.to_dict(),
+        scenario=loop.scenario.to_dict(), wind=data["wind"][now],
     )
     spec = loop.scenario.controller
     result.metrics = summarize(result, loop.model, Q=spec.q_weight * np.eye(12), R=spec.r_weight * np.eye(4),

@@ -212,9 +212,9 @@ def mpc_memory_estimate(horizon: int, solver: str, *, num_states: int = 12, num_
 def log_memory_estimate(num_ticks: int, *, horizon: int, log_plan: bool, stages: int = 1) -> int:
     """Estimated peak memory (bytes) of a flight's logs: per tick the logged signals
     (state 12, y 3, d 3, y_ref 3, x_ref 12 and u_ref 4 per target stage, u 4, status,
-    fallback, solve_time, cost, d_hat 3, and with ``log_plan`` the plan (N+1)·12), each
+    fallback, solve_time, cost, d_hat 3, wind 3, and with ``log_plan`` the plan (N+1)·12), each
     a float; Drake's logs grow by doubling and ``run`` copies them once: ×3."""
-    per_tick = 12 + 3 + 3 + 3 + 16 * stages + 4 + 4 + 3
+    per_tick = 12 + 3 + 3 + 3 + 16 * stages + 4 + 4 + 3 + 3
     if log_plan:
         per_tick += (horizon + 1) * 12
     return int(3 * _FLOAT * per_tick * num_ticks)

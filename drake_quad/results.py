@@ -20,6 +20,7 @@ from .output_folder import writable_folder
 __all__ = [
     "ARRAY_FIELDS",
     "FORMAT_VERSION",
+    "OPTIONAL_ARRAY_FIELDS",
     "ResultFileError",
     "SimulationResult",
     "atomic_write_bytes",
@@ -36,6 +37,8 @@ ARRAY_FIELDS = (
     "t", "state", "u", "y", "y_ref", "d", "d_hat", "x_ref", "u_ref",
     "status", "fallback", "solve_time", "cost", "plan",
 )
+# Arrays added later: saved with the others; missing from an older file, they load as NaN.
+OPTIONAL_ARRAY_FIELDS = ("wind",)
 
 
 class ResultFileError(ValueError):
@@ -59,11 +62,16 @@ class SimulationResult:
         status (T,): MpcStatus code of the solve at tick k (0 = optimal).
         fallback (T,): Fallback code of the input applied at tick k (0 = none).
         solve_time (T,): wall time of the controller's step, s.
-        cost (T,): optimal value V_N*(x_k) (NaN for the LQR).
+        cost (T,): optimal value V_N*(x_k) of the solve at tick k; NaN on a tick that
+            used a fallback (no optimal value exists). For the LQR, its cost-to-go
+            (x_k − x_ref)ᵀP(x_k − x_ref).
         plan (T×(N+1)×12): predicted states x_0…x_N of the solve at tick k
             (empty second axis for the LQR).
         metrics: dict of scalar numbers (see metrics.py).
         scenario: the scenario as a plain dict (YAML-able), or None.
+        wind (T×3): true external (wind) force on the body at t_k, world frame, N,
+            as the wind source gave it; NaN when unknown (a file saved before it was
+            logged).
     """
 
     t: np.ndarray
@@ -82,10 +90,13 @@ class SimulationResult:
     plan: np.ndarray
     metrics: dict = field(default_factory=dict)
     scenario: dict | None = None
+    wind: np.ndarray | None = None
 
     def __post_init__(self):
         n = len(self.t)
-        for name in ARRAY_FIELDS:
+        if self.wind is None:
+            self.wind = np.full((n, 3), np.nan)
+        for name in ARRAY_FIELDS + OPTIONAL_ARRAY_FIELDS:
             arr = np.asarray(getattr(self, name))
             if arr.shape[:1] != (n,):
                 raise ValueError(f"{name}: expected {n} rows (one per tick), got shape {arr.shape}")
@@ -114,7 +125,7 @@ class SimulationResult:
         if stem.suffix in (".npz", ".json"):
             stem = stem.with_suffix("")
         writable_folder(stem.parent if str(stem.parent) else Path("."), what="results")
-        arrays = {name: getattr(self, name) for name in ARRAY_FIELDS}
+        arrays = {name: getattr(self, name) for name in ARRAY_FIELDS + OPTIONAL_ARRAY_FIELDS}
         meta = {
             "format_version": FORMAT_VERSION,
             "num_ticks": self.num_ticks,
@@ -173,6 +184,7 @@ class SimulationResult:
         try:
             with np.load(npz_path, allow_pickle=False) as data:
                 arrays = {name: data[name] for name in ARRAY_FIELDS}
+                arrays.update({name: data[name] for name in OPTIONAL_ARRAY_FIELDS if name in data.files})
         except FileNotFoundError:
             raise ResultFileError(f"{npz_path}: no such results file") from None
         except (IsADirectoryError, PermissionError) as e:
