@@ -17,7 +17,7 @@ from pathlib import Path
 import numpy as np
 from matplotlib.backends.backend_agg import FigureCanvasAgg
 from matplotlib.figure import Figure
-from matplotlib.ticker import FuncFormatter
+from matplotlib.ticker import FuncFormatter, MaxNLocator
 
 from .dynamics import PITCH, ROLL
 from .linear_model import LinearModel
@@ -139,35 +139,48 @@ def disturbance_unit(result: SimulationResult) -> str:
 
 def plot_disturbance(result: SimulationResult, *, d_hat_unit: str | None = None,
                      d_hat_label: str = r"estimate $\hat d$") -> Figure:
-    """The true output disturbance d (m) and the observer's estimate d̂, per axis.
+    """The disturbance and the observer's estimate d̂, per axis, each in its own unit.
+
+    Output model (d̂ in m): the true output offset d (m, dashed) and d̂ (m).
+    Force model (d̂ in N): the true wind force (N, dashed; ``result.wind``, not drawn
+    when unknown) and d̂ (N), on the same axis: the estimate is the whole unmodelled
+    force, so with a mass error it settles away from the wind (by (1 − s)·m·g in z).
+    A measurement offset in a force-model flight (which that model does not see) is
+    drawn on a second axis in m.
 
     Args:
-        d_hat_unit: unit of d̂; "m" draws it on the same axis as d, anything else
-            (e.g. "N" for the force model) on a second y axis on the right.
-            None: from the scenario (see ``disturbance_unit``).
+        d_hat_unit: unit of d̂, "m" or "N"; None: from the scenario (``disturbance_unit``).
         d_hat_label: legend label of d̂.
     """
     _check(result)
     unit = disturbance_unit(result) if d_hat_unit is None else d_hat_unit
     fig, axes = _new_figure(3)
+    wind = np.asarray(getattr(result, "wind", None) if getattr(result, "wind", None) is not None
+                      else np.full((result.num_ticks, 3), np.nan), float)
+    offset = np.asarray(result.d, float)
     for i, ax in enumerate(axes):
-        ax.plot(result.t, result.d[:, i], **REFERENCE_STYLE, label="true $d$ (m)")
-        ax.set_ylabel(f"$d_{AXIS_NAMES[i]}$ (m)")
-        ax.grid(True, alpha=0.3)
+        name = AXIS_NAMES[i]
         if unit == "m":
+            ax.plot(result.t, offset[:, i], **REFERENCE_STYLE, label="true offset $d$ (m)")
             ax.plot(result.t, result.d_hat[:, i], color="tab:orange", linewidth=1.3, label=f"{d_hat_label} (m)")
-            handles, labels = ax.get_legend_handles_labels()
+            ax.set_ylabel(f"$d_{name}$ (m)")
         else:
+            if np.all(np.isfinite(wind[:, i])):
+                ax.plot(result.t, wind[:, i], **REFERENCE_STYLE, label=f"true wind force ({unit})")
+            ax.plot(result.t, result.d_hat[:, i], color="tab:orange", linewidth=1.3, label=f"{d_hat_label} ({unit})")
+            ax.set_ylabel(f"force ${name}$ ({unit})")
+        ax.grid(True, alpha=0.3)
+        handles, labels = ax.get_legend_handles_labels()
+        if unit != "m" and np.any(offset != 0.0):
             twin = ax.twinx()
-            twin.plot(result.t, result.d_hat[:, i], color="tab:orange", linewidth=1.3,
-                      label=f"{d_hat_label} ({unit})")
-            twin.set_ylabel(rf"$\hat d_{AXIS_NAMES[i]}$ ({unit})", color="tab:orange")
-            h1, l1 = ax.get_legend_handles_labels()
+            twin.plot(result.t, offset[:, i], color="tab:gray", linestyle=":", linewidth=1.0,
+                      label="measurement offset $d$ (m, not estimated)")
+            twin.set_ylabel(f"$d_{name}$ (m)", color="tab:gray")
             h2, l2 = twin.get_legend_handles_labels()
-            handles, labels = h1 + h2, l1 + l2
+            handles, labels = handles + h2, labels + l2
         if i == 0:
             ax.legend(handles, labels, loc="best", fontsize="small")
-    axes[0].set_title("Disturbance and its estimate")
+    axes[0].set_title("Disturbance and its estimate" if unit == "m" else "External force and its estimate")
     axes[-1].set_xlabel("time (s)")
     return fig
 
@@ -218,7 +231,12 @@ def plot_path_3d(result: SimulationResult, *, reference_path=None) -> Figure:
     FigureCanvasAgg(fig)
     ax = fig.add_subplot(projection="3d")
     p = result.state[:, :3]
-    ax.plot(ref[:, 0], ref[:, 1], ref[:, 2], label="reference", **REFERENCE_STYLE)
+    finite_ref = ref[np.all(np.isfinite(ref), axis=1)]
+    if len(finite_ref) and np.ptp(finite_ref, axis=0).max() == 0.0:
+        # A fixed target: a line through one point draws nothing, so mark the point.
+        ax.scatter(*finite_ref[0], marker="x", color="black", s=60, label="target")
+    else:
+        ax.plot(ref[:, 0], ref[:, 1], ref[:, 2], label="reference", **REFERENCE_STYLE)
     ax.plot(p[:, 0], p[:, 1], p[:, 2], color="tab:blue", linewidth=1.5, label="flown")
     ax.scatter(*p[0], color="tab:green", s=30, label="start")
     ax.scatter(*p[-1], color="tab:red", s=30, label="end")
@@ -229,7 +247,12 @@ def plot_path_3d(result: SimulationResult, *, reference_path=None) -> Figure:
     pts = np.vstack([p, ref])
     pts = pts[np.all(np.isfinite(pts), axis=1)]
     if len(pts):
-        ax.set_box_aspect(np.maximum(np.ptp(pts, axis=0), 1e-3 + 0.05 * np.ptp(pts, axis=0).max()))
+        box = np.maximum(np.ptp(pts, axis=0), 1e-3 + 0.05 * np.ptp(pts, axis=0).max())
+        ax.set_box_aspect(box)
+        # As many ticks as fit: an axis drawn 3× shorter than the longest gets a third of
+        # its ticks, so that the labels of a tall helix's x and y axes do not overlap.
+        for axis, length in zip((ax.xaxis, ax.yaxis, ax.zaxis), box / box.max()):
+            axis.set_major_locator(MaxNLocator(nbins=max(2, int(round(6 * length))), steps=[1, 2, 2.5, 5, 10]))
     ax.legend(loc="upper left", fontsize="small")
     ax.set_title("Path")
     return fig
