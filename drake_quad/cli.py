@@ -16,6 +16,7 @@ from __future__ import annotations
 import argparse
 import dataclasses
 import json
+import math
 import os
 import sys
 import time
@@ -44,7 +45,8 @@ FLIGHT_FAILED = 3
 EXIT_CODES_HELP = (
     "exit codes: 0 ok (a 'degraded' verdict prints a warning); 1 an unexpected error while running; "
     "2 a bad flag, value or file, or a limit exceeded (nothing was run); 3 the flight ran and its outputs "
-    "were written, but its verdict is 'failed' (or a strict controller stopped it: no outputs); 130 interrupted. "
+    "were written, but its verdict is 'failed' (or a strict controller stopped it: no outputs); 130 interrupted "
+    "(with --live, Ctrl-C after the flight ends the live view and exits with the flight's code). "
     "Limits (drake_quad/limits.py) are raised with environment variables, e.g. DRAKE_QUAD_MAX_TICKS."
 )
 
@@ -166,6 +168,11 @@ def _add_fly(sub):
     o.add_argument("--no-replay", action="store_true", help="do not write replay.html")
     o.add_argument("--no-plots", action="store_true", help="do not write the PNG plots")
     o.add_argument("--quiet", action="store_true", help="no progress bar or summary")
+    v = p.add_argument_group("live view")
+    v.add_argument("--live", action="store_true", help="draw the flight in Meshcat as it flies (localhost only; the "
+                   "URL is printed), at real time or --rate, and keep the page open until Ctrl-C")
+    v.add_argument("--rate", type=float, metavar="R", help="with --live: simulated seconds per wall second "
+                   "(default 1: real time)")
     p.set_defaults(run=_fly)
 
 
@@ -290,15 +297,18 @@ def summary_lines(result) -> list[str]:
     return [f"  {k:<{width}}  {v}" for k, v in rows]
 
 
-def fly(scenario, out_dir, *, replay: bool = True, plots: bool = True, progress=None) -> dict:
+def fly(scenario, out_dir, *, replay: bool = True, plots: bool = True, progress=None, meshcat=None,
+        realtime_rate: float | None = None) -> dict:
     """Fly ``scenario`` and write its outputs into ``out_dir`` (must be writable).
+    ``meshcat``: draw the flight live there; ``realtime_rate``: simulated seconds per
+    wall second (None: as fast as possible).
     Returns {"result": SimulationResult, "files": [paths]}."""
     from .closed_loop import build_closed_loop, run
     from .path_metrics import path_metrics
     from .results import atomic_write_bytes, jsonable
 
-    loop = build_closed_loop(scenario)
-    result = run(loop, progress=progress)
+    loop = build_closed_loop(scenario, meshcat=meshcat)
+    result = run(loop, progress=progress, realtime_rate=realtime_rate)
     if loop.trajectory is not None:
         ref = loop.trajectory
         result.metrics.update({k: v for k, v in path_metrics(result.t, result.position, result.y_ref,
@@ -323,10 +333,21 @@ def _fly(args) -> int:
     from .mpc import MpcInfeasibleError
     from .ots import TargetUnreachableError
     scenario = scenario_from_args(args)
+    if args.rate is not None and not args.live:
+        raise CliError("drake-quad fly: --rate needs --live")
+    if args.rate is not None and not (math.isfinite(args.rate) and args.rate > 0):
+        raise CliError(f"drake-quad fly: --rate: must be a finite number > 0, got {args.rate:g}")
     out = check_output_folder(args.out)
+    meshcat = None
+    if args.live:
+        from .visualization import make_meshcat
+        meshcat = make_meshcat(quiet=True)
+        if not args.quiet:
+            print(f"drake-quad fly: live view at {meshcat.web_url()}", flush=True)
     bar = None if args.quiet else ProgressBar("flying")
     try:
-        outcome = fly(scenario, out, replay=not args.no_replay, plots=not args.no_plots, progress=bar)
+        outcome = fly(scenario, out, replay=not args.no_replay, plots=not args.no_plots, progress=bar,
+                      meshcat=meshcat, realtime_rate=(args.rate or 1.0) if args.live else None)
     except (MpcInfeasibleError, TargetUnreachableError) as e:  # fallback: strict, as the user asked
         print(f"drake-quad fly: error: the strict controller stopped the flight (controller.fallback: strict; "
               f"no outputs written): {' '.join(str(e).split())}", file=sys.stderr)
@@ -340,13 +361,28 @@ def _fly(args) -> int:
         if metrics["verdict"] == "ok":
             print(verdict_line(metrics))
     # A degraded or failed verdict goes to stderr as one line (also under --quiet).
+    code = 0
     if metrics["verdict"] == "failed":
         print(f"drake-quad fly: error: the flight failed ({_reasons_text(metrics)}); its outputs are in {out}",
               file=sys.stderr)
-        return FLIGHT_FAILED
-    if metrics["verdict"] == "degraded":
+        code = FLIGHT_FAILED
+    elif metrics["verdict"] == "degraded":
         print(f"drake-quad fly: warning: the flight is degraded ({_reasons_text(metrics)})", file=sys.stderr)
-    return 0
+    if meshcat is not None:
+        _hold_live_view(meshcat, quiet=args.quiet)
+    return code
+
+
+def _hold_live_view(meshcat, *, quiet: bool) -> None:
+    """Keep the live page served until Ctrl-C (the flight is over and written)."""
+    try:
+        if not quiet:
+            print(f"drake-quad fly: the flight is over; the live view stays at {meshcat.web_url()} until Ctrl-C",
+                  flush=True)
+        while True:
+            time.sleep(0.2)
+    except KeyboardInterrupt:
+        pass
 
 
 # -- diagrams -------------------------------------------------------------------------------

@@ -29,6 +29,7 @@ from pydrake.systems.framework import DiagramBuilder, EventStatus
 from pydrake.systems.primitives import ConstantVectorSource, LogVectorOutput, TrajectorySource
 from pydrake.trajectories import PiecewisePolynomial
 
+from . import _validation as v
 from . import limits
 from .dynamics import BODY_RATES, PITCH, POSITION, ROLL
 from .linear_model import LinearModel, hover_linear_model
@@ -146,7 +147,7 @@ def _force_source(scenario: Scenario, builder):
 
 
 def build_closed_loop(scenario: Scenario, *, params: QuadrotorParams | None = None,
-                      log_plan: bool = True, loggers: bool = True) -> ClosedLoop:
+                      log_plan: bool = True, loggers: bool = True, meshcat=None) -> ClosedLoop:
     """Wire the scenario's loop with DiagramBuilder (see the module docstring).
 
     Args:
@@ -155,6 +156,8 @@ def build_closed_loop(scenario: Scenario, *, params: QuadrotorParams | None = No
             ``scenario.plant_errors`` applied on top. Default: the paper's.
         log_plan: also log the controller's predicted plan every tick.
         loggers: add the loggers that ``run`` reads (off for drawing the diagram).
+        meshcat: draw the flight live in this Meshcat (a ``QuadrotorVisualizer`` on
+            the plant's state and, for the MPC, its plan, at 30 Hz); None: no drawing.
     """
     if not isinstance(scenario, Scenario):
         raise ValueError(f"scenario: must be a Scenario, got {type(scenario).__name__}")
@@ -254,6 +257,16 @@ def build_closed_loop(scenario: Scenario, *, params: QuadrotorParams | None = No
     for name, port in (ports.items() if loggers else ()):
         sinks[name] = LogVectorOutput(port, builder, dt)
         sinks[name].set_name(f"log_{name}")
+    if meshcat is not None:
+        from .visualization import QuadrotorVisualizer
+        N = controller.horizon if spec.kind == "mpc" else None
+        reference_points = trajectory.waypoints if trajectory is not None else None
+        viz = builder.AddNamedSystem("visualizer", QuadrotorVisualizer(
+            meshcat, params=true_params, horizon=N, reference_path=reference_points,
+            target=scenario.fixed_target))
+        builder.Connect(state, viz.get_input_port_state())
+        if N is not None:
+            builder.Connect(controller.GetOutputPort("plan"), viz.get_input_port_plan())
     diagram = builder.Build()
     diagram.set_name("drake_quad_closed_loop")
     return ClosedLoop(scenario=scenario, diagram=diagram, model=model, plant=plant, controller=controller, ots=ots,
@@ -370,11 +383,14 @@ def _advance(simulator, loop: ClosedLoop, watchdog: Watchdog | None, progress) -
     return None
 
 
-def run(loop: ClosedLoop, *, progress=None, watchdog: bool = True) -> SimulationResult:
+def run(loop: ClosedLoop, *, progress=None, watchdog: bool = True,
+        realtime_rate: float | None = None) -> SimulationResult:
     """Simulate a built loop and collect its logs into a SimulationResult.
 
     Args:
         progress: optional callable(fraction_done) called about every simulated second.
+        realtime_rate: fly no faster than this many simulated seconds per wall second
+            (e.g. 1.0 for a live view); None: as fast as possible.
         watchdog: stop the flight early when its simulation goes wrong (see
             ``Watchdog``); the result then holds the ticks up to the stop, and its
             metrics the record ("watchdog") and the verdict "failed".
@@ -382,6 +398,8 @@ def run(loop: ClosedLoop, *, progress=None, watchdog: bool = True) -> Simulation
     if not loop.loggers:
         raise ValueError("loop: built with loggers=False; build_closed_loop(scenario) to simulate it")
     simulator = make_simulator(loop)
+    if realtime_rate is not None:
+        simulator.set_target_realtime_rate(v.positive_finite("realtime_rate", realtime_rate))
     dog = Watchdog(loop, simulator.get_integrator()) if watchdog else None
     if dog is not None:
         simulator.set_monitor(dog)

@@ -19,10 +19,15 @@ Three entry points share one piece of drawing code, :class:`QuadrotorScene`:
 Scene tree (under ``prefix``, default ``/drake_quad``)::
 
     quadrotor/{body, arm_x, arm_y, rotor_1…rotor_4, heading}   the vehicle, posed from the state
+    quadrotor/marker                                           sphere around it, in large scenes
     reference_path                                             line, the output reference
     flown_path[/chunk_k]                                       line, the true position
     horizon/point_k                                            spheres, x_0…x_N of the MPC plan
     target                                                     sphere at y_ref
+
+A replay shows the flight's time on screen (bottom left), and, in a scene much larger
+than the vehicle, a translucent sphere around the vehicle (2 % of the scene's size) so
+that it stays visible when the camera frames the whole path.
 
 The replay opens at any time of the flight, paused, with a URL fragment:
 ``replay.html#t=12.5`` (seconds). :func:`save_replay` adds a few lines of
@@ -33,6 +38,7 @@ fragment the animation plays once from the start, as Drake's replays do.
 
 from __future__ import annotations
 
+import logging
 import math
 import os
 import time as _time
@@ -60,6 +66,7 @@ __all__ = [
     "FRONT_ROTOR_COLOR",
     "HEADING_COLOR",
     "HORIZON_COLOR",
+    "MARKER_COLOR",
     "MAX_PATH_CHUNKS",
     "QuadrotorScene",
     "QuadrotorVisualizer",
@@ -68,6 +75,7 @@ __all__ = [
     "ReplayInfo",
     "SIDE_ROTOR_COLOR",
     "TARGET_COLOR",
+    "VEHICLE_MARKER_SHARE",
     "framing_camera_pose",
     "horizon_indices",
     "make_meshcat",
@@ -91,6 +99,11 @@ REFERENCE_COLOR = Rgba(0.1, 0.45, 0.9, 1.0)
 FLOWN_COLOR = Rgba(0.95, 0.5, 0.05, 1.0)
 HORIZON_COLOR = Rgba(0.1, 0.7, 0.25, 1.0)
 TARGET_COLOR = Rgba(0.9, 0.1, 0.6, 0.6)
+MARKER_COLOR = Rgba(0.95, 0.5, 0.05, 0.25)
+
+# A scene whose diagonal is more than this many vehicle sizes gets a marker around the
+# vehicle (see QuadrotorScene.add_scale_marker): 2 % of the diagonal.
+VEHICLE_MARKER_SHARE = 0.02
 
 # Default budget of a replay (see save_replay): at most this many animated ticks
 # and this many drawn points of each predicted horizon.
@@ -100,19 +113,31 @@ DEFAULT_PATH_CHUNK = 1.0  # s of flown path revealed at once in a replay
 MAX_PATH_CHUNKS = 200  # each piece is a scene object (≈ 0.5 kB); long flights get longer pieces
 
 
-def make_meshcat(port: int | None = None, *, show_stats_plot: bool = False) -> Meshcat:
+def make_meshcat(port: int | None = None, *, show_stats_plot: bool = False, quiet: bool = False) -> Meshcat:
     """A Meshcat server listening on localhost only.
 
     Args:
         port: TCP port; None lets Drake take the first free one of 7000…7099, so
             two instances at once get two different ports.
         show_stats_plot: show the viewer's frame-rate plot.
+        quiet: do not log Drake's "Meshcat listening for connections at ..." line
+            (a replay's private server is never visited; ``fly --live`` prints its own).
 
     Drake's default ``MeshcatParams().host`` is "*" (every interface), and
     ``StartMeshcat()`` is meant for notebooks; here the host is pinned to
     "localhost" so that the viewer is not reachable from other machines.
     """
-    return Meshcat(MeshcatParams(host="localhost", port=port, show_stats_plot=show_stats_plot))
+    params = MeshcatParams(host="localhost", port=port, show_stats_plot=show_stats_plot)
+    if not quiet:
+        return Meshcat(params)
+    # pydrake keeps its C++ log level in step with the Python "drake" logger's.
+    logger = logging.getLogger("drake")
+    level = logger.level
+    logger.setLevel(max(logging.WARNING, level))
+    try:
+        return Meshcat(params)
+    finally:
+        logger.setLevel(level)
 
 
 def quadrotor_pose(state) -> RigidTransform:
@@ -297,6 +322,23 @@ class QuadrotorScene:
         cannot change a line's vertices)."""
         self._set_line("horizon/line", np.asarray(positions, float).reshape(-1, 3), HORIZON_COLOR, 2.0)
 
+    def add_scale_marker(self, points, *, share: float = VEHICLE_MARKER_SHARE) -> float:
+        """In a scene much larger than the vehicle, a translucent sphere around it of
+        radius ``share`` × the scene's diagonal (the points' bounding box, m), so that
+        the vehicle stays visible at the scene's scale (its own drawing keeps its true
+        size). Added only when that radius exceeds the vehicle's (1.45 arm lengths:
+        arm plus rotor); a child of the vehicle, so it moves with it at no cost in the
+        recording. Returns the radius (0 when no marker was needed), m.
+        """
+        points = np.asarray(points, float).reshape(-1, 3)
+        points = points[np.all(np.isfinite(points), axis=1)]
+        diagonal = float(np.linalg.norm(np.ptp(points, axis=0))) if len(points) else 0.0
+        radius = share * diagonal
+        if radius <= 1.45 * self.params.arm_length:
+            return 0.0
+        self.meshcat.SetObject(self.path("quadrotor/marker"), Sphere(radius), MARKER_COLOR)
+        return radius
+
     # Camera --------------------------------------------------------------------
 
     def frame_camera(self, points, *, direction=(1.0, -1.6, 1.1), margin: float = 1.3) -> None:
@@ -358,24 +400,60 @@ _SEEK_SCRIPT = """
 """
 
 
-def _inject_seek_script(html: str) -> str:
+# The flight's time on screen: a small label, redrawn every animation frame from the
+# viewer's animator (its ``time`` follows playback and the time slider). The viewer shows
+# frame floor(time·fps), and tick k is recorded inside frame k (see ``rec_time`` in
+# save_replay), so the tick on screen is at floor(time·fps)/fps after the start.
+_CLOCK_SCRIPT = """
+<div id="drake-quad-clock" style="position:fixed;left:12px;bottom:12px;z-index:1000;padding:2px 8px;
+ font:600 16px/1.4 monospace;color:#1a1a1a;background:rgba(255,255,255,0.75);border-radius:4px;
+ pointer-events:none">t = %(start).1f s</div>
+<script id="drake-quad-clock-script">
+(function () {
+  var label = document.getElementById("drake-quad-clock");
+  var fps = %(fps).9g, start = %(start).9g, digits = fps > 10 ? 2 : 1, last = null;
+  function tick() {
+    var a = (typeof viewer !== "undefined") ? viewer.animator : null;
+    var t = start + (a ? Math.floor(Math.max(0, a.time || 0) * fps + 1e-6) / fps : 0);
+    var text = "t = " + t.toFixed(digits) + " s";
+    if (text !== last) { label.textContent = text; last = text; }
+    window.requestAnimationFrame(tick);
+  }
+  tick();
+})();
+</script>
+"""
+
+
+def _inject_before_body_end(html: str, snippet: str) -> str:
     i = html.rfind("</body>")
     if i < 0:
-        return html + _SEEK_SCRIPT
-    return html[:i] + _SEEK_SCRIPT + html[i:]
+        return html + snippet
+    return html[:i] + snippet + html[i:]
 
 
-def write_static_html(meshcat: Meshcat, path: str | os.PathLike) -> Path:
+def _inject_seek_script(html: str) -> str:
+    return _inject_before_body_end(html, _SEEK_SCRIPT)
+
+
+def write_static_html(meshcat: Meshcat, path: str | os.PathLike, *, clock: tuple[float, float] | None = None) -> Path:
     """Write ``meshcat.StaticHtml()`` (plus the ``#t=`` seek script) to ``path``,
     whole or not at all. Publish a recording first (``PublishRecording``) to
     include its animation.
+
+    Args:
+        clock: (fps, start): show the flight's time on screen for a recording of
+            ``fps`` frames per second whose first frame is at ``start`` s (None: no clock).
 
     Raises:
         OSError: naming the folder if it does not exist or is not writable.
     """
     path = Path(path)
     _check_writable_folder(path)
-    return atomic_write_bytes(path, _inject_seek_script(meshcat.StaticHtml()).encode("utf-8"))
+    html = _inject_seek_script(meshcat.StaticHtml())
+    if clock is not None:
+        html = _inject_before_body_end(html, _CLOCK_SCRIPT % {"fps": clock[0], "start": clock[1]})
+    return atomic_write_bytes(path, html.encode("utf-8"))
 
 
 @dataclass(frozen=True)
@@ -388,6 +466,8 @@ class ReplayInfo:
         num_horizon_points: spheres drawn per horizon (0 when the plan is empty).
         num_path_chunks: pieces of the progressive flown path.
         duration: s of flight in the animation. write_seconds: wall time taken.
+        marker_radius: m, of the sphere drawn around the vehicle so that it stays
+            visible in a large scene (0: none; see ``QuadrotorScene.add_scale_marker``).
     """
 
     path: Path
@@ -398,6 +478,7 @@ class ReplayInfo:
     num_path_chunks: int
     duration: float
     write_seconds: float
+    marker_radius: float = 0.0
 
 
 def save_replay(
@@ -504,11 +585,13 @@ def save_replay(
 
     horizon = horizon_indices(plan.shape[1], max_horizon_points) if plan.shape[1] > 0 else np.arange(0)
 
-    mc = make_meshcat() if meshcat is None else meshcat
+    mc = make_meshcat(quiet=True) if meshcat is None else meshcat
     mc.DeleteRecording()
     scene = QuadrotorScene(mc, params=params, prefix=prefix, num_horizon_points=len(horizon))
     scene.set_reference_path(reference_path)
-    scene.frame_camera(np.vstack([state[:, :3], reference_path]))
+    everything = np.vstack([state[:, :3], reference_path])
+    scene.frame_camera(everything)
+    marker_radius = scene.add_scale_marker(everything)
 
     mc.StartRecording(frames_per_second=fps, set_visualizations_while_recording=False)
     chunk = max(path_chunk, float(times[-1]) / MAX_PATH_CHUNKS)
@@ -533,7 +616,7 @@ def save_replay(
     if len(horizon):
         scene.set_horizon(plan[0, horizon, 0:3])
     mc.PublishRecording()
-    write_static_html(mc, path)
+    write_static_html(mc, path, clock=(fps, float(t[0])))
     return ReplayInfo(
         path=path,
         size_bytes=path.stat().st_size,
@@ -543,6 +626,7 @@ def save_replay(
         num_path_chunks=num_chunks,
         duration=float(times[-1]),
         write_seconds=_time.perf_counter() - start,
+        marker_radius=marker_radius,
     )
 
 

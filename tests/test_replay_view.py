@@ -1,0 +1,50 @@
+"""The replay shows the flight's time on screen and keeps the vehicle visible at the
+scene's scale (issue 14, item 6)."""
+
+import base64
+import dataclasses
+import os
+import re
+
+import browser_check as bc
+import numpy as np
+import pytest
+from synthetic_flight import synthetic_result
+
+from drake_quad.params import QuadrotorParams
+from drake_quad.visualization import VEHICLE_MARKER_SHARE, save_replay
+
+
+def _commands(html: str) -> bytes:
+    """The msgpack commands of Drake's StaticHtml (base64 data: URLs), joined."""
+    found = re.findall(r'fetch\("data:application/octet-[a-z]+;base64,([^"]*)"\)', html)
+    return b"".join(base64.b64decode(m) for m in found)
+
+
+def test_the_replay_carries_a_clock_of_the_flight_time(tmp_path):
+    info = save_replay(synthetic_result(duration=4.0), tmp_path / "r.html")
+    html = info.path.read_text()
+    assert 'id="drake-quad-clock"' in html and "viewer.animator" in html
+    assert "var fps = 10, start = 0," in html  # one frame per tick at 10 Hz
+
+
+def test_a_large_scene_gets_a_marker_around_the_vehicle(tmp_path):
+    small = save_replay(synthetic_result(duration=4.0), tmp_path / "small.html")
+    assert small.marker_radius == 0.0 and b"quadrotor/marker" not in _commands(small.path.read_text())
+    flight = synthetic_result(duration=4.0)
+    big = dataclasses.replace(flight, state=flight.state * np.r_[30.0, 30.0, 30.0, np.ones(9)],
+                              y_ref=flight.y_ref * 30.0)
+    info = save_replay(big, tmp_path / "big.html")
+    diagonal = np.linalg.norm(np.ptp(np.vstack([big.state[:, :3], big.y_ref]), axis=0))
+    assert info.marker_radius == pytest.approx(VEHICLE_MARKER_SHARE * diagonal)
+    assert info.marker_radius > 1.45 * QuadrotorParams().arm_length
+    assert b"quadrotor/marker" in _commands(info.path.read_text())
+
+
+@pytest.mark.skipif(bc.find_chromium() is None and not os.environ.get("DRAKE_QUAD_REQUIRE_BROWSER"),
+                    reason="Chromium is not installed (Debian: apt-get install -y chromium)")
+def test_the_clock_shows_the_seeked_time_in_a_browser(tmp_path):
+    info = save_replay(synthetic_result(duration=4.0), tmp_path / "r.html")
+    for seek in (2.5, 3.7):
+        dom = bc.dump_dom(bc.file_url(info.path, seek))
+        assert f"t = {seek:.1f} s</div>" in dom
