@@ -94,7 +94,7 @@ def test_a_waypoint_or_target_beyond_the_coordinate_limit_is_refused(tmp_path):
 def test_extreme_path_limits_are_messages_not_crashes():
     with pytest.raises(LimitError, match=r"^path\.v_max: a path of 62 m at v_max = 1e-20 m/s takes at least 6\.2e\+21"):
         build_closed_loop(Scenario(path=PathSpec(shape="zigzag", v_max=1e-20)))
-    with pytest.raises(ValueError, match=r"^a_max: at 1e\+20 m/s² the 1 m segment to waypoint 1 takes 2e-10 s"):
+    with pytest.raises(ValueError, match=r"^path: a_max: at 1e\+20 m/s² the 1 m segment to waypoint 1 takes 2e-10 s"):
         build_closed_loop(Scenario(path=PathSpec(shape="zigzag", a_max=1e20)))
 
 

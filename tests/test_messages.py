@@ -57,8 +57,8 @@ def test_duplicate_keys_are_an_error_naming_the_key_and_both_lines():
 
 
 def test_yaml_1_1_booleans_and_octals_are_not_guessed():
-    with pytest.raises(ConfigError, match=r"controller\.preview: expected true or false, got 'yes'"):
-        Scenario.loads("controller: {preview: yes}\n")
+    with pytest.raises(ConfigError, match=r"saturate_rotors: expected true or false, got 'yes'"):
+        Scenario.loads("saturate_rotors: yes\n")
     assert Scenario.loads("seed: 010\n").seed == 10  # YAML 1.2: decimal, not octal 8
 
 
