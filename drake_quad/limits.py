@@ -195,15 +195,17 @@ def mpc_memory_estimate(horizon: int, solver: str, *, num_states: int = 12, num_
     """Estimated peak memory (bytes) of building one MPC program of ``horizon`` steps.
 
     The program and the sparse back ends (OSQP's workspace, a Drake solver such as
-    Clarabel on the MathematicalProgram) grow linearly in nz = N·(n + m): 384 floats
-    per variable bound them (measured peaks over the imports: OSQP N = 200: 7.8 MiB,
-    N = 1000: 36 MiB; Clarabel N = 200: 7.6 MiB, N = 1000: 38 MiB). DAQP works on the
+    Clarabel on the MathematicalProgram) grow linearly in nz = N·(n + m): 2048 floats
+    (16 KiB) per variable bound them in a flight (measured peaks over the imports: one
+    solve with OSQP N = 200: 7.8 MiB, N = 1000: 36 MiB; Clarabel N = 200: 7.6 MiB,
+    N = 1000: 38 MiB; a 2 s closed-loop flight with Clarabel at N = 1000, plan logged:
+    231 MB over the baseline, against 250 MiB estimated). DAQP works on the
     condensed QP, whose matrices are dense in the N·m inputs: 4096·N² bytes (measured
     N = 100: 42 MiB, N = 200: 151 MiB). (Before the program was compiled sparsely, a
     Drake solver held the dense nz × nz Hessian twice: 4.2 GB at N = 1000.)
     """
     nz = horizon * (num_states + num_inputs)
-    sparse = 384 * _FLOAT * nz
+    sparse = 2048 * _FLOAT * nz
     if solver == "daqp":
         return int(sparse + 8 * (num_inputs * horizon) ** 2 * 32)
     return int(sparse)

@@ -35,14 +35,15 @@ def test_a_limit_can_be_raised_or_lowered_with_its_environment_variable(monkeypa
 
 
 def test_the_mpc_memory_is_estimated_from_the_problem_size_and_refused_before_allocating():
-    # DAQP's condensed QP is dense in the N·m inputs (N = 200: 151 MiB measured); the
-    # sparse back ends grow linearly (N = 1000: 38 MiB with Clarabel).
-    assert limits.mpc_memory_estimate(200, "daqp") == pytest.approx(151 * 1024**2, rel=0.15)
-    assert limits.mpc_memory_estimate(1000, "clarabel") < 100e6
-    with pytest.raises(LimitError, match=r"^horizon: 1000 steps with solver 'daqp' need an estimated 3\.8\d GiB, "
+    # Upper bounds within 2× of the measured peaks: DAQP's condensed QP is dense in the N·m
+    # inputs (N = 200: 151 MiB); the sparse back ends grow linearly (a flight with Clarabel
+    # at N = 1000: 231 MB over the baseline).
+    assert 151 * 1024**2 <= limits.mpc_memory_estimate(200, "daqp") <= 2 * 151 * 1024**2
+    assert 231e6 <= limits.mpc_memory_estimate(1000, "clarabel") <= 2 * 231e6
+    with pytest.raises(LimitError, match=r"^horizon: 1000 steps with solver 'daqp' need an estimated 4\.0\d GiB, "
                                          r"beyond the limit of 2 GiB .*solver 'osqp'"):
         dq.MpcController(dq.hover_linear_model(dt=0.1), dq.MpcConfig(horizon=1000, terminal="cost", solver="daqp"))
-    with pytest.raises(LimitError, match=r"^horizon: an estimated 3\.\d+ GiB \(the MPC program \(daqp, N = 1000\)"):
+    with pytest.raises(LimitError, match=r"^horizon: an estimated 4\.\d+ GiB \(the MPC program \(daqp, N = 1000\)"):
         build_closed_loop(Scenario(controller=ControllerSpec(horizon=1000, terminal="cost", solver="daqp")))
 
 

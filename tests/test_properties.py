@@ -191,6 +191,15 @@ def test_every_valid_flight_finishes_with_admissible_inputs(scenario):
         return
     event(f"{spec.kind}, {scenario.plant} plant")
     T = int(round(scenario.duration / scenario.dt)) + 1
+    stop = result.metrics.get("watchdog")
+    if stop is not None:
+        # The watchdog stopped a flight that lost control (e.g. the unconstrained LQR
+        # tilting past 90° to reach a far path): failed, with the ticks up to the stop.
+        event(f"watchdog: {stop['code']}")
+        assert stop["code"] in ("tumbled", "body_rate_runaway", "position_runaway", "integrator_stalled",
+                                "non_finite_state", "simulation_error"), stop
+        assert result.metrics["verdict"] == "failed" and 1 <= result.num_ticks <= T
+        T = result.num_ticks
     assert result.u.shape == (T, 4) and result.state.shape == (T, 12)
     assert np.all(np.isfinite(result.u)) and np.all(np.isfinite(result.state))
     assert np.all(np.isfinite(result.x_ref)) and np.all(np.isfinite(result.u_ref))
