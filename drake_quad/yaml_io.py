@@ -150,9 +150,9 @@ def _walk(root, where: str) -> None:
             number = _float_of(node.value)
             if not math.isfinite(number):
                 spelled = node.value.strip().lower().lstrip("+-") in (".inf", ".nan")
-                why = "is not a finite number" if spelled else "overflows to infinity (beyond ±1.8e308)"
-                raise ConfigError(f"{where}: {key or 'the document'}: {v.cut(node.value, 40)} {why} "
-                                  f"(line {_line(node)}); values must be finite")
+                why = "" if spelled else ", which overflows to infinity (beyond ±1.8e308)"
+                raise ConfigError(f"{where}: {key or 'the document'}: must be finite, got {v.cut(node.value, 40)}"
+                                  f"{why} (line {_line(node)})")
 
 
 def parse_yaml(text: str, where: str = "<yaml string>"):

@@ -38,9 +38,10 @@ def test_yaml_numbers_in_every_form_users_write():
 
 
 @pytest.mark.parametrize("text,needle", [
-    ("duration: .inf\n", "<yaml string>: duration: '.inf' is not a finite number (line 1)"),
-    ("controller:\n  beta: 1.0e+400\n", "<yaml string>: controller.beta: '1.0e+400' overflows to infinity"),
-    ("target: [1, .nan, 2]\n", "<yaml string>: target: '.nan' is not a finite number"),
+    ("duration: .inf\n", "<yaml string>: duration: must be finite, got '.inf' (line 1)"),
+    ("controller:\n  beta: 1.0e+400\n", "<yaml string>: controller.beta: must be finite, got '1.0e+400', which "
+                                        "overflows to infinity"),
+    ("target: [1, .nan, 2]\n", "<yaml string>: target: must be finite, got '.nan'"),
 ])
 def test_non_finite_numbers_are_refused_naming_the_key(text, needle):
     with pytest.raises(ConfigError) as e:
