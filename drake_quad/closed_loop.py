@@ -547,7 +547,7 @@ def run(loop: ClosedLoop, *, progress=None, watchdog: bool = True,
         x_ref=data["x_ref"][now][:, :12], u_ref=data["u_ref"][now][:, :4],
         status=data["status"][held][:, 0], fallback=data["fallback"][held][:, 0],
         solve_time=data["solve_time"][held][:, 0], cost=data["cost"][held][:, 0], plan=plan,
-        scenario=loop.scenario.to_dict(), wind=data["wind"][now],
+        scenario=loop.scenario, wind=data["wind"][now],
     )
     spec = loop.scenario.controller
     result.metrics = summarize(result, loop.model, Q=spec.Q, R=spec.R,

@@ -122,6 +122,8 @@ class MpcController(HeldController):
             ``u_vars``, ``qp_data()``).
     """
 
+    __slots__ = ()  # one __dict__, so that the garbage collector can free it (see _systems.py)
+
     def __init__(self, model: LinearModel, config: MpcConfig | None = None):
         config = MpcConfig() if config is None else config
         if not isinstance(config, MpcConfig):
