@@ -521,8 +521,15 @@ def run(loop: ClosedLoop, *, progress=None, watchdog: bool = True,
     dog = Watchdog(loop, simulator.get_integrator()) if watchdog else None
     if dog is not None:
         simulator.set_monitor(dog)
-    simulator.Initialize()
-    stop = _advance(simulator, loop, dog, progress)
+    try:
+        simulator.Initialize()
+        stop = _advance(simulator, loop, dog, progress)
+    finally:
+        if dog is not None:
+            # The monitor (held in C++) refers to the integrator, which keeps the simulator
+            # alive: a cycle the garbage collector cannot see. Break it.
+            simulator.clear_monitor()
+            dog.integrator = None
     context = simulator.get_context()
     data = {name: log.FindLog(context).data().T for name, log in loop.loggers.items()}
     times = loop.loggers["state"].FindLog(context).sample_times()
