@@ -6,8 +6,9 @@ Exit codes (also in ``drake-quad fly --help`` and the README):
        full disk, is one line and leaves the output folder as it was);
     2  a bad flag, value, scenario or path file, output folder, or a limit exceeded
        (one line on stderr, no traceback, before any work starts);
-    3  ``fly`` only: the flight ran and its outputs were written, but its verdict is
-       "failed" (diverged, tumbled, stalled, ...; see drake_quad/verdict.py);
+    3  ``fly`` only: the flight failed: it ran and its outputs were written, but its
+       verdict is "failed" (diverged, tumbled, stalled, ...; see drake_quad/verdict.py),
+       or a strict controller (``fallback: strict``) stopped it (no outputs);
     130  interrupted (Ctrl-C).
 
 Every output folder is written as a transaction (drake_quad/output_folder.py): a lock
@@ -21,6 +22,7 @@ from __future__ import annotations
 import argparse
 import dataclasses
 import json
+import math
 import os
 import sys
 import time
@@ -30,11 +32,13 @@ __all__ = [
     "CliError",
     "ProgressBar",
     "EXIT_CODES_HELP",
+    "FLAG_OF_FIELD",
     "FLIGHT_FAILED",
     "USAGE_ERROR",
     "build_parser",
     "campaign_lines",
     "check_output_folder",
+    "flag_message",
     "fly",
     "main",
     "scenario_from_args",
@@ -53,7 +57,9 @@ FLIGHT_FAILED = 3
 EXIT_CODES_HELP = (
     "exit codes: 0 ok (a 'degraded' verdict prints a warning); 1 an unexpected error while running; "
     "2 a bad flag, value or file, or a limit exceeded (nothing was run); 3 the flight ran and its outputs "
-    "were written, but its verdict is 'failed'; 130 interrupted."
+    "were written, but its verdict is 'failed' (or a strict controller stopped it: no outputs); 130 interrupted "
+    "(with --live, Ctrl-C after the flight ends the live view and exits with the flight's code). "
+    "Limits (drake_quad/limits.py) are raised with environment variables, e.g. DRAKE_QUAD_MAX_TICKS."
 )
 
 
@@ -67,32 +73,58 @@ class _Parser(argparse.ArgumentParser):
 
 
 class ProgressBar:
-    """A plain text progress bar on stderr (silent when stderr is not a terminal
-    and ``force`` is false); callable with the fraction done."""
+    """A text progress line on stderr, callable with the fraction done.
 
-    def __init__(self, label: str, *, stream=None, force: bool = False, width: int = 30):
+    On a terminal: a bar with the percentage (one decimal, so that a long flight
+    visibly moves), the elapsed time and an estimate of the time left, redrawn at most
+    ``refresh`` times a second. Elsewhere (a log file, a pipe) it is silent unless the
+    flight takes long: then one plain line every ``log_period`` seconds of wall time.
+    ``force`` draws the bar on any stream; ``clock`` is for tests.
+    """
+
+    def __init__(self, label: str, *, stream=None, force: bool = False, width: int = 30,
+                 refresh: float = 4.0, log_period: float = 30.0, clock=time.perf_counter):
         self.label, self.width = label, width
         self.stream = stream or sys.stderr
-        self.enabled = force or self.stream.isatty()
-        self._last = None
-        self._start = time.perf_counter()
+        self.tty = force or self.stream.isatty()
+        self.enabled = True
+        self._clock = clock
+        self._start = self._last_draw = clock()
+        self._min_interval = 1.0 / refresh
+        self._log_period = log_period
+        self._last_text = None
 
     def __call__(self, fraction: float, detail: str = "") -> None:
-        """Draw ``fraction`` done (0…1), with an optional ``detail`` after the time."""
-        if not self.enabled:
-            return
-        filled = int(round(self.width * max(0.0, min(1.0, fraction))))
-        percent = int(100 * fraction)
-        if (percent, detail) == self._last:
-            return
-        self._last = (percent, detail)
-        elapsed = time.perf_counter() - self._start
+        """Draw ``fraction`` done (0…1), with an optional ``detail`` after the times."""
+        fraction = max(0.0, min(1.0, float(fraction)))
+        now = self._clock()
+        elapsed = now - self._start
+        left = f", ~{_duration_text(elapsed * (1 - fraction) / fraction)} left" if 0.0 < fraction < 1.0 else ""
         tail = f" {detail}" if detail else ""
-        self.stream.write(f"\r{self.label} [{'#' * filled}{'.' * (self.width - filled)}] {percent:3d}% "
-                          f"{elapsed:5.1f}s{tail}\x1b[K")
-        if fraction >= 1.0:
-            self.stream.write("\n")
+        if self.tty:
+            if fraction < 1.0 and now - self._last_draw < self._min_interval:
+                return
+            filled = int(round(self.width * fraction))
+            text = (f"\r{self.label} [{'#' * filled}{'.' * (self.width - filled)}] {100 * fraction:5.1f}% "
+                    f"{_duration_text(elapsed)}{left}{tail}\x1b[K")
+            if text == self._last_text:
+                return
+            self._last_text, self._last_draw = text, now
+            self.stream.write(text + ("\n" if fraction >= 1.0 else ""))
+        else:
+            if fraction >= 1.0 or now - self._last_draw < self._log_period:
+                return
+            self._last_draw = now
+            self.stream.write(f"{self.label}: {100 * fraction:.1f}% after {_duration_text(elapsed)}{left}{tail}\n")
         self.stream.flush()
+
+
+def _duration_text(seconds: float) -> str:
+    if seconds < 60:
+        return f"{seconds:.1f} s"
+    if seconds < 3600:
+        return f"{seconds / 60:.1f} min"
+    return f"{seconds / 3600:.1f} h"
 
 
 def check_output_folder(path: str | os.PathLike, flag: str = "--out", *, legacy_patterns=()) -> Path:
@@ -182,13 +214,56 @@ def _add_fly(sub):
     o.add_argument("--no-replay", action="store_true", help="do not write replay.html")
     o.add_argument("--no-plots", action="store_true", help="do not write the PNG plots")
     o.add_argument("--quiet", action="store_true", help="no progress bar or summary")
+    v = p.add_argument_group("live view")
+    v.add_argument("--live", action="store_true", help="draw the flight in Meshcat as it flies (localhost only; the "
+                   "URL is printed), at real time or --rate, and keep the page open until Ctrl-C")
+    v.add_argument("--rate", type=float, metavar="R", help="with --live: simulated seconds per wall second "
+                   "(default 1: real time)")
     p.set_defaults(run=_fly)
 
 
+# The flag of each scenario field that ``fly`` sets, so that an error about a value the
+# user typed names the flag (--path-file), not the YAML field (file).
+FLAG_OF_FIELD = {
+    "plant": "plant", "duration": "duration", "dt": "dt", "seed": "seed", "noise_std": "noise",
+    "kind": "controller", "horizon": "horizon", "terminal": "terminal", "beta": "beta", "preview": "preview",
+    "solver": "solver", "output_offset": "output_offset", "wind_force": "wind", "model": "disturbance_model",
+    "shape": "path", "file": "path_file", "profile": "profile", "v_max": "v_max", "a_max": "a_max",
+    "path.v_max": "v_max", "path.a_max": "a_max", "target": "target",
+}
+
+
+def _option(dest: str) -> str:
+    return "--" + dest.replace("_", "-")
+
+
+def flag_message(message: str, args, *, command: str = "drake-quad fly") -> str:
+    """``message`` ("field: ...") with the field replaced by the flag the user typed, if
+    the value came from a flag; else the message as it is, after "drake-quad: error:"."""
+    if message.startswith("path: ") and message[6:].split(":", 1)[0] in ("a_max", "v_max"):
+        message = message[6:]  # a time-parametrisation error, prefixed by build_trajectory
+    field = message.split(":", 1)[0].split(" (", 1)[0].strip()
+    dest = FLAG_OF_FIELD.get(field)
+    if field == "file" and "required when shape is 'file'" in message:
+        return f"{command}: --path file needs --path-file FILE (the waypoints, .npy or .csv)"
+    if dest is not None and getattr(args, dest, None) is not None:
+        rest = message.split(":", 1)[1].strip() if ":" in message else message
+        return f"{command}: {_option(dest)}: {rest}"
+    return f"drake-quad: error: {message}"
+
+
 def scenario_from_args(args):
-    """The scenario of ``fly``: the file (or defaults), then the flags on top."""
+    """The scenario of ``fly``: the file (or defaults), then the flags on top. A bad
+    flag value is a CliError naming the flag."""
     from .scenario import Scenario
     scenario = Scenario.load(args.scenario) if args.scenario else Scenario()
+    try:
+        return _apply_flags(scenario, args)
+    except ValueError as e:
+        raise CliError(flag_message(str(e), args)) from None
+
+
+def _apply_flags(scenario, args):
     top, controller, disturbance, path = {}, {}, {}, None
     if args.preview:
         raise CliError("drake-quad fly: --preview was replaced by --tracking preview")
@@ -219,7 +294,7 @@ def scenario_from_args(args):
                                        or (scenario.path is not None and args.yaw is not None))
     if on_path:
         from .scenario import PathSpec
-        base = scenario.path or PathSpec(shape=args.path or "lissajous", file=args.path_file or "")
+        base = scenario.path or PathSpec(shape=args.path if args.path and args.path != "file" else "lissajous")
         changes = {k: getattr(args, f) for f, k in (("path", "shape"), ("path_file", "file"), ("profile", "profile"),
                                                     ("v_max", "v_max"), ("a_max", "a_max"), ("yaw", "yaw"))
                    if getattr(args, f) is not None}
@@ -287,14 +362,17 @@ def summary_lines(result) -> list[str]:
 FLY_OUTPUTS = ("result.npz", "result.json", "metrics.json", "replay.html", "*.png")
 
 
-def fly(scenario, out_dir, *, replay: bool = True, plots: bool = True, progress=None, flag: str | None = None) -> dict:
+def fly(scenario, out_dir, *, replay: bool = True, plots: bool = True, progress=None, flag: str | None = None,
+        meshcat=None, realtime_rate: float | None = None) -> dict:
     """Fly ``scenario`` and write its outputs into ``out_dir`` as one transaction.
 
     The folder's lock is taken before the flight (another writer: ``OutputFolderBusy``);
     everything is written into a staging folder beside it, which replaces ``out_dir`` only
     when every file is complete: ``out_dir`` then holds exactly this run's files (no stale
     replay after ``replay=False``). On any error or interrupt ``out_dir`` is left as it was.
-    ``flag`` names the folder in error messages (the CLI's "--out").
+    ``flag`` names the folder in error messages (the CLI's "--out"). ``meshcat``: draw
+    the flight live there; ``realtime_rate``: simulated seconds per wall second (None: as
+    fast as possible).
     Returns {"result": SimulationResult, "files": [final paths], "loop": ClosedLoop}.
     """
     from .closed_loop import build_closed_loop, run
@@ -303,8 +381,8 @@ def fly(scenario, out_dir, *, replay: bool = True, plots: bool = True, progress=
     from .results import atomic_write_bytes, jsonable
 
     with output_transaction(out_dir, what="output", flag=flag, legacy_patterns=FLY_OUTPUTS) as staging:
-        loop = build_closed_loop(scenario)
-        result = run(loop, progress=progress)
+        loop = build_closed_loop(scenario, meshcat=meshcat)
+        result = run(loop, progress=progress, realtime_rate=realtime_rate)
         if loop.trajectory is not None:
             ref = loop.trajectory
             result.metrics.update({k: v for k, v in path_metrics(result.t, result.position, result.y_ref,
@@ -325,21 +403,42 @@ def fly(scenario, out_dir, *, replay: bool = True, plots: bool = True, progress=
 
 
 def _fly(args) -> int:
+    from .mpc import MpcInfeasibleError
+    from .ots import TargetUnreachableError
     from .output_folder import OutputFolderError
     scenario = scenario_from_args(args)
+    if args.rate is not None and not args.live:
+        raise CliError("drake-quad fly: --rate needs --live")
+    if args.rate is not None and not (math.isfinite(args.rate) and args.rate > 0):
+        raise CliError(f"drake-quad fly: --rate: must be a finite number > 0, got {args.rate:g}")
     from .closed_loop import check_scenario
-    try:  # before the output folder is made: a bad path or reference leaves nothing behind
+    try:  # before the output folder is made: a bad path, reference or limit leaves nothing behind
         check_scenario(scenario)
     except ValueError as e:
-        raise CliError(f"drake-quad: error: {args.scenario + ': ' if args.scenario else ''}{e}") from None
+        message = flag_message(str(e), args)
+        if args.scenario and message.startswith("drake-quad: error: "):
+            message = f"drake-quad: error: {args.scenario}: {message[len('drake-quad: error: '):]}"
+        raise CliError(message) from None
+    meshcat = None
+    if args.live:
+        from .visualization import make_meshcat
+        meshcat = make_meshcat(quiet=True)
+        if not args.quiet:
+            print(f"drake-quad fly: live view at {meshcat.web_url()}", flush=True)
     bar = None if args.quiet else ProgressBar("flying")
     try:
         outcome = fly(scenario, args.out, replay=not args.no_replay, plots=not args.no_plots, progress=bar,
-                      flag="--out")
+                      flag="--out", meshcat=meshcat, realtime_rate=(args.rate or 1.0) if args.live else None)
     except OutputFolderError as e:
         raise CliError(f"drake-quad fly: {e}") from None
+    except (MpcInfeasibleError, TargetUnreachableError) as e:  # fallback: strict, as the user asked
+        print(f"drake-quad fly: error: the strict controller stopped the flight (controller.fallback: strict; "
+              f"no outputs written): {' '.join(str(e).split())}", file=sys.stderr)
+        return FLIGHT_FAILED
     except OSError as e:  # a full disk, an I/O error: the transaction left the folder as it was
         return _write_failed("fly", args.out, e)
+    except ValueError as e:  # a limit or a value found while building: name the flag if one set it
+        raise CliError(flag_message(str(e), args)) from None
     metrics = outcome["result"].metrics
     if not args.quiet:
         print(f"drake-quad fly: {len(outcome['files'])} files in {args.out}")
@@ -347,16 +446,41 @@ def _fly(args) -> int:
         if metrics["verdict"] == "ok":
             print(verdict_line(metrics))
     # A degraded or failed verdict goes to stderr as one line (also under --quiet).
+    code = 0
     if metrics["verdict"] == "failed":
         print(f"drake-quad fly: error: the flight failed ({_reasons_text(metrics)}); its outputs are in {args.out}",
               file=sys.stderr)
-        return FLIGHT_FAILED
-    if metrics["verdict"] == "degraded":
+        code = FLIGHT_FAILED
+    elif metrics["verdict"] == "degraded":
         print(f"drake-quad fly: warning: the flight is degraded ({_reasons_text(metrics)})", file=sys.stderr)
-    return 0
+    if meshcat is not None:
+        _hold_live_view(meshcat, quiet=args.quiet)
+    return code
+
+
+def _hold_live_view(meshcat, *, quiet: bool) -> None:
+    """Keep the live page served until Ctrl-C (the flight is over and written)."""
+    try:
+        if not quiet:
+            print(f"drake-quad fly: the flight is over; the live view stays at {meshcat.web_url()} until Ctrl-C",
+                  flush=True)
+        while True:
+            time.sleep(0.2)
+    except KeyboardInterrupt:
+        pass
 
 
 # -- diagrams -------------------------------------------------------------------------------
+
+def _nonnegative_int(text: str) -> int:
+    try:
+        value = int(text)
+    except ValueError:
+        raise argparse.ArgumentTypeError(f"must be an integer >= 0, got {text!r}") from None
+    if value < 0:
+        raise argparse.ArgumentTypeError(f"must be an integer >= 0, got {value}")
+    return value
+
 
 def _add_diagrams(sub):
     p = sub.add_parser("diagrams", help="regenerate the block diagrams (diagrams/)",
@@ -364,7 +488,8 @@ def _add_diagrams(sub):
                                    "when the 'dot' program is installed).",
                        formatter_class=argparse.ArgumentDefaultsHelpFormatter)
     p.add_argument("--out", metavar="DIR", default="diagrams", help="output folder")
-    p.add_argument("--depth", type=int, default=1, help="how many levels of sub-diagrams to open")
+    p.add_argument("--depth", type=_nonnegative_int, default=1, help="how many levels of sub-diagrams to open "
+                   "(an integer ≥ 0)")
     p.set_defaults(run=_diagrams)
 
 
@@ -562,8 +687,16 @@ def main(argv=None) -> int:
         print(str(e), file=sys.stderr)
         return USAGE_ERROR
     except ValueError as e:  # configuration errors name their field or file
-        print(f"drake-quad: error: {e}", file=sys.stderr)
+        print(f"drake-quad: error: {' '.join(str(e).split())}", file=sys.stderr)
         return USAGE_ERROR
+    except OSError as e:  # a full disk, an I/O error while writing: one line, not a traceback
+        print(f"drake-quad: error: {e.strerror or e}{f' ({e.filename})' if e.filename else ''}", file=sys.stderr)
+        return 1
+    except SystemExit as e:
+        if isinstance(e.code, str) and e.code.startswith("Failure at"):  # a Drake-internal assertion
+            print(f"drake-quad: internal error (please report): {' '.join(e.code.split())}", file=sys.stderr)
+            return 1
+        raise
     except KeyboardInterrupt:
         print("drake-quad: interrupted", file=sys.stderr)
         return 130

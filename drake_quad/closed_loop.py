@@ -39,6 +39,7 @@ from pydrake.systems.framework import DiagramBuilder, EventStatus
 from pydrake.systems.primitives import ConstantVectorSource, LogVectorOutput, TrajectorySource
 from pydrake.trajectories import PiecewisePolynomial
 
+from . import _validation as v
 from . import limits
 from .dynamics import BODY_RATES, PITCH, POSITION, ROLL, YAW
 from .feasibility import check_reference
@@ -249,7 +250,7 @@ def _force_source(scenario: Scenario, builder):
 
 
 def build_closed_loop(scenario: Scenario, *, params: QuadrotorParams | None = None,
-                      log_plan: bool = True, loggers: bool = True) -> ClosedLoop:
+                      log_plan: bool = True, loggers: bool = True, meshcat=None) -> ClosedLoop:
     """Wire the scenario's loop with DiagramBuilder (see the module docstring).
 
     Args:
@@ -258,6 +259,8 @@ def build_closed_loop(scenario: Scenario, *, params: QuadrotorParams | None = No
             ``scenario.plant_errors`` applied on top. Default: the paper's.
         log_plan: also log the controller's predicted plan every tick.
         loggers: add the loggers that ``run`` reads (off for drawing the diagram).
+        meshcat: draw the flight live in this Meshcat (a ``QuadrotorVisualizer`` on
+            the plant's state and, for the MPC, its plan, at 30 Hz); None: no drawing.
     """
     if not isinstance(scenario, Scenario):
         raise ValueError(f"scenario: must be a Scenario, got {type(scenario).__name__}")
@@ -365,7 +368,7 @@ def build_closed_loop(scenario: Scenario, *, params: QuadrotorParams | None = No
         "x_ref": x_ref_port, "u_ref": u_ref_port,
         "u": controller.GetOutputPort("u"), "status": controller.GetOutputPort("status"),
         "fallback": controller.GetOutputPort("fallback"), "solve_time": controller.GetOutputPort("solve_time"),
-        "cost": controller.GetOutputPort("cost"),
+        "cost": controller.GetOutputPort("cost"), "wind": wind.get_output_port(),
     }
     if observer is not None:
         ports["d_hat"] = observer.GetOutputPort("d_hat")
@@ -375,6 +378,16 @@ def build_closed_loop(scenario: Scenario, *, params: QuadrotorParams | None = No
     for name, port in (ports.items() if loggers else ()):
         sinks[name] = LogVectorOutput(port, builder, dt)
         sinks[name].set_name(f"log_{name}")
+    if meshcat is not None:
+        from .visualization import QuadrotorVisualizer
+        N = controller.horizon if spec.kind == "mpc" else None
+        reference_points = trajectory.waypoints if trajectory is not None else None
+        viz = builder.AddNamedSystem("visualizer", QuadrotorVisualizer(
+            meshcat, params=true_params, horizon=N, reference_path=reference_points,
+            target=scenario.fixed_target))
+        builder.Connect(state, viz.get_input_port_state())
+        if N is not None:
+            builder.Connect(controller.GetOutputPort("plan"), viz.get_input_port_plan())
     diagram = builder.Build()
     diagram.set_name("drake_quad_closed_loop")
     return ClosedLoop(scenario=scenario, diagram=diagram, model=model, plant=plant, controller=controller, ots=ots,
@@ -491,11 +504,14 @@ def _advance(simulator, loop: ClosedLoop, watchdog: Watchdog | None, progress) -
     return None
 
 
-def run(loop: ClosedLoop, *, progress=None, watchdog: bool = True) -> SimulationResult:
+def run(loop: ClosedLoop, *, progress=None, watchdog: bool = True,
+        realtime_rate: float | None = None) -> SimulationResult:
     """Simulate a built loop and collect its logs into a SimulationResult.
 
     Args:
         progress: optional callable(fraction_done) called about every simulated second.
+        realtime_rate: fly no faster than this many simulated seconds per wall second
+            (e.g. 1.0 for a live view); None: as fast as possible.
         watchdog: stop the flight early when its simulation goes wrong (see
             ``Watchdog``); the result then holds the ticks up to the stop, and its
             metrics the record ("watchdog") and the verdict "failed".
@@ -503,6 +519,8 @@ def run(loop: ClosedLoop, *, progress=None, watchdog: bool = True) -> Simulation
     if not loop.loggers:
         raise ValueError("loop: built with loggers=False; build_closed_loop(scenario) to simulate it")
     simulator = make_simulator(loop)
+    if realtime_rate is not None:
+        simulator.set_target_realtime_rate(v.positive_finite("realtime_rate", realtime_rate))
     dog = Watchdog(loop, simulator.get_integrator()) if watchdog else None
     if dog is not None:
         simulator.set_monitor(dog)
@@ -510,9 +528,11 @@ def run(loop: ClosedLoop, *, progress=None, watchdog: bool = True) -> Simulation
         simulator.Initialize()
         stop = _advance(simulator, loop, dog, progress)
     finally:
-        # The monitor holds the loop: a reference cycle through C++ that the garbage
-        # collector cannot see, so every flight's diagram would stay alive.
-        simulator.clear_monitor()
+        if dog is not None:
+            # The monitor (held in C++) refers to the loop and the integrator, which keep the
+            # simulator alive: a cycle the garbage collector cannot see. Break it.
+            simulator.clear_monitor()
+            dog.integrator = None
     context = simulator.get_context()
     data = {name: log.FindLog(context).data().T for name, log in loop.loggers.items()}
     times = loop.loggers["state"].FindLog(context).sample_times()
@@ -537,7 +557,7 @@ def run(loop: ClosedLoop, *, progress=None, watchdog: bool = True) -> Simulation
         x_ref=data["x_ref"][now][:, :12], u_ref=data["u_ref"][now][:, :4],
         status=data["status"][held][:, 0], fallback=data["fallback"][held][:, 0],
         solve_time=data["solve_time"][held][:, 0], cost=data["cost"][held][:, 0], plan=plan,
-        scenario=loop.scenario,
+        scenario=loop.scenario, wind=data["wind"][now],
     )
     spec = loop.scenario.controller
     result.metrics = summarize(result, loop.model, Q=spec.Q, R=spec.R,

@@ -40,6 +40,7 @@ __all__ = [
     "ARRAY_FIELDS",
     "FORMAT_VERSION",
     "LOAD_ATTEMPTS",
+    "OPTIONAL_ARRAY_FIELDS",
     "ResultFileError",
     "SimulationResult",
     "atomic_write_bytes",
@@ -59,6 +60,8 @@ ARRAY_FIELDS = (
     "t", "state", "u", "y", "y_ref", "d", "d_hat", "x_ref", "u_ref",
     "status", "fallback", "solve_time", "cost", "plan",
 )
+# Arrays added later: saved with the others; missing from an older file, they load as NaN.
+OPTIONAL_ARRAY_FIELDS = ("wind",)
 
 
 class ResultFileError(ValueError):
@@ -83,12 +86,17 @@ class SimulationResult:
         status (T,): MpcStatus code of the solve at tick k (0 = optimal).
         fallback (T,): Fallback code of the input applied at tick k (0 = none).
         solve_time (T,): wall time of the controller's step, s.
-        cost (T,): optimal value V_N*(x_k) (NaN for the LQR).
+        cost (T,): optimal value V_N*(x_k) of the solve at tick k; NaN on a tick that
+            used a fallback (no optimal value exists). For the LQR, its cost-to-go
+            (x_k − x_ref)ᵀP(x_k − x_ref).
         plan (T×(N+1)×12): predicted states x_0…x_N of the solve at tick k
             (empty second axis for the LQR).
         metrics: dict of scalar numbers (see metrics.py).
         scenario: the Scenario that was flown, or None (a plain dict given here is
             read as a Scenario; ``scenario_dict`` gives the dict).
+        wind (T×3): true external (wind) force on the body at t_k, world frame, N,
+            as the wind source gave it; NaN when unknown (a file saved before it was
+            logged).
     """
 
     t: np.ndarray
@@ -107,13 +115,16 @@ class SimulationResult:
     plan: np.ndarray
     metrics: dict = field(default_factory=dict)
     scenario: object = None  # Scenario | None
+    wind: np.ndarray | None = None
 
     def __post_init__(self):
         if isinstance(self.scenario, dict):
             from .scenario import Scenario
             self.scenario = Scenario.from_dict(self.scenario)
         n = len(self.t)
-        for name in ARRAY_FIELDS:
+        if self.wind is None:
+            self.wind = np.full((n, 3), np.nan)
+        for name in ARRAY_FIELDS + OPTIONAL_ARRAY_FIELDS:
             arr = np.asarray(getattr(self, name))
             if arr.shape[:1] != (n,):
                 raise ValueError(f"{name}: expected {n} rows (one per tick), got shape {arr.shape}")
@@ -150,7 +161,8 @@ class SimulationResult:
         folder = stem.parent if str(stem.parent) else Path(".")
         writable_folder(folder, what="results")
         buffer = io.BytesIO()
-        np.savez_compressed(buffer, **{name: getattr(self, name) for name in ARRAY_FIELDS})
+        np.savez_compressed(buffer, **{name: getattr(self, name)
+                                       for name in ARRAY_FIELDS + OPTIONAL_ARRAY_FIELDS})
         data = buffer.getvalue()
         meta = {
             "format_version": FORMAT_VERSION,
@@ -327,7 +339,9 @@ def _parse_meta(json_path: Path, text: bytes) -> dict:
 def _parse_arrays(npz_path: Path, data: bytes) -> dict:
     try:
         with np.load(io.BytesIO(data), allow_pickle=False) as npz:
-            return {name: npz[name] for name in ARRAY_FIELDS}
+            arrays = {name: npz[name] for name in ARRAY_FIELDS}
+            arrays.update({name: npz[name] for name in OPTIONAL_ARRAY_FIELDS if name in npz.files})
+            return arrays
     except KeyError as e:
         raise ResultFileError(f"{npz_path}: missing array {e}") from None
     except Exception as e:  # zipfile.BadZipFile, EOFError, ValueError on truncation

@@ -35,15 +35,16 @@ def test_a_limit_can_be_raised_or_lowered_with_its_environment_variable(monkeypa
 
 
 def test_the_mpc_memory_is_estimated_from_the_problem_size_and_refused_before_allocating():
-    # A Drake solver holds the dense nz × nz Hessian twice: N = 1000 (measured peak 4.2 GB).
-    nz = 1000 * 16
-    assert limits.mpc_memory_estimate(1000, "clarabel") >= 2 * 8 * nz**2
-    assert limits.mpc_memory_estimate(1000, "osqp") < 100e6  # sparse workspace
-    with pytest.raises(LimitError, match=r"^horizon: 1000 steps with solver 'clarabel' need an estimated 3\.8\d GiB, "
-                                         r"beyond the limit of 2 GiB"):
-        dq.MpcController(dq.hover_linear_model(dt=0.1), dq.MpcConfig(horizon=1000))
-    with pytest.raises(LimitError, match=r"^horizon: an estimated 3\.\d+ GiB \(the MPC program \(clarabel, N = 1000\)"):
-        build_closed_loop(Scenario(controller=ControllerSpec(horizon=1000)))
+    # Upper bounds within 2× of the measured peaks: DAQP's condensed QP is dense in the N·m
+    # inputs (N = 200: 151 MiB); the sparse back ends grow linearly (a flight with Clarabel
+    # at N = 1000: 231 MB over the baseline).
+    assert 151 * 1024**2 <= limits.mpc_memory_estimate(200, "daqp") <= 2 * 151 * 1024**2
+    assert 231e6 <= limits.mpc_memory_estimate(1000, "clarabel") <= 2 * 231e6
+    with pytest.raises(LimitError, match=r"^horizon: 1000 steps with solver 'daqp' need an estimated 4\.0\d GiB, "
+                                         r"beyond the limit of 2 GiB .*solver 'osqp'"):
+        dq.MpcController(dq.hover_linear_model(dt=0.1), dq.MpcConfig(horizon=1000, terminal="cost", solver="daqp"))
+    with pytest.raises(LimitError, match=r"^horizon: an estimated 4\.\d+ GiB \(the MPC program \(daqp, N = 1000\)"):
+        build_closed_loop(Scenario(controller=ControllerSpec(horizon=1000, terminal="cost", solver="daqp")))
 
 
 def test_the_logs_count_towards_the_memory_limit(monkeypatch):
@@ -153,3 +154,31 @@ def test_normal_flights_are_never_stopped():
     r = dq.simulate(Scenario(path=PathSpec(shape="helix"), duration=20.0,
                              controller=ControllerSpec(horizon=5, terminal="cost", beta=4.0)))
     assert "watchdog" not in r.metrics and r.num_ticks == 201
+
+
+def test_the_progress_line_moves_on_a_long_flight():
+    import io
+
+    from drake_quad.cli import ProgressBar
+
+    class Clock:
+        now = 0.0
+
+        def __call__(self):
+            return self.now
+
+    clock = Clock()
+    tty = io.StringIO()
+    bar = ProgressBar("flying", stream=tty, force=True, clock=clock)
+    for fraction in (0.0004, 0.0012):  # a long flight: the old bar showed 0 % for both
+        clock.now += 10.0
+        bar(fraction)
+    assert "  0.0%" in tty.getvalue() and "  0.1%" in tty.getvalue() and "left" in tty.getvalue()
+    log = io.StringIO()  # not a terminal: silent for a short flight, a plain line every 30 s otherwise
+    bar = ProgressBar("flying", stream=log, clock=clock)
+    clock.now += 5.0
+    bar(0.5)
+    assert log.getvalue() == ""
+    clock.now += 31.0
+    bar(0.6)
+    assert log.getvalue() == "flying: 60.0% after 36.0 s, ~24.0 s left\n"
