@@ -137,6 +137,10 @@ class MpcConfig:
                 raise ValueError(f"prediction_model: 'along_reference' cannot use terminal {self.terminal!r}: "
                                  f"the terminal set is admissible only for the hover model's LQR law "
                                  f"(use 'cost' or 'none')")
+        if self.solver == "daqp" and self.horizon > DAQP_MAX_HORIZON:
+            raise ValueError(
+                f"solver: 'daqp' solves the condensed QP, whose matrices are dense ((4N)² and (12N)×(4N) entries): "
+                f"horizon ≤ {DAQP_MAX_HORIZON}, got {self.horizon}; use 'osqp' (sparse) or 'auto'")
         if self.has_terminal_set and self.solver in ("daqp", "osqp", "drake_osqp"):
             raise ValueError(
                 f"solver: {self.solver!r} solves QPs only; terminal {self.terminal!r} needs a conic solver "

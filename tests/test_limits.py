@@ -40,11 +40,19 @@ def test_the_mpc_memory_is_estimated_from_the_problem_size_and_refused_before_al
     # at N = 1000: 231 MB over the baseline).
     assert 151 * 1024**2 <= limits.mpc_memory_estimate(200, "daqp") <= 2 * 151 * 1024**2
     assert 231e6 <= limits.mpc_memory_estimate(1000, "clarabel") <= 2 * 231e6
-    with pytest.raises(LimitError, match=r"^horizon: 1000 steps with solver 'daqp' need an estimated 4\.0\d GiB, "
-                                         r"beyond the limit of 2 GiB .*solver 'osqp'"):
-        dq.MpcController(dq.hover_linear_model(dt=0.1), dq.MpcConfig(horizon=1000, terminal="cost", solver="daqp"))
-    with pytest.raises(LimitError, match=r"^horizon: an estimated 4\.\d+ GiB \(the MPC program \(daqp, N = 1000\)"):
-        build_closed_loop(Scenario(controller=ControllerSpec(horizon=1000, terminal="cost", solver="daqp")))
+    # DAQP itself stops at N = 100 (MpcConfig); the memory limit guards the sparse back ends,
+    # here lowered to 100 MB so that a real horizon reaches it.
+    with pytest.raises(ValueError, match=r"^solver: 'daqp' solves the condensed QP"):
+        dq.MpcConfig(horizon=1000, terminal="cost", solver="daqp")
+
+
+def test_a_program_beyond_the_memory_limit_is_refused_before_allocating(monkeypatch):
+    monkeypatch.setenv("DRAKE_QUAD_MAX_MEMORY_BYTES", str(100 * 1000**2))
+    with pytest.raises(LimitError, match=r"^horizon: 1000 steps with solver 'osqp' need an estimated .* beyond the "
+                                         r"limit of"):
+        dq.MpcController(dq.hover_linear_model(dt=0.1), dq.MpcConfig(horizon=1000, terminal="cost", solver="osqp"))
+    with pytest.raises(LimitError, match=r"^horizon: an estimated .* \(the MPC program \(osqp, N = 1000\)"):
+        build_closed_loop(Scenario(controller=ControllerSpec(horizon=1000, terminal="cost", solver="osqp")))
 
 
 def test_the_logs_count_towards_the_memory_limit(monkeypatch):

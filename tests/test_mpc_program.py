@@ -246,6 +246,12 @@ def test_daqp_with_a_terminal_set_is_refused_naming_the_field(terminal):
         MpcConfig(terminal=terminal, solver="daqp")
 
 
+def test_daqp_beyond_its_horizon_is_refused_naming_the_field():
+    with pytest.raises(ValueError, match=r"^solver: 'daqp' solves the condensed QP.*horizon ≤ 100, got 101"):
+        MpcConfig(terminal="cost", solver="daqp", horizon=101)
+    assert MpcConfig(terminal="cost", solver="daqp", horizon=100).resolved_solver == "daqp"
+
+
 def test_along_reference_needs_per_stage_references_and_no_terminal_set():
     with pytest.raises(ValueError, match=r"^prediction_model: .*preview"):
         MpcConfig(terminal="cost", prediction_model="along_reference")
