@@ -1,4 +1,4 @@
-# The worst flight of the campaign /work/wt/campaign/experiments/campaigns/robustness.yaml (fingerprint 98acc3650c4c…): flight 197,
+# The worst flight of the campaign /work/wt/study/experiments/campaigns/robustness.yaml (fingerprint a528291b0be7…): flight 197,
 # verdict failed (tumbled, diverged, left_angle_bounds, fallback_share), final error 7.446657558625988 m.
 # Varied: plant_errors.mass_scale = 0.8673360220576923, plant_errors.inertia_scale = 0.6416409137058667, disturbance.wind_force = (-0.2671130493024423, -0.6611718456914766, 0.0), initial_position = (0.5758032940856963, 0.4295387342796473, 0.9383299052937562), seed = 851659, disturbance.model = 'input'
 # Fly it again: drake-quad fly --scenario worst.yaml --out DIR
@@ -10,6 +10,7 @@ disturbance:
   model: input
   output_offset: [0.0, 0.0, 0.0]
   output_step_time: 0.0
+  thrust_offset: false
   wind_force: [-0.2671130493024423, -0.6611718456914766, 0.0]
   wind_step_time: 0.0
 dt: 0.1
