@@ -476,7 +476,8 @@ class DaqpBackend:
     # -- the affine map of a step -------------------------------------------------------------
 
     def _build_map(self) -> None:
-        """K_x, K_d and the views of the step buffer: [f | s | h | lower | upper | free]."""
+        """K_x, K_d and the views of the step buffer: [f | x_0 | s | h | lower | upper | free] (x_0 and s
+        side by side: together they are the plan for U = 0)."""
         c, n = self.condensed, self._n
         nU, nX = self._nU, self._N * n
         ns, nb, ni = c.num_simple_bounds, len(c.state_index), len(c.input_rows_lower)
@@ -490,14 +491,17 @@ class DaqpBackend:
 
         bx, fx = rows(c.Phi)
         bw, fw = rows(c.s_dist)
-        self._K_x = np.ascontiguousarray(np.vstack([c.F_x, c.Phi, half_G[:n, :n], bx, bx, fx]))
-        self._K_d = np.ascontiguousarray(np.vstack([c.F_w, c.s_dist, 2.0 * half_G[:n, n:], bw, bw, fw]))
+        nd = c.s_dist.shape[1]
+        self._K_x = np.ascontiguousarray(np.vstack([c.F_x, np.eye(n), c.Phi, half_G[:n, :n], bx, bx, fx]))
+        self._K_d = np.ascontiguousarray(np.vstack([c.F_w, np.zeros((n, nd)), c.s_dist, 2.0 * half_G[:n, n:],
+                                                    bw, bw, fw]))
         self._half_G_dd = np.ascontiguousarray(half_G[n:, n:])
         nl = ns + nb + ni
-        edges = np.cumsum([0, nU, nX, n, nl, nl, nf])
+        edges = np.cumsum([0, nU, n, nX, n, nl, nl, nf])
         self._buf = np.empty(edges[-1])
-        self._f, self._s, self._h, self._lower, self._upper, self._free = (
+        self._f, x0, self._s, self._h, self._lower, self._upper, self._free = (
             self._buf[a:b] for a, b in zip(edges[:-1], edges[1:], strict=True))
+        self._free_plan = self._buf[edges[1]:edges[3]]  # [x_0, s]: the plan for U = 0
         self._ref_key = (None, None, None)
 
     def _references(self, step: StepData):
@@ -519,7 +523,7 @@ class DaqpBackend:
             simple_l = c.simple_lower if c.num_simple_bounds else np.zeros(0)
             simple_u = c.simple_upper if c.num_simple_bounds else np.zeros(0)
             k = np.concatenate([
-                c.GammaT @ Pd - PU, c.s_offset, g[:n],
+                c.GammaT @ Pd - PU, np.zeros(n), c.s_offset, g[:n],
                 simple_l, c.state_lower - shift, c.input_rows_lower,
                 simple_u, c.state_upper - shift, c.input_rows_upper,
                 c.s_offset[c.free_index]])
@@ -585,14 +589,11 @@ class DaqpBackend:
             return QpOutcome(MpcStatus.INFEASIBLE, None, None, np.nan, "DAQP: infeasible")
         if flag not in (_DAQP_OPTIMAL, _DAQP_SOFT_OPTIMAL) or not math.isfinite(U.dot(U)):
             return QpOutcome(MpcStatus.SOLVER_FAILED, None, None, np.nan, f"DAQP: exit flag {flag}")
-        plan = np.empty((self._N + 1, self._n))
-        plan[0] = step.x0
-        states = plan[1:].reshape(-1)
-        np.matmul(c.Gamma, U, out=states)
-        states += self._s
+        plan = self._free_plan.copy()
+        plan[self._n:] += c.Gamma @ U
         cost = fval + constant
-        return QpOutcome(MpcStatus.OPTIMAL, plan, U.reshape(self._N, -1), cost if cost > 0.0 else 0.0,
-                         "DAQP: optimal")
+        return QpOutcome(MpcStatus.OPTIMAL, plan.reshape(self._N + 1, self._n), U.reshape(self._N, -1),
+                         cost if cost > 0.0 else 0.0, "DAQP: optimal")
 
 
 # ----------------------------------------------------------------------------------------

@@ -287,7 +287,8 @@ class MpcProblem:
         """The data of one step (see StepData); absolute x (12,), xs, us per stage, ŵ (3,), δû (4,)."""
         level = self.terminal_level(xs[self.horizon], us[self.horizon]) if self._has_terminal_set else np.nan
         if du is None:
-            du, disturbance, nonzero = _NO_INPUT_DISTURBANCE, np.concatenate((w, _NO_INPUT_DISTURBANCE)), w.dot(w)
+            du, nonzero = _NO_INPUT_DISTURBANCE, w.dot(w)
+            disturbance = _NO_DISTURBANCE if nonzero == 0.0 else np.concatenate((w, du))
         else:
             disturbance = np.concatenate((w, du))
             nonzero = disturbance.dot(disturbance)
@@ -331,6 +332,8 @@ class MpcProblem:
 
 _NO_INPUT_DISTURBANCE = np.zeros(4)
 _NO_INPUT_DISTURBANCE.setflags(write=False)
+_NO_DISTURBANCE = np.zeros(7)
+_NO_DISTURBANCE.setflags(write=False)
 
 
 def _set_error_cost(binding, W, target) -> None:
