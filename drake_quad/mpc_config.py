@@ -21,6 +21,7 @@ from .weights import DEFAULT_Q_WEIGHT, DEFAULT_R_WEIGHT, weight_matrix
 
 __all__ = [
     "CONIC_CAPABLE",
+    "DAQP_ALONG_REFERENCE_MAX_HORIZON",
     "DAQP_MAX_HORIZON",
     "DRAKE_SOLVERS",
     "FALLBACKS",
@@ -37,6 +38,10 @@ MAX_HORIZON = 1000  # steps; beyond this the program is too large to be a real-t
 # The condensed QP is dense: (N·4)² Hessian entries and (N·12)×(N·4) prediction matrices.
 # Beyond this horizon "auto" takes the sparse OSQP workspace instead of DAQP.
 DAQP_MAX_HORIZON = 100
+# With stage models that change every tick DAQP re-condenses (O(N²) products) where OSQP only
+# refactorizes its sparse KKT matrix: measured per tick (bench_mpc), DAQP is faster up to N = 20
+# (0.85 ms against 1.38 ms) and slower at N = 40 (3.7 ms against 2.7 ms). "auto" switches between.
+DAQP_ALONG_REFERENCE_MAX_HORIZON = 30
 FALLBACKS = ("shift_then_lqr", "lqr", "strict")
 PREDICTION_MODELS = ("hover", "along_reference")
 # Solved through MathematicalProgram by Drake's own solver classes.
@@ -72,8 +77,8 @@ class MpcConfig:
             corrected, run as written: tens of milliseconds each time the target
             moves; for reproducing the paper).
         input_constraints: "box" (the paper's bounds) or "rotor" (0 ≤ Ω² ≤ Ω_max²).
-        solver: "auto" — DAQP on the condensed QP (N ≤ 100; the sparse OSQP workspace
-            beyond), Clarabel when the terminal set makes the problem conic — or
+        solver: "auto" — DAQP on the condensed QP (N ≤ 100, or N ≤ 30 along a reference; the
+            sparse OSQP workspace beyond), Clarabel when the terminal set makes the problem conic — or
             "daqp", "osqp" (QPs only), or a Drake solver on the MathematicalProgram:
             "clarabel", "scs", "drake_osqp", "mosek", "gurobi", "ipopt", "snopt"
             (must be available here).
@@ -162,9 +167,10 @@ class MpcConfig:
     @property
     def resolved_solver(self) -> str:
         """The solver "auto" stands for: "clarabel" with a terminal set; else "daqp" up to
-        N = DAQP_MAX_HORIZON, "osqp" beyond."""
+        N = DAQP_MAX_HORIZON (DAQP_ALONG_REFERENCE_MAX_HORIZON along a reference), "osqp" beyond."""
         if self.solver != "auto":
             return self.solver
         if self.has_terminal_set:
             return "clarabel"
-        return "daqp" if self.horizon <= DAQP_MAX_HORIZON else "osqp"
+        limit = DAQP_ALONG_REFERENCE_MAX_HORIZON if self.prediction_model == "along_reference" else DAQP_MAX_HORIZON
+        return "daqp" if self.horizon <= limit else "osqp"

@@ -42,7 +42,8 @@ from dataclasses import dataclass
 import numpy as np
 
 from .dynamics import PITCH, POSITION, ROLL
-from .mpc import Fallback, MpcStatus
+from .held_controller import Fallback, MpcStatus
+from .weights import default_weights
 
 __all__ = [
     "ANGLE_TOLERANCE",
@@ -335,8 +336,9 @@ def lyapunov_check(result, *, Q=None, R=None) -> tuple[dict | None, str]:
         return None, "the target moves (a path)"
     if not task.nominal:
         return None, f"not a nominal flight ({task.why_not_nominal})"
-    Q = 0.1 * np.eye(12) if Q is None else np.asarray(Q)
-    R = 0.01 * np.eye(4) if R is None else np.asarray(R)
+    Q0, R0 = default_weights()
+    Q = Q0 if Q is None else np.asarray(Q)
+    R = R0 if R is None else np.asarray(R)
     ref = np.hstack([np.asarray(result.x_ref, float), np.asarray(result.u_ref, float)])
     changed = np.flatnonzero(np.any(np.abs(np.diff(ref, axis=0)) > 1e-12 * (1.0 + np.abs(ref[1:])), axis=1))
     first = int(changed[-1]) + 1 if len(changed) else 0

@@ -82,6 +82,7 @@ from drake_quad.min_snap import peak_speed_and_acceleration
 from drake_quad.params import QuadrotorParams
 from drake_quad.paths import path_from_spec
 from drake_quad.scenario import ControllerSpec, DisturbanceSpec, PathSpec, PlantErrors, Scenario
+from drake_quad.weights import DEFAULT_Q_WEIGHT
 
 from .common import Claim, StudyOutput, StudyResult, new_figure, run_tasks, study_main
 
@@ -118,7 +119,7 @@ ALL_CONDITIONS = {**CONDITIONS, **SPLIT,
                   THRUST: (WIND, MASS_SCALE, "input", "wind + 10 % mass, force model with thrust offset")}
 OBSERVER_GAINS = (0.1, 0.3, 1.0)
 DEFAULT_GAIN = 0.1
-DEFAULT_Q = 0.1  # the default state weight (every diagonal entry of Q)
+DEFAULT_Q = DEFAULT_Q_WEIGHT  # the default state weight (every diagonal entry of Q)
 POSITION_WEIGHTS = (1.0, 10.0)  # Q's position entries studied in the hard case (the other nine stay 0.1)
 HARD_CASE = ("circle", 5.0)
 
