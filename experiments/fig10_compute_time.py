@@ -6,8 +6,8 @@ on the measured position, σ = 0.01 m, L = 0.1·I, seed 0, N = 20, β = 4, nonli
 plant — so that the noisy d̂, and with it x_ref, change at every tick, with four
 controllers that differ only in the terminal ingredient:
 
-* ``cost``: β·V_f, no set: a QP, drake_quad's persistent OSQP workspace (the paper's
-  "scaling the terminal cost by β");
+* ``cost``: β·V_f, no set: a QP, drake_quad's default QP back end (DAQP on the condensed
+  QP, hot-started; the paper's "scaling the terminal cost by β");
 * ``cost_clarabel``: the same QP solved by Clarabel (separates the solver from the cone);
 * ``set_exact``: β·V_f and X_f = {(x − x_ref)ᵀP(x − x_ref) ≤ c} (a Lorentz cone,
   Clarabel), c by the closed form (ERRATA.md), recomputed whenever the target moves;
@@ -69,7 +69,7 @@ MUCH_CHEAPER = 10.0  # "much cheaper": median per-step time ≥ 10× lower
 CHEAPER = 1.5  # below this ratio the β-cost is not meaningfully cheaper
 
 METHODS = {
-    "cost": dict(terminal="cost", solver="auto", level_method="exact", label="β·V_f, no set (OSQP)"),
+    "cost": dict(terminal="cost", solver="auto", level_method="exact", label="β·V_f, no set (DAQP)"),
     "cost_clarabel": dict(terminal="cost", solver="clarabel", level_method="exact", label="β·V_f, no set (Clarabel)"),
     "set_exact": dict(terminal="cost+set", solver="auto", level_method="exact",
                       label="β·V_f + X_f, exact c (Clarabel)"),
@@ -233,7 +233,7 @@ def claims(numbers: dict, *, smoke: bool) -> list[Claim]:
     m, lv, ratio = numbers["methods"], numbers["level"], numbers["ratios"]
     cost, exact, vert = m["cost"]["per_step"], m["set_exact"]["per_step"], m["set_vertices"]["per_step"]
     clar = m["cost_clarabel"]["per_step"]
-    base = (f"median (p95) per step: β·V_f with OSQP {cost['median_ms']:.2g} ms ({cost['p95_ms']:.2g}); "
+    base = (f"median (p95) per step: β·V_f with DAQP {cost['median_ms']:.2g} ms ({cost['p95_ms']:.2g}); "
             f"β·V_f + X_f with c by Algorithm 2 {vert['median_ms']:.3g} ms ({vert['p95_ms']:.3g}), "
             f"with exact c {exact['median_ms']:.2g} ms ({exact['p95_ms']:.2g})")
     out = []
@@ -263,11 +263,13 @@ def claims(numbers: dict, *, smoke: bool) -> list[Claim]:
                      f"and the solver choice {ratio['cost_clarabel_over_cost']:.1f}×.",
                      verdict,
                      ("with the closed form, c costs microseconds and the remaining gap is the conic solve: "
-                      "mostly OSQP (warm-started workspace) vs an interior-point solver, little the cone itself; "
+                      "mostly the QP back end (a hot-started active-set DAQP) vs an interior-point solver, little "
+                      "the cone itself; "
                       f"cheaper, but below the {MUCH_CHEAPER:g}× that 'much cheaper' requires here."
                       if verdict is None else
                       "the set is cheap with the closed form: the β-cost's advantage is small." if verdict is False else
-                      "even with the closed form the set costs ≥ 10× more per step.")
+                      "even with the closed form the set costs ≥ 10× more per step: mostly the solver (DAQP, "
+                      "hot-started, against Clarabel's interior point), little the cone itself.")
                      + (" Smoke run: a few steps only." if smoke else "")))
     return out
 
