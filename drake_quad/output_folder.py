@@ -95,6 +95,25 @@ def _label(folder, what: str, flag: str | None) -> str:
     return f"{flag} '{folder}'" if flag else f"{what} folder '{folder}'"
 
 
+def _mode(path: Path, label: str) -> int | None:
+    """``path``'s st_mode, None if it does not exist; OutputFolderError (naming ``label``) if it
+    cannot be looked at."""
+    try:
+        return path.stat().st_mode
+    except FileNotFoundError:
+        return None
+    except OSError as e:
+        raise OutputFolderError(f"{label}: cannot be used: {e.strerror or e}") from None
+
+
+def _folder_mode(path: Path, label: str) -> int | None:
+    """As ``_mode``, and an OutputFolderError if ``path`` exists but is not a folder."""
+    mode = _mode(path, label)
+    if mode is not None and not stat.S_ISDIR(mode):
+        raise OutputFolderError(f"{label}: is {_kind(mode)}, not a folder")
+    return mode
+
+
 def _kind(mode: int) -> str:
     if stat.S_ISREG(mode):
         return "an existing file"
@@ -121,14 +140,7 @@ def writable_folder(folder: str | os.PathLike, *, what: str = "output", create: 
     if os.fspath(folder) == "":
         raise OutputFolderError(f"{label}: empty folder name")
     folder = Path(folder)
-    try:
-        mode = folder.stat().st_mode
-    except FileNotFoundError:
-        mode = None
-    except OSError as e:
-        raise OutputFolderError(f"{label}: cannot be used: {e.strerror or e}") from None
-    if mode is not None and not stat.S_ISDIR(mode):
-        raise OutputFolderError(f"{label}: is {_kind(mode)}, not a folder")
+    mode = _folder_mode(folder, label)
     if mode is None and not create:
         raise OutputFolderError(f"{label}: does not exist")
     try:
@@ -153,14 +165,7 @@ def _target(folder, what: str, flag: str | None) -> Path:
     if target == cwd or target in cwd.parents:
         raise OutputFolderError(f"{label}: is the current folder or contains it; an output folder is replaced "
                                 "as a whole: name a folder of its own, e.g. runs/first")
-    try:
-        mode = target.stat().st_mode
-    except FileNotFoundError:
-        mode = None
-    except OSError as e:
-        raise OutputFolderError(f"{label}: cannot be used: {e.strerror or e}") from None
-    if mode is not None and not stat.S_ISDIR(mode):
-        raise OutputFolderError(f"{label}: is {_kind(mode)}, not a folder")
+    mode = _folder_mode(target, label)
     if mode is not None and os.path.ismount(target):
         raise OutputFolderError(f"{label}: is a mount point, which cannot be replaced; name a folder inside it")
     try:
@@ -525,12 +530,7 @@ def output_file(path: str | os.PathLike, *, what: str = "output", flag: str | No
     label = f"{flag} '{path}'" if flag else f"{what} file '{path}'"
     if os.fspath(path) in ("", "."):
         raise OutputFolderError(f"{label}: empty file name")
-    try:
-        mode = path.stat().st_mode
-    except FileNotFoundError:
-        mode = None
-    except OSError as e:
-        raise OutputFolderError(f"{label}: cannot be used: {e.strerror or e}") from None
+    mode = _mode(path, label)
     if mode is not None and not stat.S_ISREG(mode):
         raise OutputFolderError(f"{label}: is {'a folder' if stat.S_ISDIR(mode) else _kind(mode)}, not a file")
     folder = writable_folder(path.parent if str(path.parent) else Path("."), what=what, create=True)
