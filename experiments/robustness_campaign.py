@@ -41,6 +41,7 @@ from drake_quad.executors import SerialExecutor, describe_executor
 from .common import Claim, Progress, StudyOutput, StudyResult, new_figure, study_main
 
 SPEC = Path(__file__).resolve().parent / "campaigns" / "robustness.yaml"
+SPEC_NAME = "experiments/campaigns/robustness.yaml"  # as the committed outputs name it, on any machine
 SMOKE_COUNT = 8  # flights 0…7 of the same campaign (4 per model)
 MODELS = {"input": "force model", "output": "output model (paper)"}
 TARGET = np.array([1.0, 1.0, 1.0])
@@ -54,7 +55,7 @@ BAD = {"failed": "failed", "not_ok": "not ok"}
 
 
 def load_spec(*, smoke: bool) -> CampaignSpec:
-    spec = CampaignSpec.load(SPEC)
+    spec = dataclasses.replace(CampaignSpec.load(SPEC), source=SPEC_NAME)
     return dataclasses.replace(spec, count=SMOKE_COUNT) if smoke else spec
 
 
@@ -113,7 +114,7 @@ def run(output: StudyOutput, *, smoke: bool = False, executor=None) -> StudyResu
     by_model = {m: _model_numbers(_subset(campaign, m)) for m in MODELS}
     overall = campaign.summary
     numbers = {
-        "settings": {"spec": "experiments/campaigns/robustness.yaml", "count": spec.count, "seed": spec.seed,
+        "settings": {"spec": SPEC_NAME, "count": spec.count, "seed": spec.seed,
                      "fingerprint": spec.fingerprint(), "smoke": smoke, "duration": spec.base.duration,
                      "horizon": spec.base.controller.horizon, "beta": spec.base.controller.beta,
                      "noise_std": spec.base.noise_std, "vary": spec.to_dict()["vary"]},
@@ -151,7 +152,7 @@ def _where(b: dict) -> str:
 
 def _tables(by_model: dict, count: int) -> list[dict]:
     rates = {
-        "title": f"Robustness campaign: {count} random flights (experiments/campaigns/robustness.yaml), verdicts "
+        "title": f"Robustness campaign: {count} random flights ({SPEC_NAME}), verdicts "
                  "per disturbance model",
         "columns": ["disturbance model", "flights", "ok", "degraded", "failed", "most frequent reasons",
                     "final error of ok flights, median / max (m)", "settling to 1 cm of ok flights, median (s)"],

@@ -1,4 +1,4 @@
-# The worst flight of the campaign /work/main/experiments/campaigns/robustness.yaml (fingerprint a528291b0be7…): flight 197,
+# The worst flight of the campaign experiments/campaigns/robustness.yaml (fingerprint a528291b0be7…): flight 197,
 # verdict failed (tumbled, diverged, left_angle_bounds, fallback_share), final error 7.446657558625988 m.
 # Varied: plant_errors.mass_scale = 0.8673360220576923, plant_errors.inertia_scale = 0.6416409137058667, disturbance.wind_force = (-0.2671130493024423, -0.6611718456914766, 0.0), initial_position = (0.5758032940856963, 0.4295387342796473, 0.9383299052937562), seed = 851659, disturbance.model = 'input'
 # Fly it again: drake-quad fly --scenario worst.yaml --out DIR
