@@ -472,14 +472,17 @@ def _hold_live_view(meshcat, *, quiet: bool) -> None:
 
 # -- diagrams -------------------------------------------------------------------------------
 
-def _nonnegative_int(text: str) -> int:
-    try:
-        value = int(text)
-    except ValueError:
-        raise argparse.ArgumentTypeError(f"must be an integer >= 0, got {text!r}") from None
-    if value < 0:
-        raise argparse.ArgumentTypeError(f"must be an integer >= 0, got {value}")
-    return value
+def _int_at_least(lowest: int):
+    """An argparse type: an integer >= ``lowest``, else a message with the value."""
+    def parse(text: str) -> int:
+        try:
+            value = int(text)
+        except ValueError:
+            raise argparse.ArgumentTypeError(f"must be an integer >= {lowest}, got {text!r}") from None
+        if value < lowest:
+            raise argparse.ArgumentTypeError(f"must be an integer >= {lowest}, got {value}")
+        return value
+    return parse
 
 
 def _add_diagrams(sub):
@@ -488,7 +491,7 @@ def _add_diagrams(sub):
                                    "when the 'dot' program is installed).",
                        formatter_class=argparse.ArgumentDefaultsHelpFormatter)
     p.add_argument("--out", metavar="DIR", default="diagrams", help="output folder")
-    p.add_argument("--depth", type=_nonnegative_int, default=1, help="how many levels of sub-diagrams to open "
+    p.add_argument("--depth", type=_int_at_least(0), default=1, help="how many levels of sub-diagrams to open "
                    "(an integer ≥ 0)")
     p.set_defaults(run=_diagrams)
 
@@ -546,21 +549,11 @@ def _reproduce(args) -> int:
     return 0
 
 
-def _positive_int(text: str) -> int:
-    try:
-        value = int(text)
-    except ValueError:
-        raise argparse.ArgumentTypeError(f"must be an integer >= 1, got {text!r}") from None
-    if value < 1:
-        raise argparse.ArgumentTypeError(f"must be an integer >= 1, got {value}")
-    return value
-
-
 def _add_engine_flags(p, *, local: str) -> None:
     g = p.add_mutually_exclusive_group()
     where = ("a Dask LocalCluster of K worker processes; 1 = in this process, without Dask" if local == "dask"
              else "worker processes on this machine; 1 = in this process")
-    g.add_argument("--workers", type=_positive_int, metavar="K", default=None,
+    g.add_argument("--workers", type=_int_at_least(1), metavar="K", default=None,
                    help=f"{where} (default: the CPU count)")
     g.add_argument("--scheduler", metavar="ADDRESS", default=None,
                    help="run on an existing Dask cluster, e.g. tcp://host:8786 (needs the cluster extra: "
