@@ -294,6 +294,10 @@ def test_resume_after_a_killed_run_finds_its_files(tmp_path):
 # -- drake-quad fly --out: real processes --------------------------------------------------------------
 
 FLY = [sys.executable, "-m", "drake_quad.cli", "fly", "--quiet"]
+# Simulated seconds of a flight that is still running when a test signals it: a 60 s flight
+# takes about 2 s of wall time, so a signal sent after a busy machine's interpreter start-up
+# could land after the run (rc 0) or during its exit (rc −2). This one takes about 30 s.
+LONG_FLIGHT = "1000"
 
 
 def old_output(out: Path) -> dict:
@@ -322,7 +326,7 @@ def staging_of(out: Path):
 def test_a_second_fly_into_a_busy_folder_exits_2_at_once_naming_the_holder(tmp_path):
     import time
     out = tmp_path / "out"
-    first = subprocess.Popen([*FLY, "--out", str(out), "--duration", "60", "--no-replay", "--no-plots"],
+    first = subprocess.Popen([*FLY, "--out", str(out), "--duration", LONG_FLIGHT, "--no-replay", "--no-plots"],
                              stderr=subprocess.PIPE, text=True)
     try:
         wait_for(lambda: staging_of(out), "the first run's staging folder")
@@ -335,6 +339,7 @@ def test_a_second_fly_into_a_busy_folder_exits_2_at_once_naming_the_holder(tmp_p
         assert len(lines) == 1, second.stderr
         assert f"--out '{out}'" in lines[0] and "busy" in lines[0]
         assert f"pid {first.pid}" in lines[0] and "fly --quiet --out" in lines[0] and "since" in lines[0]
+        assert first.poll() is None  # still flying: the signal below interrupts it
     finally:
         first.send_signal(signal.SIGINT)
         first.wait(timeout=60)
@@ -345,9 +350,10 @@ def test_a_second_fly_into_a_busy_folder_exits_2_at_once_naming_the_holder(tmp_p
 def test_an_interrupted_flight_leaves_the_old_folder_whole(tmp_path, sig):
     out = tmp_path / "out"
     before = old_output(out)
-    p = subprocess.Popen([*FLY, "--out", str(out), "--target", "2", "2", "2", "--duration", "60"],
+    p = subprocess.Popen([*FLY, "--out", str(out), "--target", "2", "2", "2", "--duration", LONG_FLIGHT],
                          stderr=subprocess.PIPE, text=True)
     wait_for(lambda: staging_of(out), "the run's staging folder")
+    assert p.poll() is None
     p.send_signal(sig)
     err = p.communicate(timeout=60)[1]
     assert listing(out) == before  # the old folder, whole and unchanged
