@@ -18,27 +18,12 @@ import pytest
 import drake_quad as dq
 from drake_quad.output_folder import FileLock
 from drake_quad.results import FORMAT_VERSION, ResultFileError, SimulationResult, jsonable, restore_floats
+from experiments.output_trust import SYNTHETIC
 
 DATA = Path(__file__).parent / "data"
 
-SYNTHETIC = textwrap.dedent("""
-    import numpy as np
-    from drake_quad.results import SimulationResult
-
-    def synthetic(writer, ticks=41, horizon=10):
-        '''A result whose JSON (metrics["writer"]) and arrays (u[:, 0]) both say who wrote it.'''
-        rng = np.random.default_rng(0 if writer == "A" else 1)
-        T = ticks
-        r = SimulationResult(
-            t=np.arange(T) * 0.1, state=rng.normal(size=(T, 12)), u=rng.normal(size=(T, 4)),
-            y=rng.normal(size=(T, 3)), y_ref=rng.normal(size=(T, 3)), d=np.zeros((T, 3)),
-            d_hat=rng.normal(size=(T, 3)), x_ref=rng.normal(size=(T, 12)), u_ref=rng.normal(size=(T, 4)),
-            status=np.zeros(T, int), fallback=np.zeros(T, int), solve_time=rng.random(T),
-            cost=rng.random(T), plan=rng.normal(size=(T, horizon + 1, 12)),
-            metrics={"writer": writer})
-        r.u[:, 0] = 1.0 if writer == "A" else 2.0
-        return r
-""")
+# One synthetic writer for these tests and for experiments/output_trust.py's measurements: a result
+# whose JSON (metrics["writer"]) and arrays (u[:, 0]) both say who wrote it.
 namespace: dict = {}
 exec(SYNTHETIC, namespace)
 synthetic = namespace["synthetic"]
