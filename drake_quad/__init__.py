@@ -12,17 +12,9 @@ The public API (see README.md)::
     result = dq.simulate(dq.Scenario(...))
 """
 
-from .closed_loop import ClosedLoop, build_closed_loop, run, simulate
-from .constraints import Polytope, input_polytope, project_input, state_polytope
-from .dynamics import INPUT_NAMES, STATE_NAMES, quadrotor_dynamics, rotation_matrix
-from .feasibility import ReferenceExtremes, ReferenceInfeasibleError, check_reference, reference_extremes
-from .flatness import FlatnessError, FlatReference, flat_state_input, hover_reference
-from .linear_model import LinearModel, hover_linear_model
-from .linear_plant import LinearQuadrotorPlant
-from .lqr import LqrController, LqrStep
-from .metrics import summarize
-from .min_snap import min_snap_polynomial, min_snap_profile, peak_speed_and_acceleration
-from .mpc import (
+from drake_quad.control.constraints import Polytope, input_polytope, project_input, state_polytope
+from drake_quad.control.lqr import LqrController, LqrStep
+from drake_quad.control.mpc import (
     Fallback,
     MpcConfig,
     MpcController,
@@ -31,10 +23,19 @@ from .mpc import (
     MpcSolution,
     MpcStatus,
 )
-from .observer import DisturbanceObserver, InputDisturbanceObserver
-from .ots import OptimalTargetSelection, OtsStatus, Target, TargetSelector, TargetUnreachableError
-from .params import QuadrotorParams
-from .path_metrics import (
+from drake_quad.control.target_selection import (
+    OptimalTargetSelection,
+    OtsStatus,
+    Target,
+    TargetSelector,
+    TargetUnreachableError,
+)
+from drake_quad.control.terminal import Lqr, SetCheck, TerminalSet, terminal_level_set, terminal_set
+from drake_quad.control.weights import DEFAULT_Q_WEIGHT, DEFAULT_R_WEIGHT
+from drake_quad.estimation.observer import DisturbanceObserver, InputDisturbanceObserver
+from drake_quad.estimation.sensor import GaussianNoise, OutputSensor
+from drake_quad.evaluation.metrics import summarize
+from drake_quad.evaluation.path_metrics import (
     contour_error,
     contour_max_error,
     contour_rmse,
@@ -42,7 +43,25 @@ from .path_metrics import (
     tracking_max_error,
     tracking_rmse,
 )
-from .paths import (
+from drake_quad.io.result_files import ResultFileError, SimulationResult
+from drake_quad.io.typed_yaml import ConfigError, load_config
+from drake_quad.model.dynamics import INPUT_NAMES, STATE_NAMES, quadrotor_dynamics, rotation_matrix
+from drake_quad.model.linear_model import LinearModel, hover_linear_model
+from drake_quad.model.linear_plant import LinearQuadrotorPlant
+from drake_quad.model.params import QuadrotorParams
+from drake_quad.model.plant import QuadrotorPlant, QuadrotorPlant_, hover_state
+from drake_quad.model.stage_models import pack_stage_models, unpack_stage_models
+from drake_quad.model.state import QuadrotorInput, QuadrotorState
+from drake_quad.reference.feasibility import (
+    ReferenceExtremes,
+    ReferenceInfeasibleError,
+    check_reference,
+    reference_extremes,
+)
+from drake_quad.reference.flatness import FlatnessError, FlatReference, flat_state_input, hover_reference
+from drake_quad.reference.linearization import ReferenceLinearization, linearize_along
+from drake_quad.reference.min_snap import min_snap_polynomial, min_snap_profile, peak_speed_and_acceleration
+from drake_quad.reference.paths import (
     PATH_SHAPES,
     circle_path,
     figure_eight_path,
@@ -53,19 +72,10 @@ from .paths import (
     subsample,
     zigzag_path,
 )
-from .piecewise_eval import DerivativeTable
-from .plant import QuadrotorPlant, QuadrotorPlant_, hover_state
-from .plots import save_standard_plots
-from .reference import ReferencePreview, ReferenceSource
-from .reference_linearization import ReferenceLinearization, linearize_along
-from .results import ResultFileError, SimulationResult
-from .scenario import TRACKING_MODES, ControllerSpec, DisturbanceSpec, PathSpec, PlantErrors, Scenario
-from .sensor import GaussianNoise, OutputSensor
-from .stage_models import pack_stage_models, unpack_stage_models
-from .state import QuadrotorInput, QuadrotorState
-from .terminal import Lqr, SetCheck, TerminalSet, terminal_level_set, terminal_set
-from .tracking_reference import TrackingReference, trajectory_reference
-from .trajectories import (
+from drake_quad.reference.piecewise_eval import DerivativeTable
+from drake_quad.reference.sources import ReferencePreview, ReferenceSource
+from drake_quad.reference.tracking_reference import TrackingReference, trajectory_reference
+from drake_quad.reference.trajectories import (
     PROFILES,
     ReferenceTrajectory,
     bang_bang_profile,
@@ -73,9 +83,17 @@ from .trajectories import (
     smooth_profile,
     time_parametrize,
 )
-from .visualization import QuadrotorScene, QuadrotorVisualizer, ReplayInfo, make_meshcat, save_replay
-from .weights import DEFAULT_Q_WEIGHT, DEFAULT_R_WEIGHT
-from .yaml_io import ConfigError, load_config
+from drake_quad.simulation.closed_loop import ClosedLoop, build_closed_loop, run, simulate
+from drake_quad.simulation.scenario import (
+    TRACKING_MODES,
+    ControllerSpec,
+    DisturbanceSpec,
+    PathSpec,
+    PlantErrors,
+    Scenario,
+)
+from drake_quad.viz.plots import save_standard_plots
+from drake_quad.viz.visualization import QuadrotorScene, QuadrotorVisualizer, ReplayInfo, make_meshcat, save_replay
 
 __all__ = [
     "bang_bang_profile",

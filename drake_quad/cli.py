@@ -7,11 +7,11 @@ Exit codes (also in ``drake-quad fly --help`` and the README):
     2  a bad flag, value, scenario or path file, output folder, or a limit exceeded
        (one line on stderr, no traceback, before any work starts);
     3  ``fly`` only: the flight failed: it ran and its outputs were written, but its
-       verdict is "failed" (diverged, tumbled, stalled, ...; see drake_quad/verdict.py),
+       verdict is "failed" (diverged, tumbled, stalled, ...; see drake_quad/evaluation/verdict.py),
        or a strict controller (``fallback: strict``) stopped it (no outputs);
     130  interrupted (Ctrl-C).
 
-Every output folder is written as a transaction (drake_quad/output_folder.py): a lock
+Every output folder is written as a transaction (drake_quad/io/output_folder.py): a lock
 per folder (a second writer is refused with exit 2, naming the holder), a staging
 folder beside it, one atomic swap at the end, nothing changed by a failed or
 interrupted run.
@@ -59,7 +59,7 @@ EXIT_CODES_HELP = (
     "2 a bad flag, value or file, or a limit exceeded (nothing was run); 3 the flight ran and its outputs "
     "were written, but its verdict is 'failed' (or a strict controller stopped it: no outputs); 130 interrupted "
     "(with --live, Ctrl-C after the flight ends the live view and exits with the flight's code). "
-    "Limits (drake_quad/limits.py) are raised with environment variables, e.g. DRAKE_QUAD_MAX_TICKS."
+    "Limits (drake_quad/io/work_limits.py) are raised with environment variables, e.g. DRAKE_QUAD_MAX_TICKS."
 )
 
 
@@ -130,8 +130,8 @@ def _duration_text(seconds: float) -> str:
 def check_output_folder(path: str | os.PathLike, flag: str = "--out", *, legacy_patterns=()) -> Path:
     """The checks of an output folder before any work (output_folder.check_output_folder,
     naming ``flag``); CliError (exit 2) if it cannot be one."""
-    from .output_folder import OutputFolderError
-    from .output_folder import check_output_folder as check
+    from drake_quad.io.output_folder import OutputFolderError
+    from drake_quad.io.output_folder import check_output_folder as check
     try:
         return check(path, flag=flag, legacy_patterns=legacy_patterns)
     except OutputFolderError as e:
@@ -155,7 +155,7 @@ def _add_fly(sub):
                     "replay.html, PNG plots, metrics.json and result.npz/json to --out. Every flight gets a "
                     "verdict (ok, degraded or failed, with its reasons), printed as one line.",
         epilog=EXIT_CODES_HELP)
-    p.add_argument("--scenario", metavar="FILE", help="YAML scenario file (see drake_quad/scenario.py); "
+    p.add_argument("--scenario", metavar="FILE", help="YAML scenario file (see drake_quad/simulation/scenario.py); "
                    "default: the paper's point-to-point run")
     p.add_argument("--out", metavar="DIR", required=True,
                    help="output folder (created if missing); written as a whole at the end of the run, so it "
@@ -255,7 +255,7 @@ def flag_message(message: str, args, *, command: str = "drake-quad fly") -> str:
 def scenario_from_args(args):
     """The scenario of ``fly``: the file (or defaults), then the flags on top. A bad
     flag value is a CliError naming the flag."""
-    from .scenario import Scenario
+    from drake_quad.simulation.scenario import Scenario
     scenario = Scenario.load(args.scenario) if args.scenario else Scenario()
     try:
         return _apply_flags(scenario, args)
@@ -293,7 +293,7 @@ def _apply_flags(scenario, args):
     on_path = args.target is None and (args.path is not None or any(getattr(args, f) is not None for f in path_flags)
                                        or (scenario.path is not None and args.yaw is not None))
     if on_path:
-        from .scenario import PathSpec
+        from drake_quad.simulation.scenario import PathSpec
         base = scenario.path or PathSpec(shape=args.path if args.path and args.path != "file" else "lissajous")
         changes = {k: getattr(args, f) for f, k in (("path", "shape"), ("path_file", "file"), ("profile", "profile"),
                                                     ("v_max", "v_max"), ("a_max", "a_max"), ("yaw", "yaw"))
@@ -375,10 +375,10 @@ def fly(scenario, out_dir, *, replay: bool = True, plots: bool = True, progress=
     fast as possible).
     Returns {"result": SimulationResult, "files": [final paths], "loop": ClosedLoop}.
     """
-    from .closed_loop import build_closed_loop, run
-    from .output_folder import output_transaction
-    from .path_metrics import path_metrics
-    from .results import atomic_write_bytes, jsonable
+    from drake_quad.evaluation.path_metrics import path_metrics
+    from drake_quad.io.output_folder import output_transaction
+    from drake_quad.io.result_files import atomic_write_bytes, jsonable
+    from drake_quad.simulation.closed_loop import build_closed_loop, run
 
     with output_transaction(out_dir, what="output", flag=flag, legacy_patterns=FLY_OUTPUTS) as staging:
         loop = build_closed_loop(scenario, meshcat=meshcat)
@@ -393,25 +393,25 @@ def fly(scenario, out_dir, *, replay: bool = True, plots: bool = True, progress=
             jsonable(result.metrics, nan_as_string=True), indent=2, sort_keys=True).encode()))
         reference_path = loop.trajectory.waypoints if loop.trajectory is not None else None
         if plots:
-            from .plots import save_standard_plots
+            from drake_quad.viz.plots import save_standard_plots
             files += save_standard_plots(result, loop.model, staging, reference_path=reference_path)
         if replay:
-            from .visualization import save_replay
+            from drake_quad.viz.visualization import save_replay
             files.append(save_replay(result, staging / "replay.html", reference_path=reference_path).path)
     out = Path(out_dir)
     return {"result": result, "files": [out / Path(f).relative_to(staging) for f in files], "loop": loop}
 
 
 def _fly(args) -> int:
-    from .mpc import MpcInfeasibleError
-    from .ots import TargetUnreachableError
-    from .output_folder import OutputFolderError
+    from drake_quad.control.mpc import MpcInfeasibleError
+    from drake_quad.control.target_selection import TargetUnreachableError
+    from drake_quad.io.output_folder import OutputFolderError
     scenario = scenario_from_args(args)
     if args.rate is not None and not args.live:
         raise CliError("drake-quad fly: --rate needs --live")
     if args.rate is not None and not (math.isfinite(args.rate) and args.rate > 0):
         raise CliError(f"drake-quad fly: --rate: must be a finite number > 0, got {args.rate:g}")
-    from .closed_loop import check_scenario
+    from drake_quad.simulation.closed_loop import check_scenario
     try:  # before the output folder is made: a bad path, reference or limit leaves nothing behind
         check_scenario(scenario)
     except ValueError as e:
@@ -421,7 +421,7 @@ def _fly(args) -> int:
         raise CliError(message) from None
     meshcat = None
     if args.live:
-        from .visualization import make_meshcat
+        from drake_quad.viz.visualization import make_meshcat
         meshcat = make_meshcat(quiet=True)
         if not args.quiet:
             print(f"drake-quad fly: live view at {meshcat.web_url()}", flush=True)
@@ -497,8 +497,8 @@ def _add_diagrams(sub):
 
 
 def _diagrams(args) -> int:
-    from .diagrams import write_diagrams
-    from .output_folder import OutputFolderError, output_transaction
+    from drake_quad.io.output_folder import OutputFolderError, output_transaction
+    from drake_quad.simulation.block_diagrams import write_diagrams
     out = Path(args.out)
     try:
         # keep_old_files: without Graphviz only the .dot files are redrawn; the .svg stay
@@ -535,7 +535,7 @@ def _reproduce(args) -> int:
         from drake_quad_experiments.reproduce import reproduce
     except ImportError as e:
         raise CliError(f"drake-quad reproduce: needs the experiments/ folder of the source checkout ({e})") from None
-    from .output_folder import OutputFolderError
+    from drake_quad.io.output_folder import OutputFolderError
     executor = _executor("reproduce", args.workers, args.scheduler, local="processes")
     try:
         reproduce(args.out, smoke=args.smoke, only=args.only, replays=args.replays, executor=executor,
@@ -562,7 +562,7 @@ def _add_engine_flags(p, *, local: str) -> None:
 
 def _executor(command: str, workers, scheduler, *, local: str):
     """The executor of --workers/--scheduler; CliError naming the flag if it cannot be made."""
-    from .executors import ExecutorError, make_executor
+    from drake_quad.campaign.executors import ExecutorError, make_executor
     try:
         return make_executor(workers, scheduler, local=local)
     except ExecutorError as e:
@@ -584,7 +584,7 @@ def _add_campaign(sub):
     p = sub.add_parser(
         "campaign", help="fly a Monte-Carlo campaign (many flights with drawn plant errors, wind, starts, ...)",
         description="Fly every flight of a campaign file (a base scenario, a count, a seed and the varied fields; "
-                    "see drake_quad/campaign_spec.py) on Dask, and write flights.csv, campaign.json, figures and "
+                    "see drake_quad/campaign/spec.py) on Dask, and write flights.csv, campaign.json, figures and "
                     "worst.yaml to --out. A flight that fails is recorded with its error and verdict; the exit "
                     "code is 0 whatever the verdicts (2: bad input, 1: the run itself failed, 130: interrupted, "
                     "finished flights kept for --resume).")
@@ -600,9 +600,9 @@ def _add_campaign(sub):
 
 
 def _campaign(args) -> int:
-    from .campaign_run import run_campaign
-    from .campaign_spec import CampaignSpec
-    from .executors import ExecutorError, require_distributed
+    from drake_quad.campaign.executors import ExecutorError, require_distributed
+    from drake_quad.campaign.run import run_campaign
+    from drake_quad.campaign.spec import CampaignSpec
 
     try:
         spec = CampaignSpec.load(args.spec)

@@ -65,7 +65,7 @@ def _load() -> list[float]:
 
 
 def _spec(count: int):
-    from drake_quad.campaign_spec import CampaignSpec
+    from drake_quad.campaign.spec import CampaignSpec
     from drake_quad_experiments.robustness_campaign import SPEC
 
     spec = CampaignSpec.load(SPEC)
@@ -74,7 +74,7 @@ def _spec(count: int):
 
 def _warm_up(spec, executor, workers: int) -> None:
     """One flight per worker process (imports, first builds) before the clock starts."""
-    from drake_quad.campaign_run import fly_flight
+    from drake_quad.campaign.run import fly_flight
 
     futures = [executor.submit(fly_flight, 0, spec.scenario(0)) for _ in range(workers)]
     for f in futures:
@@ -83,7 +83,7 @@ def _warm_up(spec, executor, workers: int) -> None:
 
 def _fly(spec, executor, memory) -> tuple[float, list[dict], list[dict]]:
     """Fly the campaign; memory() is sampled after the warm-up, at each quarter, at the end."""
-    from drake_quad.campaign_run import fly_campaign
+    from drake_quad.campaign.run import fly_campaign
 
     samples = [{"done": 0, "rss": memory()}]
     marks = {math.ceil(q * spec.count) for q in QUARTERS}
@@ -101,7 +101,7 @@ def _fly(spec, executor, memory) -> tuple[float, list[dict], list[dict]]:
 
 
 def _same(a: list[dict], b: list[dict]) -> bool:
-    from drake_quad.campaign_run import TIMING_FIELDS
+    from drake_quad.campaign.run import TIMING_FIELDS
 
     for x, y in zip(a, b):
         for k in set(x) | set(y):
@@ -127,8 +127,8 @@ def _memory_summary(samples: list[dict]) -> dict:
 
 def run_benchmark(*, count: int, workers: int, repeats: int, scheduler: str | None = None,
                   validate: int = ESTIMATE_FLIGHTS) -> dict:
-    from drake_quad.campaign_report import versions
-    from drake_quad.executors import SerialExecutor, describe_executor, make_executor
+    from drake_quad.campaign.executors import SerialExecutor, describe_executor, make_executor
+    from drake_quad.campaign.report import versions
     from drake_quad_experiments.reproduce import machine_info
 
     spec = _spec(count)
@@ -243,9 +243,9 @@ def format_table(report: dict) -> str:
 
 
 def write_json(report: dict, path: str) -> None:
-    """Write whole or not at all, refusing a concurrent writer (drake_quad.output_folder.output_file)."""
-    from drake_quad.output_folder import output_file
-    from drake_quad.results import jsonable
+    """Write whole or not at all, refusing a concurrent writer (drake_quad.io.output_folder.output_file)."""
+    from drake_quad.io.output_folder import output_file
+    from drake_quad.io.result_files import jsonable
 
     with output_file(path, what="benchmark", flag="--out") as tmp:
         with open(tmp, "w") as f:

@@ -107,7 +107,7 @@ class Scenario:
 
 
 def make_scenario() -> Scenario:
-    from drake_quad.linear_model import hover_linear_model
+    from drake_quad.model.linear_model import hover_linear_model
 
     model = hover_linear_model()
     x_ref = np.array(model.x_op, float)
@@ -116,7 +116,7 @@ def make_scenario() -> Scenario:
 
 
 def mpc_config(variant: str, N: int, solver: str = "auto"):
-    from drake_quad.mpc import MpcConfig
+    from drake_quad.control.mpc import MpcConfig
 
     if variant == "qp":
         return MpcConfig(horizon=N, terminal="cost", beta=1.0, solver=solver)
@@ -125,7 +125,7 @@ def mpc_config(variant: str, N: int, solver: str = "auto"):
 
 def record_closed_loop(sc: Scenario, config, steps: int) -> dict:
     """drake_quad's closed loop on the linear plant: the states it measured, its inputs."""
-    from drake_quad.mpc import MpcController
+    from drake_quad.control.mpc import MpcController
 
     ctrl = MpcController(sc.model, config)
     x, prev = sc.x0.copy(), None
@@ -146,7 +146,7 @@ def record_closed_loop(sc: Scenario, config, steps: int) -> dict:
 
 def _problem_at_target(sc: Scenario, config):
     """An MpcProblem that has solved one step for the scenario's target (its data is in the program)."""
-    from drake_quad.mpc import MpcController
+    from drake_quad.control.mpc import MpcController
 
     ctrl = MpcController(sc.model, config)
     ctrl.solve(sc.x0, sc.x_ref, sc.u_ref)
@@ -166,7 +166,7 @@ class CvxpyMpc:
     def __init__(self, sc: Scenario, N: int, P: np.ndarray, beta: float, c_level, solver_opts: dict):
         import cvxpy as cp
 
-        from drake_quad.weights import default_weights
+        from drake_quad.control.weights import default_weights
 
         self.cp, self.sc, self.N = cp, sc, N
         self.A, self.B = np.asarray(sc.model.A), np.asarray(sc.model.B)
@@ -229,7 +229,7 @@ class DrakeQuad:
         self.name, self.sc, self.config = name, sc, config
 
     def reset(self):
-        from drake_quad.mpc import MpcController
+        from drake_quad.control.mpc import MpcController
 
         self.ctrl, self.prev = MpcController(self.sc.model, self.config), None
 
@@ -489,7 +489,7 @@ def make_contenders(sc, variant, N, P, c_level, *, with_cvxpy_rebuild=True, with
 
 def bench_case(sc: Scenario, variant: str, N: int, steps: int, repeats: int, *, with_cvxpy_rebuild: bool = True,
                with_drake_osqp: bool = True, mix_groups: bool = False, cvxpy_repeats: int | None = None) -> dict:
-    from drake_quad.terminal import lqr
+    from drake_quad.control.terminal import lqr
 
     config = mpc_config(variant, N)
     _log(f"[bench_mpc] N={N} {variant}: recording the closed loop ({steps} steps)")
@@ -561,8 +561,8 @@ def bench_case(sc: Scenario, variant: str, N: int, steps: int, repeats: int, *, 
 def bench_time_varying(sc: Scenario, N: int, steps: int, solver: str) -> dict:
     """Per-tick cost when every stage's model changes every tick (prediction_model: along_reference):
     the hover model perturbed by a seeded relative STAGE_MODEL_PERTURBATION, a new draw each tick."""
-    from drake_quad.mpc import MpcConfig, MpcController
-    from drake_quad.stage_models import pack_stage_models
+    from drake_quad.control.mpc import MpcConfig, MpcController
+    from drake_quad.model.stage_models import pack_stage_models
 
     model = sc.model
     ctrl = MpcController(model, MpcConfig(horizon=N, terminal="cost", solver=solver, preview=True,
@@ -587,7 +587,7 @@ def bench_time_varying(sc: Scenario, N: int, steps: int, solver: str) -> dict:
 
 
 def bench_terminal_level(sc: Scenario, exact_calls: int, vertices_calls: int) -> dict:
-    from drake_quad.terminal import lqr, terminal_level_set
+    from drake_quad.control.terminal import lqr, terminal_level_set
 
     lq = lqr(sc.model)
     out = {}
@@ -606,7 +606,7 @@ def bench_terminal_level(sc: Scenario, exact_calls: int, vertices_calls: int) ->
 def cvxpy_dpp(sc: Scenario) -> dict:
     """Whether cvxpy treats the published formulation as DPP (if not, every ``solve``
     re-canonicalizes the whole problem, as if it had been rebuilt)."""
-    from drake_quad.terminal import lqr
+    from drake_quad.control.terminal import lqr
 
     prob = CvxpyMpc(sc, 3, lqr(sc.model).P, 1.0, None, {}).problem
     out = {"dcp_rules": bool(prob.is_dpp("dcp"))}
@@ -794,8 +794,8 @@ def format_table(report: dict) -> str:
 
 
 def write_json(report: dict, path: str) -> None:
-    """Write whole or not at all, refusing a concurrent writer (drake_quad.output_folder.output_file)."""
-    from drake_quad.output_folder import output_file
+    """Write whole or not at all, refusing a concurrent writer (drake_quad.io.output_folder.output_file)."""
+    from drake_quad.io.output_folder import output_file
 
     with output_file(path, what="benchmark", flag="--out") as tmp:
         _dump_json(report, tmp)
@@ -825,7 +825,7 @@ def main(argv=None) -> int:
     else:
         kw = dict(horizons=args.horizons or DEFAULT_HORIZONS, steps=args.steps or DEFAULT_STEPS,
                   repeats=args.repeats or DEFAULT_REPEATS)
-    from drake_quad.output_folder import OutputFolderError, output_file
+    from drake_quad.io.output_folder import OutputFolderError, output_file
     try:
         # The file's lock is taken before the benchmark runs: a second benchmark writing the same
         # file is refused at once, not after minutes of timing.

@@ -32,14 +32,14 @@ import time
 
 import numpy as np
 
-from drake_quad.closed_loop import build_closed_loop, run
-from drake_quad.linear_model import hover_linear_model
-from drake_quad.min_snap import min_snap_profile, peak_speed_and_acceleration
-from drake_quad.path_metrics import contour_rmse
-from drake_quad.paths import path_from_spec
-from drake_quad.scenario import ControllerSpec, DisturbanceSpec, PathSpec, Scenario
-from drake_quad.tracking_reference import TrackingReference
-from drake_quad.trajectories import smooth_profile
+from drake_quad.evaluation.path_metrics import contour_rmse
+from drake_quad.model.linear_model import hover_linear_model
+from drake_quad.reference.min_snap import min_snap_profile, peak_speed_and_acceleration
+from drake_quad.reference.paths import path_from_spec
+from drake_quad.reference.tracking_reference import TrackingReference
+from drake_quad.reference.trajectories import smooth_profile
+from drake_quad.simulation.closed_loop import build_closed_loop, run
+from drake_quad.simulation.scenario import ControllerSpec, DisturbanceSpec, PathSpec, Scenario
 
 DEFAULT_OUT = "results/bench_tracking.json"
 SHAPES = (("lissajous", 4, 1.0, 1.0), ("helix", 4, 1.0, 1.0), ("zigzag", 1, 1.0, 1.0),
@@ -176,8 +176,8 @@ def format_tables(report: dict) -> str:
 
 
 def write_json(report: dict, path: str) -> None:
-    """Write whole or not at all (drake_quad.output_folder.output_file)."""
-    from drake_quad.output_folder import output_file
+    """Write whole or not at all (drake_quad.io.output_folder.output_file)."""
+    from drake_quad.io.output_folder import output_file
 
     with output_file(path, what="benchmark", flag="--out") as tmp:
         with open(tmp, "w") as f:

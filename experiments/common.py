@@ -1,7 +1,7 @@
 """What every study shares: running many flights, writing outputs, stating claims.
 
 Studies run their independent simulations through an executor of
-``drake_quad.executors``: by default a ``concurrent.futures.ProcessPoolExecutor``
+``drake_quad.campaign.executors``: by default a ``concurrent.futures.ProcessPoolExecutor``
 (spawned workers, one per core), a Dask cluster (``make_executor(scheduler=...)``
 or ``local="dask"``), or in-process with ``workers=1``. A flight is a pure function
 of its Scenario, so the numbers do not depend on the executor (tested, Dask
@@ -22,10 +22,10 @@ from pathlib import Path
 
 import numpy as np
 
-from drake_quad.closed_loop import simulate
-from drake_quad.executors import SerialExecutor, make_executor
-from drake_quad.results import SimulationResult, atomic_write_bytes, jsonable
-from drake_quad.scenario import Scenario
+from drake_quad.campaign.executors import SerialExecutor, make_executor
+from drake_quad.io.result_files import SimulationResult, atomic_write_bytes, jsonable
+from drake_quad.simulation.closed_loop import simulate
+from drake_quad.simulation.scenario import Scenario
 
 # What a study's folder of drake_quad versions before the marker file holds.
 STUDY_PATTERNS = ("*.png", "*.json", "*.html", "*.csv", "*.md")
@@ -140,9 +140,9 @@ class StudyOutput:
     def transaction(cls, out: str | os.PathLike, name: str, *, replays: str | os.PathLike | None = None):
         """A StudyOutput writing into staging folders for ``<out>/<name>/`` (replaced as a
         whole) and ``replays`` (updated: the other replays are kept), moved into place when
-        the ``with`` block ends normally (see drake_quad/output_folder.py); ``files`` then
+        the ``with`` block ends normally (see drake_quad/io/output_folder.py); ``files`` then
         holds the final paths."""
-        from drake_quad.output_folder import output_transaction
+        from drake_quad.io.output_folder import output_transaction
         folder = Path(out) / name
         with contextlib.ExitStack() as stack:
             staging = stack.enter_context(output_transaction(folder, what=f"{name} study",
@@ -160,7 +160,7 @@ class StudyOutput:
         output.replays = Path(replays) if replays is not None else folder
 
     def figure(self, fig, filename: str, *, dpi: int = 110) -> Path:
-        from drake_quad.plots import save_figure
+        from drake_quad.viz.plots import save_figure
         path = save_figure(fig, self.folder / filename, dpi=dpi)
         self.files.append(path)
         return path
@@ -172,7 +172,7 @@ class StudyOutput:
         return path
 
     def replay(self, result: SimulationResult, filename: str, *, reference_path=None) -> Path:
-        from drake_quad.visualization import save_replay
+        from drake_quad.viz.visualization import save_replay
         path = self.replays / filename
         save_replay(result, path, reference_path=reference_path)
         self.files.append(path)
@@ -221,5 +221,5 @@ def tracking_error(result: SimulationResult) -> np.ndarray:
 
 def first_time_below(t, values, threshold: float) -> float:
     """First time after which ``values`` stay ≤ threshold (inf if never)."""
-    from drake_quad.metrics import settling_time
+    from drake_quad.evaluation.metrics import settling_time
     return settling_time(np.asarray(t), np.asarray(values), threshold)

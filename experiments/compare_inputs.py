@@ -20,7 +20,7 @@ import numpy as np
 
 
 def record(out: str, *, smoke: bool = False) -> int:
-    import drake_quad.closed_loop as closed_loop
+    import drake_quad.simulation.closed_loop as closed_loop
     from drake_quad_experiments.reproduce import reproduce
 
     records = []
@@ -44,7 +44,7 @@ def record(out: str, *, smoke: bool = False) -> int:
 
 
 def compare(old: str, new: str, *, tolerance: float) -> int:
-    from drake_quad.linear_model import hover_linear_model
+    from drake_quad.model.linear_model import hover_linear_model
 
     model = hover_linear_model()
     u_range = model.u_upper - model.u_lower

@@ -26,12 +26,12 @@ import time
 
 import numpy as np
 
-from drake_quad.constraints import input_polytope, state_polytope
-from drake_quad.dynamics import STATE_NAMES
-from drake_quad.linear_model import hover_linear_model
-from drake_quad.ots import TargetSelector
-from drake_quad.params import QuadrotorParams
-from drake_quad.terminal import terminal_set
+from drake_quad.control.constraints import input_polytope, state_polytope
+from drake_quad.control.target_selection import TargetSelector
+from drake_quad.control.terminal import terminal_set
+from drake_quad.model.dynamics import STATE_NAMES
+from drake_quad.model.linear_model import hover_linear_model
+from drake_quad.model.params import QuadrotorParams
 
 from .common import Claim, StudyOutput, StudyResult, new_figure, study_main
 

@@ -16,7 +16,7 @@ import sys
 
 import numpy as np
 
-from drake_quad.scenario import ControllerSpec, Scenario
+from drake_quad.simulation.scenario import ControllerSpec, Scenario
 
 from .common import Claim, StudyOutput, StudyResult, new_figure, run_many, study_main, tracking_error
 

@@ -29,9 +29,9 @@ import sys
 
 import numpy as np
 
-from drake_quad.linear_model import hover_linear_model
-from drake_quad.params import QuadrotorParams
-from drake_quad.scenario import ControllerSpec, Scenario
+from drake_quad.model.linear_model import hover_linear_model
+from drake_quad.model.params import QuadrotorParams
+from drake_quad.simulation.scenario import ControllerSpec, Scenario
 
 from .common import Claim, StudyOutput, StudyResult, first_time_below, new_figure, run_many, study_main, tracking_error
 

@@ -33,14 +33,14 @@ import sys
 
 import numpy as np
 
-from drake_quad.closed_loop import simulate
-from drake_quad.linear_model import hover_linear_model
-from drake_quad.metrics import lyapunov_decrease, stage_costs
-from drake_quad.ots import TargetSelector
-from drake_quad.params import QuadrotorParams
-from drake_quad.scenario import ControllerSpec, Scenario
-from drake_quad.state import PITCH, ROLL
-from drake_quad.terminal import terminal_set
+from drake_quad.control.target_selection import TargetSelector
+from drake_quad.control.terminal import terminal_set
+from drake_quad.evaluation.metrics import lyapunov_decrease, stage_costs
+from drake_quad.model.linear_model import hover_linear_model
+from drake_quad.model.params import QuadrotorParams
+from drake_quad.model.state import PITCH, ROLL
+from drake_quad.simulation.closed_loop import simulate
+from drake_quad.simulation.scenario import ControllerSpec, Scenario
 
 from .common import Claim, StudyOutput, StudyResult, new_figure, run_tasks, study_main, tracking_error
 

@@ -45,11 +45,11 @@ import time
 
 import numpy as np
 
-from drake_quad.closed_loop import simulate
-from drake_quad.linear_model import hover_linear_model
-from drake_quad.params import QuadrotorParams
-from drake_quad.scenario import ControllerSpec, DisturbanceSpec, Scenario
-from drake_quad.terminal import lqr, terminal_level_set
+from drake_quad.control.terminal import lqr, terminal_level_set
+from drake_quad.model.linear_model import hover_linear_model
+from drake_quad.model.params import QuadrotorParams
+from drake_quad.simulation.closed_loop import simulate
+from drake_quad.simulation.scenario import ControllerSpec, DisturbanceSpec, Scenario
 
 from .common import Claim, StudyOutput, StudyResult, new_figure, study_main
 

@@ -35,10 +35,10 @@ import sys
 
 import numpy as np
 
-from drake_quad.linear_model import hover_linear_model
-from drake_quad.metrics import settling_time, stage_costs
-from drake_quad.mpc import MpcController
-from drake_quad.scenario import ControllerSpec, DisturbanceSpec, Scenario
+from drake_quad.control.mpc import MpcController
+from drake_quad.evaluation.metrics import settling_time, stage_costs
+from drake_quad.model.linear_model import hover_linear_model
+from drake_quad.simulation.scenario import ControllerSpec, DisturbanceSpec, Scenario
 
 from .common import Claim, StudyOutput, StudyResult, new_figure, run_many, run_tasks, study_main
 

@@ -37,9 +37,9 @@ import time
 
 import numpy as np
 
-from drake_quad.closed_loop import build_trajectory
-from drake_quad.path_metrics import contour_error, path_metrics
-from drake_quad.scenario import ControllerSpec, PathSpec, Scenario
+from drake_quad.evaluation.path_metrics import contour_error, path_metrics
+from drake_quad.simulation.closed_loop import build_trajectory
+from drake_quad.simulation.scenario import ControllerSpec, PathSpec, Scenario
 
 from .common import Claim, StudyOutput, StudyResult, new_figure, run_many, study_main
 

@@ -45,12 +45,12 @@ from pathlib import Path
 
 import numpy as np
 
-from drake_quad.closed_loop import build_closed_loop, make_simulator
-from drake_quad.path_metrics import contour_error
-from drake_quad.paths import path_from_spec
-from drake_quad.results import atomic_write_bytes, jsonable
-from drake_quad.scenario import ControllerSpec, PathSpec, Scenario
-from drake_quad.trajectories import bang_bang_segment_duration
+from drake_quad.evaluation.path_metrics import contour_error
+from drake_quad.io.result_files import atomic_write_bytes, jsonable
+from drake_quad.reference.paths import path_from_spec
+from drake_quad.reference.trajectories import bang_bang_segment_duration
+from drake_quad.simulation.closed_loop import build_closed_loop, make_simulator
+from drake_quad.simulation.scenario import ControllerSpec, PathSpec, Scenario
 
 DEFAULT_MINUTES = 30.0
 # Laps agree when every per-lap number is within ABS_TOL + REL_TOL·|value| of
@@ -296,7 +296,7 @@ def _lap_row(i: int, data: dict, lap: Lap, loop, wall: float) -> LapRow:
     contour = contour_error(position, lap.waypoints)
     solve_ms = 1e3 * data["solve_time"][held, 0]
     fallback = data["fallback"][held, 0]
-    from drake_quad.constraints import input_polytope  # noqa: PLC0415
+    from drake_quad.control.constraints import input_polytope  # noqa: PLC0415
 
     kind = loop.scenario.controller.input_constraints
     violation = float(input_polytope(loop.model, kind).violation_many(data["u"][held]).max())

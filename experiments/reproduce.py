@@ -9,7 +9,7 @@ StudyResult``; this runs them in order, each one's flights in parallel, and writ
 plant) and ``<out>/summary.json``.
 
 Both folders (``--out`` and ``--replays``) are written as transactions
-(drake_quad/output_folder.py): each is locked for the whole run (a second run is
+(drake_quad/io/output_folder.py): each is locked for the whole run (a second run is
 refused at once), the run writes into staging folders beside them, starting from
 hard-linked copies of their current contents (``--only`` re-runs some studies and
 keeps the others' outputs), and each is swapped into place only when every study
@@ -30,8 +30,8 @@ import sys
 import time
 from pathlib import Path
 
-from drake_quad.output_folder import output_transaction
-from drake_quad.results import atomic_write_bytes, jsonable
+from drake_quad.io.output_folder import output_transaction
+from drake_quad.io.result_files import atomic_write_bytes, jsonable
 
 from .common import Claim, StudyOutput, StudyResult, make_executor, verdict_text
 

@@ -29,9 +29,9 @@ import sys
 
 import numpy as np
 
-from drake_quad.params import QuadrotorParams
-from drake_quad.scenario import ControllerSpec, DisturbanceSpec, PlantErrors, Scenario
-from drake_quad.state import PITCH, ROLL
+from drake_quad.model.params import QuadrotorParams
+from drake_quad.model.state import PITCH, ROLL
+from drake_quad.simulation.scenario import ControllerSpec, DisturbanceSpec, PlantErrors, Scenario
 
 from .common import Claim, StudyOutput, StudyResult, new_figure, run_many, study_main, tracking_error
 

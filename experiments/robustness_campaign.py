@@ -1,7 +1,7 @@
 """Beyond the paper: a Monte-Carlo robustness campaign, and where the controller breaks.
 
 The campaign is experiments/campaigns/robustness.yaml (240 flights, seed 2026), flown
-with the library's campaign engine (drake_quad.campaign_spec / campaign_run /
+with the library's campaign engine (drake_quad.campaign.spec / campaign_run /
 campaign_report) on the study's executor: point-to-point from a random start to
 [1, 1, 1] m in 10 s on the nonlinear plant, N = 10, terminal cost β = 4, noise
 σ = 1 cm, with random, unknown to the controller:
@@ -12,7 +12,7 @@ campaign_report) on the study's executor: point-to-point from a random start to
 * the noise seed;
 
 and, as a grid (every other flight), the paper's output-disturbance model or the
-force model. Each flight gets the library's verdict (drake_quad.verdict): ok,
+force model. Each flight gets the library's verdict (drake_quad.evaluation.verdict): ok,
 degraded (e.g. ended more than 5 cm from the target, left the ±20° tilt bound) or
 failed (e.g. tumbled, diverged).
 
@@ -33,10 +33,10 @@ from pathlib import Path
 
 import numpy as np
 
-from drake_quad.campaign_report import summarize, write_outputs
-from drake_quad.campaign_run import CampaignRun, fly_campaign
-from drake_quad.campaign_spec import CampaignSpec
-from drake_quad.executors import SerialExecutor, describe_executor
+from drake_quad.campaign.executors import SerialExecutor, describe_executor
+from drake_quad.campaign.report import summarize, write_outputs
+from drake_quad.campaign.run import CampaignRun, fly_campaign
+from drake_quad.campaign.spec import CampaignSpec
 
 from .common import Claim, Progress, StudyOutput, StudyResult, new_figure, study_main
 
@@ -77,7 +77,7 @@ def _quantiles(values) -> dict:
 
 
 def _model_numbers(run: CampaignRun) -> dict:
-    from drake_quad.campaign_report import boundary
+    from drake_quad.campaign.report import boundary
 
     s = summarize(run)
     verdicts = [r["verdict"] for r in run.records]
@@ -178,7 +178,7 @@ def _tables(by_model: dict, count: int) -> list[dict]:
 def _replay_worst(output: StudyOutput, campaign: CampaignRun) -> None:
     """The worst flight (campaign_report.worst_index), flown again here with its plan
     logged, as a Meshcat replay."""
-    from drake_quad.closed_loop import simulate
+    from drake_quad.simulation.closed_loop import simulate
 
     position = campaign.summary["worst"]["position"]
     result = simulate(campaign.flights[position].scenario)

@@ -75,14 +75,14 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from drake_quad.closed_loop import build_closed_loop, build_trajectory, controller_model
-from drake_quad.closed_loop import run as run_loop
-from drake_quad.feasibility import ReferenceInfeasibleError, check_reference, reference_extremes
-from drake_quad.min_snap import peak_speed_and_acceleration
-from drake_quad.params import QuadrotorParams
-from drake_quad.paths import path_from_spec
-from drake_quad.scenario import ControllerSpec, DisturbanceSpec, PathSpec, PlantErrors, Scenario
-from drake_quad.weights import DEFAULT_Q_WEIGHT
+from drake_quad.control.weights import DEFAULT_Q_WEIGHT
+from drake_quad.model.params import QuadrotorParams
+from drake_quad.reference.feasibility import ReferenceInfeasibleError, check_reference, reference_extremes
+from drake_quad.reference.min_snap import peak_speed_and_acceleration
+from drake_quad.reference.paths import path_from_spec
+from drake_quad.simulation.closed_loop import build_closed_loop, build_trajectory, controller_model
+from drake_quad.simulation.closed_loop import run as run_loop
+from drake_quad.simulation.scenario import ControllerSpec, DisturbanceSpec, PathSpec, PlantErrors, Scenario
 
 from .common import Claim, StudyOutput, StudyResult, new_figure, run_tasks, study_main
 

@@ -6,12 +6,12 @@ import pytest
 from pydrake.systems.analysis import Simulator
 
 from drake_quad import cli
-from drake_quad.closed_loop import build_closed_loop, simulate
-from drake_quad.linear_model import hover_linear_model
-from drake_quad.observer import InputDisturbanceObserver
-from drake_quad.scenario import ControllerSpec, DisturbanceSpec, PathSpec, PlantErrors, Scenario
-from drake_quad.stage_models import pack_stage_models
-from drake_quad.yaml_io import ConfigError
+from drake_quad.estimation.observer import InputDisturbanceObserver
+from drake_quad.io.typed_yaml import ConfigError
+from drake_quad.model.linear_model import hover_linear_model
+from drake_quad.model.stage_models import pack_stage_models
+from drake_quad.simulation.closed_loop import build_closed_loop, simulate
+from drake_quad.simulation.scenario import ControllerSpec, DisturbanceSpec, PathSpec, PlantErrors, Scenario
 
 MODEL = hover_linear_model()
 FIG8 = PathSpec(shape="figure_eight", profile="min_snap", v_max=1.0, a_max=1.0)
@@ -146,7 +146,7 @@ def test_bad_thrust_offset_settings_name_the_key(tmp_path, text, needle):
 
 
 def test_the_input_disturbance_port_enters_the_prediction():
-    from drake_quad.mpc import MpcConfig, MpcController
+    from drake_quad.control.mpc import MpcConfig, MpcController
     controller = MpcController(MODEL, MpcConfig(horizon=5, terminal="cost"))
     context = controller.CreateDefaultContext()
     x, target, du = np.zeros(12), np.r_[1.0, 1.0, 1.0, np.zeros(9)], np.array([-0.5, 0.0, 0.0, 0.0])

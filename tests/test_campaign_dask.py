@@ -10,10 +10,10 @@ import pytest
 
 pytest.importorskip("distributed")
 
-from drake_quad.campaign_run import TIMING_FIELDS, run_campaign  # noqa: E402
-from drake_quad.campaign_spec import CampaignSpec  # noqa: E402
+from drake_quad.campaign.executors import DaskExecutor, describe_executor, make_executor  # noqa: E402
+from drake_quad.campaign.run import TIMING_FIELDS, run_campaign  # noqa: E402
+from drake_quad.campaign.spec import CampaignSpec  # noqa: E402
 from drake_quad.cli import main  # noqa: E402
-from drake_quad.executors import DaskExecutor, describe_executor, make_executor  # noqa: E402
 
 SPEC = """
 base:

@@ -8,12 +8,12 @@ import math
 import numpy as np
 import pytest
 
-from drake_quad import campaign_run
-from drake_quad.campaign_run import FLIGHT_METRICS, JOURNAL_NAME, TIMING_FIELDS, read_journal, run_campaign
-from drake_quad.campaign_spec import CampaignSpec
+from drake_quad.campaign import run as campaign_run
+from drake_quad.campaign.executors import SerialExecutor
+from drake_quad.campaign.run import FLIGHT_METRICS, JOURNAL_NAME, TIMING_FIELDS, read_journal, run_campaign
+from drake_quad.campaign.spec import CampaignSpec
 from drake_quad.cli import main
-from drake_quad.executors import SerialExecutor
-from drake_quad.yaml_io import ConfigError
+from drake_quad.io.typed_yaml import ConfigError
 
 # Short flights (2 s, N = 5): a tenth of a second each.
 TINY = """
@@ -113,7 +113,7 @@ def test_worst_yaml_flies_the_worst_flight_again(serial, tmp_path):
 
 
 def test_a_flight_that_raises_is_recorded_not_fatal(tmp_path, monkeypatch):
-    import drake_quad.closed_loop as closed_loop
+    import drake_quad.simulation.closed_loop as closed_loop
     real = closed_loop.simulate
 
     def sometimes_raises(scenario, **kw):
@@ -247,7 +247,7 @@ def test_cli_campaign(tmp_path, capsys):
 
 
 def test_the_failure_boundary_finds_where_most_flights_go_bad():
-    from drake_quad.campaign_report import boundary
+    from drake_quad.campaign.report import boundary
 
     rng = np.random.default_rng(0)
     x = rng.uniform(0.5, 2.0, 400)

@@ -6,9 +6,9 @@ import textwrap
 import numpy as np
 import pytest
 
-from drake_quad.campaign_spec import MAX_FLIGHTS, CampaignSpec, Vary, apply_values, scenario_fields
-from drake_quad.scenario import Scenario
-from drake_quad.yaml_io import ConfigError
+from drake_quad.campaign.spec import MAX_FLIGHTS, CampaignSpec, Vary, apply_values, scenario_fields
+from drake_quad.io.typed_yaml import ConfigError
+from drake_quad.simulation.scenario import Scenario
 
 ISSUE_EXAMPLE = """
 base:

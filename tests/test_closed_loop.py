@@ -4,12 +4,12 @@ nonlinear plant, force disturbances, seeding, and the scenario file."""
 import numpy as np
 import pytest
 
-from drake_quad.closed_loop import build_closed_loop, simulate
-from drake_quad.linear_model import hover_linear_model
-from drake_quad.mpc import MpcController, MpcStatus
-from drake_quad.ots import TargetSelector
-from drake_quad.scenario import ControllerSpec, DisturbanceSpec, Scenario
-from drake_quad.yaml_io import ConfigError
+from drake_quad.control.mpc import MpcController, MpcStatus
+from drake_quad.control.target_selection import TargetSelector
+from drake_quad.io.typed_yaml import ConfigError
+from drake_quad.model.linear_model import hover_linear_model
+from drake_quad.simulation.closed_loop import build_closed_loop, simulate
+from drake_quad.simulation.scenario import ControllerSpec, DisturbanceSpec, Scenario
 
 PAPER_DISTURBANCE = DisturbanceSpec(output_offset=(0.0, 0.5, 0.0), model="output")
 

@@ -7,10 +7,15 @@ from pydrake.systems.analysis import Simulator
 from pydrake.systems.framework import DiagramBuilder
 from pydrake.systems.primitives import ConstantVectorSource, LogVectorOutput
 
-from drake_quad.linear_model import hover_linear_model
-from drake_quad.observer import DisturbanceObserver, InputDisturbanceObserver, observer_gain
-from drake_quad.ots import OptimalTargetSelection, OtsStatus, TargetSelector, TargetUnreachableError
-from drake_quad.sensor import GaussianNoise, OutputSensor, gaussian_sample
+from drake_quad.control.target_selection import (
+    OptimalTargetSelection,
+    OtsStatus,
+    TargetSelector,
+    TargetUnreachableError,
+)
+from drake_quad.estimation.observer import DisturbanceObserver, InputDisturbanceObserver, observer_gain
+from drake_quad.estimation.sensor import GaussianNoise, OutputSensor, gaussian_sample
+from drake_quad.model.linear_model import hover_linear_model
 
 MODEL = hover_linear_model()
 

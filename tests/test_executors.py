@@ -1,4 +1,4 @@
-"""drake_quad.executors: argument checks, Dask missing, unreachable or wrong schedulers."""
+"""drake_quad.campaign.executors: argument checks, Dask missing, unreachable or wrong schedulers."""
 
 import socket
 import sys
@@ -7,9 +7,9 @@ import time
 
 import pytest
 
-from drake_quad import executors
+from drake_quad.campaign import executors
+from drake_quad.campaign.executors import DASK_INSTALL, ExecutorError, SerialExecutor, describe_executor, make_executor
 from drake_quad.cli import main
-from drake_quad.executors import DASK_INSTALL, ExecutorError, SerialExecutor, describe_executor, make_executor
 
 TINY = """
 base: {duration: 2.0, controller: {horizon: 5, terminal: cost}}

@@ -9,7 +9,7 @@ import math
 import numpy as np
 import pytest
 
-from drake_quad.params import QuadrotorParams
+from drake_quad.model.params import QuadrotorParams
 from experiments import fig10_compute_time, fig11_13_disturbance, robustness
 from experiments.common import StudyOutput
 

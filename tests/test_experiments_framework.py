@@ -2,7 +2,7 @@
 
 import numpy as np
 
-from drake_quad.scenario import ControllerSpec, DisturbanceSpec, Scenario
+from drake_quad.simulation.scenario import ControllerSpec, DisturbanceSpec, Scenario
 from experiments import fig04_05_horizon
 from experiments.common import SerialExecutor, StudyOutput, make_executor, run_many
 from experiments.compose_by_hand import fly_by_hand

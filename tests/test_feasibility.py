@@ -1,4 +1,4 @@
-"""The reference's feasibility check (drake_quad/feasibility.py): tilt, input box, rotor
+"""The reference's feasibility check (drake_quad/reference/feasibility.py): tilt, input box, rotor
 speeds and free fall, each named with its time and limit, the earliest first."""
 
 from __future__ import annotations
@@ -9,11 +9,11 @@ import numpy as np
 import pytest
 from pydrake.trajectories import PiecewisePolynomial
 
-from drake_quad.feasibility import ReferenceInfeasibleError, check_reference, reference_extremes
-from drake_quad.linear_model import hover_linear_model
-from drake_quad.min_snap import min_snap_profile
-from drake_quad.paths import circle_path
-from drake_quad.trajectories import ReferenceTrajectory, bang_bang_profile, constant_reference
+from drake_quad.model.linear_model import hover_linear_model
+from drake_quad.reference.feasibility import ReferenceInfeasibleError, check_reference, reference_extremes
+from drake_quad.reference.min_snap import min_snap_profile
+from drake_quad.reference.paths import circle_path
+from drake_quad.reference.trajectories import ReferenceTrajectory, bang_bang_profile, constant_reference
 
 MODEL = hover_linear_model()
 LIMITS = {"max_tilt": math.pi / 9, "u_lower": MODEL.u_lower, "u_upper": MODEL.u_upper}

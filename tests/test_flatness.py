@@ -1,4 +1,4 @@
-"""Differential flatness of the quadrotor (drake_quad/flatness.py).
+"""Differential flatness of the quadrotor (drake_quad/reference/flatness.py).
 
 The strongest oracle: the flat inputs, applied open-loop to the nonlinear plant from
 the flat initial state, reproduce the flat states. The trajectory is analytic (a
@@ -17,10 +17,10 @@ from pydrake.systems.primitives import ConstantVectorSource, TrajectorySource
 from pydrake.trajectories import PiecewisePolynomial
 from scipy.integrate import solve_ivp
 
-from drake_quad.dynamics import quadrotor_dynamics, rotation_matrix
-from drake_quad.flatness import FIXED_POINT_TOLERANCE, FlatnessError, flat_state_input, hover_reference
-from drake_quad.params import QuadrotorParams
-from drake_quad.plant import QuadrotorPlant
+from drake_quad.model.dynamics import quadrotor_dynamics, rotation_matrix
+from drake_quad.model.params import QuadrotorParams
+from drake_quad.model.plant import QuadrotorPlant
+from drake_quad.reference.flatness import FIXED_POINT_TOLERANCE, FlatnessError, flat_state_input, hover_reference
 
 PARAMS = QuadrotorParams()
 RADIUS, OMEGA, CLIMB = 2.0, 1.5, 0.3  # m, rad/s, m/s

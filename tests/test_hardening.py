@@ -23,18 +23,18 @@ from hypothesis import HealthCheck, given, settings
 from hypothesis import strategies as st
 from pydrake.systems.analysis import Simulator
 
-from drake_quad import visualization as viz
-from drake_quad.closed_loop import simulate
-from drake_quad.linear_model import hover_linear_model
-from drake_quad.linear_plant import LinearQuadrotorPlant
-from drake_quad.lqr import LqrController
-from drake_quad.mpc import Fallback, MpcConfig, MpcController, MpcInfeasibleError, MpcStatus
-from drake_quad.observer import DisturbanceObserver, InputDisturbanceObserver
-from drake_quad.ots import OptimalTargetSelection
-from drake_quad.plant import QuadrotorPlant
-from drake_quad.results import ResultFileError, SimulationResult
-from drake_quad.scenario import ControllerSpec, Scenario
-from drake_quad.sensor import OutputSensor
+from drake_quad.control.lqr import LqrController
+from drake_quad.control.mpc import Fallback, MpcConfig, MpcController, MpcInfeasibleError, MpcStatus
+from drake_quad.control.target_selection import OptimalTargetSelection
+from drake_quad.estimation.observer import DisturbanceObserver, InputDisturbanceObserver
+from drake_quad.estimation.sensor import OutputSensor
+from drake_quad.io.result_files import ResultFileError, SimulationResult
+from drake_quad.model.linear_model import hover_linear_model
+from drake_quad.model.linear_plant import LinearQuadrotorPlant
+from drake_quad.model.plant import QuadrotorPlant
+from drake_quad.simulation.closed_loop import simulate
+from drake_quad.simulation.scenario import ControllerSpec, Scenario
+from drake_quad.viz import visualization as viz
 
 REPO = Path(__file__).resolve().parents[1]
 sys.path.insert(0, str(REPO))
@@ -372,7 +372,7 @@ def test_other_damaged_results_are_clear_errors(saved, flight, tmp_path):
     import hashlib
     import io
 
-    from drake_quad.results import _self_checksum
+    from drake_quad.io.result_files import _self_checksum
 
     def signed(meta, npz=saved[0]):
         meta = {**meta, "arrays_sha256": hashlib.sha256(npz).hexdigest()}
@@ -426,7 +426,7 @@ FLIGHT_SCRIPT = textwrap.dedent("""
     import json, sys, time
     from pathlib import Path
     import drake_quad as dq
-    from drake_quad.visualization import make_meshcat, save_replay
+    from drake_quad.viz.visualization import make_meshcat, save_replay
     sys.path.insert(0, sys.argv[5])
     from net_check import listening_addresses
     index, target, out, barrier = int(sys.argv[1]), json.loads(sys.argv[2]), Path(sys.argv[3]), Path(sys.argv[4])
@@ -508,8 +508,8 @@ def test_two_flights_in_two_threads_get_two_ports_and_their_own_replays(tmp_path
 
 
 def test_a_closed_lap_lasts_a_whole_number_of_control_periods():
-    from drake_quad.paths import path_from_spec
-    from drake_quad.trajectories import bang_bang_profile
+    from drake_quad.reference.paths import path_from_spec
+    from drake_quad.reference.trajectories import bang_bang_profile
 
     for points in (path_from_spec("lissajous", every=4), [[0, 0, 1], [1, 0, 1], [1, 1, 1.5]],
                    [[0, 0, 0], [1, 0, 0], [0, 0, 0]]):

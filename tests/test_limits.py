@@ -9,12 +9,12 @@ import numpy.lib.format as npy_format
 import pytest
 
 import drake_quad as dq
-from drake_quad import limits
-from drake_quad.closed_loop import build_closed_loop
-from drake_quad.limits import LimitError
-from drake_quad.paths import load_path
-from drake_quad.scenario import ControllerSpec, PathSpec, Scenario
-from drake_quad.yaml_io import ConfigError
+from drake_quad.io import work_limits as limits
+from drake_quad.io.typed_yaml import ConfigError
+from drake_quad.io.work_limits import LimitError
+from drake_quad.reference.paths import load_path
+from drake_quad.simulation.closed_loop import build_closed_loop
+from drake_quad.simulation.scenario import ControllerSpec, PathSpec, Scenario
 
 
 def test_a_flight_of_a_billion_seconds_is_refused_before_it_starts():

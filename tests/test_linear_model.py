@@ -8,10 +8,10 @@ import scipy.linalg
 from pydrake.systems.controllers import DiscreteTimeLinearQuadraticRegulator
 
 from drake_quad import QuadrotorParams
-from drake_quad.dynamics import quadrotor_dynamics
-from drake_quad.linear_model import hover_linear_model
-from drake_quad.terminal import lqr
-from drake_quad.weights import default_weights
+from drake_quad.control.terminal import lqr
+from drake_quad.control.weights import default_weights
+from drake_quad.model.dynamics import quadrotor_dynamics
+from drake_quad.model.linear_model import hover_linear_model
 
 P = QuadrotorParams()
 

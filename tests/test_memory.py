@@ -8,7 +8,7 @@ import textwrap
 import weakref
 
 import drake_quad as dq
-from drake_quad.closed_loop import build_closed_loop, run
+from drake_quad.simulation.closed_loop import build_closed_loop, run
 
 
 def test_a_flown_loop_and_every_system_in_it_are_freed():
@@ -50,8 +50,8 @@ def test_every_system_class_declares_empty_slots():
 
     bases = (LeafSystem, Diagram, LeafSystem_[float])
     classes = set()
-    for info in pkgutil.iter_modules(dq.__path__):
-        module = importlib.import_module(f"drake_quad.{info.name}")
+    for info in pkgutil.walk_packages(dq.__path__, "drake_quad."):
+        module = importlib.import_module(info.name)
         for value in vars(module).values():
             if isinstance(value, type) and issubclass(value, bases) and value.__module__.startswith("drake_quad"):
                 classes.add(value)
@@ -66,7 +66,7 @@ def test_every_system_class_declares_empty_slots():
 def test_a_visualizer_is_freed_with_its_diagram():
     from pydrake.systems.framework import DiagramBuilder
 
-    from drake_quad.visualization import QuadrotorVisualizer
+    from drake_quad.viz.visualization import QuadrotorVisualizer
 
     class FakeMeshcat:  # the visualizer only draws into it
         def __getattr__(self, name):

@@ -12,9 +12,9 @@ import pytest
 
 from drake_quad import QuadrotorParams
 from drake_quad.cli import main
-from drake_quad.paths import load_path
-from drake_quad.scenario import ControllerSpec, Scenario
-from drake_quad.yaml_io import ConfigError
+from drake_quad.io.typed_yaml import ConfigError
+from drake_quad.reference.paths import load_path
+from drake_quad.simulation.scenario import ControllerSpec, Scenario
 
 
 def run_cli(*args, cwd=None):
@@ -164,6 +164,6 @@ def test_an_os_error_while_writing_is_one_line_exit_1(tmp_path, monkeypatch, cap
 
 def test_the_strict_controller_in_python_still_raises():
     from drake_quad import simulate
-    from drake_quad.mpc import MpcInfeasibleError
+    from drake_quad.control.mpc import MpcInfeasibleError
     with pytest.raises(MpcInfeasibleError):
         simulate(Scenario(controller=ControllerSpec(horizon=5, terminal="cost+set", fallback="strict")))

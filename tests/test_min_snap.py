@@ -1,4 +1,4 @@
-"""Minimum-snap trajectories (drake_quad/min_snap.py): the fit against the QP it solves,
+"""Minimum-snap trajectories (drake_quad/reference/min_snap.py): the fit against the QP it solves,
 continuity, rest at the ends, the speed and acceleration limits, bad waypoints."""
 
 from __future__ import annotations
@@ -9,10 +9,10 @@ import numpy as np
 import pytest
 from pydrake.solvers import MathematicalProgram, Solve
 
-from drake_quad import min_snap as ms
-from drake_quad.paths import figure_eight_path, subsample, zigzag_path
-from drake_quad.piecewise_eval import DerivativeTable
-from drake_quad.trajectories import time_parametrize
+from drake_quad.reference import min_snap as ms
+from drake_quad.reference.paths import figure_eight_path, subsample, zigzag_path
+from drake_quad.reference.piecewise_eval import DerivativeTable
+from drake_quad.reference.trajectories import time_parametrize
 
 WAYPOINTS = np.array([[0.0, 0.0, 0.0], [1.0, 0.5, 0.2], [1.5, 2.0, 0.4], [0.5, 2.5, 1.0], [-0.5, 1.5, 1.2]])
 DURATIONS = np.array([1.2, 0.8, 1.5, 1.0])

@@ -8,10 +8,9 @@ import numpy as np
 import pytest
 from pydrake.systems.analysis import Simulator
 
-from drake_quad.constraints import input_polytope
-from drake_quad.linear_model import hover_linear_model
-from drake_quad.lqr import LqrController
-from drake_quad.mpc import (
+from drake_quad.control.constraints import input_polytope
+from drake_quad.control.lqr import LqrController
+from drake_quad.control.mpc import (
     TERMINAL_MODES,
     Fallback,
     MpcConfig,
@@ -19,7 +18,8 @@ from drake_quad.mpc import (
     MpcInfeasibleError,
     MpcStatus,
 )
-from drake_quad.terminal import lqr, terminal_level_set
+from drake_quad.control.terminal import lqr, terminal_level_set
+from drake_quad.model.linear_model import hover_linear_model
 
 MODEL = hover_linear_model()
 U_RANGE = MODEL.u_upper - MODEL.u_lower
@@ -190,7 +190,7 @@ def test_lyapunov_decrease_on_the_linear_model(N):
 
 
 def test_terminal_set_checks_and_vertices_are_conservative():
-    from drake_quad.terminal import terminal_set
+    from drake_quad.control.terminal import terminal_set
     for target in (TARGET, np.concatenate([[0.0, -2.0, 3.0], np.zeros(9)])):
         for constraints in ("box", "rotor"):
             exact = terminal_set(MODEL, target, MODEL.u_op, method="exact", input_constraints=constraints)

@@ -9,13 +9,13 @@ import numpy as np
 import pytest
 from pydrake.solvers import ClarabelSolver, SolverOptions
 
-from drake_quad.held_controller import Fallback, MpcStatus
-from drake_quad.linear_model import hover_linear_model
-from drake_quad.mpc import MpcConfig, MpcController
-from drake_quad.mpc_backends import compile_sparse_qp
-from drake_quad.stage_models import pack_stage_models, unpack_stage_models
-from drake_quad.state import PITCH, ROLL
-from drake_quad.terminal import lqr
+from drake_quad.control.controller_base import Fallback, MpcStatus
+from drake_quad.control.mpc import MpcConfig, MpcController
+from drake_quad.control.mpc_backends import compile_sparse_qp
+from drake_quad.control.terminal import lqr
+from drake_quad.model.linear_model import hover_linear_model
+from drake_quad.model.stage_models import pack_stage_models, unpack_stage_models
+from drake_quad.model.state import PITCH, ROLL
 
 MODEL = hover_linear_model()
 U_RANGE = MODEL.u_upper - MODEL.u_lower

@@ -1,4 +1,4 @@
-"""Output folders as transactions (drake_quad/output_folder.py): lock, staging, swap, roll-back."""
+"""Output folders as transactions (drake_quad/io/output_folder.py): lock, staging, swap, roll-back."""
 
 import os
 import re
@@ -11,7 +11,7 @@ from pathlib import Path
 
 import pytest
 
-from drake_quad.output_folder import (
+from drake_quad.io.output_folder import (
     MARKER,
     OutputFolderBusy,
     OutputFolderError,
@@ -195,7 +195,7 @@ def test_writing_into_a_folder_holds_off_its_transactions_and_vice_versa(tmp_pat
 
 
 def test_without_an_atomic_exchange_the_commit_is_two_renames(tmp_path, monkeypatch):
-    import drake_quad.output_folder as of
+    import drake_quad.io.output_folder as of
     monkeypatch.setattr(of, "_exchange", lambda a, b: False)  # not Linux, or a file system without it
     out = tmp_path / "out"
     with output_transaction(out) as staging:
@@ -245,7 +245,7 @@ def test_writable_folder_names_what_is_wrong(tmp_path, unwritable_folder):
 HOLDER = textwrap.dedent("""
     import sys, time
     from pathlib import Path
-    from drake_quad.output_folder import output_transaction
+    from drake_quad.io.output_folder import output_transaction
     with output_transaction(sys.argv[1], resume=len(sys.argv) > 2) as staging:
         (staging / "partial.txt").write_text("half of the new output")
         print("holding", flush=True)

@@ -62,7 +62,7 @@ def test_every_invalid_field_raises_naming_it(name, bad):
 def test_a_zero_rotor_inertia_drops_the_gyroscopic_term():
     """Massless rotors (Drake's own QuadrotorPlant has no gyroscopic term): accepted, and
     then the body rates' derivative no longer depends on the rotors' net speed."""
-    from drake_quad.dynamics import quadrotor_dynamics
+    from drake_quad.model.dynamics import quadrotor_dynamics
     x = np.zeros(12)
     x[9:12] = [0.7, -0.4, 0.2]  # p, q, r
     u = np.array([7.0, 1.0, -0.5, 0.05])  # rotors turning unevenly: ω_r ≠ 0

@@ -25,9 +25,9 @@ import math
 import numpy as np
 import pytest
 
-from drake_quad.closed_loop import build_trajectory, simulate
-from drake_quad.path_metrics import path_metrics
-from drake_quad.scenario import ControllerSpec, PathSpec, Scenario
+from drake_quad.evaluation.path_metrics import path_metrics
+from drake_quad.simulation.closed_loop import build_trajectory, simulate
+from drake_quad.simulation.scenario import ControllerSpec, PathSpec, Scenario
 
 N = 5
 BETA = 4.0

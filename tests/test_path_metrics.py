@@ -7,7 +7,7 @@ import math
 import numpy as np
 import pytest
 
-from drake_quad import path_metrics as pm
+from drake_quad.evaluation import path_metrics as pm
 
 
 def test_tracking_errors_hand_computed():

@@ -10,7 +10,7 @@ from pydrake.systems.primitives import ConstantVectorSource
 from scipy.spatial.transform import Rotation
 
 from drake_quad import QuadrotorParams, QuadrotorPlant
-from drake_quad.dynamics import quadrotor_dynamics, rotation_matrix
+from drake_quad.model.dynamics import quadrotor_dynamics, rotation_matrix
 
 P = QuadrotorParams()
 RNG = np.random.default_rng(20261212)

@@ -13,9 +13,9 @@ import pytest
 from matplotlib.image import imread
 from synthetic_flight import synthetic_result
 
-from drake_quad import plots
-from drake_quad.dynamics import PITCH, ROLL
-from drake_quad.linear_model import hover_linear_model
+from drake_quad.model.dynamics import PITCH, ROLL
+from drake_quad.model.linear_model import hover_linear_model
+from drake_quad.viz import plots
 
 
 @pytest.fixture(scope="module")
@@ -43,7 +43,7 @@ def bound_values(ax) -> list[float]:
 def test_plots_do_not_import_pyplot():
     """Figures are built directly, so no GUI backend is ever chosen and no global
     figure list grows (the module never calls plt.show)."""
-    code = "import sys, drake_quad.plots; print('matplotlib.pyplot' in sys.modules)"
+    code = "import sys, drake_quad.viz.plots; print('matplotlib.pyplot' in sys.modules)"
     out = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True, check=True)
     assert out.stdout.strip() == "False"
 

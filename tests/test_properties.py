@@ -23,10 +23,8 @@ import pytest
 from hypothesis import HealthCheck, event, given, settings
 from hypothesis import strategies as st
 
-from drake_quad.closed_loop import simulate
-from drake_quad.constraints import INPUT_CONSTRAINTS, input_polytope
-from drake_quad.linear_model import DISCRETIZATIONS, hover_linear_model
-from drake_quad.mpc import (
+from drake_quad.control.constraints import INPUT_CONSTRAINTS, input_polytope
+from drake_quad.control.mpc import (
     FALLBACKS,
     PREDICTION_MODELS,
     TERMINAL_MODES,
@@ -35,10 +33,15 @@ from drake_quad.mpc import (
     MpcInfeasibleError,
     MpcStatus,
 )
-from drake_quad.ots import DISTURBANCE_MODELS
-from drake_quad.params import QuadrotorParams
-from drake_quad.paths import PATH_SHAPES
-from drake_quad.scenario import (
+from drake_quad.control.target_selection import DISTURBANCE_MODELS
+from drake_quad.control.terminal import LEVEL_METHODS
+from drake_quad.io.typed_yaml import ConfigError
+from drake_quad.model.linear_model import DISCRETIZATIONS, hover_linear_model
+from drake_quad.model.params import QuadrotorParams
+from drake_quad.reference.paths import PATH_SHAPES
+from drake_quad.reference.trajectories import PROFILES
+from drake_quad.simulation.closed_loop import simulate
+from drake_quad.simulation.scenario import (
     INTEGRATORS,
     PLANTS,
     TRACKING_MODES,
@@ -48,9 +51,6 @@ from drake_quad.scenario import (
     PlantErrors,
     Scenario,
 )
-from drake_quad.terminal import LEVEL_METHODS
-from drake_quad.trajectories import PROFILES
-from drake_quad.yaml_io import ConfigError
 
 # Deterministic: derandomize=True draws the same examples on every run, and no
 # example database is read or written (so a past failure cannot change the run).

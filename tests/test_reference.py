@@ -8,9 +8,9 @@ from pydrake.systems.analysis import Simulator
 from pydrake.systems.framework import DiagramBuilder
 from pydrake.systems.primitives import LogVectorOutput
 
-from drake_quad import paths as pa
-from drake_quad import trajectories as tr
-from drake_quad.reference import ReferencePreview, ReferenceSource
+from drake_quad.reference import paths as pa
+from drake_quad.reference import trajectories as tr
+from drake_quad.reference.sources import ReferencePreview, ReferenceSource
 
 TOL = 1e-9
 

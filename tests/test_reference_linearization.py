@@ -4,12 +4,12 @@ from hover it reproduces the discrete step at the point and is first-order accur
 import numpy as np
 import pytest
 
-from drake_quad.dynamics import quadrotor_dynamics
-from drake_quad.linear_model import hover_linear_model
-from drake_quad.params import QuadrotorParams
-from drake_quad.reference_linearization import ReferenceLinearization, linearize_along
-from drake_quad.stage_models import unpack_stage_models
-from drake_quad.state import PITCH, ROLL, YAW
+from drake_quad.model.dynamics import quadrotor_dynamics
+from drake_quad.model.linear_model import hover_linear_model
+from drake_quad.model.params import QuadrotorParams
+from drake_quad.model.stage_models import unpack_stage_models
+from drake_quad.model.state import PITCH, ROLL, YAW
+from drake_quad.reference.linearization import ReferenceLinearization, linearize_along
 
 P = QuadrotorParams()
 RNG = np.random.default_rng(3)
@@ -90,7 +90,7 @@ def test_it_is_drakes_first_order_taylor_approximation(discretization):
     from pydrake.systems.analysis import DiscreteTimeApproximation, SimulatorConfig
     from pydrake.systems.primitives import FirstOrderTaylorApproximation
 
-    from drake_quad.plant import QuadrotorPlant
+    from drake_quad.model.plant import QuadrotorPlant
     x, u = flying_point()
     plant = QuadrotorPlant(P)
     if discretization == "euler":

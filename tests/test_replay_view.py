@@ -11,8 +11,8 @@ import numpy as np
 import pytest
 from synthetic_flight import synthetic_result
 
-from drake_quad.params import QuadrotorParams
-from drake_quad.visualization import VEHICLE_MARKER_SHARE, save_replay
+from drake_quad.model.params import QuadrotorParams
+from drake_quad.viz.visualization import VEHICLE_MARKER_SHARE, save_replay
 
 
 def _commands(html: str) -> bytes:

@@ -16,8 +16,8 @@ import numpy as np
 import pytest
 
 import drake_quad as dq
-from drake_quad.output_folder import FileLock
-from drake_quad.results import FORMAT_VERSION, ResultFileError, SimulationResult, jsonable, restore_floats
+from drake_quad.io.output_folder import FileLock
+from drake_quad.io.result_files import FORMAT_VERSION, ResultFileError, SimulationResult, jsonable, restore_floats
 from experiments.output_trust import SYNTHETIC
 
 DATA = Path(__file__).parent / "data"
@@ -179,7 +179,7 @@ def test_concurrent_saves_never_tear_a_pair_and_readers_never_get_one(tmp_path):
     """
     reader = wait_for_go + """
         import json
-        from drake_quad.results import SimulationResult, ResultFileError
+        from drake_quad.io.result_files import SimulationResult, ResultFileError
         loads = torn = errors = 0
         while time.time() < end:
             try:

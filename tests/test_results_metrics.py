@@ -6,11 +6,11 @@ import math
 import numpy as np
 import pytest
 
-from drake_quad import metrics
-from drake_quad.closed_loop import simulate
-from drake_quad.linear_model import hover_linear_model
-from drake_quad.results import ResultFileError, SimulationResult
-from drake_quad.scenario import ControllerSpec, Scenario
+from drake_quad.evaluation import metrics
+from drake_quad.io.result_files import ResultFileError, SimulationResult
+from drake_quad.model.linear_model import hover_linear_model
+from drake_quad.simulation.closed_loop import simulate
+from drake_quad.simulation.scenario import ControllerSpec, Scenario
 
 MODEL = hover_linear_model()
 
@@ -30,7 +30,7 @@ def test_rows_are_control_ticks(flight):
 
 def test_held_input_of_row_k_is_the_one_applied_from_t_k(flight):
     # The first row's input comes from solving at x_0 = hover at the origin.
-    from drake_quad.mpc import MpcConfig, MpcController
+    from drake_quad.control.mpc import MpcConfig, MpcController
     sol = MpcController(MODEL, MpcConfig(horizon=5, terminal="cost")).solve(flight.state[0], flight.x_ref[0],
                                                                              flight.u_ref[0])
     np.testing.assert_allclose(flight.u[0], sol.u, atol=1e-9)

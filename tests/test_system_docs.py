@@ -12,20 +12,20 @@ import pytest
 from pydrake.systems.framework import Diagram, LeafSystem
 
 import drake_quad
-from drake_quad.linear_model import hover_linear_model
-from drake_quad.trajectories import constant_reference
+from drake_quad.model.linear_model import hover_linear_model
+from drake_quad.reference.trajectories import constant_reference
 
 MODEL = hover_linear_model()
 TRAJECTORY = constant_reference([1.0, 1.0, 1.0], 5.0)
 
 
 def _mpc(**kw):
-    from drake_quad.mpc import MpcConfig, MpcController
+    from drake_quad.control.mpc import MpcConfig, MpcController
     return MpcController(MODEL, MpcConfig(horizon=3, terminal="cost", **kw))
 
 
 def _visualizer(**kw):
-    from drake_quad.visualization import QuadrotorVisualizer, make_meshcat
+    from drake_quad.viz.visualization import QuadrotorVisualizer, make_meshcat
     return QuadrotorVisualizer(make_meshcat(), **kw)
 
 
@@ -54,8 +54,8 @@ ABSTRACT = {"HeldController"}  # the shared shell; its subclasses are checked
 
 def _system_classes():
     found = {}
-    for info in pkgutil.iter_modules(drake_quad.__path__):
-        module = importlib.import_module(f"drake_quad.{info.name}")
+    for info in pkgutil.walk_packages(drake_quad.__path__, "drake_quad."):
+        module = importlib.import_module(info.name)
         for name, obj in vars(module).items():
             if name.startswith("_"):
                 continue

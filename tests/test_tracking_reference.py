@@ -1,4 +1,4 @@
-"""TrackingReference (drake_quad/tracking_reference.py): ports, per-stage values, the
+"""TrackingReference (drake_quad/reference/tracking_reference.py): ports, per-stage values, the
 offset-free laws, and closed loops that must leave no steady tracking error."""
 
 from __future__ import annotations
@@ -6,16 +6,16 @@ from __future__ import annotations
 import numpy as np
 import pytest
 
-from drake_quad.closed_loop import build_closed_loop, run
-from drake_quad.dynamics import POSITION, YAW, rotation_matrix
-from drake_quad.flatness import flat_state_input
-from drake_quad.linear_model import hover_linear_model
-from drake_quad.min_snap import min_snap_profile
-from drake_quad.ots import TargetSelector
-from drake_quad.paths import figure_eight_path
-from drake_quad.scenario import ControllerSpec, DisturbanceSpec, PathSpec, PlantErrors, Scenario
-from drake_quad.tracking_reference import TrackingReference, trajectory_reference
-from drake_quad.trajectories import constant_reference
+from drake_quad.control.target_selection import TargetSelector
+from drake_quad.model.dynamics import POSITION, YAW, rotation_matrix
+from drake_quad.model.linear_model import hover_linear_model
+from drake_quad.reference.flatness import flat_state_input
+from drake_quad.reference.min_snap import min_snap_profile
+from drake_quad.reference.paths import figure_eight_path
+from drake_quad.reference.tracking_reference import TrackingReference, trajectory_reference
+from drake_quad.reference.trajectories import constant_reference
+from drake_quad.simulation.closed_loop import build_closed_loop, run
+from drake_quad.simulation.scenario import ControllerSpec, DisturbanceSpec, PathSpec, PlantErrors, Scenario
 
 MODEL = hover_linear_model(dt=0.1, discretization="zoh")
 N = 10

@@ -12,8 +12,8 @@ import numpy as np
 import pytest
 
 sys.path.insert(0, os.path.join(os.path.dirname(__file__), os.pardir))
-from drake_quad.closed_loop import build_trajectory  # noqa: E402
-from drake_quad.scenario import PathSpec, Scenario  # noqa: E402
+from drake_quad.simulation.closed_loop import build_trajectory  # noqa: E402
+from drake_quad.simulation.scenario import PathSpec, Scenario  # noqa: E402
 from experiments import tracking as study_module  # noqa: E402
 from experiments.common import StudyOutput  # noqa: E402
 from experiments.reproduce import STUDIES, render_report  # noqa: E402
@@ -216,7 +216,7 @@ def test_readme_tracking_examples_are_valid_scenarios():
     import re
 
     from drake_quad.cli import build_parser, scenario_from_args
-    from drake_quad.closed_loop import check_scenario
+    from drake_quad.simulation.closed_loop import check_scenario
     with open(README) as f:
         readme = f.read()
     section = readme[readme.index("### Tracking a trajectory"):readme.index("### Every flight gets a verdict")]

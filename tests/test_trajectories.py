@@ -9,9 +9,9 @@ import pickle
 import numpy as np
 import pytest
 
-from drake_quad import paths as pa
-from drake_quad import trajectories as tr
-from drake_quad.path_metrics import contour_error
+from drake_quad.evaluation.path_metrics import contour_error
+from drake_quad.reference import paths as pa
+from drake_quad.reference import trajectories as tr
 
 TOL = 1e-9
 

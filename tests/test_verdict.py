@@ -10,10 +10,10 @@ import numpy as np
 import pytest
 
 import drake_quad as dq
-from drake_quad import verdict as vd
 from drake_quad.cli import FLIGHT_FAILED, main
-from drake_quad.mpc import Fallback, MpcStatus
-from drake_quad.scenario import ControllerSpec, DisturbanceSpec, PathSpec, Scenario
+from drake_quad.control.mpc import Fallback, MpcStatus
+from drake_quad.evaluation import verdict as vd
+from drake_quad.simulation.scenario import ControllerSpec, DisturbanceSpec, PathSpec, Scenario
 
 
 @pytest.fixture(scope="module")

@@ -22,10 +22,10 @@ from pydrake.systems.framework import DiagramBuilder
 from pydrake.systems.primitives import ConstantVectorSource
 from synthetic_flight import synthetic_result
 
-from drake_quad import visualization as viz
-from drake_quad.dynamics import rotation_matrix
-from drake_quad.params import QuadrotorParams
-from drake_quad.visualization import (
+from drake_quad.model.dynamics import rotation_matrix
+from drake_quad.model.params import QuadrotorParams
+from drake_quad.viz import visualization as viz
+from drake_quad.viz.visualization import (
     QuadrotorVisualizer,
     make_meshcat,
     quadrotor_pose,
@@ -334,8 +334,8 @@ def test_replay_renders_offline_in_headless_chromium(replay, chromium, tmp_path_
 
 
 def test_replay_of_a_real_60_s_flight_is_under_5_mb(tmp_path):
-    from drake_quad.closed_loop import simulate
-    from drake_quad.scenario import ControllerSpec, PathSpec, Scenario
+    from drake_quad.simulation.closed_loop import simulate
+    from drake_quad.simulation.scenario import ControllerSpec, PathSpec, Scenario
     result = simulate(Scenario(path=PathSpec(shape="helix", v_max=2.0, a_max=2.0), duration=60.0,
                                controller=ControllerSpec(horizon=20, terminal="cost", beta=4.0)))
     assert result.num_ticks == 601 and result.plan.shape == (601, 21, 12)

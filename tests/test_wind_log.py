@@ -6,8 +6,8 @@ import json
 import numpy as np
 
 import drake_quad as dq
-from drake_quad.results import SimulationResult
-from drake_quad.scenario import ControllerSpec, DisturbanceSpec, Scenario
+from drake_quad.io.result_files import SimulationResult
+from drake_quad.simulation.scenario import ControllerSpec, DisturbanceSpec, Scenario
 
 
 def test_the_wind_source_output_is_logged_per_tick(tmp_path):

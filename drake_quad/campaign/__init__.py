@@ -1,0 +1,1 @@
+"""Many flights: the campaign spec, the runner, the executors, the report."""

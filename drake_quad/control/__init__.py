@@ -1,0 +1,2 @@
+"""The controllers: MPC (config, problem, back ends), LQR, terminal ingredients, constraints,
+weights, target selection."""

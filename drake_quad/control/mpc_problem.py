@@ -1,0 +1,342 @@
+"""Eq. (6)/(11) written once as a MathematicalProgram; the back ends are compiled from it.
+
+The program, in absolute values (as on the ports), for one model and config:
+
+    decision variables  x_vars ((N+1)×12): x_0 … x_N,   u_vars (N×4): u_0 … u_{N−1}
+    min  Σ_{k=0}^{N−1} (x_k − x_ref,k)ᵀQ(x_k − x_ref,k) + (u_k − u_ref,k)ᵀR(u_k − u_ref,k)
+         + (x_N − x_ref,N)ᵀ βP (x_N − x_ref,N)                       (terminal cost)
+    s.t. x_0 = x                                                     (the measured state)
+         x_{k+1} = A_k x_k + B_k (u_k + δû) + c_k + B_force ŵ         (dynamics, per stage)
+         u_k ∈ 𝕌 (k = 0…N−1),  x_k ∈ 𝕏 (k = 1…N)
+         ‖Lᵀ(x_N − x_ref,N)‖ ≤ √c  with P = L·Lᵀ                      (terminal set, a Lorentz cone)
+
+With the hover model every stage has A_k = A, B_k = B and c_k = x_op − A·x_op − B·u_op
+(deviations from hover exist only inside the linear model). Along a reference
+(``prediction_model: along_reference``) the stages get their own A_k, B_k, c_k, the
+plant's discrete linearization at the reference (c_k carries its one-step defect).
+
+Each binding is a named attribute (``initial_state``, ``state_costs``, ``input_costs``,
+``terminal_cost``, ``dynamics``, ``input_bounds``/``input_rows``, ``state_bounds``,
+``terminal_set``). A step changes only data: the bounds of ``initial_state``, the
+error costs' targets, the dynamics' right-hand sides (ŵ) or their matrices (along a
+reference), the cone's offset. The compiled back ends (``mpc_backends``) take those
+vectors directly, so the hot path never touches the program; ``MpcProblem.prog``
+writes the last step's data into the bindings when it is read, so that solving it with
+any Drake solver gives the step's solution.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+from typing import NamedTuple
+
+import numpy as np
+from pydrake.solvers import MathematicalProgram
+
+from drake_quad.control.constraints import input_polytope, state_polytope
+from drake_quad.control.mpc_config import MpcConfig
+from drake_quad.control.terminal import exact_level, lqr, vertices_level
+from drake_quad.io import work_limits as limits
+from drake_quad.model.linear_model import LinearModel
+
+__all__ = ["MpcProblem", "QpData", "QpOutcome", "StepData"]
+
+
+@dataclass(eq=False, slots=True)
+class StepData:
+    """The numbers of one step, in absolute values.
+
+    x0 (12,): measured state. xs ((N+1)×12), us ((N+1)×4): references per stage (stage N's
+    pair is the centre of the terminal set; its input is not applied). w (3,): force
+    estimate ŵ, N; du (4,): input-disturbance estimate δû (N, N, N, N·m), added to the
+    applied input in the prediction. disturbance (7,) = [ŵ, δû]; has_disturbance: it is not
+    zero. level: the terminal level c (NaN without a terminal set). c_stages (N×12), B_force
+    (12×3), B_stages (N×12×4): for ``offsets``.
+    """
+
+    x0: np.ndarray
+    xs: np.ndarray
+    us: np.ndarray
+    w: np.ndarray
+    du: np.ndarray
+    disturbance: np.ndarray
+    has_disturbance: bool
+    level: float
+    c_stages: np.ndarray
+    B_force: np.ndarray
+    B_stages: np.ndarray
+
+    @property
+    def offsets(self) -> np.ndarray:
+        """c_k + B_force ŵ + B_k δû (N×12), the dynamics' right-hand sides (computed when asked:
+        the condensed back end does not need them)."""
+        if not self.has_disturbance:
+            return self.c_stages
+        return self.c_stages + self.B_force @ self.w + self.B_stages @ self.du
+
+
+class QpOutcome(NamedTuple):
+    """What a back end found: status (MpcStatus), the plan ((N+1)×12 states, N×4 inputs,
+    absolute, finite; None unless solved), cost V_N* (NaN unless solved), and the solver's
+    words. (A NamedTuple: it is made once per step on the hot path.)"""
+
+    status: int
+    plan: np.ndarray | None
+    input_plan: np.ndarray | None
+    cost: float
+    detail: str
+
+
+@dataclass(frozen=True, eq=False)
+class QpData:
+    """The compiled problem of the last step (see ``MpcProblem.qp_data``).
+
+    sparse: ``mpc_backends.SparseQp`` over z = [x_0 … x_N, u_0 … u_{N−1}]:
+        min ½zᵀPz + qᵀz + constant  s.t.  lower ≤ A z ≤ upper.
+    condensed: ``mpc_backends.CondensedQp`` over U = [u_0 … u_{N−1}] (states eliminated),
+        with its vectors for this step (H, f, A, lower, upper, constant).
+    """
+
+    sparse: object
+    condensed: object | None
+
+
+class MpcProblem:
+    """Eq. (6)/(11) for one model and config as a MathematicalProgram, built once; ``solve`` per step.
+
+    Attributes:
+        x_vars ((N+1)×12), u_vars (N×4): the program's decision variables, per stage.
+        lqr: the DARE solution of (A, B, Q, R) (terminal cost βP, fallback law K).
+        input_set, state_set: 𝕌 and 𝕏 as polytopes.
+        backend: the compiled solver ("daqp", "osqp", or a Drake solver on the program).
+        num_solves: steps solved so far.
+    """
+
+    def __init__(self, model: LinearModel, config: MpcConfig):
+        from drake_quad.control.mpc_backends import make_backend  # the back ends compile from this class
+
+        self.model, self.config = model, config
+        n, m, N = model.num_states, model.num_inputs, config.horizon
+        limits.check_mpc_memory(N, config.resolved_solver)  # before allocating anything
+        self.num_states, self.num_inputs, self.horizon = n, m, N
+        self.lqr = lqr(model, config.Q, config.R)
+        self.input_set = input_polytope(model, config.input_constraints)
+        self.state_set = state_polytope(model)
+        self.terminal_weight = config.beta * self.lqr.P if config.has_terminal_cost else np.zeros((n, n))
+        # Rows on e = x − x_ref for the level c (see terminal.py).
+        self._level_F = np.vstack([self.state_set.G, self.input_set.G @ self.lqr.K])
+        self._B_force = np.asarray(model.B_force)
+
+        A, B = np.asarray(model.A), np.asarray(model.B)
+        self.A_stages = np.repeat(A[None], N, axis=0)
+        self.B_stages = np.repeat(B[None], N, axis=0)
+        hover_offset = model.x_op - A @ model.x_op - B @ model.u_op
+        self.c_stages = np.repeat(hover_offset[None], N, axis=0)
+        self.time_varying = config.prediction_model == "along_reference"
+        self._has_terminal_set = config.has_terminal_set
+
+        self._build_program()
+        self._step: StepData | None = None
+        self._synced = {}  # what sync_program last wrote into the bindings
+        self._models_version = 0
+        self._synced_models_version = 0
+        self._level_key, self._level = None, np.nan
+        self._stage_key, self._stage_refs = None, None
+        self.num_solves = 0
+        self.backend = make_backend(config.resolved_solver, self)
+
+    # -- the program ------------------------------------------------------------------
+
+    def _build_program(self) -> None:
+        model, config = self.model, self.config
+        n, m, N = self.num_states, self.num_inputs, self.horizon
+        prog = self._prog = MathematicalProgram()
+        # One call per stage, so that the variables are stored stage-major: z = [x_0 … x_N, u_0 … u_{N−1}].
+        self.x_vars = np.array([prog.NewContinuousVariables(n, f"x{k}") for k in range(N + 1)])
+        self.u_vars = np.array([prog.NewContinuousVariables(m, f"u{k}") for k in range(N)])
+        x_op, u_op = np.asarray(model.x_op, float), np.asarray(model.u_op, float)
+
+        self.initial_state = prog.AddBoundingBoxConstraint(x_op, x_op, self.x_vars[0])
+        self.state_costs = [prog.AddQuadraticErrorCost(config.Q, x_op, self.x_vars[k]) for k in range(N)]
+        self.input_costs = [prog.AddQuadraticErrorCost(config.R, u_op, self.u_vars[k]) for k in range(N)]
+        self.terminal_cost = (prog.AddQuadraticErrorCost(self.terminal_weight, x_op, self.x_vars[N])
+                              if config.has_terminal_cost else None)
+        self.dynamics = [
+            prog.AddLinearEqualityConstraint(self._dynamics_matrix(k), self.c_stages[k],
+                                             np.concatenate([self.x_vars[k], self.u_vars[k], self.x_vars[k + 1]]))
+            for k in range(N)
+        ]
+        self.input_bounds, self.input_rows = None, []
+        if config.input_constraints == "box":
+            self.input_bounds = prog.AddBoundingBoxConstraint(
+                np.tile(model.u_lower, N), np.tile(model.u_upper, N), self.u_vars.ravel())
+        else:
+            G, h = self.input_set.G, self.input_set.h
+            self.input_rows = [prog.AddLinearConstraint(G, np.full(len(h), -np.inf), h, self.u_vars[k])
+                               for k in range(N)]
+        bounded = model.bounded_states
+        self.state_bounds = None
+        if len(bounded):
+            self.state_bounds = prog.AddBoundingBoxConstraint(
+                np.tile(model.x_lower[bounded], N), np.tile(model.x_upper[bounded], N),
+                self.x_vars[1:, bounded].ravel())
+        self.terminal_set = None
+        if config.has_terminal_set:
+            self._cone_A = np.vstack([np.zeros((1, n)), self.lqr.P_cholesky.T])
+            self.terminal_set = prog.AddLorentzConeConstraint(self._cone_A, np.zeros(n + 1), self.x_vars[N])
+
+    def _dynamics_matrix(self, k: int) -> np.ndarray:
+        """[−A_k, −B_k, I] on [x_k, u_k, x_{k+1}]: the stage's dynamics as rows = c_k + B_force ŵ + B_k δû."""
+        return np.hstack([-self.A_stages[k], -self.B_stages[k], np.eye(self.num_states)])
+
+    @property
+    def prog(self) -> MathematicalProgram:
+        """The MathematicalProgram, holding the last step's data (written into its bindings now)."""
+        self.sync_program()
+        return self._prog
+
+    def sync_program(self) -> None:
+        """Write the last step's data (and the current stage models) into the program's bindings."""
+        step = self._step
+        offsets = self.c_stages if step is None else step.offsets
+        if self._synced_models_version != self._models_version:
+            for k, binding in enumerate(self.dynamics):
+                binding.evaluator().UpdateCoefficients(self._dynamics_matrix(k), offsets[k])
+            self._synced_models_version = self._models_version
+            self._synced["offsets"] = offsets.tobytes()
+        if step is None:
+            return
+        self.initial_state.evaluator().set_bounds(step.x0, step.x0)
+        # Only what changed: with a fixed target the costs stay, without ŵ the dynamics do.
+        refs = (step.xs.tobytes(), step.us.tobytes())
+        if refs != self._synced.get("refs"):
+            Q, R, W = self.config.Q, self.config.R, self.terminal_weight
+            for k, binding in enumerate(self.state_costs):
+                _set_error_cost(binding, Q, step.xs[k])
+            for k, binding in enumerate(self.input_costs):
+                _set_error_cost(binding, R, step.us[k])
+            if self.terminal_cost is not None:
+                _set_error_cost(self.terminal_cost, W, step.xs[self.horizon])
+            self._synced["refs"] = refs
+        if offsets.tobytes() != self._synced.get("offsets"):
+            for k, binding in enumerate(self.dynamics):
+                binding.evaluator().set_bounds(offsets[k], offsets[k])
+            self._synced["offsets"] = offsets.tobytes()
+        if self.terminal_set is not None:
+            cone = (step.xs[self.horizon].tobytes(), step.level)
+            if cone != self._synced.get("cone"):
+                self.terminal_set.evaluator().UpdateCoefficients(self._cone_A, self.cone_offset(step))
+                self._synced["cone"] = cone
+
+    # -- the data of a step ---------------------------------------------------------------
+
+    def set_stage_models(self, A, B, c) -> None:
+        """Replace the per-stage model x_{k+1} = A_k x_k + B_k u_k + c_k (absolute values):
+        A (N×12×12), B (N×12×4), c (N×12). The back ends update in place (OSQP: the
+        constraint matrix's values; DAQP: the condensed matrices are rebuilt)."""
+        N, n, m = self.horizon, self.num_states, self.num_inputs
+        A, B, c = (np.asarray(a, float) for a in (A, B, c))
+        if A.shape != (N, n, n) or B.shape != (N, n, m) or c.shape != (N, n):
+            raise ValueError(f"stage_model: expected A {(N, n, n)}, B {(N, n, m)}, c {(N, n)}; "
+                             f"got {A.shape}, {B.shape}, {c.shape}")
+        if np.array_equal(A, self.A_stages) and np.array_equal(B, self.B_stages) and np.array_equal(c, self.c_stages):
+            return
+        self.A_stages[...] = A
+        self.B_stages[...] = B
+        self.c_stages[...] = c
+        self._models_version += 1
+        self.backend.update_models()
+
+    def stage_references(self, x_ref, u_ref) -> tuple[np.ndarray, np.ndarray]:
+        """(N+1)×12 and (N+1)×4 absolute targets from one target or from per-stage ones,
+        flat (as on the ports) or stacked (stage N's pair is the centre of the terminal
+        set; its input is not applied)."""
+        N = self.horizon
+        x_ref = np.asarray(x_ref, float)
+        u_ref = np.asarray(u_ref, float)
+        key = (x_ref.shape, x_ref.tobytes(), u_ref.shape, u_ref.tobytes())
+        if key == self._stage_key:
+            return self._stage_refs
+        # Own copies: the caller's buffers (e.g. a port's cache entry) may be reused.
+        x_ref, u_ref = x_ref.copy(), u_ref.copy()
+        xs = np.broadcast_to(x_ref, (N + 1, 12)) if x_ref.size == 12 else x_ref.reshape(N + 1, 12)
+        us = np.broadcast_to(u_ref, (N + 1, 4)) if u_ref.size == 4 else u_ref.reshape(N + 1, 4)
+        self._stage_key, self._stage_refs = key, (xs, us)
+        return xs, us
+
+    def terminal_level(self, x_ref, u_ref) -> float:
+        """c for the target (recomputed only when the target moved)."""
+        key = (x_ref.tobytes(), u_ref.tobytes())
+        if key != self._level_key:
+            f = np.concatenate([
+                self.state_set.h - self.state_set.G @ x_ref,
+                self.input_set.h - self.input_set.G @ u_ref,
+            ])
+            if self.config.level_method == "exact":
+                self._level = exact_level(self._level_F, f, self.lqr.P_inverse)
+            else:
+                self._level = vertices_level(self._level_F, f, self.lqr.P)
+            self._level_key = key
+        return self._level
+
+    def cone_offset(self, step: StepData) -> np.ndarray:
+        """b of the terminal cone A·x_N + b: [√c, −Lᵀ x_ref,N]."""
+        return np.concatenate([[np.sqrt(step.level)], -self._cone_A[1:] @ step.xs[self.horizon]])
+
+    def step_data(self, x, xs, us, w, du=None) -> StepData:
+        """The data of one step (see StepData); absolute x (12,), xs, us per stage, ŵ (3,), δû (4,)."""
+        level = self.terminal_level(xs[self.horizon], us[self.horizon]) if self._has_terminal_set else np.nan
+        if du is None:
+            du, nonzero = _NO_INPUT_DISTURBANCE, w.dot(w)
+            disturbance = _NO_DISTURBANCE if nonzero == 0.0 else np.concatenate((w, du))
+        else:
+            disturbance = np.concatenate((w, du))
+            nonzero = disturbance.dot(disturbance)
+        return StepData(x0=x, xs=xs, us=us, w=w, du=du, disturbance=disturbance, has_disturbance=nonzero != 0.0,
+                        level=level, c_stages=self.c_stages, B_force=self._B_force, B_stages=self.B_stages)
+
+    def solve(self, x, xs, us, w, du=None) -> QpOutcome:
+        """One step from the measured x (12,) for the per-stage references xs, us (see
+        ``stage_references``), the force estimate ŵ (3,), N, and the input-disturbance
+        estimate δû (4,; None: zero)."""
+        self._step = step = self.step_data(x, xs, us, w, du)
+        self.num_solves += 1
+        return self.backend.solve(step)
+
+    def record_step(self, x, xs, us, w, du=None) -> None:
+        """Remember a step's data without solving it (an injected fault), for ``prog``."""
+        self._step = self.step_data(x, xs, us, w, du)
+
+    def condensed_qp(self):
+        """The condensed form (``mpc_backends.CondensedQp``): the back end's own with DAQP,
+        else built now from the program (not available with a terminal set)."""
+        from drake_quad.control.mpc_backends import CondensedQp, compile_sparse_qp
+        if self.config.has_terminal_set:
+            raise ValueError("condensed_qp: the terminal set is a cone; the condensed form is a QP")
+        condensed = getattr(self.backend, "condensed", None)
+        return condensed if condensed is not None else CondensedQp(self, compile_sparse_qp(self._prog))
+
+    def qp_data(self) -> QpData:
+        """The compiled QP of the last step (of a hover step at the origin before the first):
+        the sparse form (always) and the condensed one (None with a terminal set)."""
+        from drake_quad.control.mpc_backends import compile_sparse_qp
+        self.sync_program()
+        sparse = compile_sparse_qp(self._prog)
+        condensed = None
+        if not self.config.has_terminal_set:
+            step = self._step or self.step_data(np.asarray(self.model.x_op, float), *self.stage_references(
+                self.model.x_op, self.model.u_op), np.zeros(3))
+            condensed = self.condensed_qp().for_step(step)
+        return QpData(sparse=sparse, condensed=condensed)
+
+
+_NO_INPUT_DISTURBANCE = np.zeros(4)
+_NO_INPUT_DISTURBANCE.setflags(write=False)
+_NO_DISTURBANCE = np.zeros(7)
+_NO_DISTURBANCE.setflags(write=False)
+
+
+def _set_error_cost(binding, W, target) -> None:
+    """(x − target)ᵀW(x − target) as ½xᵀ(2W)x + (−2W·target)ᵀx + targetᵀW·target."""
+    Wt = W @ target
+    binding.evaluator().UpdateCoefficients(2.0 * W, -2.0 * Wt, float(target @ Wt))

@@ -1,0 +1,1 @@
+"""What the controller knows: the measured output and the disturbance observers."""

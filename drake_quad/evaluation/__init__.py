@@ -1,0 +1,1 @@
+"""How a flight went: metrics, path metrics, the verdict."""

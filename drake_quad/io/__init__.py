@@ -1,0 +1,1 @@
+"""Files and checks: typed YAML, result files, output folders, validation, work limits."""

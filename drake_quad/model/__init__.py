@@ -1,0 +1,1 @@
+"""The quadrotor: parameters, state names, dynamics, the plant, its linear models."""

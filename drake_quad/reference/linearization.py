@@ -1,0 +1,166 @@
+"""The plant linearized along a known reference: one discrete affine model per sample time.
+
+    x_{j+1} ≈ A_j x_j + B_j u_j + c_j     near (x̄_j, ū_j), the reference at t_j = t_0 + j·dt,
+
+from Drake itself, as the hover model is (``linear_model.hover_linear_model``): the plant
+is discretized by ``DiscreteTimeApproximation`` (one explicit-Euler step of dt, eq. (5), or
+the exact zero-order hold of its continuous linearization) and linearized there by
+``FirstOrderTaylorApproximation``'s computation (AutoDiffXd), giving the affine term c_j =
+F(x̄_j, ū_j) − A_j x̄_j − B_j ū_j: the reference's one-step defect is inside it, since
+F(x̄_j, ū_j) − x̄_{j+1} need not vanish for a discrete step of a continuous reference.
+
+``ReferenceLinearization`` serves the precomputed table to ``MpcController``'s
+``stage_model`` port (``prediction_model: along_reference``): at tick time t, stage k gets
+the model of sample round((t − t_0)/dt) + k (the last sample beyond the table's end).
+"""
+
+from __future__ import annotations
+
+import numpy as np
+from pydrake.autodiffutils import AutoDiffXd, ExtractGradient, ExtractValue, InitializeAutoDiff
+from pydrake.systems.analysis import DiscreteTimeApproximation, SimulatorConfig
+from pydrake.systems.framework import BasicVector, LeafSystem
+from pydrake.systems.primitives import AffineSystem
+
+from drake_quad._systems import weak_calc
+from drake_quad.io import validation as v
+from drake_quad.model.linear_model import DISCRETIZATIONS
+from drake_quad.model.params import QuadrotorParams
+from drake_quad.model.plant import QuadrotorPlant
+from drake_quad.model.stage_models import pack_stage_models, stage_model_size
+from drake_quad.model.state import NUM_INPUTS, NUM_STATES
+
+__all__ = ["ReferenceLinearization", "linearize_along"]
+
+
+def linearize_along(states, inputs, *, dt: float, params: QuadrotorParams | None = None,
+                    discretization: str = "euler") -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    """Discrete affine models of the plant at each (state, input) pair of a reference.
+
+    What ``FirstOrderTaylorApproximation`` computes, with the AutoDiffXd conversion of the
+    system done once for all samples (it is most of the cost of one call): per sample, the
+    discrete step (Euler) or the time derivative (ZOH) is evaluated on AutoDiffXd values
+    seeded with [x̄_j, ū_j], its gradient is (A, B) and its value gives the affine term; the
+    ZOH model is Drake's ``DiscreteTimeApproximation`` of that continuous affine system.
+
+    Args:
+        states (J×12), inputs (J×4): the reference's absolute states and inputs.
+        dt: the sampling period, s (> 0).
+        params: the quadrotor the controller believes in (default: the paper's).
+        discretization: "euler" (eq. (5)) or "zoh", as for the hover model.
+
+    Returns:
+        A (J×12×12), B (J×12×4), c (J×12): x⁺ ≈ A_j x + B_j u + c_j near sample j.
+    """
+    states = np.asarray(states, float)
+    inputs = np.asarray(inputs, float)
+    if states.ndim != 2 or states.shape[1] != NUM_STATES or inputs.shape != (len(states), NUM_INPUTS):
+        raise ValueError(f"states, inputs: must be J×{NUM_STATES} and J×{NUM_INPUTS}, "
+                         f"got {states.shape} and {inputs.shape}")
+    if not (np.isfinite(states).all() and np.isfinite(inputs).all()):
+        raise ValueError("states, inputs: every entry must be finite")
+    dt = v.positive_finite("dt", dt)
+    v.one_of("discretization", discretization, DISCRETIZATIONS)
+    plant = QuadrotorPlant(QuadrotorParams() if params is None else params)
+    euler = discretization == "euler"
+    if euler:
+        config = SimulatorConfig(integration_scheme="explicit_euler", max_step_size=dt, use_error_control=False)
+        system = DiscreteTimeApproximation(plant, dt, config).ToAutoDiffXd()
+    else:
+        system = plant.ToAutoDiffXd()
+    context = system.CreateDefaultContext()
+    # By index: the converted DiscreteTimeApproximation renames its ports (wrapped_u, …).
+    u_port, force_port = system.get_input_port(0), system.get_input_port(1)
+    force_port.FixValue(context, np.array([AutoDiffXd(0.0)] * 3))
+    J = len(states)
+    A = np.empty((J, NUM_STATES, NUM_STATES))
+    B = np.empty((J, NUM_STATES, NUM_INPUTS))
+    c = np.empty((J, NUM_STATES))
+    for j in range(J):
+        seeded = InitializeAutoDiff(np.concatenate([states[j], inputs[j]])).ravel()
+        u_port.FixValue(context, seeded[NUM_STATES:])
+        if euler:
+            context.SetDiscreteState(seeded[:NUM_STATES])
+            out = system.EvalUniquePeriodicDiscreteUpdate(context).get_vector().CopyToVector()
+        else:
+            context.SetContinuousState(seeded[:NUM_STATES])
+            out = system.EvalTimeDerivatives(context).CopyToVector()
+        gradient, value = ExtractGradient(out), ExtractValue(out).ravel()
+        Aj, Bj = gradient[:, :NUM_STATES], gradient[:, NUM_STATES:]
+        cj = value - Aj @ states[j] - Bj @ inputs[j]
+        if not euler:
+            zoh = DiscreteTimeApproximation(AffineSystem(Aj, Bj, cj, np.eye(NUM_STATES), np.zeros((NUM_STATES, 4)),
+                                                         np.zeros(NUM_STATES)), dt)
+            Aj, Bj, cj = zoh.A(), zoh.B(), zoh.f0()
+        A[j], B[j], c[j] = Aj, Bj, cj
+    return A, B, c
+
+
+class ReferenceLinearization(LeafSystem):
+    """Per-stage prediction models along a reference, for MpcController's ``stage_model`` port.
+
+    .. pydrake_system::
+
+        name: ReferenceLinearization
+        output_ports:
+        - stage_model
+        - first_stage_model
+
+    Output ports:
+        stage_model (N·(12·12 + 12·4 + 12)): at time t, stage k = 0…N−1 is the model of
+            sample j = round((t − t_0)/dt) + k (clipped to the table), packed by
+            ``stage_models.pack_stage_models``. It depends on time only.
+        first_stage_model (12·12 + 12·4 + 12): stage 0 alone (the step that starts now), for
+            an observer that predicts with the controller's model.
+
+    Args:
+        times (J,): the sample times t_0 + j·dt, s (uniform, step dt).
+        states (J×12), inputs (J×4): the reference there (absolute).
+        dt: the control period, s. horizon: N.
+        params, discretization: as for ``linearize_along`` (the controller's quadrotor).
+
+    The table is computed once, here (``linearize_along``); a tick only slices it.
+    """
+
+    __slots__ = ()  # one __dict__, so that the garbage collector can free it (see _systems.py)
+
+    def __init__(self, times, states, inputs, *, dt: float, horizon: int, params: QuadrotorParams | None = None,
+                 discretization: str = "euler"):
+        super().__init__()
+        times = np.asarray(times, float)
+        self.dt = v.positive_finite("dt", dt)
+        self.horizon = v.positive_int("horizon", horizon)
+        if times.ndim != 1 or len(times) < 1 or not np.isfinite(times).all():
+            raise ValueError("times: must be a non-empty list of finite sample times, s")
+        if len(times) > 1 and not np.allclose(np.diff(times), self.dt, rtol=1e-9, atol=1e-9):
+            raise ValueError(f"times: must be uniform with step dt = {self.dt} s")
+        self.t0 = float(times[0])
+        self.A, self.B, self.c = linearize_along(states, inputs, dt=self.dt, params=params,
+                                                 discretization=discretization)
+        # One packed row per sample: a tick takes N consecutive rows.
+        self._rows = pack_stage_models(self.A, self.B, self.c).reshape(len(times), -1)
+        self.DeclareVectorOutputPort("stage_model", BasicVector(stage_model_size(self.horizon)), weak_calc(self._calc),
+                                     prerequisites_of_calc={self.time_ticket()})
+        self.DeclareVectorOutputPort("first_stage_model", BasicVector(stage_model_size(1)),
+                                     weak_calc(self._calc_first), prerequisites_of_calc={self.time_ticket()})
+
+    def _calc_first(self, context, output):
+        output.SetFromVector(self._rows[self.stage_indices(context.get_time())[0]])
+
+    def stage_indices(self, t: float) -> np.ndarray:
+        """The samples of stages 0…N−1 at time t."""
+        first = int(round((t - self.t0) / self.dt))
+        return np.clip(first + np.arange(self.horizon), 0, len(self._rows) - 1)
+
+    def stage_model(self, t: float) -> np.ndarray:
+        """The packed stage models at time t (as on the port)."""
+        return self._rows[self.stage_indices(t)].ravel()
+
+    def _calc(self, context, output):
+        output.SetFromVector(self.stage_model(context.get_time()))
+
+    def get_output_port_stage_model(self):
+        return self.GetOutputPort("stage_model")
+
+    def get_output_port_first_stage_model(self):
+        return self.GetOutputPort("first_stage_model")

@@ -1,0 +1,1 @@
+"""A flight: the Scenario, the closed-loop diagram, its block diagrams."""

@@ -1,0 +1,1 @@
+"""Pictures of a flight: the Meshcat scene and replays, plots."""
