@@ -92,8 +92,10 @@ from drake_quad.simulation.scenario import (
     PlantErrors,
     Scenario,
 )
+from drake_quad.viz.meshcat_scene import QuadrotorScene, make_meshcat
+from drake_quad.viz.meshcat_visualizer import QuadrotorVisualizer
 from drake_quad.viz.plots import save_standard_plots
-from drake_quad.viz.visualization import QuadrotorScene, QuadrotorVisualizer, ReplayInfo, make_meshcat, save_replay
+from drake_quad.viz.replay import ReplayInfo, save_replay
 
 __all__ = [
     "bang_bang_profile",

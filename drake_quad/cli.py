@@ -396,7 +396,7 @@ def fly(scenario, out_dir, *, replay: bool = True, plots: bool = True, progress=
             from drake_quad.viz.plots import save_standard_plots
             files += save_standard_plots(result, loop.model, staging, reference_path=reference_path)
         if replay:
-            from drake_quad.viz.visualization import save_replay
+            from drake_quad.viz.replay import save_replay
             files.append(save_replay(result, staging / "replay.html", reference_path=reference_path).path)
     out = Path(out_dir)
     return {"result": result, "files": [out / Path(f).relative_to(staging) for f in files], "loop": loop}
@@ -421,7 +421,7 @@ def _fly(args) -> int:
         raise CliError(message) from None
     meshcat = None
     if args.live:
-        from drake_quad.viz.visualization import make_meshcat
+        from drake_quad.viz.meshcat_scene import make_meshcat
         meshcat = make_meshcat(quiet=True)
         if not args.quiet:
             print(f"drake-quad fly: live view at {meshcat.web_url()}", flush=True)

@@ -172,7 +172,7 @@ class StudyOutput:
         return path
 
     def replay(self, result: SimulationResult, filename: str, *, reference_path=None) -> Path:
-        from drake_quad.viz.visualization import save_replay
+        from drake_quad.viz.replay import save_replay
         path = self.replays / filename
         save_replay(result, path, reference_path=reference_path)
         self.files.append(path)

@@ -128,7 +128,7 @@ def color_mask(image: np.ndarray, *, lo, hi) -> np.ndarray:
     return np.all((image >= lo) & (image <= hi), axis=2)
 
 
-# Colour windows for the scene's objects (see drake_quad.viz.visualization's colours,
+# Colour windows for the scene's objects (see drake_quad.viz.meshcat_scene's colours,
 # after Meshcat's lighting): the red front rotor and heading bar, and the orange
 # flown path.
 RED_PARTS = dict(lo=(0.55, 0.0, 0.0), hi=(1.0, 0.3, 0.3))

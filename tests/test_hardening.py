@@ -34,7 +34,8 @@ from drake_quad.model.linear_plant import LinearQuadrotorPlant
 from drake_quad.model.plant import QuadrotorPlant
 from drake_quad.simulation.closed_loop import simulate
 from drake_quad.simulation.scenario import ControllerSpec, Scenario
-from drake_quad.viz import visualization as viz
+from drake_quad.viz.meshcat_scene import make_meshcat
+from drake_quad.viz.replay import save_replay
 
 REPO = Path(__file__).resolve().parents[1]
 sys.path.insert(0, str(REPO))
@@ -283,7 +284,7 @@ def test_a_full_disk_while_writing_a_replay_leaves_no_partial_file(flight, tmp_p
     target.write_text("the previous replay")
     _full_disk_on_call(monkeypatch, 1)
     with pytest.raises(OSError) as error:
-        viz.save_replay(flight, target)
+        save_replay(flight, target)
     monkeypatch.undo()
     assert error.value.errno == errno.ENOSPC
     assert target.read_text() == "the previous replay"
@@ -426,7 +427,8 @@ FLIGHT_SCRIPT = textwrap.dedent("""
     import json, sys, time
     from pathlib import Path
     import drake_quad as dq
-    from drake_quad.viz.visualization import make_meshcat, save_replay
+    from drake_quad.viz.meshcat_scene import make_meshcat
+    from drake_quad.viz.replay import save_replay
     sys.path.insert(0, sys.argv[5])
     from net_check import listening_addresses
     index, target, out, barrier = int(sys.argv[1]), json.loads(sys.argv[2]), Path(sys.argv[3]), Path(sys.argv[4])
@@ -483,10 +485,10 @@ def test_two_flights_in_two_threads_get_two_ports_and_their_own_replays(tmp_path
 
     def replay(i):
         try:
-            meshcat = viz.make_meshcat()
+            meshcat = make_meshcat()
             ports[i] = meshcat.port()
             barrier.wait()  # both Meshcats are up at once
-            viz.save_replay(results[i], tmp_path / f"t{i}.html", meshcat=meshcat)
+            save_replay(results[i], tmp_path / f"t{i}.html", meshcat=meshcat)
             barrier.wait()
         except BaseException as e:  # noqa: BLE001 - reported below
             errors.append(e)

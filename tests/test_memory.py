@@ -66,7 +66,7 @@ def test_every_system_class_declares_empty_slots():
 def test_a_visualizer_is_freed_with_its_diagram():
     from pydrake.systems.framework import DiagramBuilder
 
-    from drake_quad.viz.visualization import QuadrotorVisualizer
+    from drake_quad.viz.meshcat_visualizer import QuadrotorVisualizer
 
     class FakeMeshcat:  # the visualizer only draws into it
         def __getattr__(self, name):

@@ -12,7 +12,8 @@ import pytest
 from synthetic_flight import synthetic_result
 
 from drake_quad.model.params import QuadrotorParams
-from drake_quad.viz.visualization import VEHICLE_MARKER_SHARE, save_replay
+from drake_quad.viz.meshcat_scene import VEHICLE_MARKER_SHARE
+from drake_quad.viz.replay import save_replay
 
 
 def _commands(html: str) -> bytes:

@@ -25,7 +25,8 @@ def _mpc(**kw):
 
 
 def _visualizer(**kw):
-    from drake_quad.viz.visualization import QuadrotorVisualizer, make_meshcat
+    from drake_quad.viz.meshcat_scene import make_meshcat
+    from drake_quad.viz.meshcat_visualizer import QuadrotorVisualizer
     return QuadrotorVisualizer(make_meshcat(), **kw)
 
 

@@ -24,14 +24,11 @@ from synthetic_flight import synthetic_result
 
 from drake_quad.model.dynamics import rotation_matrix
 from drake_quad.model.params import QuadrotorParams
-from drake_quad.viz import visualization as viz
-from drake_quad.viz.visualization import (
-    QuadrotorVisualizer,
-    make_meshcat,
-    quadrotor_pose,
-    rotor_positions,
-    save_replay,
-)
+from drake_quad.viz import replay as replay_module
+from drake_quad.viz.meshcat_scene import framing_camera_pose, make_meshcat, quadrotor_pose, rotor_positions
+from drake_quad.viz.meshcat_visualizer import QuadrotorVisualizer
+from drake_quad.viz.replay import save_replay
+from drake_quad.viz.replay_page import write_static_html
 
 MB = 1_000_000
 
@@ -172,7 +169,7 @@ def _no_meshcat(*args, **kwargs):
 
 
 def test_missing_folder_raises_oserror_naming_it_before_any_work(tmp_path, monkeypatch):
-    monkeypatch.setattr(viz, "make_meshcat", _no_meshcat)
+    monkeypatch.setattr(replay_module, "make_meshcat", _no_meshcat)
     folder = tmp_path / "no_such_folder"
     with pytest.raises(OSError, match=re.escape(str(folder))):
         save_replay(synthetic_result(duration=1.0), folder / "r.html")
@@ -183,7 +180,7 @@ def test_missing_folder_raises_oserror_naming_it_before_any_work(tmp_path, monke
 
 
 def test_unwritable_folder_raises_oserror_naming_it(unwritable_folder, monkeypatch):
-    monkeypatch.setattr(viz, "make_meshcat", _no_meshcat)
+    monkeypatch.setattr(replay_module, "make_meshcat", _no_meshcat)
     folder = unwritable_folder
     with pytest.raises(OSError, match=re.escape(str(folder))) as error:
         save_replay(synthetic_result(duration=1.0), folder / "r.html")
@@ -236,7 +233,7 @@ def test_visualizer_draws_in_a_diagram_and_records(tmp_path):
     meshcat.PublishRecording()
     for path in ["quadrotor/body", "flown_path", "reference_path", "horizon/point_3", "horizon/line", "target"]:
         assert meshcat.HasPath(f"/drake_quad/{path}"), path
-    html = viz.write_static_html(meshcat, tmp_path / "live.html").read_text()
+    html = write_static_html(meshcat, tmp_path / "live.html").read_text()
     animation = [c for c in embedded_commands(html) if b"set_animation" in c]
     assert animation and b"/drake_quad/quadrotor" in animation[0]
     assert 'id="drake-quad-seek"' in html
@@ -291,7 +288,7 @@ def test_replay_renders_offline_in_headless_chromium(replay, chromium, tmp_path_
     empty_html.write_text(make_meshcat().StaticHtml(), encoding="utf-8")
     flight = synthetic_result(**REPLAY_FLIGHT)
     framed = make_meshcat()
-    framed.SetCameraPose(*viz.framing_camera_pose(
+    framed.SetCameraPose(*framing_camera_pose(
         np.vstack([flight.position, flight.y_ref]), min_radius=4 * QuadrotorParams().arm_length))
     framed_html = out / "empty_framed.html"
     framed_html.write_text(framed.StaticHtml(), encoding="utf-8")

@@ -379,7 +379,7 @@ def build_closed_loop(scenario: Scenario, *, params: QuadrotorParams | None = No
         sinks[name] = LogVectorOutput(port, builder, dt)
         sinks[name].set_name(f"log_{name}")
     if meshcat is not None:
-        from drake_quad.viz.visualization import QuadrotorVisualizer
+        from drake_quad.viz.meshcat_visualizer import QuadrotorVisualizer
         N = controller.horizon if spec.kind == "mpc" else None
         reference_points = trajectory.waypoints if trajectory is not None else None
         viz = builder.AddNamedSystem("visualizer", QuadrotorVisualizer(
