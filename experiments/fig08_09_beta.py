@@ -35,7 +35,7 @@ import numpy as np
 
 from drake_quad.control.target_selection import TargetSelector
 from drake_quad.control.terminal import terminal_set
-from drake_quad.evaluation.metrics import lyapunov_decrease, stage_costs
+from drake_quad.evaluation.lyapunov import lyapunov_decrease, stage_costs
 from drake_quad.model.linear_model import hover_linear_model
 from drake_quad.model.params import QuadrotorParams
 from drake_quad.model.state import PITCH, ROLL

@@ -36,7 +36,8 @@ import sys
 import numpy as np
 
 from drake_quad.control.mpc import MpcController
-from drake_quad.evaluation.metrics import settling_time, stage_costs
+from drake_quad.evaluation.lyapunov import stage_costs
+from drake_quad.evaluation.metrics import settling_time
 from drake_quad.model.linear_model import hover_linear_model
 from drake_quad.simulation.scenario import ControllerSpec, DisturbanceSpec, Scenario
 

@@ -6,7 +6,7 @@ import math
 import numpy as np
 import pytest
 
-from drake_quad.evaluation import metrics
+from drake_quad.evaluation import lyapunov, metrics
 from drake_quad.io.result_files import ResultFileError, SimulationResult
 from drake_quad.model.linear_model import hover_linear_model
 from drake_quad.simulation.closed_loop import simulate
@@ -102,12 +102,12 @@ def test_constraint_violations():
 def test_lyapunov_decrease_counts_only_finite_pairs():
     V = np.array([10.0, 8.0, np.nan, 5.0, 4.5])
     ell = np.array([1.0, 1.0, 1.0, 1.0, 1.0])
-    out = metrics.lyapunov_decrease(V, ell)
+    out = lyapunov.lyapunov_decrease(V, ell)
     # pairs (10→8: −1 ok), (5→4.5: +0.5 excess): two checked, one violation
     assert out == {"checked": 2, "violations": 1, "max_excess": pytest.approx(0.5)}
 
 
 def test_stage_costs_closed_form():
     x, u = np.ones((1, 12)), np.full((1, 4), 2.0)
-    ell = metrics.stage_costs(x, u, np.zeros((1, 12)), np.zeros((1, 4)), 0.1 * np.eye(12), 0.01 * np.eye(4))
+    ell = lyapunov.stage_costs(x, u, np.zeros((1, 12)), np.zeros((1, 4)), 0.1 * np.eye(12), 0.01 * np.eye(4))
     assert ell[0] == pytest.approx(0.1 * 12 + 0.01 * 16)

@@ -13,6 +13,8 @@ import numpy as np
 from drake_quad.control.constraints import input_polytope
 from drake_quad.control.controller_base import Fallback, MpcStatus
 from drake_quad.control.weights import default_weights
+from drake_quad.evaluation.flight_task import FlightTask
+from drake_quad.evaluation.lyapunov import lyapunov_decrease, stage_costs
 from drake_quad.evaluation.verdict import judge
 from drake_quad.model.dynamics import PITCH, ROLL
 from drake_quad.model.linear_model import LinearModel
@@ -20,12 +22,10 @@ from drake_quad.model.linear_model import LinearModel
 __all__ = [
     "angle_violation",
     "input_violation",
-    "lyapunov_decrease",
     "max_tilt",
     "position_errors",
     "rmse",
     "settling_time",
-    "stage_costs",
     "summarize",
 ]
 
@@ -76,28 +76,9 @@ def input_violation(u, model: LinearModel, kind: str = "box") -> float:
     return float(input_polytope(model, kind).violation_many(u).max()) if len(u) else 0.0
 
 
-def stage_costs(state, u, x_ref, u_ref, Q, R) -> np.ndarray:
-    """ℓ_k = (x_k − x_ref,k)ᵀQ(·) + (u_k − u_ref,k)ᵀR(·) per tick."""
-    e, du = np.asarray(state) - np.asarray(x_ref), np.asarray(u) - np.asarray(u_ref)
-    return np.einsum("ij,jk,ik->i", e, Q, e) + np.einsum("ij,jk,ik->i", du, R, du)
-
-
-def lyapunov_decrease(cost, stage_cost, *, rel_tol: float = 1e-6, abs_tol: float = 1e-9) -> dict:
-    """Check V_{k+1} − V_k ≤ −ℓ_k on consecutive ticks where both costs are finite.
-
-    Returns checked (pairs), violations (count), max_excess (max of V_{k+1} − V_k + ℓ_k).
-    """
-    V, ell = np.asarray(cost, float), np.asarray(stage_cost, float)
-    ok = np.isfinite(V[:-1]) & np.isfinite(V[1:])
-    if not np.any(ok):
-        return {"checked": 0, "violations": 0, "max_excess": math.nan}
-    excess = (V[1:] - V[:-1] + ell[:-1])[ok]
-    tol = rel_tol * np.abs(V[:-1][ok]) + abs_tol
-    return {"checked": int(ok.sum()), "violations": int(np.sum(excess > tol)), "max_excess": float(excess.max())}
-
-
 def summarize(result, model: LinearModel, *, Q=None, R=None, input_constraints: str = "box",
-              tolerance: float = 0.01, disturbance_model: str = "output", stop: dict | None = None) -> dict:
+              tolerance: float = 0.01, disturbance_model: str = "output", stop: dict | None = None,
+              task: FlightTask | None = None) -> dict:
     """The standard metrics of a SimulationResult (plain floats and ints).
 
     final_error: ‖p − y_ref‖ at the last tick (true position), m.
@@ -113,16 +94,16 @@ def summarize(result, model: LinearModel, *, Q=None, R=None, input_constraints: 
     max_tilt: largest tilt of the body from the vertical, acos(cos φ cos θ), rad.
     solver_failures: ticks whose status was INFEASIBLE or SOLVER_FAILED.
     fallback_count: ticks that applied a fallback input.
-    lyapunov_checked / lyapunov_violations / lyapunov_max_excess: see lyapunov_decrease;
-        each tick's cost is for its own target, so with a moving target (a path, or
-        a noisy d̂) the decrease need not hold even for a perfect model.
+    lyapunov_checked / lyapunov_violations / lyapunov_max_excess: see
+        ``lyapunov.lyapunov_decrease`` (over every tick, each cost for its own target).
     final_disturbance_error: ‖d − d̂‖ at the last tick, m (output model; NaN for
         the force model, whose d̂ is in N).
     solve_time_median / _p95 / _p99 / _max: s.
     verdict ("ok", "degraded" or "failed"), reasons and notes (lists of {code,
         severity, text}), lyapunov (the decrease where it is meaningful, or
-        {"skipped": why}): see ``verdict.judge``; ``stop`` is the watchdog's record
-        when ``closed_loop.run`` stopped the flight early (also kept as "watchdog").
+        {"skipped": why}): see ``verdict.judge``, which reads ``task`` (default: from
+        ``result.scenario``); ``stop`` is the watchdog's record when ``closed_loop.run``
+        stopped the flight early (also kept as "watchdog").
     """
     Q0, R0 = default_weights()
     Q = Q0 if Q is None else np.asarray(Q)
@@ -158,5 +139,5 @@ def summarize(result, model: LinearModel, *, Q=None, R=None, input_constraints: 
     }
     if stop is not None:
         metrics["watchdog"] = dict(stop)
-    metrics.update(judge(result, metrics=metrics, stop=stop, Q=Q, R=R).as_metrics())
+    metrics.update(judge(result, task=task, metrics=metrics, stop=stop, Q=Q, R=R).as_metrics())
     return metrics

@@ -1,37 +1,28 @@
 """A verdict on every flight: "ok", "degraded" or "failed", with the reasons.
 
-``judge(result)`` reads a SimulationResult (its arrays, its scenario and the
-metrics of ``metrics.summarize``) and answers three questions:
+``judge(result)`` reads a SimulationResult (its arrays, the metrics of
+``metrics.summarize``) and what the flight was asked to do (a
+:class:`~drake_quad.evaluation.flight_task.FlightTask`, by default read from the
+result's scenario), and answers:
 
-* **failed**: the flight cannot be trusted at all. The simulation was stopped by
-  the watchdog of ``closed_loop.run`` (a stalled integrator, a non-finite or
-  runaway state, a tumble; code as the watchdog gives it), the state became
-  non-finite, the vehicle tumbled (|φ| or |θ| reached ``TUMBLE_ANGLE``), or it
-  ``diverged``: it ended farther from its reference than the whole task spans.
-* **degraded**: the flight is sound but missed what it was asked to do: it ended
-  more than ``TARGET_TOLERANCE`` from a fixed target (``target_not_reached``; or
-  ``no_progress`` when it got no closer than it started), or more than
-  ``PATH_END_TOLERANCE`` from a path's end (``path_end_not_reached``), it left the
-  angle or input bounds (``left_angle_bounds``, ``left_input_bounds``), or the
-  fallback law flew more than ``FALLBACK_SHARE_LIMIT`` of its ticks
+* **failed**: the watchdog of ``closed_loop.run`` stopped the simulation (code as
+  the watchdog gives it), the state became non-finite (``non_finite_state``), the
+  vehicle tumbled (|φ| or |θ| reached ``TUMBLE_ANGLE``: ``tumbled``), or it
+  ``diverged``: it ended farther from where it should be than the whole task spans.
+* **degraded**: it ended more than ``TARGET_TOLERANCE`` from a fixed target
+  (``target_not_reached``; ``no_progress`` when it got no closer than it started),
+  more than ``PATH_END_TOLERANCE`` from a path's end (``path_end_not_reached``), it
+  left the angle or input bounds (``left_angle_bounds``, ``left_input_bounds``), or
+  the fallback law flew more than ``FALLBACK_SHARE_LIMIT`` of its ticks
   (``fallback_share``).
 * **ok**: none of the above.
 
-"Where it should be" is the position the controller is designed to reach: with
-the paper's output-disturbance model, offset-free control brings the *measured*
-output to y_ref, so the true position settles at y_ref − d (d: the sensor's
-offset, logged); with the force model or no observer it is y_ref itself.
-
-Counts that are expected by design are returned as notes, not reasons: e.g. with
-a terminal set at small N the set is out of reach from the start, the first
-solves are infeasible and the clipped-LQR fallback flies them (README, Known
-limits). The closed-loop Lyapunov decrease V*(x⁺) − V*(x) ≤ −ℓ(x, u) is reported
-(``lyapunov``) only where it means something: a fixed target, after the target
-has settled, in a nominal flight (no offset, wind, noise or plant error); on the
-nonlinear plant it holds only approximately, so its margin is given as the
-smallest ratio (V*(x) − V*(x⁺))/ℓ (1 = the exact decrease), not as an alarm.
-
-Every threshold is a named constant below; none is tuned per flight.
+"Where it should be": y_ref − d with the output disturbance model (d: the sensor's
+offset, logged), else y_ref. Counts expected by design are notes, not reasons
+(``terminal_set_out_of_reach``, ``fallback_ticks``, ``angle_bound_overshoot``). The
+Lyapunov decrease is reported where it is meaningful (see
+:func:`~drake_quad.evaluation.lyapunov.lyapunov_check`). Every threshold is a named
+constant below; docs/choices.md ("Trust") gives the reasons for their values.
 """
 
 from __future__ import annotations
@@ -42,7 +33,8 @@ from dataclasses import dataclass
 import numpy as np
 
 from drake_quad.control.controller_base import Fallback, MpcStatus
-from drake_quad.control.weights import default_weights
+from drake_quad.evaluation.flight_task import FlightTask, flight_task
+from drake_quad.evaluation.lyapunov import lyapunov_check
 from drake_quad.model.dynamics import PITCH, POSITION, ROLL
 
 __all__ = [
@@ -51,7 +43,6 @@ __all__ = [
     "DIVERGENCE_RATIO",
     "FALLBACK_SHARE_LIMIT",
     "INPUT_TOLERANCE",
-    "LYAPUNOV_ROUNDOFF",
     "MIN_PROGRESS",
     "PATH_END_TOLERANCE",
     "SETTLE_WINDOW",
@@ -61,7 +52,6 @@ __all__ = [
     "Reason",
     "Verdict",
     "judge",
-    "lyapunov_check",
     "reason_codes",
 ]
 
@@ -69,50 +59,38 @@ VERDICTS = ("ok", "degraded", "failed")
 
 # -- thresholds (SI units) -------------------------------------------------------------------
 SETTLE_WINDOW = 1.0
-"""s: "where the flight ended" is judged over its last second (the worst tick in it),
-so that one lucky tick of an oscillation does not count as arrival."""
+"""s: where the flight ended is judged over its last SETTLE_WINDOW (the worst tick in it)."""
 
 TARGET_TOLERANCE = 0.05
-"""m: a fixed target counts as reached when the position stays within 5 cm of where it
-should be over the last ``SETTLE_WINDOW``. Looser than the 1 cm of the settling-time
-metric on purpose: the verdict asks "did it get there", the metric "how precisely"."""
+"""m: a fixed target counts as reached when the position stays within this distance of
+where it should be over the last ``SETTLE_WINDOW``."""
 
 PATH_END_TOLERANCE = 0.1
-"""m: a path's end counts as reached within 10 cm (the criterion of the path study in
-results/REPORT.md, claim 6)."""
+"""m: a path's end counts as reached within this distance."""
 
 MIN_PROGRESS = 0.1
-"""A fixed-target flight that ends no closer than 90 % of its initial distance made no
-progress (e.g. N = 1 without terminal cost, which never moves)."""
+"""A fixed-target flight that ends no closer than (1 − MIN_PROGRESS) × its initial
+distance made no progress."""
 
 DIVERGENCE_RATIO = 1.0
 DIVERGENCE_MIN_SCALE = 1.0
 """A flight diverged when it ends farther from where it should be than
 DIVERGENCE_RATIO × the task's scale: the largest distance between the start and any
-point of the reference, but at least DIVERGENCE_MIN_SCALE (m), so that a hover task
-(scale 0) is not failed for a few centimetres."""
+point of the reference, but at least DIVERGENCE_MIN_SCALE (m)."""
 
 ANGLE_TOLERANCE = 0.1 * math.pi / 9
-"""rad (2°, 10 % of the paper's ±20° bound): the MPC bounds φ and θ on its linear
-prediction (and a fallback input not at all), so the nonlinear plant may overshoot an
-active bound by a little (0.6° in the horizon study at N = 8): that is a note; beyond
-10 % of the bound the flight has left its envelope."""
+"""rad (2°, 10 % of the paper's ±20° bound): an overshoot of the angle bounds up to
+this is a note, beyond it a reason (``left_angle_bounds``)."""
 
 INPUT_TOLERANCE = 1e-6
 """Largest admissible violation of the input set by an applied input (units of the
-violated row, N or N·m): the MPC projects every input, the unconstrained LQR does not."""
+violated row, N or N·m)."""
 
 FALLBACK_SHARE_LIMIT = 0.15
-"""Share of ticks: a fallback is a safety net for a few ticks; a flight that spends more
-than 15 % of its ticks on it is flown by the fallback law, not by the MPC."""
+"""Largest share of the ticks that the fallback law may fly."""
 
 TUMBLE_ANGLE = math.pi / 2
-"""rad: |φ| or |θ| at 90° means the vehicle is on its side (and the ZYX Euler-angle
-state is singular at θ = ±90°): control is lost."""
-
-LYAPUNOV_ROUNDOFF = 1e-9
-"""Ticks whose optimal cost is below this share of the flight's largest cost are
-round-off, not evidence, and are left out of the Lyapunov check."""
+"""rad: |φ| or |θ| at this angle means the vehicle is on its side: control is lost."""
 
 
 @dataclass(frozen=True)
@@ -154,60 +132,16 @@ class Verdict:
             "lyapunov": self.lyapunov if self.lyapunov is not None else {"skipped": self.lyapunov_skipped},
         }
 
-    def line(self) -> str:
-        """One line for a terminal: "verdict: ok" or "verdict: failed (diverged: ...; ...)"."""
-        if not self.reasons:
-            return f"verdict: {self.verdict}"
-        return f"verdict: {self.verdict} ({'; '.join(f'{r.code}: {r.text}' for r in self.reasons)})"
-
 
 def reason_codes(metrics: dict) -> list[str]:
     """The reason codes of a flight's metrics (as written by ``summarize``), in order."""
     return [r["code"] if isinstance(r, dict) else str(r) for r in metrics.get("reasons", [])]
 
 
-# -- what the flight was asked to do ---------------------------------------------------------
-
-@dataclass(frozen=True)
-class _Task:
-    is_path: bool
-    output_model: bool
-    nominal: bool
-    why_not_nominal: str
-    terminal_set: bool
-    controller: str
-
-
-def _task(result) -> _Task:
-    """The parts of the scenario the verdict needs, from a Scenario or its dict (or
-    defaults when the result carries none)."""
-    from drake_quad.simulation.scenario import Scenario
-    sc = result.scenario
-    if sc is None:
-        sc = Scenario()
-    elif not isinstance(sc, Scenario):
-        sc = Scenario.from_dict(sc)
-    dist, errors = sc.disturbance, sc.plant_errors
-    why = []
-    if any(dist.output_offset):
-        why.append("a measurement offset")
-    if any(dist.wind_force):
-        why.append("wind")
-    if sc.noise_std > 0:
-        why.append("measurement noise")
-    if errors.mass_scale != 1.0 or errors.inertia_scale != 1.0:
-        why.append("plant errors")
-    if sc.controller.fault_injection_period:
-        why.append("injected solver faults")
-    return _Task(is_path=sc.path is not None, output_model=dist.model == "output", nominal=not why,
-                 why_not_nominal=" and ".join(why), terminal_set=sc.controller.terminal in ("set", "cost+set"),
-                 controller=sc.controller.kind)
-
-
-def _goal(result, task: _Task) -> np.ndarray:
+def _goal(result, task: FlightTask) -> np.ndarray:
     """Where the position should be at each tick (T×3), m (see the module docstring)."""
     goal = np.asarray(result.y_ref, float)
-    if task.output_model:
+    if task.disturbance_model == "output":
         goal = goal - np.asarray(result.d, float)
     return goal
 
@@ -240,7 +174,7 @@ def _last_window(t) -> np.ndarray:
     return t >= t[-1] - SETTLE_WINDOW + 1e-9
 
 
-def _arrival(result, task: _Task) -> list[Reason]:
+def _arrival(result, task: FlightTask) -> list[Reason]:
     position = np.asarray(result.state, float)[:, POSITION]
     goal = _goal(result, task)
     err = np.linalg.norm(position - goal, axis=1)
@@ -250,7 +184,7 @@ def _arrival(result, task: _Task) -> list[Reason]:
     if end > DIVERGENCE_RATIO * scale:
         return [Reason("diverged", "failed", f"ended {end:.3g} m from where it should be, farther than the task "
                        f"spans ({scale:.3g} m; it started {start:.3g} m away)")]
-    if not task.is_path:
+    if not task.follows_path:
         if end <= TARGET_TOLERANCE:
             return []
         if start > TARGET_TOLERANCE and end >= (1.0 - MIN_PROGRESS) * start:
@@ -283,7 +217,7 @@ def _bounds(metrics: dict) -> tuple[list[Reason], list[Reason]]:
     return reasons, notes
 
 
-def _fallbacks(result, task: _Task) -> tuple[list[Reason], list[Reason]]:
+def _fallbacks(result, task: FlightTask) -> tuple[list[Reason], list[Reason]]:
     """(reasons, notes) about the ticks flown by a fallback."""
     fallback = np.asarray(result.fallback).astype(int) != Fallback.NONE
     status = np.asarray(result.status).astype(int)
@@ -318,52 +252,14 @@ def _fallbacks(result, task: _Task) -> tuple[list[Reason], list[Reason]]:
     return reasons, notes
 
 
-def lyapunov_check(result, *, Q=None, R=None) -> tuple[dict | None, str]:
-    """The closed-loop decrease V*(x_{k+1}) − V*(x_k) ≤ −ℓ(x_k, u_k) where it is meaningful.
-
-    Meaningful: a fixed target, a nominal flight (no offset, wind, noise, plant error
-    or injected fault), and only over the ticks after the target (x_ref, u_ref) stopped
-    moving, both costs finite and above round-off (``LYAPUNOV_ROUNDOFF``).
-
-    Returns (check, "") with check = {from_time (s), checked, violations (ticks with
-    V⁺ − V + ℓ > 1e-6·V + 1e-9), max_excess, min_decrease_ratio: the smallest
-    (V − V⁺)/ℓ (≥ 1: the exact decrease everywhere; 0.95: V falls by at least 95 % of ℓ)},
-    or (None, why it is not meaningful).
-    """
-    from drake_quad.evaluation.metrics import stage_costs
-    task = _task(result)
-    if task.is_path:
-        return None, "the target moves (a path)"
-    if not task.nominal:
-        return None, f"not a nominal flight ({task.why_not_nominal})"
-    Q0, R0 = default_weights()
-    Q = Q0 if Q is None else np.asarray(Q)
-    R = R0 if R is None else np.asarray(R)
-    ref = np.hstack([np.asarray(result.x_ref, float), np.asarray(result.u_ref, float)])
-    changed = np.flatnonzero(np.any(np.abs(np.diff(ref, axis=0)) > 1e-12 * (1.0 + np.abs(ref[1:])), axis=1))
-    first = int(changed[-1]) + 1 if len(changed) else 0
-    V = np.asarray(result.cost, float)[first:]
-    ell = stage_costs(result.state, result.u, result.x_ref, result.u_ref, Q, R)[first:]
-    finite = np.isfinite(V)
-    if not np.any(finite):
-        return None, "no finite optimal cost after the target settled"
-    floor = LYAPUNOV_ROUNDOFF * float(np.max(V[finite]))
-    ok = finite[:-1] & finite[1:] & (V[:-1] > floor) & (V[1:] > floor) & (ell[:-1] > 0)
-    if not np.any(ok):
-        return None, "no pair of ticks above round-off after the target settled"
-    excess = (V[1:] - V[:-1] + ell[:-1])[ok]
-    ratio = ((V[:-1] - V[1:]) / ell[:-1])[ok]
-    tol = 1e-6 * np.abs(V[:-1][ok]) + 1e-9
-    return {"from_time": float(result.t[first]), "checked": int(ok.sum()), "violations": int(np.sum(excess > tol)),
-            "max_excess": float(excess.max()), "min_decrease_ratio": float(ratio.min())}, ""
-
-
-def judge(result, *, metrics: dict | None = None, stop: dict | None = None, Q=None, R=None) -> Verdict:
+def judge(result, *, task: FlightTask | None = None, metrics: dict | None = None, stop: dict | None = None,
+          Q=None, R=None) -> Verdict:
     """The verdict on one flight (see the module docstring for every rule).
 
     Args:
-        result: a SimulationResult (its ``scenario`` says what was asked; None is
-            taken as the default Scenario).
+        result: a SimulationResult.
+        task: what the flight was asked to do; default ``flight_task(result.scenario)``
+            (a Scenario, its dict, or None for the default Scenario).
         metrics: the flight's standard metrics (``metrics.summarize``; default
             ``result.metrics``): max_angle_violation and max_input_violation are read.
         stop: the watchdog's record if ``closed_loop.run`` stopped the flight early
@@ -373,7 +269,7 @@ def judge(result, *, metrics: dict | None = None, stop: dict | None = None, Q=No
     metrics = result.metrics if metrics is None else metrics
     if len(result.t) == 0:
         return Verdict("failed", (Reason("no_ticks", "failed", "the flight has no ticks"),))
-    task = _task(result)
+    task = flight_task(result.scenario) if task is None else task
     reasons = _watchdog(result, stop)
     if not reasons:
         reasons = _finite_and_attitude(result)
@@ -387,7 +283,7 @@ def judge(result, *, metrics: dict | None = None, stop: dict | None = None, Q=No
     # One stopping reason is enough: a stopped or tumbled flight has not arrived either.
     if reasons and reasons[0].severity == "failed":
         reasons = [r for r in reasons if r.code not in ("target_not_reached", "no_progress", "path_end_not_reached")]
-    lyapunov, skipped = lyapunov_check(result, Q=Q, R=R)
+    lyapunov, skipped = lyapunov_check(result, task, Q=Q, R=R)
     if any(r.severity == "failed" for r in reasons):
         verdict = "failed"
     elif reasons:
