@@ -128,8 +128,7 @@ def _memory_summary(samples: list[dict]) -> dict:
 def run_benchmark(*, count: int, workers: int, repeats: int, scheduler: str | None = None,
                   validate: int = ESTIMATE_FLIGHTS) -> dict:
     from drake_quad.campaign.executors import SerialExecutor, describe_executor, make_executor
-    from drake_quad.campaign.report import versions
-    from drake_quad_experiments.reproduce import machine_info
+    from drake_quad.evaluation.machine import machine_info
 
     spec = _spec(count)
     load_before = _load()
@@ -182,7 +181,7 @@ def run_benchmark(*, count: int, workers: int, repeats: int, scheduler: str | No
     report = {
         "benchmark": "bench_campaign",
         "created_utc": time.strftime("%Y-%m-%dT%H:%M:%SZ", time.gmtime()),
-        "machine": machine_info(), "versions": versions(),
+        "machine": machine_info(),
         "load_average": {"before": load_before, "after": load_after},
         "settings": {"count": count, "workers": n_workers, "repeats": repeats, "spec": "experiments/campaigns/"
                      "robustness.yaml (first count flights)", "fingerprint": spec.fingerprint(),

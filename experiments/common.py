@@ -14,8 +14,6 @@ import concurrent.futures as cf
 import contextlib
 import json
 import os
-import sys
-import time
 from collections.abc import Callable, Iterable, Sequence
 from dataclasses import dataclass, field
 from pathlib import Path
@@ -23,40 +21,19 @@ from pathlib import Path
 import numpy as np
 
 from drake_quad.campaign.executors import SerialExecutor, make_executor
+from drake_quad.evaluation.metrics import position_errors
 from drake_quad.io.result_files import SimulationResult, atomic_write_bytes, jsonable
 from drake_quad.simulation.closed_loop import simulate
 from drake_quad.simulation.scenario import Scenario
+from drake_quad.viz.figures import save_figure
+from drake_quad.viz.progress import ProgressBar
 
 # What a study's folder of drake_quad versions before the marker file holds.
 STUDY_PATTERNS = ("*.png", "*.json", "*.html", "*.csv", "*.md")
 
 
-class Progress:
-    """A one-line text progress counter on stderr (quiet when not a terminal,
-    unless DRAKE_QUAD_PROGRESS=1)."""
-
-    def __init__(self, label: str, total: int):
-        self.label, self.total, self.done = label, total, 0
-        self.enabled = sys.stderr.isatty() or os.environ.get("DRAKE_QUAD_PROGRESS") == "1"
-        self.start = time.perf_counter()
-        self._draw()
-
-    def step(self, n: int = 1):
-        self.done += n
-        self._draw()
-
-    def _draw(self):
-        if not self.enabled:
-            return
-        width = 24
-        filled = int(width * self.done / max(1, self.total))
-        end = "\n" if self.done >= self.total else ""
-        sys.stderr.write(f"\r  {self.label:<28} [{'#' * filled}{'.' * (width - filled)}] "
-                         f"{self.done}/{self.total} {time.perf_counter() - self.start:6.1f}s{end}")
-        sys.stderr.flush()
-
-
-def _fly(scenario: Scenario, log_plan: bool) -> SimulationResult:
+def _fly(job: tuple[Scenario, bool]) -> SimulationResult:
+    scenario, log_plan = job
     return simulate(scenario, log_plan=log_plan)
 
 
@@ -64,28 +41,20 @@ def run_many(scenarios: Sequence[Scenario], *, executor: cf.Executor | None = No
              log_plan: bool = False) -> list[SimulationResult]:
     """Fly every scenario (through ``executor``; default in-process) and return the
     results in the order given."""
-    executor = executor or SerialExecutor()
-    progress = Progress(label, len(scenarios))
-    futures = [executor.submit(_fly, s, log_plan) for s in scenarios]
-    index = {f: i for i, f in enumerate(futures)}
-    results: list[SimulationResult | None] = [None] * len(futures)
-    for f in cf.as_completed(futures):
-        results[index[f]] = f.result()
-        progress.step()
-    return results  # type: ignore[return-value]
+    return run_tasks(_fly, [(s, log_plan) for s in scenarios], executor=executor, label=label)
 
 
 def run_tasks(fn: Callable, args: Iterable, *, executor: cf.Executor | None = None, label: str = "tasks") -> list:
-    """``[fn(a) for a in args]`` through an executor, in order (fn must be a module-level function)."""
+    """``[fn(a) for a in args]`` through an executor, in order (fn must be a module-level function),
+    with a progress bar on stderr."""
     executor = executor or SerialExecutor()
-    args = list(args)
-    progress = Progress(label, len(args))
     futures = [executor.submit(fn, a) for a in args]
     index = {f: i for i, f in enumerate(futures)}
     out = [None] * len(futures)
-    for f in cf.as_completed(futures):
+    bar = ProgressBar(label)
+    for done, f in enumerate(cf.as_completed(futures), 1):
         out[index[f]] = f.result()
-        progress.step()
+        bar.count(done, len(futures))
     return out
 
 
@@ -160,7 +129,6 @@ class StudyOutput:
         output.replays = Path(replays) if replays is not None else folder
 
     def figure(self, fig, filename: str, *, dpi: int = 110) -> Path:
-        from drake_quad.viz.plots import save_figure
         path = save_figure(fig, self.folder / filename, dpi=dpi)
         self.files.append(path)
         return path
@@ -206,20 +174,6 @@ def study_main(run, name: str, doc: str, argv=None) -> int:
     return 0
 
 
-def new_figure(nrows: int = 1, ncols: int = 1, *, width: float = 7.0, height: float = 3.2, **kw):
-    """A matplotlib Figure (Agg, no pyplot) with its axes."""
-    from matplotlib.figure import Figure
-    fig = Figure(figsize=(width, height * nrows), constrained_layout=True)
-    axes = fig.subplots(nrows, ncols, squeeze=False, **kw)
-    return fig, axes
-
-
 def tracking_error(result: SimulationResult) -> np.ndarray:
     """‖p − y_ref‖ per tick, m: the paper's 'absolute tracking error'."""
-    return np.linalg.norm(result.position - result.y_ref, axis=1)
-
-
-def first_time_below(t, values, threshold: float) -> float:
-    """First time after which ``values`` stay ≤ threshold (inf if never)."""
-    from drake_quad.evaluation.metrics import settling_time
-    return settling_time(np.asarray(t), np.asarray(values), threshold)
+    return position_errors(result.position, result.y_ref)

@@ -32,8 +32,9 @@ from drake_quad.control.terminal import terminal_set
 from drake_quad.model.dynamics import STATE_NAMES
 from drake_quad.model.linear_model import hover_linear_model
 from drake_quad.model.params import QuadrotorParams
+from drake_quad.viz.figures import new_figure
 
-from .common import Claim, StudyOutput, StudyResult, new_figure, study_main
+from .common import Claim, StudyOutput, StudyResult, study_main
 
 TARGET = (1.0, 1.0, 1.0)  # m, y_ref
 DT = 0.1  # s, the model's sampling period
@@ -190,7 +191,7 @@ def _lines(axes_x, values, *, alpha: float):
 
 def figure(output: StudyOutput, model, rows: dict):
     kinds = list(rows)
-    fig, axes = new_figure(len(kinds), 2, width=13.0, height=4.2, gridspec_kw={"width_ratios": [3, 1]})
+    fig, axes = new_figure(len(kinds), 2, width=13.0, row_height=4.2, gridspec_kw={"width_ratios": [3, 1]})
     for (ax, ax_u), kind in zip(axes, kinds):
         r = rows[kind]
         verts, x_ref, c = r["_vertices"], np.asarray(r["x_ref"]), r["c_vertices"]

@@ -17,8 +17,9 @@ import sys
 import numpy as np
 
 from drake_quad.simulation.scenario import ControllerSpec, Scenario
+from drake_quad.viz.figures import new_figure
 
-from .common import Claim, StudyOutput, StudyResult, new_figure, run_many, study_main, tracking_error
+from .common import Claim, StudyOutput, StudyResult, run_many, study_main, tracking_error
 
 HORIZONS = (5, 8, 10, 15, 20)
 SMOKE_HORIZONS = (5, 20)
@@ -52,7 +53,7 @@ def run(output: StudyOutput, *, smoke: bool = False, executor=None) -> StudyResu
             "max_angle_violation": r.metrics["max_angle_violation"],
         })
     for mode, title in MODES.items():
-        fig, axes = new_figure(1, 2, width=10.0, height=3.4)
+        fig, axes = new_figure(1, 2, width=10.0, row_height=3.4)
         for ax, plant in zip(axes[0], PLANTS):
             for N in numbers["horizons"]:
                 r, e = by_key[(plant, mode, N)]

@@ -29,11 +29,13 @@ import sys
 
 import numpy as np
 
+from drake_quad.evaluation.metrics import settling_time
 from drake_quad.model.linear_model import hover_linear_model
 from drake_quad.model.params import QuadrotorParams
 from drake_quad.simulation.scenario import ControllerSpec, Scenario
+from drake_quad.viz.figures import new_figure
 
-from .common import Claim, StudyOutput, StudyResult, first_time_below, new_figure, run_many, study_main, tracking_error
+from .common import Claim, StudyOutput, StudyResult, run_many, study_main, tracking_error
 
 PLANTS = ("nonlinear", "linear")
 HORIZONS = (5, 10, 20)
@@ -90,9 +92,9 @@ def compare(r, lqr, dt: float) -> dict:
     both = np.maximum(du / U_TOL, dp / P_TOL)
     return {
         "max_du": float(du.max()), "max_dp": float(dp.max()), "iae_dp": float(np.sum(dp) * dt),
-        "time_inputs_coincide": first_time_below(r.t, du, U_TOL),
-        "time_positions_coincide": first_time_below(r.t, dp, P_TOL),
-        "time_coincide": first_time_below(r.t, both, 1.0),
+        "time_inputs_coincide": settling_time(r.t, du, U_TOL),
+        "time_positions_coincide": settling_time(r.t, dp, P_TOL),
+        "time_coincide": settling_time(r.t, both, 1.0),
         "final_du": float(du[-1]), "final_dp": float(dp[-1]),
         "_du": du, "_dp": dp,
     }
@@ -139,7 +141,7 @@ def figures(output, by_key, traces, horizons, eq_horizons, figure_plants=PLANTS)
     for plant in figure_plants:
         lqr = by_key[(plant, "lqr", 0)]
         for kind, ncols, fig_name in (("position", 3, "fig06_positions"), ("input", 4, "fig07_inputs")):
-            fig, axes = new_figure(len(COMPARED), ncols, width=4.0 * ncols, height=3.0, sharex=True)
+            fig, axes = new_figure(len(COMPARED), ncols, width=4.0 * ncols, row_height=3.0, sharex=True)
             style = "default" if kind == "position" else "steps-post"  # inputs are held over each period
             for row, mode in zip(axes, COMPARED):
                 for j, ax in enumerate(row):
@@ -158,7 +160,7 @@ def figures(output, by_key, traces, horizons, eq_horizons, figure_plants=PLANTS)
             fig.suptitle(f"{'Fig. 6' if kind == 'position' else 'Fig. 7'}: MPC vs LQR, {what}, {plant} plant, "
                          f"origin → [1, 1, 1] m")
             output.figure(fig, f"{fig_name}_{plant}.png")
-    fig, axes = new_figure(len(PLANTS), 2, width=12.0, height=3.4, sharex=True)
+    fig, axes = new_figure(len(PLANTS), 2, width=12.0, row_height=3.4, sharex=True)
     styles = {"none": "-", "cost+set": "--", EQUALITY_MODE: ":"}
     for row, plant in zip(axes, PLANTS):
         for key, (r, du, dp) in sorted(traces.items()):

@@ -41,8 +41,9 @@ from drake_quad.model.params import QuadrotorParams
 from drake_quad.model.state import PITCH, ROLL
 from drake_quad.simulation.closed_loop import simulate
 from drake_quad.simulation.scenario import ControllerSpec, Scenario
+from drake_quad.viz.figures import new_figure
 
-from .common import Claim, StudyOutput, StudyResult, new_figure, run_tasks, study_main, tracking_error
+from .common import Claim, StudyOutput, StudyResult, run_tasks, study_main, tracking_error
 
 TILT_ANGLES = [ROLL, PITCH]
 
@@ -196,7 +197,7 @@ def run(output: StudyOutput, *, smoke: bool = False, executor=None) -> StudyResu
 
 def figures(output, rows, law, betas):
     colors = {b: f"C{i}" for i, b in enumerate(betas)}
-    fig, axes = new_figure(1, 2, width=12.0, height=3.8, sharey=True)
+    fig, axes = new_figure(1, 2, width=12.0, row_height=3.8, sharey=True)
     for ax, plant in zip(axes[0], PLANTS):
         for r in rows:
             if r["plant"] == plant and "_t" in r:
@@ -209,7 +210,7 @@ def figures(output, rows, law, betas):
     fig.suptitle(f"Fig. 8: effect of the terminal-cost scale β, N = {HORIZON}, terminal cost βV_f, no terminal set")
     output.figure(fig, "fig08_tracking_error.png")
 
-    fig, axes = new_figure(1, 2, width=12.0, height=3.8, sharey=True)
+    fig, axes = new_figure(1, 2, width=12.0, row_height=3.8, sharey=True)
     for ax, plant in zip(axes[0], PLANTS):
         for r in rows:
             if r["plant"] == plant and "_excess" in r and len(r["_excess"]):
@@ -225,7 +226,7 @@ def figures(output, rows, law, betas):
                  f"(symlog, linear within ±1e-6; a step violates when > {LYAP_REL_TOL:g}·V + {LYAP_ABS_TOL:g})")
     output.figure(fig, "fig09_lyapunov_decrease.png")
 
-    fig, axes = new_figure(1, 1, width=7.5, height=4.6)
+    fig, axes = new_figure(1, 1, width=7.5, row_height=4.6)
     ax = axes[0][0]
     order = np.argsort(law["_ell"])
     ell, dVf = law["_ell"][order], law["_dVf"][order]

@@ -50,8 +50,9 @@ from drake_quad.model.linear_model import hover_linear_model
 from drake_quad.model.params import QuadrotorParams
 from drake_quad.simulation.closed_loop import simulate
 from drake_quad.simulation.scenario import ControllerSpec, DisturbanceSpec, Scenario
+from drake_quad.viz.figures import new_figure
 
-from .common import Claim, StudyOutput, StudyResult, new_figure, study_main
+from .common import Claim, StudyOutput, StudyResult, study_main
 
 HORIZON = 20
 BETA = 4.0
@@ -194,7 +195,7 @@ def run(output: StudyOutput, *, smoke: bool = False, executor=None) -> StudyResu
 
 
 def _figure(output: StudyOutput, flights: dict, numbers: dict) -> None:
-    fig, axes = new_figure(1, 2, width=12.0, height=4.2)
+    fig, axes = new_figure(1, 2, width=12.0, row_height=4.2)
     ax = axes[0][0]
     for m, runs in flights.items():
         r = runs[0]

@@ -40,8 +40,9 @@ from drake_quad.evaluation.lyapunov import stage_costs
 from drake_quad.evaluation.metrics import settling_time
 from drake_quad.model.linear_model import hover_linear_model
 from drake_quad.simulation.scenario import ControllerSpec, DisturbanceSpec, Scenario
+from drake_quad.viz.figures import new_figure
 
-from .common import Claim, StudyOutput, StudyResult, new_figure, run_many, run_tasks, study_main
+from .common import Claim, StudyOutput, StudyResult, run_many, run_tasks, study_main
 
 HORIZON = 20
 BETA = 4.0
@@ -171,7 +172,7 @@ def run(output: StudyOutput, *, smoke: bool = False, executor=None) -> StudyResu
 
 
 def _fig11(output, by_key):
-    fig, axes = new_figure(3, 2, width=11.0, height=2.3, sharex=True)
+    fig, axes = new_figure(3, 2, width=11.0, row_height=2.3, sharex=True)
     for col, plant in enumerate(PLANTS):
         _, r, _ = by_key[(plant, True, "cost")]
         for i, name in enumerate("xyz"):
@@ -193,7 +194,7 @@ def _fig11(output, by_key):
 
 
 def _fig12(output, by_key):
-    fig, axes = new_figure(1, 2, width=11.0, height=3.6)
+    fig, axes = new_figure(1, 2, width=11.0, row_height=3.6)
     ax = axes[0][0]
     styles = {("nonlinear", True, "cost"): ("tab:blue", "-", "nonlinear, σ = 0.01 m"),
               ("linear", True, "cost"): ("tab:orange", "--", "linear, σ = 0.01 m"),
@@ -227,7 +228,7 @@ def _fig12(output, by_key):
 
 
 def _fig13(output, by_key):
-    fig, axes = new_figure(1, 2, width=11.0, height=3.8)
+    fig, axes = new_figure(1, 2, width=11.0, row_height=3.8)
     ax = axes[0][0]
     for key, color, label in ((HEADLINE, "tab:blue", "nonlinear, σ = 0.01 m"),
                               (("linear", False, "cost"), "tab:green", "linear, no noise")):

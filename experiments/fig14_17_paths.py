@@ -40,8 +40,9 @@ import numpy as np
 from drake_quad.evaluation.path_metrics import contour_error, path_metrics
 from drake_quad.simulation.closed_loop import build_trajectory
 from drake_quad.simulation.scenario import ControllerSpec, PathSpec, Scenario
+from drake_quad.viz.figures import new_figure
 
-from .common import Claim, StudyOutput, StudyResult, new_figure, run_many, study_main
+from .common import Claim, StudyOutput, StudyResult, run_many, study_main
 
 PATHS = ("lissajous", "helix", "zigzag")
 V_MAX = 1.0  # m/s, the bang-bang cruise limit (the paper's profile; ERRATA.md gives no other)
@@ -297,7 +298,7 @@ def _figures(output: StudyOutput, numbers: dict, by_key: dict, trajectories: dic
                   "extras_preview_smooth_paths.png", dpi=90)
 
     # Bar chart of the errors, nonlinear plant.
-    fig, axes = new_figure(2, 1, width=12.0, height=3.4)
+    fig, axes = new_figure(2, 1, width=12.0, row_height=3.4)
     paths = numbers["paths"]
     shown = [s for s in settings if any((p, s, "nonlinear") in by_key for p in paths)]
     width = 0.8 / max(1, len(shown))
@@ -324,7 +325,7 @@ def _figures(output: StudyOutput, numbers: dict, by_key: dict, trajectories: dic
 
     # Zigzag: contour error over time, the claim's comparison.
     shape = "zigzag" if "zigzag" in paths else paths[0]
-    fig, axes = new_figure(1, 1, width=11.0, height=3.6)
+    fig, axes = new_figure(1, 1, width=11.0, row_height=3.6)
     ax = axes[0][0]
     for setting in [s for s in (NO_TERMINAL, f"none_N{max(HORIZONS)}", HEADLINE) if (shape, s, "nonlinear") in by_key]:
         r, row = by_key[(shape, setting, "nonlinear")]

@@ -24,12 +24,12 @@ import contextlib
 import importlib
 import json
 import os
-import platform
 import shutil
 import sys
 import time
 from pathlib import Path
 
+from drake_quad.evaluation.machine import machine_info
 from drake_quad.io.output_folder import output_transaction
 from drake_quad.io.result_files import atomic_write_bytes, jsonable
 
@@ -64,28 +64,6 @@ CLAIMS = {
 
 def _module(name: str):
     return importlib.import_module(f"{__package__}.{STUDIES[name]}")
-
-
-def _version(distribution: str) -> str:
-    from importlib.metadata import PackageNotFoundError, version
-    try:
-        return version(distribution)
-    except PackageNotFoundError:
-        return "?"
-
-
-def machine_info() -> dict:
-    import numpy
-    cpu = ""
-    try:
-        for line in Path("/proc/cpuinfo").read_text().splitlines():
-            if line.startswith("model name"):
-                cpu = line.split(":", 1)[1].strip()
-                break
-    except OSError:
-        pass
-    return {"platform": platform.platform(), "cpu": cpu, "cores": os.cpu_count(), "python": platform.python_version(),
-            "drake": _version("drake"), "numpy": numpy.__version__}
 
 
 def render_report(studies: list[StudyResult], *, smoke: bool, seconds: float, machine: dict,

@@ -32,8 +32,9 @@ import numpy as np
 from drake_quad.model.params import QuadrotorParams
 from drake_quad.model.state import PITCH, ROLL
 from drake_quad.simulation.scenario import ControllerSpec, DisturbanceSpec, PlantErrors, Scenario
+from drake_quad.viz.figures import new_figure
 
-from .common import Claim, StudyOutput, StudyResult, new_figure, run_many, study_main, tracking_error
+from .common import Claim, StudyOutput, StudyResult, run_many, study_main, tracking_error
 
 TILT_ANGLES = [ROLL, PITCH]
 
@@ -142,7 +143,7 @@ def run(output: StudyOutput, *, smoke: bool = False, executor=None) -> StudyResu
 
 
 def _figure(output: StudyOutput, names, by_key, duration: float) -> None:
-    fig, axes = new_figure(2, 2, width=12.0, height=3.6)
+    fig, axes = new_figure(2, 2, width=12.0, row_height=3.6)
     x = np.arange(len(names))
     width = 0.38
     colors = {"output": "tab:orange", "input": "tab:blue"}

@@ -37,8 +37,10 @@ from drake_quad.campaign.executors import SerialExecutor, describe_executor
 from drake_quad.campaign.report import summarize, write_outputs
 from drake_quad.campaign.run import CampaignRun, fly_campaign
 from drake_quad.campaign.spec import CampaignSpec
+from drake_quad.viz.figures import new_figure
+from drake_quad.viz.progress import ProgressBar
 
-from .common import Claim, Progress, StudyOutput, StudyResult, new_figure, study_main
+from .common import Claim, StudyOutput, StudyResult, study_main
 
 SPEC = Path(__file__).resolve().parent / "campaigns" / "robustness.yaml"
 SPEC_NAME = "experiments/campaigns/robustness.yaml"  # as the committed outputs name it, on any machine
@@ -106,9 +108,10 @@ def _model_numbers(run: CampaignRun) -> dict:
 
 def run(output: StudyOutput, *, smoke: bool = False, executor=None) -> StudyResult:
     spec = load_spec(smoke=smoke)
-    progress = Progress("robustness campaign", spec.count)
+    bar = ProgressBar("robustness campaign")
     executor = executor or SerialExecutor()
-    campaign = fly_campaign(spec, executor, progress=lambda done, total, failed: progress.step(done - progress.done))
+    campaign = fly_campaign(spec, executor,
+                            progress=lambda done, total, failed: bar.count(done, total, f"flights, {failed} failed"))
     files = write_outputs(output.folder, campaign, figures="summary" if smoke else "all")
     output.files += files
     by_model = {m: _model_numbers(_subset(campaign, m)) for m in MODELS}
@@ -188,7 +191,7 @@ def _replay_worst(output: StudyOutput, campaign: CampaignRun) -> None:
 def _map_figure(output: StudyOutput, campaign: CampaignRun) -> None:
     """Verdicts over (inertia, start distance) and (mass, |wind|), one column per model."""
     colors = {"ok": "tab:green", "degraded": "tab:orange", "failed": "tab:red"}
-    fig, axes = new_figure(2, 2, width=11.0, height=3.6)
+    fig, axes = new_figure(2, 2, width=11.0, row_height=3.6)
     for j, m in enumerate(MODELS):
         sub = _subset(campaign, m)
         verdicts = np.array([r["verdict"] for r in sub.records])

@@ -76,6 +76,7 @@ from dataclasses import dataclass
 import numpy as np
 
 from drake_quad.control.weights import DEFAULT_Q_WEIGHT
+from drake_quad.evaluation.path_metrics import contour_error
 from drake_quad.model.params import QuadrotorParams
 from drake_quad.reference.feasibility import ReferenceInfeasibleError, check_reference, reference_extremes
 from drake_quad.reference.min_snap import peak_speed_and_acceleration
@@ -83,8 +84,9 @@ from drake_quad.reference.paths import path_from_spec
 from drake_quad.simulation.closed_loop import build_closed_loop, build_trajectory, controller_model
 from drake_quad.simulation.closed_loop import run as run_loop
 from drake_quad.simulation.scenario import ControllerSpec, DisturbanceSpec, PathSpec, PlantErrors, Scenario
+from drake_quad.viz.figures import new_figure
 
-from .common import Claim, StudyOutput, StudyResult, new_figure, run_tasks, study_main
+from .common import Claim, StudyOutput, StudyResult, run_tasks, study_main
 
 NAME = "tracking"
 PATHS = ("lissajous", "helix", "zigzag", "figure_eight", "circle")
@@ -129,7 +131,7 @@ SETTLE = 2.0  # s flown after the reference's end
 WINDOW_START = 2.0  # s: errors are measured from here to the reference's end
 LAG_RANGE = (-1.0, 5.0)  # s, the shifts searched; a lag at an end means "at least"
 LAG_COARSE, LAG_FINE = 0.05, 0.001  # s
-CONTOUR_COARSE, CONTOUR_FINE = 0.05, 0.001  # s: curve samples, then a refinement around the nearest
+CONTOUR_FINE = 0.001  # s between the samples of the reference's curve that contour errors are measured to
 TARGET_CM = {("figure_eight", 1.0): 1.0, ("figure_eight", 2.0): 2.0}  # issue 12, nominal, along the reference
 HARD_TARGET_CM = 3.0
 SOLVE_TARGET_MS = 1.0
@@ -294,39 +296,14 @@ def lag(trajectory, t, position) -> tuple[float, float, bool]:
 
 
 def contour_errors(trajectory, position, t=None) -> np.ndarray:
-    """Distance (m) from each flown point to the reference's curve, whatever the time.
-
-    The curve is sampled every CONTOUR_FINE s (chords at most 5 mm long at 5 m/s, whose
-    sagitta on these curves is below 1e-6 m) and, every CONTOUR_COARSE s, coarsely. For
-    each point, every coarse sample within (nearest coarse distance + the longest coarse
-    chord) is a candidate, since the curve's nearest point is within a chord of some
-    coarse sample; the distance is the smallest to the fine polyline around any candidate
-    (± one coarse step). So a second branch of the curve nearby (the circle's second
-    turn, the figure-eight's crossing) is never mistaken for the nearest. With the flown
-    points' times t (s), never more than the time-aligned error ‖p(t) − y_ref(t)‖.
+    """Distance (m) from each flown point to the reference's curve, whatever the time:
+    to the curve sampled every CONTOUR_FINE s (``path_metrics.contour_error``; chords at
+    most 5 mm long at 5 m/s, whose sagitta on these curves is below 1e-6 m). With the
+    flown points' times t (s), never more than the time-aligned error ‖p(t) − y_ref(t)‖.
     """
     position = np.asarray(position, dtype=float)
     fine_t = np.append(np.arange(trajectory.start_time, trajectory.end_time, CONTOUR_FINE), trajectory.end_time)
-    fine = trajectory.position(fine_t)
-    stride = int(round(CONTOUR_COARSE / CONTOUR_FINE))
-    coarse = fine[::stride]
-    chord = float(np.max(np.linalg.norm(np.diff(coarse, axis=0), axis=1))) if len(coarse) > 1 else 0.0
-    window = np.arange(-stride, stride + 1)
-    out = np.full(len(position), np.inf)
-    block = max(1, 2_000_000 // len(coarse))
-    for start in range(0, len(position), block):
-        p = position[start:start + block]
-        d2 = np.maximum(np.sum(p**2, axis=1)[:, None] - 2.0 * p @ coarse.T + np.sum(coarse**2, axis=1)[None, :], 0.0)
-        reach = (np.sqrt(d2.min(axis=1)) + chord)[:, None]
-        rows, cols = np.nonzero(d2 <= reach**2)
-        idx = np.clip(cols[:, None] * stride + window[None, :], 0, len(fine) - 1)  # (pairs, K)
-        local = fine[idx]
-        a, d = local[:, :-1], np.diff(local, axis=1)
-        rel = p[rows][:, None, :] - a
-        dd = np.sum(d * d, axis=2)
-        u = np.clip(np.sum(rel * d, axis=2) / np.where(dd > 0.0, dd, 1.0), 0.0, 1.0)
-        dist = np.sqrt(np.min(np.sum((rel - u[..., None] * d) ** 2, axis=2), axis=1))
-        np.minimum.at(out, start + rows, dist)
+    out = contour_error(position, trajectory.position(fine_t))
     if t is not None:
         out = np.minimum(out, np.linalg.norm(position - trajectory.position(np.asarray(t)), axis=1))
     return out
@@ -660,7 +637,7 @@ def _main_key(shape, speed, mode, condition):
 
 def _error_figure(output, numbers, by, speed):
     paths = numbers["paths"]
-    fig, axes = new_figure(len(paths), 1, width=10.0, height=2.6)
+    fig, axes = new_figure(len(paths), 1, width=10.0, row_height=2.6)
     for ax, shape in zip(axes[:, 0], paths):
         for mode in MODES:
             for condition in (*CONDITIONS, THRUST):
@@ -684,7 +661,7 @@ def _error_figure(output, numbers, by, speed):
 
 def _bars_figure(output, numbers):
     paths, speeds = numbers["paths"], [s["v_max"] for s in numbers["speeds"].values()]
-    fig, axes = new_figure(len(CONDITIONS), len(speeds), width=5.0 * len(speeds), height=3.4, sharey=True)
+    fig, axes = new_figure(len(CONDITIONS), len(speeds), width=5.0 * len(speeds), row_height=3.4, sharey=True)
     for i, condition in enumerate(CONDITIONS):
         # (mode, condition flown, label, hatch): under wind + mass also the thrust offset
         series = [(m, condition, MODES[m][2], "") for m in MODES]
@@ -767,7 +744,7 @@ def _hard_case_figure(output, by, todo):
     mine = [c for c in todo if c.group == "hard_case"]
     if not mine:
         return
-    fig, axes = new_figure(2, 1, width=10.0, height=4.6)
+    fig, axes = new_figure(2, 1, width=10.0, row_height=4.6)
     gains = sorted({c.observer_gain for c in mine})
     colors = {g: f"C{i}" for i, g in enumerate(gains)}
     widths = {DEFAULT_Q: 0.8, **{q: 0.8 + 0.6 * (i + 1) for i, q in enumerate(POSITION_WEIGHTS)}}

@@ -30,9 +30,10 @@ __all__ = [
     "tracking_rmse",
 ]
 
-# contour_error works on blocks of samples so that its T×(M−1)×3 temporaries
-# stay below a few tens of MB for long runs on dense paths.
+# contour_error works on blocks of samples so that its temporaries stay below a few
+# tens of MB; it searches segments in chunks of _CHUNK_SEGMENTS on longer polylines.
 _BLOCK_ELEMENTS = 1_000_000
+_CHUNK_SEGMENTS = 32
 
 
 def _points(field: str, value, *, min_rows: int = 1) -> np.ndarray:
@@ -70,7 +71,9 @@ def contour_error(position, waypoints) -> np.ndarray:
     Returns:
         (T,) (or a scalar array for a single point): min over segments of the
         distance to the closest point of the segment, i.e. the projection onto
-        the segment's line clamped to its ends.
+        the segment's line clamped to its ends. Exact on long, dense polylines
+        too (e.g. a curve sampled every millisecond): groups of segments that
+        cannot hold the nearest point are skipped, none that can.
     """
     single = np.ndim(position) == 1
     p = _points("position", np.atleast_2d(position) if single else position)
@@ -78,19 +81,65 @@ def contour_error(position, waypoints) -> np.ndarray:
     if len(w) == 1:
         out = np.linalg.norm(p - w[0], axis=1)
         return out[0] if single else out
-    a = w[:-1]  # (S, 3) segment starts
-    d = np.diff(w, axis=0)  # (S, 3) segment vectors
-    dd = np.einsum("ij,ij->i", d, d)
-    inv = np.divide(1.0, dd, out=np.zeros_like(dd), where=dd > 0.0)  # zero-length → s = 0
+    segments = _Segments(w)
     out = np.empty(len(p))
-    block = max(1, _BLOCK_ELEMENTS // (3 * len(a)))
-    for start in range(0, len(p), block):
-        q = p[start : start + block, None, :]  # (B, 1, 3)
-        rel = q - a[None, :, :]  # (B, S, 3)
-        s = np.clip(np.einsum("bsj,sj->bs", rel, d) * inv, 0.0, 1.0)
-        diff = rel - s[..., None] * d[None, :, :]
-        out[start : start + block] = np.sqrt(np.min(np.einsum("bsj,bsj->bs", diff, diff), axis=1))
+    finite = np.all(np.isfinite(p), axis=1)
+    out[~finite] = segments.brute_force(p[~finite])  # NaN and inf propagate
+    out[finite] = segments.pruned(p[finite]) if segments.count > _CHUNK_SEGMENTS else segments.brute_force(p[finite])
     return out[0] if single else out
+
+
+class _Segments:
+    """The segments of a polyline, and the distance from points to the nearest one."""
+
+    def __init__(self, waypoints: np.ndarray):
+        self.start = waypoints[:-1]  # (S, 3)
+        self.step = np.diff(waypoints, axis=0)  # (S, 3)
+        dd = np.einsum("ij,ij->i", self.step, self.step)
+        self.inverse_length2 = np.divide(1.0, dd, out=np.zeros_like(dd), where=dd > 0.0)  # zero-length → s = 0
+        self.count = len(self.start)
+
+    @staticmethod
+    def _nearest(q, start, step, inverse_length2) -> np.ndarray:
+        """min over the last segment axis of the distance from q (..., 1, 3) to the
+        segments (..., K, 3), broadcast."""
+        rel = q - start
+        s = np.clip(np.einsum("...j,...j->...", rel, step) * inverse_length2, 0.0, 1.0)
+        diff = rel - s[..., None] * step
+        return np.sqrt(np.min(np.einsum("...j,...j->...", diff, diff), axis=-1))
+
+    def brute_force(self, p: np.ndarray) -> np.ndarray:
+        """Every point against every segment, in blocks."""
+        out = np.empty(len(p))
+        block = max(1, _BLOCK_ELEMENTS // (3 * self.count))
+        for first in range(0, len(p), block):
+            q = p[first:first + block, None, :]  # (B, 1, 3)
+            out[first:first + block] = self._nearest(q, self.start[None], self.step[None], self.inverse_length2[None])
+        return out
+
+    def pruned(self, p: np.ndarray) -> np.ndarray:
+        """Segments in chunks of _CHUNK_SEGMENTS, each inside a ball (centre c, radius r):
+        a chunk at ‖p − c‖ − r farther than some chunk's ‖p − c‖ + r cannot hold the
+        nearest segment; the others are searched exactly."""
+        k = _CHUNK_SEGMENTS
+        chunks = -(-self.count // k)
+        index = np.minimum(np.arange(chunks * k), self.count - 1).reshape(chunks, k)  # the last chunk repeats
+        start, step, inverse = self.start[index], self.step[index], self.inverse_length2[index]
+        ends = np.concatenate([start, start + step], axis=1)  # (C, 2K, 3)
+        centre = 0.5 * (ends.min(axis=1) + ends.max(axis=1))
+        radius = np.max(np.linalg.norm(ends - centre[:, None, :], axis=2), axis=1)
+        out = np.empty(len(p))
+        block = max(1, _BLOCK_ELEMENTS // (3 * chunks * k))
+        for first in range(0, len(p), block):
+            q = p[first:first + block]
+            to_centre = np.linalg.norm(q[:, None, :] - centre[None], axis=2)  # (B, C)
+            reach = np.min(to_centre + radius, axis=1)
+            rows, cols = np.nonzero(to_centre - radius <= (reach + 1e-12 * (1.0 + reach))[:, None])
+            nearest = self._nearest(q[rows][:, None, :], start[cols], step[cols], inverse[cols])
+            found = np.full(len(q), np.inf)
+            np.minimum.at(found, rows, nearest)
+            out[first:first + block] = found
+        return out
 
 
 def contour_rmse(position, waypoints) -> float:

@@ -1,8 +1,7 @@
 """Standard plots of a flight: matplotlib figures from a SimulationResult.
 
-Every function returns a ``matplotlib.figure.Figure`` built without pyplot, so
-no global figure state is touched, no window opens, and it works headless (the
-PNGs are rendered with Agg). In a notebook, display a returned figure as is.
+Every function returns a ``matplotlib.figure.Figure`` built without pyplot
+(:func:`drake_quad.viz.figures.new_figure`); in a notebook, display it as is.
 ``save_standard_plots`` writes them all as PNG files, each whole or not at all.
 
 Units are SI and on every axis: m, N, N·m, rad, ms.
@@ -10,18 +9,17 @@ Units are SI and on every axis: m, N, N·m, rad, ms.
 
 from __future__ import annotations
 
-import io
 import os
 from pathlib import Path
 
 import numpy as np
-from matplotlib.backends.backend_agg import FigureCanvasAgg
 from matplotlib.figure import Figure
 from matplotlib.ticker import FuncFormatter, MaxNLocator
 
-from drake_quad.io.result_files import SimulationResult, atomic_write_bytes, writable_folder
+from drake_quad.io.result_files import SimulationResult, writable_folder
 from drake_quad.model.dynamics import PITCH, ROLL
 from drake_quad.model.linear_model import LinearModel
+from drake_quad.viz.figures import new_figure, save_figure
 
 __all__ = [
     "AXIS_NAMES",
@@ -38,7 +36,6 @@ __all__ = [
     "plot_path_3d",
     "plot_position",
     "plot_solve_time",
-    "save_figure",
     "save_standard_plots",
 ]
 
@@ -54,11 +51,10 @@ REFERENCE_STYLE = dict(color="black", linestyle="--", linewidth=1.2)
 _FORCE_MODELS = ("input", "force", "wind")
 
 
-def _new_figure(nrows: int, *, height_per_row: float = 2.0, width: float = 8.0, sharex=True):
-    fig = Figure(figsize=(width, 0.8 + height_per_row * nrows), layout="constrained")
-    FigureCanvasAgg(fig)
-    axes = fig.subplots(nrows, 1, sharex=sharex, squeeze=False)[:, 0]
-    return fig, axes
+def _stacked_figure(nrows: int, *, row_height: float = 2.0):
+    """A figure of ``nrows`` axes over one time axis."""
+    fig, axes = new_figure(nrows, 1, width=8.0, row_height=row_height, extra_height=0.8, sharex=True)
+    return fig, axes[:, 0]
 
 
 def _check(result: SimulationResult) -> None:
@@ -79,7 +75,7 @@ def plot_position(result: SimulationResult) -> Figure:
     """x, y, z against time: reference y_ref (dashed), measured y (thin, with the
     disturbance and noise) and the true position, m."""
     _check(result)
-    fig, axes = _new_figure(3)
+    fig, axes = _stacked_figure(3)
     for i, ax in enumerate(axes):
         ax.plot(result.t, result.y_ref[:, i], label="reference $y_{ref}$", **REFERENCE_STYLE)
         ax.plot(result.t, result.y[:, i], color="tab:gray", linewidth=0.8, alpha=0.8, label="measured $y$")
@@ -96,7 +92,7 @@ def plot_inputs(result: SimulationResult, model: LinearModel) -> Figure:
     """The four absolute inputs (steps, held over each tick) with the bounds
     ``model.u_lower``, ``model.u_upper`` dashed, and u_ref dotted."""
     _check(result)
-    fig, axes = _new_figure(4)
+    fig, axes = _stacked_figure(4)
     lower, upper = np.asarray(model.u_lower), np.asarray(model.u_upper)
     for i, ax in enumerate(axes):
         ax.step(result.t, result.u[:, i], where="post", color="tab:blue", linewidth=1.3, label="u")
@@ -115,7 +111,7 @@ def plot_attitude(result: SimulationResult, model: LinearModel) -> Figure:
     """Roll φ and pitch θ (rad) with their bounds from ``model.x_lower/x_upper``
     (±π/9 by default), dashed."""
     _check(result)
-    fig, axes = _new_figure(2)
+    fig, axes = _stacked_figure(2)
     for ax, index, name in ((axes[0], ROLL, "roll φ"), (axes[1], PITCH, "pitch θ")):
         ax.plot(result.t, result.state[:, index], color="tab:blue", linewidth=1.3, label=name)
         lo, hi = float(model.x_lower[index]), float(model.x_upper[index])
@@ -154,7 +150,7 @@ def plot_disturbance(result: SimulationResult, *, d_hat_unit: str | None = None,
     """
     _check(result)
     unit = disturbance_unit(result) if d_hat_unit is None else d_hat_unit
-    fig, axes = _new_figure(3)
+    fig, axes = _stacked_figure(3)
     wind = np.asarray(getattr(result, "wind", None) if getattr(result, "wind", None) is not None
                       else np.full((result.num_ticks, 3), np.nan), float)
     offset = np.asarray(result.d, float)
@@ -189,7 +185,7 @@ def plot_solve_time(result: SimulationResult) -> Figure:
     """Wall time of the controller per step, ms, log scale; ticks whose solve was
     not optimal (status ≠ 0) or that used a fallback are marked."""
     _check(result)
-    fig, axes = _new_figure(1, height_per_row=3.0)
+    fig, axes = _stacked_figure(1, row_height=3.0)
     ax = axes[0]
     ms = np.asarray(result.solve_time, float) * 1e3
     positive = np.isfinite(ms) & (ms > 0)
@@ -202,7 +198,6 @@ def plot_solve_time(result: SimulationResult) -> Figure:
         ax.plot(result.t[fell_back], ms[fell_back], "o", mfc="none", color="tab:purple", label="fallback used")
     if np.any(positive):
         ax.set_yscale("log")
-        # Plain numbers (0.5, 1, 2) read better than 5×10⁻¹ on a narrow log range.
         # Plain numbers (0.5, 1, 10) rather than 5×10⁻¹; on a range of about one
         # decade or less, label the minor ticks 2, 3 and 5 too.
         decades = np.log10(ms[positive].max() / ms[positive].min())
@@ -227,9 +222,8 @@ def plot_path_3d(result: SimulationResult, *, reference_path=None) -> Figure:
     """
     _check(result)
     ref = result.y_ref if reference_path is None else np.asarray(reference_path, float)
-    fig = Figure(figsize=(7.0, 6.0), layout="constrained")
-    FigureCanvasAgg(fig)
-    ax = fig.add_subplot(projection="3d")
+    fig, axes = new_figure(1, 1, width=7.0, row_height=6.0, subplot_kw={"projection": "3d"})
+    ax = axes[0, 0]
     p = result.state[:, :3]
     finite_ref = ref[np.all(np.isfinite(ref), axis=1)]
     if len(finite_ref) and np.ptp(finite_ref, axis=0).max() == 0.0:
@@ -259,13 +253,6 @@ def plot_path_3d(result: SimulationResult, *, reference_path=None) -> Figure:
 
 
 STANDARD_PLOTS = ("position", "inputs", "attitude", "disturbance", "solve_time", "path_3d")
-
-
-def save_figure(fig: Figure, path: str | os.PathLike, *, dpi: int = 120) -> Path:
-    """Render ``fig`` as a PNG to ``path``, whole or not at all (temporary name + rename)."""
-    buffer = io.BytesIO()
-    fig.savefig(buffer, format="png", dpi=dpi)
-    return atomic_write_bytes(path, buffer.getvalue())
 
 
 def save_standard_plots(
