@@ -34,7 +34,7 @@ from drake_quad.control.terminal import Lqr, SetCheck, TerminalSet, terminal_lev
 from drake_quad.control.weights import DEFAULT_Q_WEIGHT, DEFAULT_R_WEIGHT
 from drake_quad.estimation.observer import DisturbanceObserver, InputDisturbanceObserver
 from drake_quad.estimation.sensor import GaussianNoise, OutputSensor
-from drake_quad.evaluation.metrics import summarize
+from drake_quad.evaluation.metrics import flight_metrics
 from drake_quad.evaluation.path_metrics import (
     contour_error,
     contour_max_error,
@@ -117,6 +117,7 @@ __all__ = [
     "Fallback",
     "figure_eight_path",
     "flat_state_input",
+    "flight_metrics",
     "FlatnessError",
     "FlatReference",
     "GaussianNoise",
@@ -186,7 +187,6 @@ __all__ = [
     "STATE_NAMES",
     "state_polytope",
     "subsample",
-    "summarize",
     "Target",
     "TargetSelector",
     "TargetUnreachableError",

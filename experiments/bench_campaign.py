@@ -22,7 +22,7 @@ worker), and divided by W × efficiency for W workers, plus building and validat
 The per-flight numbers are checked to be identical between the two runs (except the
 wall-clock measurements).
 
-Run:  python -m experiments.bench_campaign [--count 200] [--workers 2] [--repeats 1]
+Run:  python -m drake_quad_experiments.bench_campaign [--count 200] [--workers 2] [--repeats 1]
                                            [--scheduler ADDRESS] [--validate 10000] [--smoke] [--out FILE]
 The machine is shared: the JSON records the load average before and after.
 """

@@ -33,6 +33,7 @@ import time
 import numpy as np
 
 from drake_quad.evaluation.path_metrics import contour_rmse
+from drake_quad.evaluation.timing import timing_stats
 from drake_quad.model.linear_model import hover_linear_model
 from drake_quad.reference.min_snap import min_snap_profile, peak_speed_and_acceleration
 from drake_quad.reference.paths import path_from_spec
@@ -58,11 +59,6 @@ FLIGHT_VARIANTS = {
     "target, zoh": ("target", "zoh", "none", 0.1),
 }
 TARGETS_CM = {1.0: 1.0, 2.0: 2.0}
-
-
-def _stats_us(samples) -> dict:
-    a = np.asarray(samples) * 1e6
-    return {"median_us": float(np.median(a)), "p95_us": float(np.percentile(a, 95)), "samples": int(a.size)}
 
 
 # case → (times on the control grid?, disturbance model, force law, d̂)
@@ -105,8 +101,8 @@ def bench_per_tick(horizons=(10, 20), ticks: int = 500) -> list[dict]:
                 system.get_output_port_x_ref().Eval(context)
                 system.get_output_port_u_ref().Eval(context)
                 through_port.append(time.perf_counter() - start)
-            rows.append({"horizon": N, "case": case, "build_s": build, "reference": _stats_us(direct),
-                         "ports": _stats_us(through_port)})
+            rows.append({"horizon": N, "case": case, "build_s": build, "reference": timing_stats(direct, unit="us"),
+                         "ports": timing_stats(through_port, unit="us")})
     return rows
 
 

@@ -5,8 +5,8 @@ a checkout before the change and in one after it (each with its own installed dr
 ``compare``. Flights are matched by their scenario and order; the deviation is per input
 component, relative to the input range u_upper − u_lower.
 
-    python -m experiments.compare_inputs record OUT.npz [--smoke]
-    python -m experiments.compare_inputs compare OLD.npz NEW.npz [--tolerance 1e-6]
+    python -m drake_quad_experiments.compare_inputs record OUT.npz [--smoke]
+    python -m drake_quad_experiments.compare_inputs compare OLD.npz NEW.npz [--tolerance 1e-6]
 """
 
 from __future__ import annotations

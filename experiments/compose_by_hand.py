@@ -3,7 +3,7 @@
 The public systems are ordinary Drake systems: wire them yourself, swap a block
 (here the LQR for the MPC, with the same ports), and log with LogVectorOutput.
 
-    python -m experiments.compose_by_hand [--controller mpc|lqr] [--duration 10]
+    python -m drake_quad_experiments.compose_by_hand [--controller mpc|lqr] [--duration 10]
 """
 
 from __future__ import annotations

@@ -14,7 +14,7 @@ boundary point lies inside it, every vertex has eᵀPe = 12c ≥ c), Algorithm 2
 agrees with the closed form of the box's own admissible level, and c_vertices ≤ c*.
 No simulation is flown; nothing here depends on the plant.
 
-    python -m experiments.fig03_terminal_set [--out results] [--smoke]
+    python -m drake_quad_experiments.fig03_terminal_set [--out results] [--smoke]
 """
 
 from __future__ import annotations

@@ -7,7 +7,7 @@ on the linear plant. Claim 1 (ERRATA.md): with the terminal ingredients N = 5
 already converges; without them the error at small N stays large and only N ≈ 20
 comes close.
 
-    python -m experiments.fig04_05_horizon [--out results] [--smoke]
+    python -m drake_quad_experiments.fig04_05_horizon [--out results] [--smoke]
 """
 
 from __future__ import annotations

@@ -19,7 +19,7 @@ as "by 4 s"); the integrated position difference
 ∫‖p_MPC − p_LQR‖dt (is it monotone in N?). Claim 2 (ERRATA.md): MPC approaches LQR as
 N grows, and both coincide after 2–4 s.
 
-    python -m experiments.fig06_07_mpc_vs_lqr [--out results] [--smoke] [--workers N]
+    python -m drake_quad_experiments.fig06_07_mpc_vs_lqr [--out results] [--smoke] [--workers N]
 """
 
 from __future__ import annotations

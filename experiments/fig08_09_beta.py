@@ -23,7 +23,7 @@ A diverging flight must not take the study down: each flight runs through ``fly`
 which retries with half the duration when the simulation raises, and the analysis
 stops at the first diverged tick.
 
-    python -m experiments.fig08_09_beta [--out results] [--smoke] [--workers N]
+    python -m drake_quad_experiments.fig08_09_beta [--out results] [--smoke] [--workers N]
 """
 
 from __future__ import annotations

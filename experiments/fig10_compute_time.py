@@ -34,7 +34,7 @@ Claim 4 (ERRATA.md): scaling the terminal cost by β is much cheaper than buildi
 level-set terminal set. "Much cheaper" = a median per-step time at least
 ``MUCH_CHEAPER`` times lower.
 
-    python -m experiments.fig10_compute_time [--out results] [--smoke]
+    python -m drake_quad_experiments.fig10_compute_time [--out results] [--smoke]
 """
 
 from __future__ import annotations
@@ -46,6 +46,7 @@ import time
 import numpy as np
 
 from drake_quad.control.terminal import lqr, terminal_level_set
+from drake_quad.evaluation.timing import timing_stats
 from drake_quad.model.linear_model import hover_linear_model
 from drake_quad.model.params import QuadrotorParams
 from drake_quad.simulation.closed_loop import simulate
@@ -89,12 +90,6 @@ def scenario(method: str, *, duration: float) -> Scenario:
                                   level_method=m["level_method"]),
         disturbance=DisturbanceSpec(output_offset=OFFSET), noise_std=NOISE_STD, observer_gain=OBSERVER_GAIN,
         seed=SEED)
-
-
-def _stats_ms(times_s) -> dict:
-    t = np.asarray(times_s, float) * 1e3
-    return {"count": int(len(t)), "median_ms": float(np.median(t)), "p95_ms": float(np.percentile(t, 95)),
-            "max_ms": float(np.max(t))}
 
 
 def timed_flights(*, smoke: bool) -> dict[str, list]:
@@ -159,7 +154,7 @@ def run(output: StudyOutput, *, smoke: bool = False, executor=None) -> StudyResu
         numbers["methods"][m] = {
             "label": METHODS[m]["label"], "terminal": METHODS[m]["terminal"], "solver": METHODS[m]["solver"],
             "level_method": METHODS[m]["level_method"], "flights": len(runs),
-            "per_step": _stats_ms(times), "per_step_first_window": _stats_ms(first),
+            "per_step": timing_stats(times), "per_step_first_window": timing_stats(first),
             "non_optimal_steps": int(sum(np.sum(r.status != 0) for r in runs)),
             "fallback_count": int(sum(r.metrics["fallback_count"] for r in runs)),
             # The set never binds here: the methods fly the same flight (up to solver tolerance).
@@ -173,7 +168,7 @@ def run(output: StudyOutput, *, smoke: bool = False, executor=None) -> StudyResu
     numbers["level"] = {}
     for method, data in lv.items():
         values = np.array(data["values"])
-        numbers["level"][method] = {**_stats_ms(data["times"]), "c_min": float(values.min()),
+        numbers["level"][method] = {**timing_stats(data["times"]), "c_min": float(values.min()),
                                     "c_max": float(values.max())}
     # The output model moves x_ref only in position, which no constraint involves: c is
     # the same at every tick, so recomputing it is (here) wasted work.

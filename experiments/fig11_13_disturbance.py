@@ -25,7 +25,7 @@ Measured:
   moving target from the plant.
 Also the same flights without noise (both errors → 0).
 
-    python -m experiments.fig11_13_disturbance [--out results] [--smoke]
+    python -m drake_quad_experiments.fig11_13_disturbance [--out results] [--smoke]
 """
 
 from __future__ import annotations

@@ -26,7 +26,7 @@ followed closely; without terminal cost the zigzag is followed poorly. Decided o
 the contour error (the paper's figures compare shapes, not timing), with the
 thresholds below; the time-aligned numbers are reported beside them.
 
-    python -m experiments.fig14_17_paths [--out results] [--smoke] [--workers N]
+    python -m drake_quad_experiments.fig14_17_paths [--out results] [--smoke] [--workers N]
 """
 
 from __future__ import annotations

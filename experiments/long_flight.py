@@ -26,9 +26,8 @@ default) the logs are then cleared, so that what is measured is the loop
 itself; without it they grow as in ``simulate`` (the expected growth, from the
 logged port sizes, is reported beside the measured one).
 
-Run ``python -m experiments.long_flight --minutes 30 --out long_flight.json``
-(``drake_quad_experiments.long_flight`` when installed); it prints a table with
-one row per lap.
+Run ``python -m drake_quad_experiments.long_flight --minutes 30 --out long_flight.json``;
+it prints a table with one row per lap.
 """
 
 from __future__ import annotations

@@ -19,7 +19,7 @@ the offsets measured here. L = 0.1·I for both.
 For a mass scale s and wind F, the force that makes the nominal model explain a
 steady hover is, to first order in the tilt, ŵ = (F_x/s, F_y/s, (1 − s)·m·g): checked.
 
-    python -m experiments.robustness [--out results] [--smoke]
+    python -m drake_quad_experiments.robustness [--out results] [--smoke]
 """
 
 from __future__ import annotations
@@ -57,7 +57,7 @@ CONDITIONS = {
 SMOKE_CONDITIONS = ("nominal", "mass_1.2", "inertia_1.3", "wind")
 MODELS = {"output": "output model (paper)", "input": "force model"}
 HEADLINE = ("all", "input")
-SETTLE_TOL = 0.01  # m, settling time to 1 cm (metrics.summarize's default)
+SETTLE_TOL = 0.01  # m, settling time to 1 cm (metrics.flight_metrics' default)
 STEADY_WINDOW = 2.0  # s: the steady offset is the mean error over the last 2 s
 OFFSET_FREE = 0.01  # m: no steady offset = final error below 1 cm
 OFFSET_VISIBLE = 0.05  # m: a steady offset = final error above 5 cm

@@ -20,7 +20,7 @@ The failure boundary along a field is campaign_report.boundary's: walking outwar
 from the base's value, the first run of neighbouring flights (in that field) of
 which at least half are bad; it is computed per disturbance model.
 
-    python -m experiments.robustness_campaign [--out results] [--smoke]
+    python -m drake_quad_experiments.robustness_campaign [--out results] [--smoke]
     drake-quad campaign --spec experiments/campaigns/robustness.yaml --out out/robustness
 """
 

@@ -63,7 +63,7 @@ Issue 12's targets (reported met or missed with the number): figure-eight at 1 m
 at 5 m/s with wind and mass error, along the reference with the force model, ≤ 3 cm;
 median solve ≤ 1 ms per tick in every flight.
 
-    python -m experiments.tracking [--out results] [--smoke] [--workers N]
+    python -m drake_quad_experiments.tracking [--out results] [--smoke] [--workers N]
 """
 
 from __future__ import annotations

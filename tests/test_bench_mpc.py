@@ -4,7 +4,6 @@ shape of its JSON, not its timings."""
 import json
 import math
 import os
-import sys
 
 import pytest
 
@@ -12,8 +11,7 @@ pytest.importorskip("cvxpy")
 pytest.importorskip("osqp")
 pytest.importorskip("clarabel")
 
-sys.path.insert(0, os.path.join(os.path.dirname(__file__), os.pardir))
-from experiments import bench_mpc  # noqa: E402
+from drake_quad_experiments import bench_mpc
 
 STAT_KEYS = {"median_ms", "p95_ms", "max_ms", "mean_ms", "min_ms", "samples", "repetition_medians_ms",
              "statuses", "max_rel_du", "max_abs_du", "steps_compared", "solvability_mismatches", "accurate"}

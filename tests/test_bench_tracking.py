@@ -3,11 +3,8 @@ and that its numbers are finite (not its timings)."""
 
 import json
 import math
-import os
-import sys
 
-sys.path.insert(0, os.path.join(os.path.dirname(__file__), os.pardir))
-from experiments import bench_tracking  # noqa: E402
+from drake_quad_experiments import bench_tracking
 
 
 def test_smoke_run_writes_every_table(tmp_path):

@@ -10,10 +10,10 @@ import pytest
 
 pytest.importorskip("distributed")
 
-from drake_quad.campaign.executors import DaskExecutor, describe_executor, make_executor  # noqa: E402
-from drake_quad.campaign.run import TIMING_FIELDS, run_campaign  # noqa: E402
-from drake_quad.campaign.spec import CampaignSpec  # noqa: E402
-from drake_quad.cli import main  # noqa: E402
+from drake_quad.campaign.executors import DaskExecutor, describe_executor, make_executor
+from drake_quad.campaign.run import TIMING_FIELDS, run_campaign
+from drake_quad.campaign.spec import CampaignSpec
+from drake_quad.cli import main
 
 SPEC = """
 base:
@@ -107,7 +107,7 @@ def test_reproduce_on_the_scheduler_gives_todays_numbers(cluster, tmp_path):
 
 
 def test_the_benchmark_runs_on_the_cluster_and_writes_its_json(cluster, tmp_path):
-    from experiments import bench_campaign
+    from drake_quad_experiments import bench_campaign
 
     out = tmp_path / "bench" / "bench_campaign.json"
     assert bench_campaign.main(["--count", "4", "--scheduler", cluster.address, "--validate", "100",

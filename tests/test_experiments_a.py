@@ -5,14 +5,12 @@ and claims with a verdict."""
 import json
 import math
 import os
-import sys
 
 import numpy as np
 import pytest
 
-sys.path.insert(0, os.path.join(os.path.dirname(__file__), os.pardir))
-from experiments import fig03_terminal_set, fig06_07_mpc_vs_lqr, fig08_09_beta  # noqa: E402
-from experiments.common import Claim, StudyOutput, StudyResult  # noqa: E402
+from drake_quad_experiments import fig03_terminal_set, fig06_07_mpc_vs_lqr, fig08_09_beta
+from drake_quad_experiments.common import Claim, StudyOutput, StudyResult
 
 
 def _run(module, tmp_path_factory, name):

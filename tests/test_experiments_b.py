@@ -10,8 +10,8 @@ import numpy as np
 import pytest
 
 from drake_quad.model.params import QuadrotorParams
-from experiments import fig10_compute_time, fig11_13_disturbance, robustness
-from experiments.common import StudyOutput
+from drake_quad_experiments import fig10_compute_time, fig11_13_disturbance, robustness
+from drake_quad_experiments.common import StudyOutput
 
 VERDICTS = (True, False, None)
 
@@ -44,7 +44,7 @@ def test_fig10_files_and_keys(fig10):
     assert set(study.numbers["methods"]) == set(fig10_compute_time.METHODS)
     for m in study.numbers["methods"].values():
         s = m["per_step"]
-        assert s["count"] > 0 and 0 < s["median_ms"] <= s["p95_ms"] <= s["max_ms"]
+        assert s["samples"] > 0 and 0 < s["median_ms"] <= s["p95_ms"] <= s["max_ms"]
         assert m["fallback_count"] == 0 and m["non_optimal_steps"] == 0
 
 

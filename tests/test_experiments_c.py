@@ -6,15 +6,13 @@ invariants the numbers must satisfy whatever the flight."""
 import json
 import math
 import os
-import sys
 
 import numpy as np
 import pytest
 
-sys.path.insert(0, os.path.join(os.path.dirname(__file__), os.pardir))
-from experiments import fig14_17_paths as study_module  # noqa: E402
-from experiments.common import StudyOutput  # noqa: E402
-from experiments.reproduce import STUDIES, render_report  # noqa: E402
+from drake_quad_experiments import fig14_17_paths as study_module
+from drake_quad_experiments.common import StudyOutput
+from drake_quad_experiments.reproduce import STUDIES, render_report
 
 FIGURES = ("fig14_15_horizon_paths.png", "fig16_17_beta_paths.png", "extras_preview_smooth_paths.png",
            "rmse_bars.png", "zigzag_contour_error.png")

@@ -3,9 +3,9 @@
 import numpy as np
 
 from drake_quad.simulation.scenario import ControllerSpec, DisturbanceSpec, Scenario
-from experiments import fig04_05_horizon
-from experiments.common import SerialExecutor, StudyOutput, make_executor, run_many
-from experiments.compose_by_hand import fly_by_hand
+from drake_quad_experiments import fig04_05_horizon
+from drake_quad_experiments.common import SerialExecutor, StudyOutput, make_executor, run_many
+from drake_quad_experiments.compose_by_hand import fly_by_hand
 
 
 def _flights():

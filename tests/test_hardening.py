@@ -36,10 +36,9 @@ from drake_quad.simulation.closed_loop import simulate
 from drake_quad.simulation.scenario import ControllerSpec, Scenario
 from drake_quad.viz.meshcat_scene import make_meshcat
 from drake_quad.viz.replay import save_replay
+from drake_quad_experiments import long_flight
 
 REPO = Path(__file__).resolve().parents[1]
-sys.path.insert(0, str(REPO))
-from experiments import long_flight  # noqa: E402
 
 MODEL = hover_linear_model()
 ANGLE_LIMIT = math.pi / 9

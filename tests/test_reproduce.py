@@ -4,7 +4,7 @@ import json
 from pathlib import Path
 
 from drake_quad.cli import main
-from experiments.reproduce import CLAIMS, STUDIES
+from drake_quad_experiments.reproduce import CLAIMS, STUDIES
 
 
 def test_reproduce_smoke_writes_the_report_and_every_study(tmp_path):
@@ -40,7 +40,7 @@ def test_a_failing_study_leaves_the_previous_outputs_untouched(tmp_path, monkeyp
 
     import pytest
 
-    from experiments import reproduce as rp
+    from drake_quad_experiments import reproduce as rp
     out = tmp_path / "results"
     (out / "fig03_terminal_set").mkdir(parents=True)
     (out / "fig03_terminal_set" / "numbers.json").write_text("old")
@@ -62,7 +62,7 @@ def _fake_study(value):
     """A study module whose run writes one figure and one claim measuring ``value``."""
     import types
 
-    from experiments.common import Claim, StudyResult
+    from drake_quad_experiments.common import Claim, StudyResult
 
     def run(output, *, smoke, executor):
         (output.folder / "fig.png").write_bytes(b"png")
@@ -73,7 +73,7 @@ def _fake_study(value):
 
 
 def test_only_keeps_the_other_studies_in_the_report(tmp_path, monkeypatch, capsys):
-    from experiments import reproduce as rp
+    from drake_quad_experiments import reproduce as rp
     out, replays = tmp_path / "results", tmp_path / "r"
     monkeypatch.setattr(rp, "_module", lambda name: _fake_study(1))
     rp.reproduce(out, smoke=True, workers=1, only=["fig03_terminal_set", "fig10_compute_time"], replays=replays)

@@ -18,7 +18,7 @@ import pytest
 import drake_quad as dq
 from drake_quad.io.output_folder import FileLock
 from drake_quad.io.result_files import FORMAT_VERSION, ResultFileError, SimulationResult, jsonable, restore_floats
-from experiments.output_trust import SYNTHETIC
+from drake_quad_experiments.output_trust import SYNTHETIC
 
 DATA = Path(__file__).parent / "data"
 

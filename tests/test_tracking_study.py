@@ -6,17 +6,15 @@ against the numbers; and the lag and contour measures against closed forms."""
 import json
 import math
 import os
-import sys
 
 import numpy as np
 import pytest
 
-sys.path.insert(0, os.path.join(os.path.dirname(__file__), os.pardir))
-from drake_quad.simulation.closed_loop import build_trajectory  # noqa: E402
-from drake_quad.simulation.scenario import PathSpec, Scenario  # noqa: E402
-from experiments import tracking as study_module  # noqa: E402
-from experiments.common import StudyOutput  # noqa: E402
-from experiments.reproduce import STUDIES, render_report  # noqa: E402
+from drake_quad.simulation.closed_loop import build_trajectory
+from drake_quad.simulation.scenario import PathSpec, Scenario
+from drake_quad_experiments import tracking as study_module
+from drake_quad_experiments.common import StudyOutput
+from drake_quad_experiments.reproduce import STUDIES, render_report
 
 FIGURES = ("error_over_time_5ms.png", "rmse_bars.png", "paths_3d_hardest.png", "hard_case.png")
 REPLAY = "tracking_figure_eight_5ms_along_reference_wind_mass.html"
@@ -203,7 +201,7 @@ RESULTS = os.path.join(os.path.dirname(__file__), os.pardir, "results", "trackin
 
 def test_readme_tables_are_the_studys_measured_numbers():
     """README.md's tracking tables are exactly those of results/tracking/numbers.json
-    (regenerate with experiments.tracking.readme_tables after `drake-quad reproduce`)."""
+    (regenerate with drake_quad_experiments.tracking.readme_tables after `drake-quad reproduce`)."""
     with open(RESULTS) as f:
         numbers = json.load(f)
     assert not numbers["settings"]["smoke_duration"]  # the committed results are a full run

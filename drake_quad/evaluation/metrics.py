@@ -26,7 +26,7 @@ __all__ = [
     "position_errors",
     "rmse",
     "settling_time",
-    "summarize",
+    "flight_metrics",
 ]
 
 
@@ -76,9 +76,9 @@ def input_violation(u, model: LinearModel, kind: str = "box") -> float:
     return float(input_polytope(model, kind).violation_many(u).max()) if len(u) else 0.0
 
 
-def summarize(result, model: LinearModel, *, Q=None, R=None, input_constraints: str = "box",
-              tolerance: float = 0.01, disturbance_model: str = "output", stop: dict | None = None,
-              task: FlightTask | None = None) -> dict:
+def flight_metrics(result, model: LinearModel, *, Q=None, R=None, input_constraints: str = "box",
+                   tolerance: float = 0.01, disturbance_model: str = "output", stop: dict | None = None,
+                   task: FlightTask | None = None) -> dict:
     """The standard metrics of a SimulationResult (plain floats and ints).
 
     final_error: ‖p − y_ref‖ at the last tick (true position), m.

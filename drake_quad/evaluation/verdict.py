@@ -1,7 +1,7 @@
 """A verdict on every flight: "ok", "degraded" or "failed", with the reasons.
 
 ``judge(result)`` reads a SimulationResult (its arrays, the metrics of
-``metrics.summarize``) and what the flight was asked to do (a
+``metrics.flight_metrics``) and what the flight was asked to do (a
 :class:`~drake_quad.evaluation.flight_task.FlightTask`, by default read from the
 result's scenario), and answers:
 
@@ -123,7 +123,7 @@ class Verdict:
     lyapunov_skipped: str = ""
 
     def as_metrics(self) -> dict:
-        """The entries that ``summarize`` adds to a flight's metrics (JSON-ready):
+        """The entries that ``flight_metrics`` adds to a flight's metrics (JSON-ready):
         verdict, reasons and notes (lists of {code, severity, text}), lyapunov."""
         return {
             "verdict": self.verdict,
@@ -134,7 +134,7 @@ class Verdict:
 
 
 def reason_codes(metrics: dict) -> list[str]:
-    """The reason codes of a flight's metrics (as written by ``summarize``), in order."""
+    """The reason codes of a flight's metrics (as written by ``flight_metrics``), in order."""
     return [r["code"] if isinstance(r, dict) else str(r) for r in metrics.get("reasons", [])]
 
 
@@ -260,7 +260,7 @@ def judge(result, *, task: FlightTask | None = None, metrics: dict | None = None
         result: a SimulationResult.
         task: what the flight was asked to do; default ``flight_task(result.scenario)``
             (a Scenario, its dict, or None for the default Scenario).
-        metrics: the flight's standard metrics (``metrics.summarize``; default
+        metrics: the flight's standard metrics (``metrics.flight_metrics``; default
             ``result.metrics``): max_angle_violation and max_input_violation are read.
         stop: the watchdog's record if ``closed_loop.run`` stopped the flight early
             ({"code", "text", "time"}; default ``result.metrics.get("watchdog")``).

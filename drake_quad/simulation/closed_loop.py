@@ -44,7 +44,7 @@ from drake_quad.control.mpc import MpcController, MpcInfeasibleError
 from drake_quad.control.target_selection import OptimalTargetSelection, TargetUnreachableError
 from drake_quad.estimation.observer import DisturbanceObserver, InputDisturbanceObserver
 from drake_quad.estimation.sensor import OutputSensor
-from drake_quad.evaluation.metrics import summarize
+from drake_quad.evaluation.metrics import flight_metrics
 from drake_quad.evaluation.verdict import TUMBLE_ANGLE
 from drake_quad.io import validation as v
 from drake_quad.io import work_limits as limits
@@ -560,9 +560,9 @@ def run(loop: ClosedLoop, *, progress=None, watchdog: bool = True,
         scenario=loop.scenario, wind=data["wind"][now],
     )
     spec = loop.scenario.controller
-    result.metrics = summarize(result, loop.model, Q=spec.Q, R=spec.R,
-                               input_constraints=spec.input_constraints,
-                               disturbance_model=loop.scenario.disturbance.model, stop=stop)
+    result.metrics = flight_metrics(result, loop.model, Q=spec.Q, R=spec.R,
+                                    input_constraints=spec.input_constraints,
+                                    disturbance_model=loop.scenario.disturbance.model, stop=stop)
     result.metrics["duration"] = loop.duration
     return result
 
