@@ -240,14 +240,10 @@ _COLORS = {"none_N5": "tab:red", "none_N10": "tab:orange", "none_N20": "black",
 
 def _path_figure(numbers, by_key, trajectories, settings, title):
     """Rows: paths; columns: 3-D, x–y (top) and x–z (side) views; reference dotted green."""
-    from matplotlib.figure import Figure
     paths = numbers["paths"]
-    fig = Figure(figsize=(15.0, 5.2 * len(paths)), constrained_layout=True)
-    for i, shape in enumerate(paths):
+    fig, axes = new_figure(len(paths), 3, width=15.0, row_height=5.2, column_projections=("3d", None, None))
+    for shape, (ax3, axy, axz) in zip(paths, axes):
         ref = trajectories[(shape, "bang_bang")].waypoints
-        ax3 = fig.add_subplot(len(paths), 3, 3 * i + 1, projection="3d")
-        axy = fig.add_subplot(len(paths), 3, 3 * i + 2)
-        axz = fig.add_subplot(len(paths), 3, 3 * i + 3)
         ax3.plot(ref[:, 0], ref[:, 1], ref[:, 2], ":", color="green", lw=2.0, label="reference (waypoint polyline)")
         for ax, (a, b) in ((axy, (0, 1)), (axz, (0, 2))):
             ax.plot(ref[:, a], ref[:, b], ":", color="green", lw=2.0, label="reference (waypoint polyline)")

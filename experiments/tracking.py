@@ -714,10 +714,7 @@ def _hardest_figure(output, numbers, by, todo):
     shape, speed = hard
     trajectory = build_trajectory(next(c.scenario for c in todo if c.path == shape and c.speed == speed))
     curve = trajectory.sample(0.02)[1]
-    from matplotlib.figure import Figure
-    fig = Figure(figsize=(14.0, 5.5), constrained_layout=True)
-    ax3 = fig.add_subplot(1, 2, 1, projection="3d")
-    axy = fig.add_subplot(1, 2, 2)
+    fig, ((ax3, axy),) = new_figure(1, 2, width=14.0, row_height=5.5, column_projections=("3d", None))
     ax3.plot(*curve.T, ":", color="black", lw=1.5, label="reference")
     axy.plot(curve[:, 0], curve[:, 1], ":", color="black", lw=1.5, label="reference")
     for mode, condition in (*((m, "wind_mass") for m in MODES), ("feedforward_along", THRUST)):

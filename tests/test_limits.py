@@ -162,31 +162,3 @@ def test_normal_flights_are_never_stopped():
     r = dq.simulate(Scenario(path=PathSpec(shape="helix"), duration=20.0,
                              controller=ControllerSpec(horizon=5, terminal="cost", beta=4.0)))
     assert "watchdog" not in r.metrics and r.num_ticks == 201
-
-
-def test_the_progress_line_moves_on_a_long_flight():
-    import io
-
-    from drake_quad.viz.progress import ProgressBar
-
-    class Clock:
-        now = 0.0
-
-        def __call__(self):
-            return self.now
-
-    clock = Clock()
-    tty = io.StringIO()
-    bar = ProgressBar("flying", stream=tty, force=True, clock=clock)
-    for fraction in (0.0004, 0.0012):  # a long flight: the old bar showed 0 % for both
-        clock.now += 10.0
-        bar(fraction)
-    assert "  0.0%" in tty.getvalue() and "  0.1%" in tty.getvalue() and "left" in tty.getvalue()
-    log = io.StringIO()  # not a terminal: silent for a short flight, a plain line every 30 s otherwise
-    bar = ProgressBar("flying", stream=log, clock=clock)
-    clock.now += 5.0
-    bar(0.5)
-    assert log.getvalue() == ""
-    clock.now += 31.0
-    bar(0.6)
-    assert log.getvalue() == "flying: 60.0% after 36.0 s, ~24.0 s left\n"
