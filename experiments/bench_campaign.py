@@ -31,13 +31,14 @@ from __future__ import annotations
 
 import argparse
 import dataclasses
-import json
 import math
 import os
 import sys
 import time
 
 import numpy as np
+
+from drake_quad_experiments.common import write_benchmark_json
 
 DEFAULT_COUNT = 200
 DEFAULT_WORKERS = 2
@@ -241,17 +242,6 @@ def format_table(report: dict) -> str:
     return "\n".join(lines)
 
 
-def write_json(report: dict, path: str) -> None:
-    """Write whole or not at all, refusing a concurrent writer (drake_quad.io.output_folder.output_file)."""
-    from drake_quad.io.output_folder import output_file
-    from drake_quad.io.result_files import jsonable
-
-    with output_file(path, what="benchmark", flag="--out") as tmp:
-        with open(tmp, "w") as f:
-            json.dump(jsonable(report), f, indent=2)
-            f.write("\n")
-
-
 def main(argv=None) -> int:
     ap = argparse.ArgumentParser(description=__doc__.split("\n")[0])
     ap.add_argument("--count", type=int, default=None, help=f"flights (default {DEFAULT_COUNT}; even)")
@@ -268,7 +258,7 @@ def main(argv=None) -> int:
                            scheduler=args.scheduler, validate=min(args.validate, 1000) if args.smoke else args.validate)
     report["settings"]["smoke"] = bool(args.smoke)
     print(format_table(report))
-    write_json(report, args.out)
+    write_benchmark_json(report, args.out)
     _log(f"[bench_campaign] wrote {args.out}")
     return 0
 

@@ -26,7 +26,6 @@ Times are wall-clock on a shared machine: compare rows of one run, not runs.
 from __future__ import annotations
 
 import argparse
-import json
 import sys
 import time
 
@@ -41,6 +40,7 @@ from drake_quad.reference.tracking_reference import TrackingReference
 from drake_quad.reference.trajectories import smooth_profile
 from drake_quad.simulation.closed_loop import build_closed_loop, run
 from drake_quad.simulation.scenario import ControllerSpec, DisturbanceSpec, PathSpec, Scenario
+from drake_quad_experiments.common import write_benchmark_json
 
 DEFAULT_OUT = "results/bench_tracking.json"
 SHAPES = (("lissajous", 4, 1.0, 1.0), ("helix", 4, 1.0, 1.0), ("zigzag", 1, 1.0, 1.0),
@@ -171,16 +171,6 @@ def format_tables(report: dict) -> str:
     return "\n".join(lines)
 
 
-def write_json(report: dict, path: str) -> None:
-    """Write whole or not at all (drake_quad.io.output_folder.output_file)."""
-    from drake_quad.io.output_folder import output_file
-
-    with output_file(path, what="benchmark", flag="--out") as tmp:
-        with open(tmp, "w") as f:
-            json.dump(report, f, indent=2)
-            f.write("\n")
-
-
 def main(argv=None) -> int:
     ap = argparse.ArgumentParser(description=__doc__.split("\n")[0])
     ap.add_argument("--out", default=DEFAULT_OUT, help=f"JSON output (default {DEFAULT_OUT})")
@@ -195,7 +185,7 @@ def main(argv=None) -> int:
                   "flights": bench_flights()}
     report["settings"] = {"smoke": bool(args.smoke), "ticks": args.ticks, "dt": 0.1, "horizon": 10}
     print(format_tables(report))
-    write_json(report, args.out)
+    write_benchmark_json(report, args.out)
     print(f"[bench_tracking] wrote {args.out}", file=sys.stderr)
     return 0
 

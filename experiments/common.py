@@ -147,6 +147,15 @@ class StudyOutput:
         return path
 
 
+def write_benchmark_json(report: dict, path: str | os.PathLike) -> None:
+    """Write a benchmark's report as JSON (``jsonable``: inf as "inf", NaN as null) to ``path``,
+    whole or not at all, refusing a concurrent writer (drake_quad.io.output_folder.output_file)."""
+    from drake_quad.io.output_folder import output_file
+
+    with output_file(path, what="benchmark", flag="--out") as tmp:
+        Path(tmp).write_text(json.dumps(jsonable(report), indent=2) + "\n")
+
+
 def verdict_text(holds) -> str:
     """'holds', 'does not hold' or 'partly' for a Claim's verdict."""
     return {True: "holds", False: "does not hold", None: "partly"}[holds]

@@ -229,29 +229,26 @@ def _fig12(output, by_key):
 
 def _fig13(output, by_key):
     fig, axes = new_figure(1, 2, width=11.0, row_height=3.8)
-    ax = axes[0][0]
+    costs, decrease = axes[0]
     for key, color, label in ((HEADLINE, "tab:blue", "nonlinear, σ = 0.01 m"),
                               (("linear", False, "cost"), "tab:green", "linear, no noise")):
         _, r, a = by_key[key]
-        ax.plot(r.t, np.maximum(a["_series"]["V"], 1e-16), color=color, lw=1.3, label=f"V*(x_t), {label}")
-        ax.plot(r.t, np.maximum(a["_series"]["ell"], 1e-16), color=color, ls=":", lw=1.0, label=f"ℓ(x_t, u_t), {label}")
-    ax.set_yscale("log")
-    ax.set_ylim(1e-12, 20)
-    ax.set(title="Optimal cost and stage cost", xlabel="time (s)", ylabel="cost (–)")
-    ax.grid(alpha=0.3, which="both")
-    ax.legend(fontsize=7, loc="upper right")
-    ax = axes[0][1]
-    for key, color, label in ((HEADLINE, "tab:blue", "nonlinear, σ = 0.01 m"),
-                              (("linear", False, "cost"), "tab:green", "linear, no noise")):
-        _, r, a = by_key[key]
-        ax.plot(r.t[:-1], a["_series"]["moving"], color=color, lw=1.0, label=f"target of each tick, {label}")
-        ax.plot(r.t[:-1], a["_series"]["same"], color=color, ls="--", lw=1.0, label=f"target held fixed, {label}")
-    ax.axhline(0.0, color="black", lw=0.8)
-    ax.set_yscale("symlog", linthresh=1e-6)
-    ax.set(title="Decrease: V*(x⁺) − V*(x) + ℓ(x, u) ≤ 0 ? (symlog)", xlabel="time (s)",
-           ylabel="excess (–; > 0 violates)")
-    ax.grid(alpha=0.3)
-    ax.legend(fontsize=7, loc="lower right")
+        series = a["_series"]
+        costs.plot(r.t, np.maximum(series["V"], 1e-16), color=color, lw=1.3, label=f"V*(x_t), {label}")
+        costs.plot(r.t, np.maximum(series["ell"], 1e-16), color=color, ls=":", lw=1.0, label=f"ℓ(x_t, u_t), {label}")
+        decrease.plot(r.t[:-1], series["moving"], color=color, lw=1.0, label=f"target of each tick, {label}")
+        decrease.plot(r.t[:-1], series["same"], color=color, ls="--", lw=1.0, label=f"target held fixed, {label}")
+    costs.set_yscale("log")
+    costs.set_ylim(1e-12, 20)
+    costs.set(title="Optimal cost and stage cost", xlabel="time (s)", ylabel="cost (–)")
+    costs.grid(alpha=0.3, which="both")
+    costs.legend(fontsize=7, loc="upper right")
+    decrease.axhline(0.0, color="black", lw=0.8)
+    decrease.set_yscale("symlog", linthresh=1e-6)
+    decrease.set(title="Decrease: V*(x⁺) − V*(x) + ℓ(x, u) ≤ 0 ? (symlog)", xlabel="time (s)",
+                 ylabel="excess (–; > 0 violates)")
+    decrease.grid(alpha=0.3)
+    decrease.legend(fontsize=7, loc="lower right")
     fig.suptitle("Fig. 13: Lyapunov decrease of the offset-free MPC (Q = 0.1·I, R = 0.01·I, β = 4)", fontsize=9)
     output.figure(fig, "fig13_lyapunov.png")
 
