@@ -13,7 +13,7 @@ import numpy as np
 from drake_quad.control.constraints import input_polytope
 from drake_quad.control.controller_base import Fallback, MpcStatus
 from drake_quad.control.weights import default_weights
-from drake_quad.evaluation.flight_task import FlightTask
+from drake_quad.evaluation.flight_task import FlightTask, flight_task
 from drake_quad.evaluation.lyapunov import lyapunov_decrease, stage_costs
 from drake_quad.evaluation.verdict import judge
 from drake_quad.model.dynamics import PITCH, ROLL
@@ -77,16 +77,18 @@ def input_violation(u, model: LinearModel, kind: str = "box") -> float:
 
 
 def flight_metrics(result, model: LinearModel, *, Q=None, R=None, input_constraints: str = "box",
-                   tolerance: float = 0.01, disturbance_model: str = "output", stop: dict | None = None,
+                   tolerance: float = 0.01, disturbance_model: str | None = None, stop: dict | None = None,
                    task: FlightTask | None = None) -> dict:
     """The standard metrics of a SimulationResult (plain floats and ints).
 
+    ``task`` is what the flight was asked to do (default ``flight_task(result.scenario)``);
+    ``disturbance_model`` defaults to the task's.
+
     final_error: ‖p − y_ref‖ at the last tick (true position), m.
     final_output_error: ‖ȳ − y_ref‖ with ȳ the mean measured output over the last
-        second (averages the noise), m. With an offset d on the measurement (the
-        paper's disturbance case) offset-free control brings the *measured* output
-        to y_ref, so this is the error that goes to zero; the true position settles
-        at y_ref − d and final_error stays ‖d‖.
+        second (averages the noise), m: the error offset-free control drives to zero
+        under an offset d on the measurement (the true position settles at y_ref − d,
+        and final_error at ‖d‖).
     settling_time: first time after which ‖p − y_ref‖ stays ≤ ``tolerance``, s
         (true position; see final_output_error for the offset case).
     rmse: RMS of ‖p − y_ref‖ over the flight, m.
@@ -101,10 +103,11 @@ def flight_metrics(result, model: LinearModel, *, Q=None, R=None, input_constrai
     solve_time_median / _p95 / _p99 / _max: s.
     verdict ("ok", "degraded" or "failed"), reasons and notes (lists of {code,
         severity, text}), lyapunov (the decrease where it is meaningful, or
-        {"skipped": why}): see ``verdict.judge``, which reads ``task`` (default: from
-        ``result.scenario``); ``stop`` is the watchdog's record when ``closed_loop.run``
-        stopped the flight early (also kept as "watchdog").
+        {"skipped": why}): see ``verdict.judge``; ``stop`` is the watchdog's record when
+        ``closed_loop.run`` stopped the flight early (also kept as "watchdog").
     """
+    task = flight_task(result.scenario) if task is None else task
+    disturbance_model = task.disturbance_model if disturbance_model is None else disturbance_model
     Q0, R0 = default_weights()
     Q = Q0 if Q is None else np.asarray(Q)
     R = R0 if R is None else np.asarray(R)

@@ -90,10 +90,6 @@ class QuadrotorVisualizer(LeafSystem):
         self._last_time = -math.inf
         self._camera_set = False
 
-    @property
-    def scene(self) -> QuadrotorScene:
-        return self._scene
-
     def get_input_port_state(self):
         return self._state_port
 

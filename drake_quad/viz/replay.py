@@ -28,9 +28,7 @@ __all__ = [
     "DEFAULT_MAX_HORIZON_POINTS",
     "DEFAULT_PATH_CHUNK",
     "MAX_PATH_CHUNKS",
-    "ReplayClock",
     "ReplayInfo",
-    "animated_ticks",
     "horizon_indices",
     "save_replay",
 ]
@@ -84,7 +82,7 @@ class _Flight:
 
 
 @dataclass(frozen=True)
-class ReplayClock:
+class _ReplayClock:
     """When each tick is recorded: at ``fps`` frames per second, tick k inside frame
     ``frame[k]`` (one frame per control period when the rate is a whole number of Hz)."""
 
@@ -92,7 +90,7 @@ class ReplayClock:
     frame: np.ndarray
 
     @classmethod
-    def for_times(cls, t) -> ReplayClock:
+    def for_times(cls, t) -> _ReplayClock:
         """The clock of ticks at times ``t`` (T,), s."""
         t = np.asarray(t, float)
         dt = float(np.median(np.diff(t))) if len(t) > 1 else 1.0
@@ -115,7 +113,7 @@ def horizon_indices(num_points: int, max_points: int) -> np.ndarray:
     return np.unique(np.round(np.linspace(0, num_points - 1, max_points)).astype(int))
 
 
-def animated_ticks(num_ticks: int, max_frames: int) -> np.ndarray:
+def _animated_ticks(num_ticks: int, max_frames: int) -> np.ndarray:
     """Every ``ceil(num_ticks / max_frames)``-th tick, and always the last one."""
     stride = max(1, math.ceil(num_ticks / max_frames))
     ticks = np.arange(0, num_ticks, stride)
@@ -145,8 +143,8 @@ def save_replay(
     flown path are lines; the flown path appears piece by piece (``path_chunk``
     seconds each, longer on flights of over ``MAX_PATH_CHUNKS`` pieces) as the
     vehicle flies it. At most ``max_frames`` ticks are animated (every
-    ``stride``-th, see :func:`animated_ticks`; the viewer interpolates between
-    them) and at most ``max_horizon_points`` points of each horizon are drawn (see
+    ``stride``-th, stride = ceil(T / max_frames), and the last; the viewer
+    interpolates between them) and at most ``max_horizon_points`` points of each horizon are drawn (see
     :func:`horizon_indices`). Open ``path#t=12.5`` to start paused at 12.5 s.
 
     Args:
@@ -176,8 +174,8 @@ def save_replay(
     check_writable_folder(path)
     _check_budget(max_frames, max_horizon_points, path_chunk)
     flight = _checked_flight(result, reference_path)
-    clock = ReplayClock.for_times(flight.t)
-    ticks = animated_ticks(len(flight.t), max_frames)
+    clock = _ReplayClock.for_times(flight.t)
+    ticks = _animated_ticks(len(flight.t), max_frames)
     horizon = horizon_indices(flight.plan.shape[1], max_horizon_points) if flight.plan.shape[1] else np.arange(0)
 
     mc = make_meshcat(quiet=True) if meshcat is None else meshcat
@@ -249,7 +247,7 @@ def _draw_still_scene(scene: QuadrotorScene, flight: _Flight) -> float:
     return scene.add_scale_marker(everything)
 
 
-def _record_ticks(scene: QuadrotorScene, flight: _Flight, ticks, horizon, clock: ReplayClock) -> None:
+def _record_ticks(scene: QuadrotorScene, flight: _Flight, ticks, horizon, clock: _ReplayClock) -> None:
     """Record the vehicle, the moving target and the plan at each animated tick."""
     target_moves = bool(np.any(np.ptp(flight.y_ref, axis=0) > 1e-9))
     for k in ticks:

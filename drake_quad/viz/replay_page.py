@@ -50,7 +50,7 @@ _SEEK_SCRIPT = """
 
 # The flight's time on screen: a small label, redrawn every animation frame from the
 # viewer's animator (its ``time`` follows playback and the time slider). The viewer shows
-# frame floor(time·fps), and tick k is recorded inside frame k (see ReplayClock in
+# frame floor(time·fps), and tick k is recorded inside frame k (see _ReplayClock in
 # drake_quad/viz/replay.py), so the tick on screen is at floor(time·fps)/fps after the start.
 _CLOCK_SCRIPT = """
 <div id="drake-quad-clock" style="position:fixed;left:12px;bottom:12px;z-index:1000;padding:2px 8px;
