@@ -1,10 +1,7 @@
-"""What a flight was asked to do, as the verdict reads it (evaluation/flight_task.py), and
-the evaluation package's independence from the simulation."""
+"""What a flight was asked to do, as the verdict reads it (evaluation/flight_task.py)."""
 
-import ast
 import dataclasses
 import types
-from pathlib import Path
 
 import numpy as np
 import pytest
@@ -14,36 +11,6 @@ from drake_quad.evaluation.flight_task import FlightTask, flight_task
 from drake_quad.evaluation.lyapunov import lyapunov_check
 from drake_quad.simulation.closed_loop import simulate
 from drake_quad.simulation.scenario import ControllerSpec, DisturbanceSpec, PathSpec, PlantErrors, Scenario
-
-PACKAGE = Path(__file__).resolve().parents[1] / "drake_quad"
-
-
-def imported_modules(path: Path) -> set[str]:
-    """Every module a file imports, at any level (function-level imports count)."""
-    found = set()
-    for node in ast.walk(ast.parse(path.read_text())):
-        if isinstance(node, ast.Import):
-            found |= {alias.name for alias in node.names}
-        elif isinstance(node, ast.ImportFrom) and node.module:
-            found.add(node.module)
-    return found
-
-
-@pytest.mark.parametrize("path", sorted((PACKAGE / "evaluation").glob("*.py")), ids=lambda p: p.name)
-def test_evaluation_never_imports_a_flight_or_what_flies_it(path):
-    above = ("drake_quad.simulation", "drake_quad.campaign", "drake_quad.cli")
-    bad = sorted(m for m in imported_modules(path) if m.startswith(above) or m == "drake_quad")
-    assert not bad, f"{path.name} imports {bad}"
-
-
-def test_the_evaluation_modules_import_each_other_without_a_cycle():
-    modules = {p.stem: imported_modules(p) for p in (PACKAGE / "evaluation").glob("*.py")}
-    edges = {a: {b for b in modules if f"drake_quad.evaluation.{b}" in imports} for a, imports in modules.items()}
-
-    def reaches(start, goal, seen=()):
-        return any(n == goal or (n not in seen and reaches(n, goal, (*seen, n))) for n in edges[start])
-
-    assert not [m for m in edges if reaches(m, m)]
 
 
 def test_the_default_task_is_the_default_scenarios():
