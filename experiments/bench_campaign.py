@@ -22,7 +22,7 @@ worker), and divided by W × efficiency for W workers, plus building and validat
 The per-flight numbers are checked to be identical between the two runs (except the
 wall-clock measurements).
 
-Run:  python -m experiments.bench_campaign [--count 200] [--workers 2] [--repeats 1]
+Run:  python -m drake_quad_experiments.bench_campaign [--count 200] [--workers 2] [--repeats 1]
                                            [--scheduler ADDRESS] [--validate 10000] [--smoke] [--out FILE]
 The machine is shared: the JSON records the load average before and after.
 """
@@ -31,13 +31,14 @@ from __future__ import annotations
 
 import argparse
 import dataclasses
-import json
 import math
 import os
 import sys
 import time
 
 import numpy as np
+
+from drake_quad_experiments.common import write_benchmark_json
 
 DEFAULT_COUNT = 200
 DEFAULT_WORKERS = 2
@@ -128,8 +129,7 @@ def _memory_summary(samples: list[dict]) -> dict:
 def run_benchmark(*, count: int, workers: int, repeats: int, scheduler: str | None = None,
                   validate: int = ESTIMATE_FLIGHTS) -> dict:
     from drake_quad.campaign.executors import SerialExecutor, describe_executor, make_executor
-    from drake_quad.campaign.report import versions
-    from drake_quad_experiments.reproduce import machine_info
+    from drake_quad.evaluation.machine import machine_info
 
     spec = _spec(count)
     load_before = _load()
@@ -182,7 +182,7 @@ def run_benchmark(*, count: int, workers: int, repeats: int, scheduler: str | No
     report = {
         "benchmark": "bench_campaign",
         "created_utc": time.strftime("%Y-%m-%dT%H:%M:%SZ", time.gmtime()),
-        "machine": machine_info(), "versions": versions(),
+        "machine": machine_info(),
         "load_average": {"before": load_before, "after": load_after},
         "settings": {"count": count, "workers": n_workers, "repeats": repeats, "spec": "experiments/campaigns/"
                      "robustness.yaml (first count flights)", "fingerprint": spec.fingerprint(),
@@ -242,17 +242,6 @@ def format_table(report: dict) -> str:
     return "\n".join(lines)
 
 
-def write_json(report: dict, path: str) -> None:
-    """Write whole or not at all, refusing a concurrent writer (drake_quad.io.output_folder.output_file)."""
-    from drake_quad.io.output_folder import output_file
-    from drake_quad.io.result_files import jsonable
-
-    with output_file(path, what="benchmark", flag="--out") as tmp:
-        with open(tmp, "w") as f:
-            json.dump(jsonable(report), f, indent=2)
-            f.write("\n")
-
-
 def main(argv=None) -> int:
     ap = argparse.ArgumentParser(description=__doc__.split("\n")[0])
     ap.add_argument("--count", type=int, default=None, help=f"flights (default {DEFAULT_COUNT}; even)")
@@ -269,7 +258,7 @@ def main(argv=None) -> int:
                            scheduler=args.scheduler, validate=min(args.validate, 1000) if args.smoke else args.validate)
     report["settings"]["smoke"] = bool(args.smoke)
     print(format_table(report))
-    write_json(report, args.out)
+    write_benchmark_json(report, args.out)
     _log(f"[bench_campaign] wrote {args.out}")
     return 0
 

@@ -13,6 +13,8 @@ import numpy as np
 from drake_quad.control.constraints import input_polytope
 from drake_quad.control.controller_base import Fallback, MpcStatus
 from drake_quad.control.weights import default_weights
+from drake_quad.evaluation.flight_task import FlightTask, flight_task
+from drake_quad.evaluation.lyapunov import lyapunov_decrease, stage_costs
 from drake_quad.evaluation.verdict import judge
 from drake_quad.model.dynamics import PITCH, ROLL
 from drake_quad.model.linear_model import LinearModel
@@ -20,13 +22,11 @@ from drake_quad.model.linear_model import LinearModel
 __all__ = [
     "angle_violation",
     "input_violation",
-    "lyapunov_decrease",
     "max_tilt",
     "position_errors",
     "rmse",
     "settling_time",
-    "stage_costs",
-    "summarize",
+    "flight_metrics",
 ]
 
 
@@ -76,36 +76,19 @@ def input_violation(u, model: LinearModel, kind: str = "box") -> float:
     return float(input_polytope(model, kind).violation_many(u).max()) if len(u) else 0.0
 
 
-def stage_costs(state, u, x_ref, u_ref, Q, R) -> np.ndarray:
-    """ℓ_k = (x_k − x_ref,k)ᵀQ(·) + (u_k − u_ref,k)ᵀR(·) per tick."""
-    e, du = np.asarray(state) - np.asarray(x_ref), np.asarray(u) - np.asarray(u_ref)
-    return np.einsum("ij,jk,ik->i", e, Q, e) + np.einsum("ij,jk,ik->i", du, R, du)
-
-
-def lyapunov_decrease(cost, stage_cost, *, rel_tol: float = 1e-6, abs_tol: float = 1e-9) -> dict:
-    """Check V_{k+1} − V_k ≤ −ℓ_k on consecutive ticks where both costs are finite.
-
-    Returns checked (pairs), violations (count), max_excess (max of V_{k+1} − V_k + ℓ_k).
-    """
-    V, ell = np.asarray(cost, float), np.asarray(stage_cost, float)
-    ok = np.isfinite(V[:-1]) & np.isfinite(V[1:])
-    if not np.any(ok):
-        return {"checked": 0, "violations": 0, "max_excess": math.nan}
-    excess = (V[1:] - V[:-1] + ell[:-1])[ok]
-    tol = rel_tol * np.abs(V[:-1][ok]) + abs_tol
-    return {"checked": int(ok.sum()), "violations": int(np.sum(excess > tol)), "max_excess": float(excess.max())}
-
-
-def summarize(result, model: LinearModel, *, Q=None, R=None, input_constraints: str = "box",
-              tolerance: float = 0.01, disturbance_model: str = "output", stop: dict | None = None) -> dict:
+def flight_metrics(result, model: LinearModel, *, Q=None, R=None, input_constraints: str = "box",
+                   tolerance: float = 0.01, disturbance_model: str | None = None, stop: dict | None = None,
+                   task: FlightTask | None = None) -> dict:
     """The standard metrics of a SimulationResult (plain floats and ints).
+
+    ``task`` is what the flight was asked to do (default ``flight_task(result.scenario)``);
+    ``disturbance_model`` defaults to the task's.
 
     final_error: ‖p − y_ref‖ at the last tick (true position), m.
     final_output_error: ‖ȳ − y_ref‖ with ȳ the mean measured output over the last
-        second (averages the noise), m. With an offset d on the measurement (the
-        paper's disturbance case) offset-free control brings the *measured* output
-        to y_ref, so this is the error that goes to zero; the true position settles
-        at y_ref − d and final_error stays ‖d‖.
+        second (averages the noise), m: the error offset-free control drives to zero
+        under an offset d on the measurement (the true position settles at y_ref − d,
+        and final_error at ‖d‖).
     settling_time: first time after which ‖p − y_ref‖ stays ≤ ``tolerance``, s
         (true position; see final_output_error for the offset case).
     rmse: RMS of ‖p − y_ref‖ over the flight, m.
@@ -113,17 +96,18 @@ def summarize(result, model: LinearModel, *, Q=None, R=None, input_constraints: 
     max_tilt: largest tilt of the body from the vertical, acos(cos φ cos θ), rad.
     solver_failures: ticks whose status was INFEASIBLE or SOLVER_FAILED.
     fallback_count: ticks that applied a fallback input.
-    lyapunov_checked / lyapunov_violations / lyapunov_max_excess: see lyapunov_decrease;
-        each tick's cost is for its own target, so with a moving target (a path, or
-        a noisy d̂) the decrease need not hold even for a perfect model.
+    lyapunov_checked / lyapunov_violations / lyapunov_max_excess: see
+        ``lyapunov.lyapunov_decrease`` (over every tick, each cost for its own target).
     final_disturbance_error: ‖d − d̂‖ at the last tick, m (output model; NaN for
         the force model, whose d̂ is in N).
     solve_time_median / _p95 / _p99 / _max: s.
     verdict ("ok", "degraded" or "failed"), reasons and notes (lists of {code,
         severity, text}), lyapunov (the decrease where it is meaningful, or
-        {"skipped": why}): see ``verdict.judge``; ``stop`` is the watchdog's record
-        when ``closed_loop.run`` stopped the flight early (also kept as "watchdog").
+        {"skipped": why}): see ``verdict.judge``; ``stop`` is the watchdog's record when
+        ``closed_loop.run`` stopped the flight early (also kept as "watchdog").
     """
+    task = flight_task(result.scenario) if task is None else task
+    disturbance_model = task.disturbance_model if disturbance_model is None else disturbance_model
     Q0, R0 = default_weights()
     Q = Q0 if Q is None else np.asarray(Q)
     R = R0 if R is None else np.asarray(R)
@@ -158,5 +142,5 @@ def summarize(result, model: LinearModel, *, Q=None, R=None, input_constraints: 
     }
     if stop is not None:
         metrics["watchdog"] = dict(stop)
-    metrics.update(judge(result, metrics=metrics, stop=stop, Q=Q, R=R).as_metrics())
+    metrics.update(judge(result, task=task, metrics=metrics, stop=stop, Q=Q, R=R).as_metrics())
     return metrics
