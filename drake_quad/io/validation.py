@@ -6,6 +6,7 @@ can find the offending key at once (the messages are part of the tested API).
 
 from __future__ import annotations
 
+import contextlib
 import math
 import os
 import stat
@@ -17,6 +18,19 @@ import numpy as np
 class ConfigError(ValueError):
     """A configuration file or value is wrong; the message names the file and the key
     (public as ``drake_quad.ConfigError``, from ``yaml_io``)."""
+
+
+@contextlib.contextmanager
+def as_config_error():
+    """Re-raise a ``ValueError`` of the checks inside the block as a ``ConfigError`` with
+    the same message (which starts with the field), for constructors of systems whose
+    arguments are scenario fields."""
+    try:
+        yield
+    except ConfigError:
+        raise
+    except ValueError as e:
+        raise ConfigError(str(e)) from None
 
 
 def positive_finite(field: str, value) -> float:
@@ -69,6 +83,14 @@ def finite_vector(field: str, value, size: int | None = None) -> tuple[float, ..
     if not np.all(np.isfinite(arr)):
         raise ValueError(f"{field}: every entry must be finite, got {cut(value)}")
     return tuple(float(v) for v in arr)
+
+
+def nonnegative_vector(field: str, value, size: int) -> tuple[float, ...]:
+    """Return ``value`` as a tuple of ``size`` finite floats, each >= 0."""
+    values = finite_vector(field, value, size)
+    if min(values) < 0.0:
+        raise ValueError(f"{field}: every entry must be >= 0, got {cut(value)}")
+    return values
 
 
 def finite_matrix(field: str, value, shape: tuple[int, int]) -> np.ndarray:

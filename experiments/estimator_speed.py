@@ -1,0 +1,211 @@
+"""How fast the force observer estimates a wind step and a mass error: designed gain vs fixed L.
+
+The loop is composed by hand (``DiagramBuilder``, no ``build_closed_loop``): the nonlinear
+plant hovering at [0, 0, 1] m, a ``StateSensor`` between it and everything that reads the
+state, the MPC (N = 10, terminal cost, ZOH hover model, a flat reference per stage from
+``TrackingReference``) and the force observer with its thrust offset
+(``InputDisturbanceObserver(..., thrust_offset=True)``), whose d̂ and δT̂ feed the MPC and
+the reference. Two disturbances, each alone:
+
+* ``wind``: a world force [F, 0, 0] that appears at t = 1 s (F = 1 N, 16 % of the weight);
+  the estimate is ŵ_x, the truth F;
+* ``mass``: a plant heavier than the controller's model by 10 % from t = 0; the estimate is
+  the thrust offset δT̂, the truth −Δm·g (the thrust the model is short of in hover).
+
+Time to estimate: from the onset until the estimate stays within 10 % of the truth for the
+rest of the flight (``None`` if it is not within 10 % at the end). Gains: the paper's L = 0.1,
+L = 0.5, and the Kalman gain of ``design_observer_gain`` with ``EstimatorSpec()``'s
+defaults and the sensor's own noise as ``measurement_std``; each without state noise and with
+``NOISE`` (seeded). The estimate's standard deviation over the flight's last 3 s (the error
+about the truth there) is reported beside the time.
+
+    python -m experiments.estimator_speed [--smoke] [--out numbers.json]
+"""
+
+from __future__ import annotations
+
+import argparse
+import dataclasses
+import json
+import sys
+from dataclasses import dataclass
+
+import numpy as np
+from pydrake.systems.analysis import ApplySimulatorConfig, Simulator, SimulatorConfig
+from pydrake.systems.framework import DiagramBuilder
+from pydrake.systems.primitives import LogVectorOutput, TrajectorySource
+from pydrake.trajectories import PiecewisePolynomial
+
+from drake_quad.control.mpc import MpcConfig, MpcController
+from drake_quad.estimation.observer import InputDisturbanceObserver
+from drake_quad.estimation.observer_design import EstimatorSpec, design_observer_gain
+from drake_quad.estimation.state_sensor import StateSensor
+from drake_quad.io.result_files import atomic_write_bytes, jsonable
+from drake_quad.model.linear_model import hover_linear_model
+from drake_quad.model.params import QuadrotorParams
+from drake_quad.model.plant import QuadrotorPlant
+from drake_quad.reference.tracking_reference import TrackingReference
+from drake_quad.reference.trajectories import constant_reference
+
+DT = 0.1  # s
+HORIZON = 10
+TARGET = (0.0, 0.0, 1.0)  # m
+WIND = 1.0  # N, along x
+WIND_ONSET = 1.0  # s
+MASS_SCALE = 1.1
+NOISE = (0.005, 0.02, 0.005, 0.01)  # m, m/s, rad, rad/s
+TOLERANCE = 0.1  # of the true value
+DURATION = 12.0  # s
+SMOKE_DURATION = 3.0  # s
+TAIL = 3.0  # s: the window of the estimate's spread
+GAINS = ("L = 0.1", "L = 0.5", "designed")
+DISTURBANCES = ("wind", "mass")
+
+
+@dataclass(frozen=True)
+class Flight:
+    """One flight's estimate: t (T,), estimate (T,) and its truth, the onset (s), and the
+    true position's distance from the target (T,), m."""
+
+    t: np.ndarray
+    estimate: np.ndarray
+    truth: float
+    onset: float
+    position_error: np.ndarray
+
+
+def gain_for(name: str, model, state_noise_std) -> np.ndarray:
+    """The 3×3 observer gain a column of the table uses."""
+    if name == "designed":
+        spec = EstimatorSpec().with_measurement_std(state_noise_std)
+        return design_observer_gain(model, spec, thrust_offset=True)
+    return float(name.split("=")[1]) * np.eye(3)
+
+
+def fly(disturbance: str, gain, *, state_noise_std=(0.0,) * 4, duration: float = DURATION, seed: int = 0,
+        params: QuadrotorParams | None = None) -> Flight:
+    """Hover at TARGET under one disturbance ("wind" or "mass") with the observer gain ``gain``
+    (scalar or 3×3); returns the estimate of the disturbed component and its truth."""
+    nominal = QuadrotorParams() if params is None else params
+    true = dataclasses.replace(nominal, mass=nominal.mass * MASS_SCALE) if disturbance == "mass" else nominal
+    model = hover_linear_model(nominal, dt=DT, discretization="zoh")
+
+    builder = DiagramBuilder()
+    plant = builder.AddNamedSystem("plant", QuadrotorPlant(true))
+    force = WIND if disturbance == "wind" else 0.0
+    wind = PiecewisePolynomial.ZeroOrderHold([0.0, WIND_ONSET, duration + 1.0],
+                                             np.array([[0.0, force, force], [0.0] * 3, [0.0] * 3]))
+    wind_source = builder.AddNamedSystem("wind", TrajectorySource(wind))
+    sensor = builder.AddNamedSystem("state_sensor", StateSensor(state_noise_std, period=DT, seed=seed))
+    reference = builder.AddNamedSystem("tracking_reference", TrackingReference(
+        constant_reference(TARGET, duration + 1.0), model, horizon=HORIZON, disturbance_model="input"))
+    controller = builder.AddNamedSystem("controller", MpcController(
+        model, MpcConfig(horizon=HORIZON, terminal="cost", preview=True)))
+    observer = builder.AddNamedSystem("observer", InputDisturbanceObserver(model, gain, thrust_offset=True))
+
+    builder.Connect(wind_source.get_output_port(), plant.get_input_port_external_force())
+    builder.Connect(plant.get_output_port_state(), sensor.get_input_port_state())
+    measured = sensor.get_output_port_measured_state()
+    builder.Connect(measured, controller.get_input_port_state())
+    builder.Connect(measured, observer.get_input_port_state())
+    builder.Connect(controller.get_output_port_u(), plant.get_input_port_u())
+    builder.Connect(controller.get_output_port_u(), observer.get_input_port_u())
+    builder.Connect(reference.get_output_port_x_ref(), controller.get_input_port_x_ref())
+    builder.Connect(reference.get_output_port_u_ref(), controller.get_input_port_u_ref())
+    builder.Connect(observer.get_output_port_d_hat(), controller.get_input_port_disturbance_force())
+    builder.Connect(observer.get_output_port_d_hat(), reference.get_input_port_d_hat())
+    offset = observer.get_output_port_input_disturbance()
+    builder.Connect(offset, controller.get_input_port_input_disturbance())
+    builder.Connect(offset, reference.get_input_port_input_disturbance())
+    # The observer's outputs are direct feedthrough: a log at t_k shows the estimate of tick k.
+    force_log = LogVectorOutput(observer.get_output_port_d_hat(), builder, DT)
+    offset_log = LogVectorOutput(offset, builder, DT)
+    state_log = LogVectorOutput(plant.get_output_port_state(), builder, DT)
+    diagram = builder.Build()
+
+    simulator = Simulator(diagram)
+    ApplySimulatorConfig(SimulatorConfig(integration_scheme="runge_kutta3", accuracy=1e-6, max_step_size=DT,
+                                         use_error_control=True), simulator)
+    context = simulator.get_mutable_context()
+    x0 = np.zeros(12)
+    x0[:3] = TARGET
+    plant.GetMyMutableContextFromRoot(context).SetContinuousState(x0)
+    simulator.AdvanceTo(duration)
+    position_error = np.linalg.norm(state_log.FindLog(context).data()[:3].T - TARGET, axis=1)
+    if disturbance == "wind":
+        log = force_log.FindLog(context)
+        return Flight(t=log.sample_times(), estimate=log.data()[0], truth=WIND, onset=WIND_ONSET,
+                      position_error=position_error)
+    log = offset_log.FindLog(context)
+    return Flight(t=log.sample_times(), estimate=log.data()[0], truth=-(true.mass - nominal.mass) * nominal.gravity,
+                  onset=0.0, position_error=position_error)
+
+
+def time_to_estimate(flight: Flight, tolerance: float = TOLERANCE) -> float | None:
+    """From the onset until the estimate stays within ``tolerance``·|truth| of the truth, s;
+    None if it is outside at the end."""
+    after = flight.t >= flight.onset - 1e-9
+    t, err = flight.t[after], np.abs(flight.estimate[after] - flight.truth)
+    outside = np.flatnonzero(err > tolerance * abs(flight.truth))
+    if outside.size == 0:
+        return 0.0
+    if outside[-1] == t.size - 1:
+        return None
+    return float(t[outside[-1] + 1] - flight.onset)
+
+
+def tail_spread(flight: Flight, tail: float = TAIL) -> float:
+    """The estimate's RMS error about the truth over the last ``tail`` seconds, in N."""
+    late = flight.t >= flight.t[-1] - tail
+    return float(np.sqrt(np.mean((flight.estimate[late] - flight.truth) ** 2)))
+
+
+def measure(*, smoke: bool = False, seed: int = 0) -> list[dict]:
+    """One row per (disturbance, noise, gain): time to within 10 % (s or None), spread (N),
+    the gain's diagonal."""
+    duration = SMOKE_DURATION if smoke else DURATION
+    model = hover_linear_model(dt=DT, discretization="zoh")
+    rows = []
+    for disturbance in DISTURBANCES:
+        for noise in ((0.0,) * 4, NOISE):
+            for name in GAINS:
+                gain = gain_for(name, model, noise)
+                flight = fly(disturbance, gain, state_noise_std=noise, duration=duration, seed=seed)
+                rows.append({"disturbance": disturbance, "state_noise_std": list(noise), "gain": name,
+                             "gain_diagonal": np.diag(gain).tolist(), "truth": flight.truth,
+                             "time_to_10_percent": time_to_estimate(flight), "tail_rms_error": tail_spread(flight)})
+    return rows
+
+
+def table(rows: list[dict]) -> str:
+    """The rows as a Markdown table: time to within 10 % (s) and, in brackets, the last 3 s' RMS error."""
+    lines = ["| disturbance | state noise | " + " | ".join(GAINS) + " |",
+             "|---|---|" + "---|" * len(GAINS)]
+    for disturbance in DISTURBANCES:
+        for noisy in (False, True):
+            cells = []
+            for name in GAINS:
+                row = next(r for r in rows if r["disturbance"] == disturbance and r["gain"] == name
+                           and any(r["state_noise_std"]) == noisy)
+                time = row["time_to_10_percent"]
+                cells.append(f"{'never' if time is None else f'{time:.1f} s'} ({row['tail_rms_error']:.3f} N)")
+            label = f"{NOISE}" if noisy else "none"
+            lines.append(f"| {disturbance} | {label} | " + " | ".join(cells) + " |")
+    return "\n".join(lines)
+
+
+def main(argv=None) -> int:
+    p = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    p.add_argument("--smoke", action="store_true", help=f"{SMOKE_DURATION:g} s flights instead of {DURATION:g} s")
+    p.add_argument("--seed", type=int, default=0, help="the state noise's seed")
+    p.add_argument("--out", help="write the rows as JSON to this file")
+    a = p.parse_args(argv)
+    rows = measure(smoke=a.smoke, seed=a.seed)
+    print(table(rows))
+    if a.out:
+        atomic_write_bytes(a.out, (json.dumps(jsonable(rows), indent=1) + "\n").encode())
+    return 0
+
+
+if __name__ == "__main__":
+    sys.exit(main())
