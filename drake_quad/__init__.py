@@ -33,7 +33,9 @@ from drake_quad.control.target_selection import (
 from drake_quad.control.terminal import Lqr, SetCheck, TerminalSet, terminal_level_set, terminal_set
 from drake_quad.control.weights import DEFAULT_Q_WEIGHT, DEFAULT_R_WEIGHT
 from drake_quad.estimation.observer import DisturbanceObserver, InputDisturbanceObserver
+from drake_quad.estimation.observer_design import EstimatorSpec, design_observer_gain
 from drake_quad.estimation.sensor import GaussianNoise, OutputSensor
+from drake_quad.estimation.state_sensor import StateSensor
 from drake_quad.evaluation.metrics import summarize
 from drake_quad.evaluation.path_metrics import (
     contour_error,
@@ -46,10 +48,13 @@ from drake_quad.evaluation.path_metrics import (
 from drake_quad.io.result_files import ResultFileError, SimulationResult
 from drake_quad.io.typed_yaml import ConfigError, load_config
 from drake_quad.model.dynamics import INPUT_NAMES, STATE_NAMES, quadrotor_dynamics, rotation_matrix
+from drake_quad.model.input_delay import InputDelay, InputDelay_
 from drake_quad.model.linear_model import LinearModel, hover_linear_model
 from drake_quad.model.linear_plant import LinearQuadrotorPlant
+from drake_quad.model.motor_lag import MotorLag, MotorLag_
 from drake_quad.model.params import QuadrotorParams
 from drake_quad.model.plant import QuadrotorPlant, QuadrotorPlant_, hover_state
+from drake_quad.model.rotor_drag import RotorDrag, RotorDrag_
 from drake_quad.model.stage_models import pack_stage_models, unpack_stage_models
 from drake_quad.model.state import QuadrotorInput, QuadrotorState
 from drake_quad.reference.feasibility import (
@@ -110,8 +115,10 @@ __all__ = [
     "DEFAULT_Q_WEIGHT",
     "DEFAULT_R_WEIGHT",
     "DerivativeTable",
+    "design_observer_gain",
     "DisturbanceObserver",
     "DisturbanceSpec",
+    "EstimatorSpec",
     "Fallback",
     "figure_eight_path",
     "flat_state_input",
@@ -124,6 +131,8 @@ __all__ = [
     "hover_state",
     "INPUT_NAMES",
     "input_polytope",
+    "InputDelay",
+    "InputDelay_",
     "InputDisturbanceObserver",
     "linearize_along",
     "LinearModel",
@@ -137,6 +146,8 @@ __all__ = [
     "make_meshcat",
     "min_snap_polynomial",
     "min_snap_profile",
+    "MotorLag",
+    "MotorLag_",
     "MpcConfig",
     "MpcController",
     "MpcInfeasibleError",
@@ -173,6 +184,8 @@ __all__ = [
     "ReplayInfo",
     "ResultFileError",
     "rotation_matrix",
+    "RotorDrag",
+    "RotorDrag_",
     "run",
     "save_replay",
     "save_standard_plots",
@@ -183,6 +196,7 @@ __all__ = [
     "smooth_profile",
     "STATE_NAMES",
     "state_polytope",
+    "StateSensor",
     "subsample",
     "summarize",
     "Target",

@@ -73,8 +73,8 @@ class EstimatorSpec:
     step completely: L = I). Bad values raise ConfigError naming the field.
     """
 
-    disturbance_rate_std: float = 2.0
-    model_error_std: float = 0.05
+    disturbance_rate_std: float = 0.3
+    model_error_std: float = 0.01
     measurement_std: tuple[float, float, float, float] | None = None
 
     def __post_init__(self):

@@ -29,6 +29,7 @@ __all__ = [
     "STATE_NOISE_STREAM",
     "StateSensor",
     "counter_gaussian",
+    "per_state_std",
     "check_state_noise_std",
 ]
 

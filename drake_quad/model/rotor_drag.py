@@ -44,11 +44,11 @@ def check_rotor_drag(drag, field: str = "rotor_drag") -> tuple[float, float, flo
 
 
 def _drag_force_float(x, mass: float, d) -> list[float]:
-    """m·(−R·diag(d)·Rᵀ·v) in plain floats: about 5× cheaper than the generic path."""
-    vx, vy, vz = x[3], x[4], x[5]
-    cf, sf = math.cos(x[6]), math.sin(x[6])
-    ct, st = math.cos(x[7]), math.sin(x[7])
-    cp, sp = math.cos(x[8]), math.sin(x[8])
+    """m·(−R·diag(d)·Rᵀ·v) in plain floats (x a float array): about 4× cheaper than the generic path."""
+    vx, vy, vz, phi, theta, psi = x[3:9].tolist()
+    cf, sf = math.cos(phi), math.sin(phi)
+    ct, st = math.cos(theta), math.sin(theta)
+    cp, sp = math.cos(psi), math.sin(psi)
     r00, r01, r02 = ct * cp, sf * st * cp - cf * sp, cf * st * cp + sf * sp
     r10, r11, r12 = ct * sp, sf * st * sp + cf * cp, cf * st * sp - sf * cp
     r20, r21, r22 = -st, sf * ct, cf * ct
