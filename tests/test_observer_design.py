@@ -139,3 +139,13 @@ def test_a_noiseless_measurement_is_refused_and_so_are_wrong_types():
         design_observer_gain("hover", EstimatorSpec())
     with pytest.raises(ConfigError, match="^estimator: "):
         design_observer_gain(MODELS["zoh"], {"disturbance_rate_std": 1.0})
+
+
+def test_the_spec_loads_from_yaml_data_as_a_scenario_would_nest_it():
+    from drake_quad.io.typed_yaml import config_from_dict
+    spec = config_from_dict(EstimatorSpec, {"disturbance_rate_std": 0.2, "measurement_std": [0.01, 0.02, 0, 0]})
+    assert spec == EstimatorSpec(disturbance_rate_std=0.2, measurement_std=(0.01, 0.02, 0.0, 0.0))
+    with pytest.raises(ConfigError, match="^scenario.yaml: measurement_std: must be 4 numbers"):
+        config_from_dict(EstimatorSpec, {"measurement_std": [0.01, 0.02]}, where="scenario.yaml")
+    with pytest.raises(ConfigError, match="^scenario.yaml: unknown key 'gain'"):
+        config_from_dict(EstimatorSpec, {"gain": 0.1}, where="scenario.yaml")

@@ -35,6 +35,7 @@ from __future__ import annotations
 
 import dataclasses
 from dataclasses import dataclass
+from typing import Optional
 
 import numpy as np
 from pydrake.systems.estimators import DiscreteTimeSteadyStateKalmanFilter
@@ -75,7 +76,7 @@ class EstimatorSpec:
 
     disturbance_rate_std: float = 0.3
     model_error_std: float = 0.01
-    measurement_std: tuple[float, float, float, float] | None = None
+    measurement_std: Optional[tuple[float, ...]] = None
 
     def __post_init__(self):
         with v.as_config_error():
