@@ -235,3 +235,87 @@ def test_rotor_saturation_caps_thrust_at_the_rotor_limit():
 def test_bad_params_argument():
     with pytest.raises(ValueError, match="^params:"):
         QuadrotorPlant({"mass": 1.0})
+
+
+# -- the float fast path against the AutoDiffXd / symbolic path ---------------------------
+
+def _random_cases(count):
+    """States over wide angles and rates, inputs that drive rotors below zero (Ω² < 0, the
+    guard) and beyond Ω_max (saturation), with and without an external force."""
+    cases = []
+    for i in range(count):
+        x = RNG.uniform(-1.0, 1.0, 12) * [5, 5, 5, 3, 3, 3, 1.3, 1.3, 3.2, 6, 6, 6]
+        u = P.hover_input + RNG.uniform(-1.0, 1.0, 4) * [40.0, 8.0, 8.0, 0.3]
+        f = RNG.uniform(-3.0, 3.0, 3) if i % 2 else None
+        cases.append((x, u, f))
+    return cases
+
+
+@pytest.mark.parametrize("saturate", [False, True])
+def test_float_path_equals_the_autodiff_and_symbolic_paths(saturate):
+    from pydrake.autodiffutils import AutoDiffXd, ExtractValue
+    from pydrake.symbolic import Evaluate
+
+    from drake_quad.model.dynamics import plant_constants, quadrotor_rhs
+    from drake_quad.model.scalar_ops import DRAKE_OPS
+
+    plant = QuadrotorPlant(P, saturate_rotors=saturate)
+    ad = plant.ToAutoDiffXd()
+    ad_ctx = ad.CreateDefaultContext()
+    xs = [Variable(f"x{i}") for i in range(12)]
+    us = [Variable(f"u{i}") for i in range(4)]
+    fs = [Variable(f"f{i}") for i in range(3)]
+    symbolic = quadrotor_rhs(DRAKE_OPS, [Expression(s) for s in xs], [Expression(s) for s in us],
+                             [Expression(s) for s in fs], plant_constants(P), saturate)
+    w2_max = P.max_rotor_speed**2
+    hit = {"negative": 0, "saturated": 0, "omega_r": 0}
+    for x, u, f in _random_cases(200):
+        w2 = P.rotor_speeds_squared(u)
+        hit["negative"] += bool(np.any(w2 < 0))
+        hit["saturated"] += bool(np.any(w2 > w2_max))
+        hit["omega_r"] += abs(P.rotor_relative_speed(u)) > 50.0
+        fast = derivatives(x, u, f, plant=plant)
+        ad_ctx.SetContinuousState([AutoDiffXd(e) for e in x])
+        ad.GetInputPort("u").FixValue(ad_ctx, [AutoDiffXd(e) for e in u])
+        ad.GetInputPort("external_force").FixValue(ad_ctx, [AutoDiffXd(e) for e in (np.zeros(3) if f is None else f)])
+        slow = ExtractValue(ad.EvalTimeDerivatives(ad_ctx).CopyToVector()).ravel()
+        env = dict(zip(xs + us + fs, np.concatenate([x, u, np.zeros(3) if f is None else f])))
+        sym = np.array([Evaluate([e], env)[0, 0] for e in symbolic])
+        for other in (slow, sym):
+            np.testing.assert_allclose(fast, other, rtol=1e-12, atol=1e-12)
+    # The cases reach every branch the paths could disagree on.
+    assert min(hit.values()) >= 20, hit
+
+
+def test_float_path_is_used_for_floats_and_raises_on_a_non_finite_state():
+    plant = QuadrotorPlant(P)
+    assert type(plant).DoCalcTimeDerivatives is not type(plant.ToAutoDiffXd()).DoCalcTimeDerivatives
+    x = np.zeros(12)
+    x[6] = np.inf  # math.sin(inf) raises in the float path: the plant's own message instead
+    with pytest.raises(ValueError, match="^QuadrotorPlant: state: the time derivative is not finite"):
+        derivatives(x, P.hover_input, plant=plant)
+    with pytest.raises(ValueError, match="input port 'u'"):
+        derivatives(np.zeros(12), [np.nan, 0, 0, 0], plant=plant)
+
+
+def test_linearize_and_taylor_approximation_still_work_on_the_converted_plant():
+    from pydrake.systems.primitives import FirstOrderTaylorApproximation, Linearize
+
+    from drake_quad.model.linear_model import hover_linear_model
+
+    plant = QuadrotorPlant(P)
+    ctx = plant.CreateDefaultContext()
+    plant.GetInputPort("u").FixValue(ctx, P.hover_input)
+    plant.GetInputPort("external_force").FixValue(ctx, np.zeros(3))
+    lin = Linearize(plant, ctx, input_port_index=plant.GetInputPort("u").get_index(),
+                    output_port_index=plant.GetOutputPort("state").get_index())
+    hover = hover_linear_model(P, dt=0.1, discretization="euler")
+    np.testing.assert_allclose(np.eye(12) + 0.1 * lin.A(), hover.A, atol=1e-12)
+    np.testing.assert_allclose(0.1 * lin.B(), hover.B, atol=1e-12)
+    x, u = random_state(0.5), P.hover_input + RNG.uniform(-1, 1, 4)
+    ctx.SetContinuousState(x)
+    plant.GetInputPort("u").FixValue(ctx, u)
+    taylor = FirstOrderTaylorApproximation(plant, ctx, input_port_index=plant.GetInputPort("u").get_index(),
+                                           output_port_index=plant.GetOutputPort("state").get_index())
+    np.testing.assert_allclose(taylor.A() @ x + taylor.B() @ u + taylor.f0(), derivatives(x, u, plant=plant),
+                               atol=1e-12)

@@ -11,18 +11,22 @@ itself. Conventions (see docs/choices.md, which follows ERRATA.md):
 * Newton–Euler J·ω̇ = τ − ω × (J·ω) − ω × [0, 0, I_r·ω_r] with τ = (l·u2, l·u3, u4)
   (eq. (4) with its sign slips in q̇ and ṙ corrected);
 * an external force f_ext (N) in the world frame, for wind.
+
+The equations are written once, on scalars (``quadrotor_rhs``), against an ``ops``
+namespace of sine, cosine, … (``scalar_ops``): Python floats and ``math`` for the
+simulation's fast path, ``pydrake.math`` for AutoDiffXd and symbolic Expression, and
+``batch_dual`` for derivatives over a whole batch of points.
 """
 
 from __future__ import annotations
 
+import functools
+from typing import NamedTuple
+
 import numpy as np
-from pydrake.autodiffutils import AutoDiffXd
-from pydrake.math import cos, sin, sqrt, tan
-from pydrake.symbolic import Expression
-from pydrake.symbolic import max as sym_max
-from pydrake.symbolic import min as sym_min
 
 from drake_quad.model.params import QuadrotorParams
+from drake_quad.model.scalar_ops import DRAKE_OPS, FLOAT_OPS, ops_for
 from drake_quad.model.state import (  # re-exported: the names used to live here
     ATTITUDE,
     BODY_RATES,
@@ -51,21 +55,55 @@ __all__ = [
     "STATE_NAMES",
     "VELOCITY",
     "YAW",
+    "PlantConstants",
     "applied_input",
     "euler_rates",
+    "plant_constants",
     "quadrotor_dynamics",
+    "quadrotor_rhs",
     "rotation_matrix",
     "rotor_speed",
 ]
 
 
+class PlantConstants(NamedTuple):
+    """The parameters the equations read, as Python floats (what the float path needs: a
+    numpy scalar in an expression costs several times a float). minv, mix: M⁻¹ and M of
+    eq. (1) as tuples of rows; w2_max = Ω_max²."""
+
+    m: float
+    g: float
+    ix: float
+    iy: float
+    iz: float
+    ir: float
+    arm: float
+    minv: tuple
+    mix: tuple
+    w2_max: float
+
+
+@functools.lru_cache(maxsize=64)
+def plant_constants(params: QuadrotorParams) -> PlantConstants:
+    """The equations' constants of ``params`` (cached: QuadrotorParams is frozen)."""
+    rows = lambda M: tuple(tuple(float(e) for e in row) for row in np.asarray(M))  # noqa: E731
+    return PlantConstants(
+        m=float(params.mass), g=float(params.gravity), ix=float(params.ix), iy=float(params.iy),
+        iz=float(params.iz), ir=float(params.rotor_inertia), arm=float(params.arm_length),
+        minv=rows(params.mixer_inverse), mix=rows(params.mixer), w2_max=float(params.max_rotor_speed) ** 2)
+
+
+def _rotation(ops, phi, theta, psi):
+    cf, sf = ops.cos(phi), ops.sin(phi)
+    ct, st = ops.cos(theta), ops.sin(theta)
+    cp, sp = ops.cos(psi), ops.sin(psi)
+    return cf, sf, ct, st, cp, sp
+
 
 def rotation_matrix(phi, theta, psi) -> np.ndarray:
     """R = Rz(ψ)·Ry(θ)·Rx(φ): body-to-world rotation, 3×3 (object array for
     non-float scalars)."""
-    cf, sf = cos(phi), sin(phi)
-    ct, st = cos(theta), sin(theta)
-    cp, sp = cos(psi), sin(psi)
+    cf, sf, ct, st, cp, sp = _rotation(ops_for((phi, theta, psi)), phi, theta, psi)
     return np.array(
         [
             [ct * cp, sf * st * cp - cf * sp, cf * st * cp + sf * sp],
@@ -75,10 +113,9 @@ def rotation_matrix(phi, theta, psi) -> np.ndarray:
     )
 
 
-def euler_rates(phi, theta, p, q, r) -> list:
-    """[φ̇, θ̇, ψ̇] from body rates for ZYX Euler angles (singular at θ = ±π/2)."""
-    cf, sf = cos(phi), sin(phi)
-    ct, tt = cos(theta), tan(theta)
+def _euler_rates(ops, phi, theta, p, q, r) -> list:
+    cf, sf = ops.cos(phi), ops.sin(phi)
+    ct, tt = ops.cos(theta), ops.tan(theta)
     return [
         p + sf * tt * q + cf * tt * r,
         cf * q - sf * r,
@@ -86,22 +123,9 @@ def euler_rates(phi, theta, p, q, r) -> list:
     ]
 
 
-def _clamp(w, lo: float, hi: float):
-    """min(max(w, lo), hi) for float, AutoDiffXd and Expression."""
-    if isinstance(w, Expression):
-        return sym_min(sym_max(w, lo), hi)
-    value = w.value() if isinstance(w, AutoDiffXd) else w
-    if value < lo:
-        return _constant_like(w, lo)
-    if value > hi:
-        return _constant_like(w, hi)
-    return w
-
-
-def _constant_like(w, c: float):
-    if isinstance(w, AutoDiffXd):
-        return AutoDiffXd(c, np.zeros_like(w.derivatives()))
-    return type(w)(c) if isinstance(w, Expression) else float(c)
+def euler_rates(phi, theta, p, q, r) -> list:
+    """[φ̇, θ̇, ψ̇] from body rates for ZYX Euler angles (singular at θ = ±π/2)."""
+    return _euler_rates(ops_for((phi, theta, p, q, r)), phi, theta, p, q, r)
 
 
 def rotor_speed(w_squared):
@@ -110,26 +134,67 @@ def rotor_speed(w_squared):
     At Ω² ≤ 0 the value is 0 and the derivative is 0 (sqrt's derivative is
     infinite there; AutoDiff would give inf or NaN).
     """
-    if isinstance(w_squared, Expression):
-        return sqrt(sym_max(w_squared, 0.0))
-    value = w_squared.value() if isinstance(w_squared, AutoDiffXd) else w_squared
-    if value <= 0.0:
-        return _constant_like(w_squared, 0.0)
-    return sqrt(w_squared)
+    return ops_for((w_squared,)).rotor_speed(w_squared)
+
+
+def _applied_input(ops, u, k: PlantConstants, saturate_rotors: bool):
+    minv = k.minv
+    u1, u2, u3, u4 = u
+    # Written out (not sum(...)): the same left-to-right additions, without a generator per row.
+    w2 = [row[0] * u1 + row[1] * u2 + row[2] * u3 + row[3] * u4 for row in minv]
+    if not saturate_rotors:
+        return [u1, u2, u3, u4], w2
+    w2_max = k.w2_max
+    w2 = [ops.clamp(w, 0.0, w2_max) for w in w2]
+    return [row[0] * w2[0] + row[1] * w2[1] + row[2] * w2[2] + row[3] * w2[3] for row in k.mix], w2
 
 
 def applied_input(u, params: QuadrotorParams, *, saturate_rotors: bool = False):
     """Return (u_applied, Ω²): the input that the rotors produce and their squared
     speeds. With ``saturate_rotors``, Ω² is clipped to [0, Ω_max²] and u recomputed
     through the mixer; otherwise the ideal plant applies u as it is."""
-    minv = params.mixer_inverse
-    w2 = [sum(minv[i, j] * u[j] for j in range(4)) for i in range(4)]
-    if not saturate_rotors:
-        return list(u), w2
-    w2_max = params.max_rotor_speed**2
-    w2 = [_clamp(w, 0.0, w2_max) for w in w2]
-    mix = params.mixer
-    return [sum(mix[i, j] * w2[j] for j in range(4)) for i in range(4)], w2
+    u = list(np.asarray(u).reshape(-1))
+    return _applied_input(ops_for(u), u, plant_constants(params), saturate_rotors)
+
+
+def quadrotor_rhs(ops, x, u, f_ext, k: PlantConstants, saturate_rotors: bool = False) -> list:
+    """ẋ = f(x, u, f_ext) on scalars: the plant's equations, written once.
+
+    Args:
+        ops: ``scalar_ops.FLOAT_OPS``, ``scalar_ops.DRAKE_OPS`` or ``batch_dual.DUAL_OPS``,
+            matching the numbers in x and u.
+        x: 12 scalars (a list: indexing a numpy array of floats gives numpy scalars, which
+            are slow), in the order of ``STATE_NAMES``; u: 4 scalars (absolute input).
+        f_ext: 3 scalars (world-frame force, N), or None for zero.
+        k: ``plant_constants(params)``.
+        saturate_rotors: clip each rotor's Ω² to [0, Ω_max²] before applying u.
+
+    Returns:
+        ẋ as a list of 12 scalars of the kind of x and u.
+    """
+    _, _, _, vx, vy, vz, phi, theta, psi, p, q, r = x
+    (u1, u2, u3, u4), w2 = _applied_input(ops, u, k, saturate_rotors)
+    m, g = k.m, k.g
+    ix, iy, iz, ir, arm = k.ix, k.iy, k.iz, k.ir, k.arm
+
+    cf, sf, ct, st, cp, sp = _rotation(ops, phi, theta, psi)
+    # R·e3 (the thrust direction), the last column of rotation_matrix's R.
+    if f_ext is None:
+        f_ext = (0.0, 0.0, 0.0)
+    accel = [
+        (cf * st * cp + sf * sp) * u1 / m + f_ext[0] / m,
+        (cf * st * sp - sf * cp) * u1 / m + f_ext[1] / m,
+        (cf * ct) * u1 / m + f_ext[2] / m - g,
+    ]
+
+    speed = ops.rotor_speed
+    omega_r = -speed(w2[0]) + speed(w2[1]) - speed(w2[2]) + speed(w2[3])
+    # J·ω̇ = τ − ω × (J·ω) − ω × [0, 0, I_r·ω_r], J diagonal.
+    p_dot = (arm * u2 + (iy - iz) * q * r - ir * q * omega_r) / ix
+    q_dot = (arm * u3 + (iz - ix) * p * r + ir * p * omega_r) / iy
+    r_dot = (u4 + (ix - iy) * p * q) / iz
+
+    return [vx, vy, vz, *accel, *_euler_rates(ops, phi, theta, p, q, r), p_dot, q_dot, r_dot]
 
 
 def quadrotor_dynamics(
@@ -154,20 +219,14 @@ def quadrotor_dynamics(
         ẋ (12,), float array for float inputs, object array otherwise.
     """
     x, u = np.asarray(x).reshape(-1), np.asarray(u).reshape(-1)  # accept column vectors
-    _, _, _, vx, vy, vz, phi, theta, psi, p, q, r = x
-    (u1, u2, u3, u4), w2 = applied_input(u, params, saturate_rotors=saturate_rotors)
-    f_ext = (0.0, 0.0, 0.0) if f_ext is None else np.asarray(f_ext).reshape(-1)
-    m, g = params.mass, params.gravity
-    ix, iy, iz, ir, arm = params.ix, params.iy, params.iz, params.rotor_inertia, params.arm_length
-
-    rot = rotation_matrix(phi, theta, psi)
-    accel = [rot[i, 2] * u1 / m + f_ext[i] / m for i in range(3)]
-    accel[2] = accel[2] - g
-
-    omega_r = -rotor_speed(w2[0]) + rotor_speed(w2[1]) - rotor_speed(w2[2]) + rotor_speed(w2[3])
-    # J·ω̇ = τ − ω × (J·ω) − ω × [0, 0, I_r·ω_r], J diagonal.
-    p_dot = (arm * u2 + (iy - iz) * q * r - ir * q * omega_r) / ix
-    q_dot = (arm * u3 + (iz - ix) * p * r + ir * p * omega_r) / iy
-    r_dot = (u4 + (ix - iy) * p * q) / iz
-
-    return np.array([vx, vy, vz, *accel, *euler_rates(phi, theta, p, q, r), p_dot, q_dot, r_dot])
+    f = None if f_ext is None else np.asarray(f_ext).reshape(-1)
+    values = [*x.tolist(), *u.tolist(), *(() if f is None else f.tolist())]
+    ops = ops_for(values)
+    if ops is FLOAT_OPS:
+        x, u, f = values[:12], values[12:16], (None if f is None else values[16:])
+        try:
+            return np.array(quadrotor_rhs(FLOAT_OPS, x, u, f, plant_constants(params), saturate_rotors))
+        except (ValueError, ZeroDivisionError):  # math.sin(inf) raises: numpy's NaN/inf instead
+            ops = DRAKE_OPS
+    return np.array(quadrotor_rhs(ops, list(x), list(u), None if f is None else list(f),
+                                  plant_constants(params), saturate_rotors))

@@ -9,8 +9,9 @@ from pydrake.systems.framework import BasicVector_, LeafSystem_
 from pydrake.systems.scalar_conversion import TemplateSystem
 
 from drake_quad.io import validation as v
-from drake_quad.model.dynamics import NUM_INPUTS, NUM_STATES, quadrotor_dynamics
+from drake_quad.model.dynamics import NUM_INPUTS, NUM_STATES, plant_constants, quadrotor_rhs
 from drake_quad.model.params import QuadrotorParams
+from drake_quad.model.scalar_ops import DRAKE_OPS, FLOAT_OPS
 
 __all__ = [
     "QuadrotorPlant",
@@ -54,10 +55,12 @@ def QuadrotorPlant_(T):
         Supports scalar conversion to AutoDiffXd and symbolic Expression, so
         ``Linearize`` and ``ToSymbolic`` work on it.
 
-        For float scalars, a non-finite value on ``u`` or ``external_force`` raises
-        ``ValueError`` naming the port (checked on the computed derivative, one sum
-        per evaluation, so it costs about 1 µs); a non-finite derivative from finite
-        inputs (a diverged state) raises ``ValueError`` naming the state.
+        For float scalars the equations run on Python floats (``scalar_ops.FLOAT_OPS``:
+        the same ``quadrotor_rhs`` as for AutoDiffXd and Expression, several times
+        faster than through pydrake.math; docs/performance.md). A non-finite value on
+        ``u`` or ``external_force`` raises ``ValueError`` naming the port (checked on
+        the computed derivative, one sum per evaluation); a non-finite derivative from
+        finite inputs (a diverged state) raises ``ValueError`` naming the state.
         """
 
         __slots__ = ()  # one __dict__, so that the garbage collector can free it (see _systems.py)
@@ -71,6 +74,7 @@ def QuadrotorPlant_(T):
                 raise ValueError(f"params: must be a QuadrotorParams, got {type(params).__name__}")
             self.params = params
             self.saturate_rotors = bool(saturate_rotors)
+            self._constants = plant_constants(params)
             self._u_port = self.DeclareVectorInputPort("u", BasicVector_[T](NUM_INPUTS))
             self._force_port = self.DeclareVectorInputPort("external_force", BasicVector_[T](3))
             state_index = self.DeclareContinuousState(NUM_STATES)
@@ -79,16 +83,30 @@ def QuadrotorPlant_(T):
         def _construct_copy(self, other, converter=None):
             Impl._construct(self, other.params, other.saturate_rotors, converter=converter)
 
-        def DoCalcTimeDerivatives(self, context, derivatives):
-            x = context.get_continuous_state_vector().CopyToVector()
-            u = self._u_port.Eval(context)
-            f_ext = self._force_port.Eval(context) if self._force_port.HasValue(context) else None
-            xdot = quadrotor_dynamics(x, u, self.params, f_ext, saturate_rotors=self.saturate_rotors)
-            # Float only (AutoDiffXd and Expression stay untouched); a non-finite
-            # input always makes some entry of ẋ non-finite, so one sum detects it.
-            if T is float and not math.isfinite(xdot.sum()) and not np.all(np.isfinite(xdot)):
+        def _derivatives_float(self, context, derivatives):
+            # Plain floats: lists from the ports (indexing a numpy array gives numpy scalars,
+            # several times slower in arithmetic), math's functions, one array at the end.
+            x = context.get_continuous_state_vector().CopyToVector().tolist()
+            u = self._u_port.Eval(context).tolist()
+            f_ext = self._force_port.Eval(context).tolist() if self._force_port.HasValue(context) else None
+            try:
+                xdot = quadrotor_rhs(FLOAT_OPS, x, u, f_ext, self._constants, self.saturate_rotors)
+            except (ValueError, ZeroDivisionError):  # math.sin(inf), …: a non-finite input or state
                 self._raise_non_finite(x, u, f_ext)
-            derivatives.get_mutable_vector().SetFromVector(xdot)
+            # A non-finite input always makes some entry of ẋ non-finite, so one sum detects it.
+            if not math.isfinite(sum(xdot)) and not all(math.isfinite(e) for e in xdot):
+                self._raise_non_finite(x, u, f_ext)
+            derivatives.get_mutable_vector().SetFromVector(np.array(xdot))
+
+        def _derivatives_generic(self, context, derivatives):
+            x = context.get_continuous_state_vector().CopyToVector().tolist()
+            u = self._u_port.Eval(context).tolist()
+            f_ext = self._force_port.Eval(context).tolist() if self._force_port.HasValue(context) else None
+            xdot = quadrotor_rhs(DRAKE_OPS, x, u, f_ext, self._constants, self.saturate_rotors)
+            derivatives.get_mutable_vector().SetFromVector(np.array(xdot, dtype=object))
+
+        # Chosen once per scalar type, when the class is made: no test per call.
+        DoCalcTimeDerivatives = _derivatives_float if T is float else _derivatives_generic
 
         def _raise_non_finite(self, x, u, f_ext):
             v.finite_port_value("QuadrotorPlant", "u", u)
