@@ -200,3 +200,58 @@ def test_ots_system_is_direct_feedthrough_with_stages():
     with pytest.raises(ValueError, match="input port 'y_ref'"):
         ots.GetInputPort("y_ref").FixValue(ctx, np.full(9, np.nan))
         ots.GetOutputPort("x_ref").Eval(ctx)
+
+
+def _tick_through(system, inputs, outputs, ticks, seed=7):
+    """Feed random inputs tick by tick (outputs read before each tick's update, as the
+    diagram does); returns the outputs per tick and the inputs used."""
+    ctx, rng, seen, fed = system.CreateDefaultContext(), np.random.default_rng(seed), [], []
+    for k in range(ticks):
+        values = {name: make(rng) for name, make in inputs.items()}
+        for name, value in values.items():
+            system.GetInputPort(name).FixValue(ctx, value)
+        seen.append({name: system.GetOutputPort(name).Eval(ctx).copy() for name in outputs})
+        fed.append(values)
+        ctx.SetTime(k * MODEL.dt)
+        ctx.get_mutable_discrete_state().SetFrom(system.EvalUniquePeriodicDiscreteUpdate(ctx))
+    return seen, fed
+
+
+def test_output_observer_is_the_plain_formula_tick_after_tick():
+    L = np.diag([0.2, 0.3, 0.5])
+    seen, fed = _tick_through(DisturbanceObserver(MODEL, L), {"y": lambda r: r.normal(size=3),
+                                                              "state": lambda r: r.normal(size=12)}, ["d_hat"], 20)
+    d = np.zeros(3)
+    for out, inp in zip(seen, fed):
+        d = d + L @ (inp["y"] - MODEL.C @ inp["state"] - d)
+        np.testing.assert_allclose(out["d_hat"], d, rtol=0, atol=1e-14)
+
+
+@pytest.mark.parametrize("thrust", [False, True])
+@pytest.mark.parametrize("along", [False, True])
+def test_force_observer_is_the_plain_formula_tick_after_tick(thrust, along):
+    from drake_quad.model.stage_models import pack_stage_models, unpack_stage_models
+
+    L = 0.3
+    obs = InputDisturbanceObserver(MODEL, L, thrust_offset=thrust, along_reference=along)
+    A0, B0 = MODEL.A, MODEL.B
+    inputs = {"state": lambda r: r.normal(size=12), "u": lambda r: MODEL.u_op + r.normal(size=4)}
+    if along:
+        inputs["stage_model"] = lambda r: pack_stage_models(A0[None] + 0.01 * r.normal(size=(1, 12, 12)),
+                                                            B0[None] + 0.01 * r.normal(size=(1, 12, 4)),
+                                                            0.01 * r.normal(size=(1, 12)))
+    outputs = ["d_hat"] + (["input_disturbance"] if thrust else [])
+    seen, fed = _tick_through(obs, inputs, outputs, 15)
+    A, B, c = A0, B0, MODEL.x_op - A0 @ MODEL.x_op - B0 @ MODEL.u_op
+    d, x_prev = np.zeros(3), None
+    for out, inp in zip(seen, fed):
+        if x_prev is not None:
+            E = np.column_stack([MODEL.B_force[:, :2], B[:, 0]]) if thrust else MODEL.B_force
+            d = d + L * np.linalg.pinv(E) @ (inp["state"] - (A @ x_prev + B @ inp["u"] + c + E @ d))
+        force = np.array([d[0], d[1], 0.0]) if thrust else d
+        np.testing.assert_allclose(out["d_hat"], force, rtol=0, atol=1e-12)
+        if thrust:
+            np.testing.assert_allclose(out["input_disturbance"], [d[2], 0, 0, 0], rtol=0, atol=1e-12)
+        x_prev = inp["state"]
+        if along:  # the next tick predicts with the model read at this one
+            (A,), (B,), (c,) = unpack_stage_models(inp["stage_model"], 1)

@@ -9,7 +9,8 @@ and the MPC of a tick use the estimate that includes that tick's measurement
 from __future__ import annotations
 
 import numpy as np
-from pydrake.systems.framework import LeafSystem
+from pydrake.common.value import AbstractValue
+from pydrake.systems.framework import BasicVector, LeafSystem, ValueProducer
 
 from drake_quad._systems import weak_calc
 from drake_quad.io import validation as v
@@ -21,6 +22,10 @@ __all__ = [
     "InputDisturbanceObserver",
     "observer_gain",
 ]
+
+
+def _three_vector():
+    return AbstractValue.Make(BasicVector(3))
 
 
 def observer_gain(L, size: int = 3, field: str = "L") -> np.ndarray:
@@ -76,11 +81,12 @@ class DisturbanceObserver(LeafSystem):
     def __init__(self, model: LinearModel, L=0.1, *, initial_estimate=(0.0, 0.0, 0.0)):
         super().__init__()
         self.L = observer_gain(L)
-        self._C = np.asarray(model.C)
+        self._C = np.asarray(model.C, float)
+        self._innovation, self._correction = np.empty(3), np.empty(3)  # scratch, made once
         self._y = self.DeclareVectorInputPort("y", 3)
         self._x = self.DeclareVectorInputPort("state", model.num_states)
         self._s = self.DeclareDiscreteState(np.array(v.finite_vector("initial_estimate", initial_estimate, 3)))
-        self.DeclareVectorOutputPort("d_hat", 3, weak_calc(self._calc_d_hat))
+        self._d_hat = self.DeclareVectorOutputPort("d_hat", 3, weak_calc(self._calc_d_hat))
         self.DeclarePeriodicDiscreteUpdateEvent(model.dt, 0.0, self._update)
 
     def _calc_d_hat(self, context, output):
@@ -96,13 +102,22 @@ class DisturbanceObserver(LeafSystem):
         return self.GetOutputPort("d_hat")
 
     def _estimate(self, context):
+        """d + L(y − C·x − d), in the scratch buffers (valid until the next call)."""
         y = v.finite_port_value("DisturbanceObserver", "y", self._y.Eval(context))
         x = v.finite_port_value("DisturbanceObserver", "state", self._x.Eval(context))
         d = context.get_discrete_state(self._s).get_value()
-        return d + self.L @ (y - self._C @ x - d)
+        e, out = self._innovation, self._correction
+        np.matmul(self._C, x, out=e)
+        np.subtract(y, e, out=e)
+        e -= d
+        np.matmul(self.L, e, out=out)
+        out += d
+        return out
 
     def _update(self, context, discrete_state):
-        discrete_state.get_mutable_vector(self._s).SetFromVector(self._estimate(context))
+        # The tick's estimate is the d_hat output's cached value (computed from the same
+        # context, before the update): no second evaluation.
+        discrete_state.get_mutable_vector(self._s).SetFromVector(self._d_hat.Eval(context))
 
 
 class InputDisturbanceObserver(LeafSystem):
@@ -171,18 +186,40 @@ class InputDisturbanceObserver(LeafSystem):
         self._thrust = bool(thrust_offset)
         self._nd = 3  # [w_x, w_y, w_z], or [w_x, w_y, δT] with thrust_offset
         self.L = observer_gain(L)
-        self._n, self._m, self._Bf = n, m, Bf
-        self._force_gain = self.L @ np.linalg.pinv(Bf) if not self._thrust else None
-        hover = pack_stage_models(A[None], B[None], (model.x_op - A @ model.x_op - B @ model.u_op)[None])
+        self._n, self._m, self._Bf = n, m, np.ascontiguousarray(Bf, float)
+        self._along = bool(along_reference)
+        c_hover = model.x_op - A @ model.x_op - B @ model.u_op
+        self._hover_model = tuple(np.ascontiguousarray(a, float) for a in (A, B, c_hover))
+        # The gain on the prediction error and the disturbance's input matrix: constant with the
+        # hover model (made once here), per tick along the reference (from the stored stage model).
+        self._E_hover = self._disturbance_matrix(B)
+        self._gain_hover = self.L @ np.linalg.pinv(self._E_hover)
+        self._pred, self._tmp, self._out = np.empty(n), np.empty(n), np.empty(self._nd)  # scratch, made once
+        self._du, self._force = np.zeros(m), np.zeros(3)  # [δT̂, 0, 0, 0] and [ŵ_x, ŵ_y, 0]
+        hover = pack_stage_models(A[None], B[None], c_hover[None])
         self._x = self.DeclareVectorInputPort("state", n)
         self._u = self.DeclareVectorInputPort("u", m)
         self._stage = self.DeclareVectorInputPort("stage_model", hover.size) if along_reference else None
-        # [x_{t−1} (12), d̂ (3 or 4), have_previous (1), the model of the step from t−1 (A, B, c)]
+        # [x_{t−1} (12), d̂ (3), have_previous (1), the model of the step from t−1 (A, B, c)]
         self._s = self.DeclareDiscreteState(np.concatenate([np.zeros(n + self._nd + 1), hover]))
-        self.DeclareVectorOutputPort("d_hat", 3, weak_calc(self._calc_force))
+        # d̂ after this tick's measurement is computed once per tick: the update reads the d_hat
+        # output's cached value, or, with thrust_offset (two outputs need it), a cache entry's.
+        # (Its index, not the CacheEntry: a system holding that object is never freed.)
+        self._estimate_index = None
+        if self._thrust:
+            self._estimate_index = self.DeclareCacheEntry(
+                "estimate", ValueProducer(allocate=_three_vector, calc=weak_calc(self._calc_estimate_entry)),
+                {self.all_sources_ticket()}).cache_index()
+        self._d_hat = self.DeclareVectorOutputPort("d_hat", 3, weak_calc(self._calc_force))
         if self._thrust:
             self.DeclareVectorOutputPort("input_disturbance", m, weak_calc(self._calc_input_disturbance))
         self.DeclarePeriodicDiscreteUpdateEvent(model.dt, 0.0, self._update)
+
+    def _disturbance_matrix(self, B) -> np.ndarray:
+        """E (12×3): B_force, or [B_force e_x, B_force e_y, B e_u1] with thrust_offset."""
+        if not self._thrust:
+            return self._Bf
+        return np.column_stack([self._Bf[:, :2], B[:, 0]])
 
     def get_input_port_state(self):
         return self.GetInputPort("state")
@@ -204,14 +241,31 @@ class InputDisturbanceObserver(LeafSystem):
         return self.GetOutputPort("input_disturbance")
 
     def _calc_force(self, context, output):
-        d = self._estimate(context)
-        output.SetFromVector(d if not self._thrust else [d[0], d[1], 0.0])
+        if self._thrust:
+            d, force = self._estimate(context), self._force
+            force[0], force[1] = d[0], d[1]
+            output.SetFromVector(force)
+        else:
+            output.SetFromVector(self._compute_estimate(context))
 
     def _calc_input_disturbance(self, context, output):
-        output.SetFromVector([self._estimate(context)[2], 0.0, 0.0, 0.0])
+        du = self._du
+        du[0] = self._estimate(context)[2]
+        output.SetFromVector(du)
 
-    def _estimate(self, context):
-        """d̂ after this tick's measurement: ŵ, or [ŵ_x, ŵ_y, δT̂] with thrust_offset."""
+    def _estimate(self, context) -> np.ndarray:
+        """d̂ after this tick's measurement: ŵ, or [ŵ_x, ŵ_y, δT̂] with thrust_offset (cached:
+        one evaluation per tick)."""
+        if self._thrust:
+            return self.get_cache_entry(self._estimate_index).Eval(context).get_value()
+        return self._d_hat.Eval(context)
+
+    def _calc_estimate_entry(self, context, value):
+        value.get_mutable_value().SetFromVector(self._compute_estimate(context))
+
+    def _compute_estimate(self, context) -> np.ndarray:
+        """d + G (x_t − (A x_{t−1} + B u_{t−1} + c + E d)), G = L·E⁺, in the scratch buffers
+        (valid until the next call)."""
         s = context.get_discrete_state(self._s).get_value()
         n, nd = self._n, self._nd
         x_prev, d, have_previous = s[:n], s[n:n + nd], s[n + nd]
@@ -219,18 +273,33 @@ class InputDisturbanceObserver(LeafSystem):
             return d
         x = v.finite_port_value("InputDisturbanceObserver", "state", self._x.Eval(context))
         u = v.finite_port_value("InputDisturbanceObserver", "u", self._u.Eval(context))
-        (A,), (B,), (c,) = unpack_stage_models(s[n + nd + 1:], 1, n, self._m)
-        if self._thrust:
-            E = np.column_stack([self._Bf[:, :2], B[:, 0]])
-            return d + self.L @ np.linalg.pinv(E) @ (x - (A @ x_prev + B @ u + c + E @ d))
-        return d + self._force_gain @ (x - (A @ x_prev + B @ u + c + self._Bf @ d))
+        if self._along:
+            (A,), (B,), (c,) = unpack_stage_models(s[n + nd + 1:], 1, n, self._m)
+            E = self._disturbance_matrix(B)
+            gain = self._gain_hover if E is self._Bf else self.L @ np.linalg.pinv(E)
+        else:
+            A, B, c = self._hover_model
+            E, gain = self._E_hover, self._gain_hover
+        pred, tmp, out = self._pred, self._tmp, self._out
+        np.matmul(A, x_prev, out=pred)
+        pred += np.matmul(B, u, out=tmp)
+        pred += c
+        pred += np.matmul(E, d, out=tmp)
+        np.subtract(x, pred, out=pred)
+        np.matmul(gain, pred, out=out)
+        out += d
+        return out
 
     def _update(self, context, discrete_state):
         x = v.finite_port_value("InputDisturbanceObserver", "state", self._x.Eval(context))
         v.finite_port_value("InputDisturbanceObserver", "u", self._u.Eval(context))  # also on the first tick
-        old = context.get_discrete_state(self._s).get_value()
-        model = old[self._n + self._nd + 1:] if self._stage is None else v.finite_port_value(
-            "InputDisturbanceObserver", "stage_model", self._stage.Eval(context))
-        discrete_state.get_mutable_vector(self._s).SetFromVector(
-            np.concatenate([x, self._estimate(context), [1.0], model]))
-
+        n, nd = self._n, self._nd
+        state = discrete_state.get_mutable_vector(self._s).get_mutable_value()
+        # Written in place: [x_t, d̂_t, 1, the model of the step from t] (kept with the hover model).
+        estimate = self._estimate(context)
+        state[:n] = x
+        state[n:n + nd] = estimate
+        state[n + nd] = 1.0
+        if self._stage is not None:
+            state[n + nd + 1:] = v.finite_port_value("InputDisturbanceObserver", "stage_model",
+                                                     self._stage.Eval(context))

@@ -3,10 +3,10 @@
 from __future__ import annotations
 
 import numpy as np
-from pydrake.common.value import AbstractValue
 from pydrake.systems.framework import Diagram, DiagramBuilder, LeafSystem
 
 from drake_quad._systems import weak_calc
+from drake_quad.estimation.noise import GaussianNoise, gaussian_sample
 from drake_quad.io import validation as v
 from drake_quad.model.linear_model import LinearModel
 
@@ -18,90 +18,37 @@ __all__ = [
 
 
 class _OffsetMeasurement(LeafSystem):
-    """y = C·x + d(t) + σ ⊙ n with d(t) = d for t ≥ t_step (else 0) and n unit noise."""
+    """y = C·x + d(t) + σ ⊙ n with d(t) = d for t ≥ t_step (else 0) and n unit noise.
+
+    The arithmetic runs in buffers made once (no arrays per tick); the order of the
+    operations is the plain formula's, so y is the same to the last bit."""
 
     __slots__ = ()  # one __dict__, so that the garbage collector can free it (see _systems.py)
 
     def __init__(self, C, offset, step_time, noise_std):
         super().__init__()
         self._C, self._d, self._t0, self._sigma = C, offset, step_time, noise_std
+        self._zero = np.zeros(3)
+        self._y_buf, self._noise_buf = np.empty(3), np.empty(3)
         self._x = self.DeclareVectorInputPort("state", C.shape[1])
         self._n = self.DeclareVectorInputPort("unit_noise", 3)
         self.DeclareVectorOutputPort("y", 3, weak_calc(self._calc_y))
-        self.DeclareVectorOutputPort("d", 3, weak_calc(self._calc_d))
+        self.DeclareVectorOutputPort("d", 3, weak_calc(self._calc_d), prerequisites_of_calc={self.time_ticket()})
 
     def _calc_d(self, context, output):
         output.SetFromVector(self._offset(context.get_time()))
 
     def _offset(self, t):
-        return self._d if t >= self._t0 else np.zeros(3)
+        return self._d if t >= self._t0 else self._zero
 
     def _calc_y(self, context, output):
         x = v.finite_port_value("OutputSensor", "state", self._x.Eval(context))
-        y = self._C @ x + self._offset(context.get_time())
+        y = self._y_buf
+        np.matmul(self._C, x, out=y)
+        y += self._offset(context.get_time())
         if self._n.HasValue(context):
-            y = y + self._sigma * self._n.Eval(context)
+            y += np.multiply(self._sigma, self._n.Eval(context), out=self._noise_buf)
         output.SetFromVector(y)
-
-
-def gaussian_sample(seed: int, k: int, size: int = 3) -> np.ndarray:
-    """The k-th unit Gaussian sample of stream ``seed``: a pure function of (seed, k)."""
-    return np.random.default_rng([int(seed), int(k)]).standard_normal(size)
-
-
-class GaussianNoise(LeafSystem):
-    """Seeded unit Gaussian noise, a new sample every ``period`` (held in between).
-
-    .. pydrake_system::
-
-        name: GaussianNoise
-        output_ports:
-        - v
-
-    Why not Drake's RandomSource: it draws with an unrestricted update, which Drake
-    applies before the tick's discrete updates, so the controller of tick k would see
-    a sample that the tick-k log does not show. Here the sample is discrete state
-    updated with the other discrete states: tick k sees and logs sample k.
-
-    Sample k is ``gaussian_sample(seed, k)``, so a flight is reproducible from
-    (seed, k) alone, whatever else runs. The seed is a parameter of the context
-    (an abstract one holding the Python int, so that every seed, however large,
-    stays exact; a numeric parameter is a double and would merge seeds above 2⁵³):
-    ``set_seed(context, seed)`` re-seeds and restarts the stream.
-
-    Output ports:
-        v (size): the current unit sample.
-    """
-
-    __slots__ = ()  # one __dict__, so that the garbage collector can free it (see _systems.py)
-
-    def __init__(self, size: int = 3, *, period: float, seed: int = 0):
-        super().__init__()
-        self.size, self._seed0 = size, v.positive_int("seed", seed, minimum=0)
-        self._seed_idx = self.DeclareAbstractParameter(AbstractValue.Make(self._seed0))
-        # [k, sample_k]
-        self._state_idx = self.DeclareDiscreteState(np.concatenate([[0.0], gaussian_sample(self._seed0, 0, size)]))
-        self.DeclareVectorOutputPort("v", size, weak_calc(self._calc))
-        self.DeclarePeriodicDiscreteUpdateEvent(period, 0.0, self._update)
-
-    def get_output_port_v(self):
-        return self.GetOutputPort("v")
-
-    def _calc(self, context, output):
-        output.SetFromVector(context.get_discrete_state(self._state_idx).get_value()[1:])
-
-    def _update(self, context, discrete_state):
-        seed = context.get_abstract_parameter(self._seed_idx).get_value()
-        k = int(context.get_discrete_state(self._state_idx).get_value()[0]) + 1
-        discrete_state.get_mutable_vector(self._state_idx).SetFromVector(
-            np.concatenate([[k], gaussian_sample(seed, k, self.size)]))
-
-    def set_seed(self, context, seed: int) -> None:
-        """Re-seed this system's ``context`` and restart its stream at sample 0."""
-        seed = v.positive_int("seed", seed, minimum=0)
-        context.get_mutable_abstract_parameter(self._seed_idx).set_value(seed)
-        context.get_mutable_discrete_state(self._state_idx).SetFromVector(
-            np.concatenate([[0.0], gaussian_sample(seed, 0, self.size)]))
 
 
 class OutputSensor(Diagram):
