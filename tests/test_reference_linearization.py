@@ -113,3 +113,38 @@ def test_it_is_drakes_first_order_taylor_approximation(discretization):
     np.testing.assert_allclose(A[0], taylor.A(), atol=1e-12)
     np.testing.assert_allclose(B[0], taylor.B(), atol=1e-12)
     np.testing.assert_allclose(c[0], taylor.f0(), atol=1e-12)
+
+
+def _reference_grid():
+    """A min-snap figure-eight's flat reference on its tick grid, and points well away from it
+    (tilted, spinning, inputs that drive a rotor below zero: the rotor-speed guard)."""
+    from drake_quad.reference.tracking_reference import TrackingReference
+    from drake_quad.simulation.closed_loop import build_trajectory
+    from drake_quad.simulation.scenario import PathSpec, Scenario
+
+    trajectory = build_trajectory(Scenario(path=PathSpec(shape="figure_eight", profile="min_snap", v_max=2.0,
+                                                         a_max=3.0)))
+    flat = TrackingReference(trajectory, hover_linear_model(P), horizon=1)
+    states, inputs = flat.grid_states, flat.grid_inputs
+    rng = np.random.default_rng(8)
+    far_states = states + rng.normal(size=states.shape) * [1, 1, 1, 2, 2, 2, 0.4, 0.4, 2, 3, 3, 3]
+    far_inputs = inputs + rng.normal(size=inputs.shape) * [3.0, 1.5, 1.5, 0.05]
+    return np.vstack([states, far_states]), np.vstack([inputs, far_inputs])
+
+
+@pytest.mark.parametrize("discretization", ["euler", "zoh"])
+def test_the_batch_linearization_is_drakes_per_stage_one(discretization):
+    from drake_quad.reference.linearization import linearize_along_drake
+
+    states, inputs = _reference_grid()
+    assert np.any(np.array([P.rotor_speeds_squared(u) for u in inputs]) < 0)  # the guard is exercised
+    params = QuadrotorParams(mass=0.8, rotor_inertia=2e-4)  # not the default: params reach both paths
+    fast = linearize_along(states, inputs, dt=0.1, params=params, discretization=discretization)
+    oracle = linearize_along_drake(states, inputs, dt=0.1, params=params, discretization=discretization)
+    on_grid = slice(0, len(states) // 2)
+    for name, a, b in zip("ABc", fast, oracle):
+        assert a.shape == b.shape, name
+        # On the reference itself (what a flight uses): 1e-12 absolute. Far from it, where the
+        # exponential of a fast continuous model has entries of a few hundred, 1e-12 relative.
+        np.testing.assert_allclose(a[on_grid], b[on_grid], rtol=0, atol=1e-12, err_msg=name)
+        np.testing.assert_allclose(a, b, rtol=1e-12, atol=1e-12, err_msg=name)

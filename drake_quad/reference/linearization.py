@@ -21,27 +21,47 @@ from pydrake.autodiffutils import AutoDiffXd, ExtractGradient, ExtractValue, Ini
 from pydrake.systems.analysis import DiscreteTimeApproximation, SimulatorConfig
 from pydrake.systems.framework import BasicVector, LeafSystem
 from pydrake.systems.primitives import AffineSystem
+from scipy.linalg import expm
 
 from drake_quad._systems import weak_calc
 from drake_quad.io import validation as v
+from drake_quad.model.batch_dual import DUAL_OPS, jacobian_batch
+from drake_quad.model.dynamics import plant_constants, quadrotor_rhs
 from drake_quad.model.linear_model import DISCRETIZATIONS
 from drake_quad.model.params import QuadrotorParams
 from drake_quad.model.plant import QuadrotorPlant
 from drake_quad.model.stage_models import pack_stage_models, stage_model_size
 from drake_quad.model.state import NUM_INPUTS, NUM_STATES
 
-__all__ = ["ReferenceLinearization", "linearize_along"]
+__all__ = ["ReferenceLinearization", "linearize_along", "linearize_along_drake"]
+
+
+def _checked(states, inputs, dt, discretization):
+    states = np.asarray(states, float)
+    inputs = np.asarray(inputs, float)
+    if states.ndim != 2 or states.shape[1] != NUM_STATES or inputs.shape != (len(states), NUM_INPUTS):
+        raise ValueError(f"states, inputs: must be J×{NUM_STATES} and J×{NUM_INPUTS}, "
+                         f"got {states.shape} and {inputs.shape}")
+    if not (np.isfinite(states).all() and np.isfinite(inputs).all()):
+        raise ValueError("states, inputs: every entry must be finite")
+    dt = v.positive_finite("dt", dt)
+    v.one_of("discretization", discretization, DISCRETIZATIONS)
+    return states, inputs, dt
 
 
 def linearize_along(states, inputs, *, dt: float, params: QuadrotorParams | None = None,
                     discretization: str = "euler") -> tuple[np.ndarray, np.ndarray, np.ndarray]:
     """Discrete affine models of the plant at each (state, input) pair of a reference.
 
-    What ``FirstOrderTaylorApproximation`` computes, with the AutoDiffXd conversion of the
-    system done once for all samples (it is most of the cost of one call): per sample, the
-    discrete step (Euler) or the time derivative (ZOH) is evaluated on AutoDiffXd values
-    seeded with [x̄_j, ū_j], its gradient is (A, B) and its value gives the affine term; the
-    ZOH model is Drake's ``DiscreteTimeApproximation`` of that continuous affine system.
+    What ``FirstOrderTaylorApproximation`` computes (``linearize_along_drake`` does exactly
+    that, one sample at a time; the tests hold the two together to 1e-12), for all J samples
+    at once: the plant's own equations (``dynamics.quadrotor_rhs``, the code the plant runs)
+    are evaluated on forward-mode duals seeded with [x̄_j, ū_j] over the whole batch
+    (``batch_dual``), which gives f(x̄_j, ū_j) and its Jacobians A_c, B_c as AutoDiffXd does.
+    Euler: A_j = I + dt·A_c, B_j = dt·B_c (one explicit-Euler step of dt, eq. (5)); ZOH: the
+    exact discretization of the continuous affine model, exp(dt·[A_c B_c f0; 0 0 0]) (what
+    Drake's ``DiscreteTimeApproximation`` of an ``AffineSystem`` computes), for the whole batch in
+    one call. Then c_j = F(x̄_j, ū_j) − A_j x̄_j − B_j ū_j in either case.
 
     Args:
         states (J×12), inputs (J×4): the reference's absolute states and inputs.
@@ -52,15 +72,47 @@ def linearize_along(states, inputs, *, dt: float, params: QuadrotorParams | None
     Returns:
         A (J×12×12), B (J×12×4), c (J×12): x⁺ ≈ A_j x + B_j u + c_j near sample j.
     """
-    states = np.asarray(states, float)
-    inputs = np.asarray(inputs, float)
-    if states.ndim != 2 or states.shape[1] != NUM_STATES or inputs.shape != (len(states), NUM_INPUTS):
-        raise ValueError(f"states, inputs: must be J×{NUM_STATES} and J×{NUM_INPUTS}, "
-                         f"got {states.shape} and {inputs.shape}")
-    if not (np.isfinite(states).all() and np.isfinite(inputs).all()):
-        raise ValueError("states, inputs: every entry must be finite")
-    dt = v.positive_finite("dt", dt)
-    v.one_of("discretization", discretization, DISCRETIZATIONS)
+    states, inputs, dt = _checked(states, inputs, dt, discretization)
+    k = plant_constants(QuadrotorParams() if params is None else params)
+    n, m = NUM_STATES, NUM_INPUTS
+
+    def rhs(z):
+        return quadrotor_rhs(DUAL_OPS, z[:n], z[n:], None, k)
+
+    f, jac = jacobian_batch(rhs, np.hstack([states, inputs]))
+    J = len(states)
+    if discretization == "euler":
+        A = np.eye(n) + dt * jac[:, :, :n]
+        B = dt * jac[:, :, n:]
+        F = states + dt * f
+    else:
+        A_c, B_c = jac[:, :, :n], jac[:, :, n:]
+        f0 = f - _apply(A_c, states) - _apply(B_c, inputs)
+        M = np.zeros((J, n + m + 1, n + m + 1))
+        M[:, :n, :n], M[:, :n, n:n + m], M[:, :n, n + m] = A_c, B_c, f0
+        E = expm(dt * M)
+        A, B, c = E[:, :n, :n], E[:, :n, n:n + m], E[:, :n, n + m]
+        return np.ascontiguousarray(A), np.ascontiguousarray(B), np.ascontiguousarray(c)
+    c = F - _apply(A, states) - _apply(B, inputs)
+    return A, B, c
+
+
+def _apply(M, x):
+    """M_j @ x_j for every j: (J×p×q), (J×q) → (J×p)."""
+    return np.matmul(M, x[:, :, None])[:, :, 0]
+
+
+def linearize_along_drake(states, inputs, *, dt: float, params: QuadrotorParams | None = None,
+                          discretization: str = "euler") -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    """``linearize_along`` computed by Drake itself, one sample at a time (the oracle it is tested
+    against; 0.4–0.7 ms per sample, about 100× slower).
+
+    The plant is discretized by ``DiscreteTimeApproximation`` (explicit Euler over dt) or left
+    continuous (ZOH), converted to AutoDiffXd once, and evaluated per sample on values seeded
+    with [x̄_j, ū_j]: the gradient is (A, B) and the value gives the affine term; the ZOH model is
+    Drake's ``DiscreteTimeApproximation`` of that continuous affine system.
+    """
+    states, inputs, dt = _checked(states, inputs, dt, discretization)
     plant = QuadrotorPlant(QuadrotorParams() if params is None else params)
     euler = discretization == "euler"
     if euler:

@@ -48,6 +48,7 @@ from drake_quad.evaluation.metrics import summarize
 from drake_quad.evaluation.verdict import TUMBLE_ANGLE
 from drake_quad.io import validation as v
 from drake_quad.io import work_limits as limits
+from drake_quad.io.blas_threads import single_blas_thread
 from drake_quad.io.result_files import SimulationResult
 from drake_quad.model.dynamics import BODY_RATES, PITCH, POSITION, ROLL, YAW
 from drake_quad.model.linear_model import LinearModel, hover_linear_model
@@ -249,6 +250,7 @@ def _force_source(scenario: Scenario, builder):
     return builder.AddNamedSystem("wind", TrajectorySource(step))
 
 
+@single_blas_thread()  # small matrices: one BLAS thread (io/blas_threads.py; DRAKE_QUAD_BLAS_THREADS)
 def build_closed_loop(scenario: Scenario, *, params: QuadrotorParams | None = None,
                       log_plan: bool = True, loggers: bool = True, meshcat=None) -> ClosedLoop:
     """Wire the scenario's loop with DiagramBuilder (see the module docstring).
@@ -504,6 +506,7 @@ def _advance(simulator, loop: ClosedLoop, watchdog: Watchdog | None, progress) -
     return None
 
 
+@single_blas_thread()
 def run(loop: ClosedLoop, *, progress=None, watchdog: bool = True,
         realtime_rate: float | None = None) -> SimulationResult:
     """Simulate a built loop and collect its logs into a SimulationResult.
