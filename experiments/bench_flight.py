@@ -437,8 +437,8 @@ def bench_flight(name: str, *, repeats: int, smoke: bool) -> dict:
     from drake_quad.simulation.closed_loop import run
 
     sc = scenario(name, smoke=smoke)
-    _log(f"[bench_flight] {name}: {sc.duration:g} s")
     bare = BareLoop(sc, _build(sc))
+    _log(f"[bench_flight] {name}: {bare.loop.duration:g} s")
     dq_times, bare_times, build_times, result = [], [], [], None
     for r in range(repeats):
         build_cpu, loop = _cpu(lambda: _build(sc))
@@ -464,7 +464,7 @@ def bench_flight(name: str, *, repeats: int, smoke: bool) -> dict:
     du = np.abs(result.u[:K] - bare.inputs[:K]).max()
     dq, bl = float(np.median(dq_times)), float(np.median(bare_times))
     row = {
-        "flight": name, "duration_s": sc.duration, "ticks": int(K), "repeats": repeats,
+        "flight": name, "duration_s": bare.loop.duration, "ticks": int(K), "repeats": repeats,
         "drake_quad_cpu_s": dq, "bare_cpu_s": bl, "ratio": dq / bl,
         "drake_quad_cpu_s_all": dq_times, "bare_cpu_s_all": bare_times,
         "build_cpu_s": float(np.median(build_times)),

@@ -96,7 +96,7 @@ def QuadrotorPlant_(T):
             # A non-finite input always makes some entry of ẋ non-finite, so one sum detects it.
             if not math.isfinite(sum(xdot)) and not all(math.isfinite(e) for e in xdot):
                 self._raise_non_finite(x, u, f_ext)
-            derivatives.get_mutable_vector().SetFromVector(np.array(xdot))
+            derivatives.SetFromVector(xdot)  # a list: no array made
 
         def _derivatives_generic(self, context, derivatives):
             x = context.get_continuous_state_vector().CopyToVector().tolist()
