@@ -15,7 +15,10 @@ def test_readme_python_examples_run(tmp_path, monkeypatch, capsys):
         exec(compile(block, str(README), "exec"), namespace)
     assert (tmp_path / "flight.npz").is_file()
     final = capsys.readouterr().out.strip().splitlines()[-1]
-    assert "1.0" in final and "0.50" in final  # the composed loop settles at y_ref − d
+    # The composed loop settles at y_ref − d = [1, 0.5, 1], to within the measurement noise
+    # (σ = 0.01 m; the observer filters it: 8 seeds gave deviations of at most 4 mm).
+    position = [float(v) for v in re.findall(r"-?\d+\.\d*(?:e-?\d+)?", final)]
+    assert len(position) == 3 and max(abs(a - b) for a, b in zip(position, [1.0, 0.5, 1.0])) < 0.01, final
 
 
 def test_readme_opens_with_the_two_commands():

@@ -25,6 +25,7 @@ from scipy.linalg import expm
 
 from drake_quad._systems import weak_calc
 from drake_quad.io import validation as v
+from drake_quad.io.blas_threads import single_blas_thread
 from drake_quad.model.batch_dual import DUAL_OPS, jacobian_batch
 from drake_quad.model.dynamics import plant_constants, quadrotor_rhs
 from drake_quad.model.linear_model import DISCRETIZATIONS
@@ -49,6 +50,7 @@ def _checked(states, inputs, dt, discretization):
     return states, inputs, dt
 
 
+@single_blas_thread()  # a batch of small exponentials: threads only wait for each other
 def linearize_along(states, inputs, *, dt: float, params: QuadrotorParams | None = None,
                     discretization: str = "euler") -> tuple[np.ndarray, np.ndarray, np.ndarray]:
     """Discrete affine models of the plant at each (state, input) pair of a reference.
