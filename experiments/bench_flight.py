@@ -21,8 +21,8 @@ the clock starts. It must fly the same flight: the largest position difference t
 drake_quad's flight is reported (drake_quad integrates with its own error-controlled
 integrator, so they differ by its error).
 
-Timing: CPU time (``time.process_time``) of drake_quad's ``run`` (the built loop flown; the
-build is reported apart) and of the bare loop's flight, interleaved (the order alternates),
+Timing: CPU time (``time.process_time``) of drake_quad's ``run`` (the built loop flown, logs
+without the plan, which the bare loop does not keep; the build is reported apart) and of the bare loop's flight, interleaved (the order alternates),
 ``repeats`` times; medians. BLAS runs on one thread in both (``single_blas_thread``).
 
 Breakdown (one more, instrumented drake_quad flight): every Python callback of the diagram's
