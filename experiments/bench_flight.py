@@ -23,7 +23,8 @@ integrator, so they differ by its error).
 
 Timing: CPU time (``time.process_time``) of drake_quad's ``run`` (the built loop flown, logs
 without the plan, which the bare loop does not keep; the build is reported apart) and of the bare loop's flight, interleaved (the order alternates),
-``repeats`` times; medians. BLAS runs on one thread in both (``single_blas_thread``).
+``repeats`` times after one untimed warm-up flight of each; medians. BLAS runs on one thread in
+both (``single_blas_thread``).
 
 Breakdown (one more, instrumented drake_quad flight): every Python callback of the diagram's
 systems (output calcs, discrete updates, the plant's derivatives) and the watchdog timed
@@ -51,7 +52,7 @@ from dataclasses import dataclass, field
 import numpy as np
 
 FLIGHTS = ("fixed_target", "lissajous", "min_snap_along")
-DEFAULT_REPEATS = 3
+DEFAULT_REPEATS = 5
 DEFAULT_OUT = os.path.join("bench_results", "bench_flight.json")
 SUBSTEPS = 4  # RK4 steps per control tick in the bare loop
 TARGET_RATIO, STRETCH_RATIO = 3.0, 2.0  # drake_quad flight CPU / bare loop CPU (issue 21)
@@ -440,6 +441,9 @@ def bench_flight(name: str, *, repeats: int, smoke: bool) -> dict:
     bare = BareLoop(sc, _build(sc))
     _log(f"[bench_flight] {name}: {bare.loop.duration:g} s")
     dq_times, bare_times, build_times, result = [], [], [], None
+    run(_build(sc))  # warm-up flights, untimed: first calls (imports, caches, allocators) stay out
+    with single_blas_thread():
+        bare.fly()
     for r in range(repeats):
         build_cpu, loop = _cpu(lambda: _build(sc))
         build_times.append(build_cpu)
