@@ -22,9 +22,9 @@ drake_quad's flight is reported (drake_quad integrates with its own error-contro
 integrator, so they differ by its error).
 
 Timing: CPU time (``time.process_time``) of drake_quad's ``run`` (the built loop flown, logs
-without the plan, which the bare loop does not keep; the build is reported apart) and of the bare loop's flight, interleaved (the order alternates),
-``repeats`` times after one untimed warm-up flight of each; medians. BLAS runs on one thread in
-both (``single_blas_thread``).
+without the plan, which the bare loop does not keep; the build is reported apart) and of the
+bare loop's flight, interleaved (the order alternates), ``repeats`` times after one untimed
+warm-up flight of each; medians. BLAS runs on one thread in both (``single_blas_thread``).
 
 Breakdown (one more, instrumented drake_quad flight): every Python callback of the diagram's
 systems (output calcs, discrete updates, the plant's derivatives) and the watchdog timed
@@ -34,7 +34,7 @@ steps and derivative evaluations; what remains is Drake's C++ (integrator, event
 BLAS (``--blas``): the along-reference flight's build and run with BLAS pinned to one thread and
 with BLAS left at its default, interleaved; ``--load K`` runs K busy processes meanwhile.
 
-Run:  python -m experiments.bench_flight [--repeats 3] [--flights ...] [--blas] [--load 2]
+Run:  python -m experiments.bench_flight [--repeats 5] [--flights ...] [--blas] [--load 2]
                                           [--smoke] [--out bench_results/bench_flight.json]
 """
 
