@@ -34,7 +34,7 @@ steps and derivative evaluations; what remains is Drake's C++ (integrator, event
 BLAS (``--blas``): the along-reference flight's build and run with BLAS pinned to one thread and
 with BLAS left at its default, interleaved; ``--load K`` runs K busy processes meanwhile.
 
-Run:  python -m experiments.bench_flight [--repeats 5] [--flights ...] [--blas] [--load 2]
+Run:  python -m drake_quad_experiments.bench_flight [--repeats 5] [--flights ...] [--blas] [--load 2]
                                           [--smoke] [--out bench_results/bench_flight.json]
 """
 
@@ -546,7 +546,7 @@ def bench_blas(*, repeats: int, smoke: bool, load: int) -> dict:
 
 def run_benchmark(flights=FLIGHTS, *, repeats: int = DEFAULT_REPEATS, smoke: bool = False, blas: bool = False,
                   load: int = 0) -> dict:
-    from experiments.bench_mpc import machine_info
+    from drake_quad.evaluation.machine import machine_info
 
     rows = [bench_flight(name, repeats=repeats, smoke=smoke) for name in flights]
     targets = {}
@@ -610,13 +610,12 @@ def main(argv=None) -> int:
     repeats = args.repeats or (1 if args.smoke else DEFAULT_REPEATS)
     if repeats < 1 or args.load < 0:
         ap.error("--repeats must be ≥ 1 and --load ≥ 0")
-    from drake_quad.io.output_folder import OutputFolderError, output_file
-    from experiments.bench_mpc import _dump_json
+    from drake_quad.io.output_folder import OutputFolderError
+    from drake_quad_experiments.common import write_benchmark_json
     try:
-        with output_file(args.out, what="benchmark", flag="--out") as tmp:
-            report = run_benchmark(args.flights, repeats=repeats, smoke=args.smoke, blas=args.blas, load=args.load)
-            print(format_table(report))
-            _dump_json(report, tmp)
+        report = run_benchmark(args.flights, repeats=repeats, smoke=args.smoke, blas=args.blas, load=args.load)
+        print(format_table(report))
+        write_benchmark_json(report, args.out)
     except OutputFolderError as e:
         print(f"bench_flight: error: {e}", file=sys.stderr)
         return 2

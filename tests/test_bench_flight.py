@@ -2,15 +2,12 @@
 the JSON and that the bare loop flies drake_quad's flight, not the timings."""
 
 import json
-import os
-import sys
 
 import pytest
 
 pytest.importorskip("daqp")
 
-sys.path.insert(0, os.path.join(os.path.dirname(__file__), os.pardir))
-from experiments import bench_flight  # noqa: E402
+from drake_quad_experiments import bench_flight  # noqa: E402
 
 
 @pytest.fixture(scope="module")

@@ -8,7 +8,12 @@ from pydrake.systems.framework import DiagramBuilder
 from pydrake.systems.primitives import ConstantVectorSource, LogVectorOutput
 
 from drake_quad import ConfigError
-from drake_quad.estimation.state_sensor import StateSensor, counter_gaussian, per_state_std
+from drake_quad.estimation.noise import CounterGaussian
+from drake_quad.estimation.state_sensor import STATE_NOISE_STREAM, StateSensor, per_state_std
+
+
+def counter_gaussian(seed, k, size, *, stream=STATE_NOISE_STREAM):
+    return CounterGaussian(size, stream=stream).sample(seed, k)
 
 SIGMA = (0.01, 0.05, 0.002, 0.03)
 DT = 0.1

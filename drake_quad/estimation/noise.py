@@ -29,9 +29,12 @@ __all__ = ["BLOCK", "CounterGaussian", "GaussianNoise", "gaussian_sample"]
 BLOCK = 256  # samples per generator: 256 ticks of 0.1 s (25.6 s of flight) per block
 
 
-def _stream_key(seed: int) -> np.ndarray:
-    """The 128-bit Philox key of stream ``seed`` (a hash: distinct seeds, distinct keys)."""
-    return np.random.SeedSequence(int(seed)).generate_state(2, np.uint64)
+def _stream_key(seed: int, stream: int = 0) -> np.ndarray:
+    """The 128-bit Philox key of stream ``seed`` (a hash: distinct seeds, distinct keys); a
+    ``stream`` > 0 gives an independent child stream of the same seed (SeedSequence's spawn key),
+    for systems that share one scenario seed."""
+    spawn_key = (int(stream),) if stream else ()
+    return np.random.SeedSequence(int(seed), spawn_key=spawn_key).generate_state(2, np.uint64)
 
 
 class CounterGaussian:
@@ -41,16 +44,17 @@ class CounterGaussian:
     seeds may share one instance; they only cost a new block when they alternate).
     """
 
-    __slots__ = ("size", "_seed", "_key", "_block_index", "_block")
+    __slots__ = ("size", "stream", "_seed", "_key", "_block_index", "_block")
 
-    def __init__(self, size: int = 3):
+    def __init__(self, size: int = 3, *, stream: int = 0):
         self.size = v.positive_int("size", size)
+        self.stream = v.positive_int("stream", stream, minimum=0)
         self._seed, self._key, self._block_index, self._block = None, None, None, None
 
     def block(self, seed: int, b: int) -> np.ndarray:
         """Block b of stream ``seed``: (BLOCK, size) unit Gaussians, read-only."""
         if seed != self._seed:
-            self._seed, self._key, self._block_index = seed, _stream_key(seed), None
+            self._seed, self._key, self._block_index = seed, _stream_key(seed, self.stream), None
         if b != self._block_index:
             counter = np.array([0, b, 0, 0], dtype=np.uint64)  # b·2⁶⁴: blocks never overlap
             rng = np.random.Generator(np.random.Philox(key=self._key, counter=counter))

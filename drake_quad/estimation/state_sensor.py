@@ -3,15 +3,11 @@
     measured_state = state + σ ⊙ n_k,   σ = [σ_p·1₃, σ_v·1₃, σ_a·1₃, σ_ω·1₃],
 
 n_k a unit Gaussian sample (12) drawn once per control tick k and held until the next.
-Sample k is a pure function of (seed, k): a counter-based generator (numpy's Philox, keyed
-by the seed and this sensor's stream number, with the tick as counter), so that the same
-seed gives the same samples bit for bit and sample k does not depend on how many samples
-came before it (a flight resumed at tick k, or a sensor added to another diagram, sees the
-same noise).
-
-The generator, ``counter_gaussian``, is written so that it can be replaced by the shared
-one of ``estimation/sensor.py`` at the merge: the system calls it in one place
-(``StateSensor._sample``).
+Sample k is a pure function of (seed, k): the project's counter-based generator
+(``estimation.noise.CounterGaussian``) on its own stream ``STATE_NOISE_STREAM`` of the seed,
+so the same seed gives the same samples bit for bit, sample k does not depend on how many
+samples came before it, and the state noise is independent of the output sensor's, which
+shares the scenario's seed.
 """
 
 from __future__ import annotations
@@ -21,6 +17,7 @@ from pydrake.common.value import AbstractValue
 from pydrake.systems.framework import LeafSystem
 
 from drake_quad._systems import weak_calc
+from drake_quad.estimation.noise import CounterGaussian
 from drake_quad.io import validation as v
 from drake_quad.model.state import ATTITUDE, BODY_RATES, NUM_STATES, POSITION, VELOCITY
 
@@ -28,7 +25,6 @@ __all__ = [
     "STATE_NOISE_GROUPS",
     "STATE_NOISE_STREAM",
     "StateSensor",
-    "counter_gaussian",
     "per_state_std",
     "check_state_noise_std",
 ]
@@ -55,32 +51,6 @@ def per_state_std(sigma) -> np.ndarray:
     for s, group in zip(sigma, _GROUP_SLICES, strict=True):
         out[group] = s
     return out
-
-
-class _PhiloxStream:
-    """Unit Gaussian samples of (seed, stream, k) from one reused Philox bit generator:
-    the key comes from the seed and the stream, the counter's second word is k (the first
-    counts the blocks within one sample), so samples of different k never overlap."""
-
-    def __init__(self, seed: int, stream: int):
-        self.seed = seed
-        key = np.random.SeedSequence([seed, stream]).generate_state(2, np.uint64)
-        self._bits = np.random.Philox(key=key)
-        self._gen = np.random.Generator(self._bits)
-        self._state = self._bits.state
-
-    def sample(self, k: int, size: int) -> np.ndarray:
-        state = self._state
-        state["state"]["counter"][:] = (0, k, 0, 0)
-        state["buffer_pos"], state["has_uint32"] = 4, 0  # nothing left over from the last draw
-        self._bits.state = state
-        return self._gen.standard_normal(size)
-
-
-def counter_gaussian(seed: int, k: int, size: int, *, stream: int = STATE_NOISE_STREAM) -> np.ndarray:
-    """The k-th unit Gaussian sample (size,) of ``stream`` under ``seed``: a pure function of
-    (seed, stream, k), integers ≥ 0."""
-    return _PhiloxStream(int(seed), int(stream)).sample(int(k), size)
 
 
 class StateSensor(LeafSystem):
@@ -126,7 +96,7 @@ class StateSensor(LeafSystem):
             seed = v.positive_int("seed", seed, minimum=0)
         self.sigma = per_state_std(self.state_noise_std)
         self._noisy = bool(np.any(self.sigma > 0))
-        self._stream: _PhiloxStream | None = None
+        self._noise = CounterGaussian(NUM_STATES, stream=STATE_NOISE_STREAM)
         self._state = self.DeclareVectorInputPort("state", NUM_STATES)
         self._seed_idx = self.DeclareAbstractParameter(AbstractValue.Make(seed))
         self._noise_idx = self.DeclareDiscreteState(np.concatenate([[0.0], self._sample(seed, 0)]))
@@ -140,10 +110,8 @@ class StateSensor(LeafSystem):
         return self.GetOutputPort("measured_state")
 
     def _sample(self, seed: int, k: int) -> np.ndarray:
-        """n_k: the one place that names the generator."""
-        if self._stream is None or self._stream.seed != seed:
-            self._stream = _PhiloxStream(seed, STATE_NOISE_STREAM)
-        return self._stream.sample(k, NUM_STATES)
+        """n_k (12,): sample k of this sensor's stream of ``seed``."""
+        return self._noise.sample(seed, k)
 
     def _calc_measured(self, context, output):
         x = v.finite_port_value("StateSensor", "state", self._state.Eval(context))
