@@ -15,7 +15,15 @@ from drake_quad.control.controller_base import Fallback, MpcStatus
 from drake_quad.control.weights import default_weights
 from drake_quad.evaluation.flight_task import FlightTask, flight_task
 from drake_quad.evaluation.lyapunov import lyapunov_decrease, stage_costs
-from drake_quad.evaluation.verdict import judge
+from drake_quad.evaluation.path_metrics import (
+    TRACKING_WINDOW_START,
+    path_metrics,
+    reference_curve,
+    tracking_numbers,
+    tracking_window,
+    tracking_window_text,
+)
+from drake_quad.evaluation.verdict import goal_positions, judge
 from drake_quad.model.dynamics import PITCH, ROLL
 from drake_quad.model.linear_model import LinearModel
 
@@ -27,6 +35,8 @@ __all__ = [
     "rmse",
     "settling_time",
     "flight_metrics",
+    "path_flight_metrics",
+    "tracking_rmse_text",
 ]
 
 
@@ -76,13 +86,57 @@ def input_violation(u, model: LinearModel, kind: str = "box") -> float:
     return float(input_polytope(model, kind).violation_many(u).max()) if len(u) else 0.0
 
 
+def path_flight_metrics(result, task: FlightTask, *, trajectory=None, waypoints=None,
+                        tracking_window_start: float = TRACKING_WINDOW_START) -> dict:
+    """The path-following numbers of a path flight (see ``flight_metrics``): the
+    tracking_* numbers of ``path_metrics.tracking_numbers`` against where the position
+    should be (``verdict.goal_positions``), and contour_rmse / contour_max_error over
+    the same window, to the trajectory's curve (``reference_curve``) if ``trajectory`` is
+    given, else to the polyline of ``waypoints`` if given, else none;
+    contour_reference says which ("curve" or "polyline")."""
+    t = np.asarray(result.t, float)
+    position = np.asarray(result.position, float)
+    goal = goal_positions(result, task)
+    end = None if trajectory is None else float(trajectory.end_time)
+    velocity = None if trajectory is None else trajectory.velocity(t)
+    out = tracking_numbers(t, position, goal, reference_end=end, reference_velocity=velocity,
+                           start=tracking_window_start)
+    if out["tracking_window_ticks"] and (trajectory is not None or waypoints is not None):
+        window = tracking_window(t, reference_end=out["tracking_reference_end"], start=tracking_window_start)
+        curve = None if trajectory is None else reference_curve(trajectory)
+        path = path_metrics(t, position, result.y_ref, waypoints, curve=curve, window=window)
+        out.update(contour_rmse=path["contour_rmse"], contour_max_error=path["contour_max_error"],
+                   contour_reference="curve" if curve is not None else "polyline")
+    return out
+
+
+def tracking_rmse_text(metrics: dict) -> str | None:
+    """The time-aligned RMSE of a path flight with its window, for a summary line:
+    "0.41 cm (from 2.0 s to the reference's end (23.4 s))"; None when the metrics have
+    no tracking numbers (a fixed target)."""
+    if "tracking_rmse" not in metrics:
+        return None
+    rmse = metrics["tracking_rmse"]
+    window = tracking_window_text(metrics)
+    if not math.isfinite(rmse):
+        return window
+    value = f"{100.0 * rmse:.3g} cm" if rmse < 1.0 else f"{rmse:.3g} m"
+    return f"{value} ({window})"
+
+
 def flight_metrics(result, model: LinearModel, *, Q=None, R=None, input_constraints: str = "box",
                    tolerance: float = 0.01, disturbance_model: str | None = None, stop: dict | None = None,
-                   task: FlightTask | None = None) -> dict:
+                   task: FlightTask | None = None, trajectory=None, waypoints=None,
+                   tracking_window_start: float = TRACKING_WINDOW_START) -> dict:
     """The standard metrics of a SimulationResult (plain floats and ints).
 
     ``task`` is what the flight was asked to do (default ``flight_task(result.scenario)``);
-    ``disturbance_model`` defaults to the task's.
+    ``disturbance_model`` defaults to the task's. ``trajectory`` (a ReferenceTrajectory)
+    is the path flight's reference: its end and velocity set the tracking window and
+    speed exactly, and contour errors are measured to its curve; without it the end is
+    where the logged y_ref stops moving, and contour errors are measured to the polyline
+    of ``waypoints`` (M×3, m) if given, else not at all. ``tracking_window_start``: s
+    after the flight's start where the tracking window begins.
 
     final_error: ‖p − y_ref‖ at the last tick (true position), m.
     final_output_error: ‖ȳ − y_ref‖ with ȳ the mean measured output over the last
@@ -101,6 +155,14 @@ def flight_metrics(result, model: LinearModel, *, Q=None, R=None, input_constrai
     final_disturbance_error: ‖d − d̂‖ at the last tick, m (output model; NaN for
         the force model, whose d̂ is in N).
     solve_time_median / _p95 / _p99 / _max: s.
+    Path flights only (``path_flight_metrics``), over the tracking window (from
+    ``tracking_window_start`` to the reference's end; ``path_metrics.tracking_window``):
+    tracking_rmse and tracking_max_error (m, time-aligned: ‖p(t) − goal(t)‖, goal =
+    y_ref − d with the output model, else y_ref), tracking_window_start,
+    tracking_window_end (s, its first and last tick), tracking_reference_end (s),
+    tracking_window_ticks, tracking_reference_speed (m/s, RMS), tracking_equivalent_lag
+    (s); contour_rmse, contour_max_error (m) and contour_reference ("curve" or
+    "polyline") when a trajectory or waypoints are given. NaN where the window is empty.
     verdict ("ok", "degraded" or "failed"), reasons and notes (lists of {code,
         severity, text}), lyapunov (the decrease where it is meaningful, or
         {"skipped": why}): see ``verdict.judge``; ``stop`` is the watchdog's record when
@@ -140,6 +202,9 @@ def flight_metrics(result, model: LinearModel, *, Q=None, R=None, input_constrai
         "solve_time_max": float(np.max(result.solve_time)),
         "num_ticks": int(len(t)),
     }
+    if task.follows_path:
+        metrics.update(path_flight_metrics(result, task, trajectory=trajectory, waypoints=waypoints,
+                                           tracking_window_start=tracking_window_start))
     if stop is not None:
         metrics["watchdog"] = dict(stop)
     metrics.update(judge(result, task=task, metrics=metrics, stop=stop, Q=Q, R=R).as_metrics())

@@ -4,8 +4,16 @@ Two kinds of error:
 
 * **tracking** (time-aligned): e_k = p(t_k) − y_ref(t_k), i.e. being late counts
   as an error;
-* **contour** (geometric): the distance from p(t_k) to the reference polyline,
-  whatever the time; being late on the right path costs nothing.
+* **contour** (geometric): the distance from p(t_k) to the reference's curve,
+  whatever the time; being late on the right path costs nothing. The curve is the
+  reference trajectory itself, densely sampled (``reference_curve``), where it is
+  known; the waypoint polyline only where it is not (``path_metrics``).
+
+The **tracking window** (``tracking_window``): a flight is judged from
+``TRACKING_WINDOW_START`` after its start (the settling of the observer and of the
+loop from the start) to the reference's end (after it the reference is held at its
+end point, which the arrival check judges). ``tracking_numbers`` gives the
+time-aligned numbers over it.
 
 Errors are Euclidean norms in metres. Non-finite positions (a diverged run) are
 not an error: they propagate as NaN/inf into the numbers. Shapes are checked and
@@ -21,14 +29,34 @@ import numpy as np
 from drake_quad.io import validation as v
 
 __all__ = [
+    "CURVE_MAX_STEP",
+    "CURVE_SPACING",
+    "TRACKING_WINDOW_START",
     "contour_error",
     "contour_max_error",
     "contour_rmse",
     "path_metrics",
+    "reference_curve",
+    "reference_end_time",
     "time_to_reach_end",
     "tracking_max_error",
+    "tracking_numbers",
     "tracking_rmse",
+    "tracking_window",
+    "tracking_window_text",
 ]
+
+TRACKING_WINDOW_START = 2.0
+"""s after the flight's start: where the tracking window begins (docs/choices.md, "Trust":
+two time constants of the paper's force observer, L = 0.1 per 0.1 s tick; the window of
+the tracking study and of README.md)."""
+
+CURVE_SPACING = 0.005
+"""m: the largest distance between consecutive samples of ``reference_curve`` (a chord
+of 5 mm on a bend of radius 0.5 m is 6 µm from the curve)."""
+
+CURVE_MAX_STEP = 0.01
+"""s: the largest time step between them (slow references)."""
 
 # contour_error works on blocks of samples so that its temporaries stay below a few
 # tens of MB; it searches segments in chunks of _CHUNK_SEGMENTS on longer polylines.
@@ -185,26 +213,156 @@ def time_to_reach_end(t, position, end_point, *, tolerance: float = 0.1) -> floa
     return float(times[k])
 
 
-def path_metrics(t, position, reference_position, waypoints, *, tolerance: float = 0.1) -> dict:
+def reference_curve(trajectory, *, spacing: float = CURVE_SPACING) -> np.ndarray:
+    """The curve a reference trajectory runs along, densely sampled: K×3 positions (m).
+
+    ``trajectory``: anything with ``start_time``, ``end_time`` (s), ``position(t)`` and
+    ``velocity(t)`` (a ``ReferenceTrajectory``). Samples at a uniform time step, at most
+    ``CURVE_MAX_STEP`` and small enough that consecutive samples are at most ``spacing``
+    (m, > 0) apart at the reference's peak speed, from start_time to end_time (both
+    included).
+    """
+    spacing = v.positive_finite("spacing", spacing)
+    start, end = float(trajectory.start_time), float(trajectory.end_time)
+    if not end > start:
+        return np.atleast_2d(np.asarray(trajectory.position(start), float))
+    coarse = np.append(np.arange(start, end, CURVE_MAX_STEP), end)
+    peak = float(np.max(np.linalg.norm(trajectory.velocity(coarse), axis=1)))
+    step = CURVE_MAX_STEP if peak <= 0.0 else min(CURVE_MAX_STEP, spacing / peak)
+    times = np.linspace(start, end, max(2, math.ceil((end - start) / step) + 1))
+    return np.asarray(trajectory.position(times), float)
+
+
+def reference_end_time(t, reference_position) -> float:
+    """When a logged reference stops moving (s): the time of the last tick whose
+    reference differs from the tick before (the reference is held after its end);
+    ``t[0]`` for a reference that never moves, ``t[-1]`` for one still moving."""
+    times = np.asarray(t, dtype=float)
+    r = _points("reference_position", reference_position)
+    if times.shape != (len(r),):
+        raise ValueError(f"t: must have shape ({len(r)},) like reference_position's rows, got {times.shape}")
+    moved = np.flatnonzero(np.any(np.diff(r, axis=0) != 0.0, axis=1))
+    return float(times[moved[-1] + 1]) if moved.size else float(times[0])
+
+
+def tracking_window(t, *, reference_end: float, start: float = TRACKING_WINDOW_START) -> np.ndarray:
+    """The ticks of the tracking window, a boolean mask (T,): from ``start`` s after the
+    first tick (t[0]) to ``reference_end`` (s), both included. Empty when the reference
+    ends before the window starts."""
+    times = np.asarray(t, dtype=float)
+    start = v.nonnegative_finite("tracking_window_start", start)
+    end = v.real_scalar("reference_end", reference_end)
+    if not len(times):
+        return np.zeros(0, dtype=bool)
+    return (times >= times[0] + start - 1e-9) & (times <= end + 1e-9)
+
+
+def tracking_numbers(t, position, reference_position, *, reference_end: float | None = None,
+                     reference_velocity=None, start: float = TRACKING_WINDOW_START) -> dict:
+    """The time-aligned numbers of a path flight over its tracking window (plain floats).
+
+    Args:
+        t: (T,), s. position, reference_position: T×3, m (time-aligned; the reference is
+            where the position should be at each tick).
+        reference_end: s, when the reference ends (default: ``reference_end_time``).
+        reference_velocity: T×3, m/s, the reference's velocity at the ticks (default:
+            the finite differences of reference_position, ``numpy.gradient``).
+        start: s after t[0] where the window begins.
+
+    Returns tracking_rmse, tracking_max_error (m), tracking_window_start and
+    tracking_window_end (s: its first and last tick), tracking_reference_end (s, the
+    reference's end), tracking_window_ticks,
+    tracking_reference_speed (m/s: the RMS speed of the reference over the window) and
+    tracking_equivalent_lag (s: tracking_rmse / tracking_reference_speed, the delay
+    whose error a reference moving at that speed would show). NaN for an empty window
+    (and the lag for a reference at rest).
+    """
+    times = np.asarray(t, dtype=float)
+    p = _points("position", position)
+    r = _points("reference_position", reference_position)
+    if p.shape != r.shape or times.shape != (len(p),):
+        raise ValueError(f"reference_position: must have the shape of position {p.shape}, with t of shape "
+                         f"({len(p)},); got {r.shape} and {times.shape}")
+    end = reference_end_time(times, r) if reference_end is None else reference_end
+    window = tracking_window(times, reference_end=end, start=start)
+    if reference_velocity is None:
+        velocity = np.gradient(r, times, axis=0) if len(times) > 1 else np.zeros_like(r)
+    else:
+        velocity = _points("reference_velocity", reference_velocity)
+        if velocity.shape != r.shape:
+            raise ValueError(f"reference_velocity: must have the shape of position {p.shape}, got {velocity.shape}")
+    nan = math.nan
+    if not window.any():
+        return {"tracking_rmse": nan, "tracking_max_error": nan, "tracking_window_start": nan,
+                "tracking_window_end": nan, "tracking_reference_end": float(end), "tracking_window_ticks": 0,
+                "tracking_reference_speed": nan, "tracking_equivalent_lag": nan}
+    e = np.linalg.norm(p[window] - r[window], axis=1)
+    rms = float(np.sqrt(np.mean(e**2)))
+    speed = float(np.sqrt(np.mean(np.sum(velocity[window] ** 2, axis=1))))
+    return {
+        "tracking_rmse": rms, "tracking_max_error": float(np.max(e)),
+        "tracking_window_start": float(times[window][0]), "tracking_window_end": float(times[window][-1]),
+        "tracking_reference_end": float(end), "tracking_window_ticks": int(window.sum()), "tracking_reference_speed": speed,
+        "tracking_equivalent_lag": rms / speed if speed > 0.0 else nan,
+    }
+
+
+def tracking_window_text(numbers: dict) -> str:
+    """The window of ``tracking_numbers`` in words: "from 2.0 s to the reference's end
+    (23.4 s)", "from 2.0 s to the flight's end (8.0 s; the reference ends at 23.4 s)",
+    or "no tracking window (the reference ends at 1.5 s, before 2.0 s)"."""
+    start, end = numbers.get("tracking_window_start", math.nan), numbers.get("tracking_window_end", math.nan)
+    reference_end = numbers.get("tracking_reference_end", math.nan)
+    ticks = int(numbers.get("tracking_window_ticks") or 0)
+    if not ticks:
+        return f"no tracking window (the reference ends at {reference_end:.1f} s)"
+    step = (end - start) / (ticks - 1) if ticks > 1 else 0.0
+    if math.isfinite(reference_end) and end + step < reference_end - 1e-9:  # a next tick would have been inside
+        return f"from {start:.1f} s to the flight's end ({end:.1f} s; the reference ends at {reference_end:.1f} s)"
+    return f"from {start:.1f} s to the reference's end ({end:.1f} s)"
+
+
+def path_metrics(t, position, reference_position, waypoints=None, *, tolerance: float = 0.1, curve=None,
+                 window=None) -> dict:
     """Every path-following number of one run, as plain floats.
 
     Args:
         t: (T,), s. position, reference_position: T×3, m (time-aligned).
-        waypoints: M×3, m: the reference path; its last point is the end point.
+        waypoints: M×3, m: the reference path's polyline; its last point is the end point.
         tolerance: m, for ``time_to_reach_end``.
+        curve: K×3, m: the reference trajectory's own curve, densely sampled
+            (``reference_curve``). Contour errors are measured to it when given (then
+            never more than the time-aligned error: the reference at the flown time lies
+            on the curve), to the waypoint polyline only when not. Its last point is the
+            end point when no waypoints are given. One of waypoints and curve is needed.
+        window: boolean mask (T,) of the ticks the tracking and contour numbers are taken
+            over (e.g. ``tracking_window``); default every tick.
 
     Returns a dict with keys: tracking_rmse, tracking_max_error, contour_rmse,
     contour_max_error (m), time_to_reach_end (s, inf if never), final_error (m,
-    distance from the last flown point to the end point).
+    distance from the last flown point to the end point); the last two over every tick.
     """
-    w = _points("waypoints", waypoints, min_rows=1)
+    if waypoints is None and curve is None:
+        raise ValueError("waypoints: needed when no curve is given (the path to measure contour errors to)")
     p = _points("position", position, min_rows=1)
-    contour = contour_error(p, w)
+    r = _points("reference_position", reference_position, min_rows=1)
+    if r.shape != p.shape:
+        raise ValueError(f"reference_position: must have the shape of position {p.shape}, got {r.shape}")
+    line = _points("curve" if curve is not None else "waypoints", curve if curve is not None else waypoints)
+    end_point = _points("waypoints", waypoints)[-1] if waypoints is not None else line[-1]
+    mask = np.ones(len(p), dtype=bool) if window is None else np.asarray(window, dtype=bool)
+    if mask.shape != (len(p),):
+        raise ValueError(f"window: must be a boolean mask of shape ({len(p)},), got {mask.shape}")
+    if not mask.any():
+        raise ValueError("window: selects no tick")
+    contour = contour_error(p[mask], line)
+    if curve is not None:
+        contour = np.minimum(contour, np.linalg.norm(p[mask] - r[mask], axis=1))
     return {
-        "tracking_rmse": tracking_rmse(p, reference_position),
-        "tracking_max_error": tracking_max_error(p, reference_position),
+        "tracking_rmse": tracking_rmse(p[mask], r[mask]),
+        "tracking_max_error": tracking_max_error(p[mask], r[mask]),
         "contour_rmse": float(np.sqrt(np.mean(contour**2))),
         "contour_max_error": float(np.max(contour)),
-        "time_to_reach_end": time_to_reach_end(t, p, w[-1], tolerance=tolerance),
-        "final_error": float(np.linalg.norm(p[-1] - w[-1])),
+        "time_to_reach_end": time_to_reach_end(t, p, end_point, tolerance=tolerance),
+        "final_error": float(np.linalg.norm(p[-1] - end_point)),
     }

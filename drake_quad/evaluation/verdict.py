@@ -7,19 +7,32 @@ result's scenario), and answers:
 
 * **failed**: the watchdog of ``closed_loop.run`` stopped the simulation (code as
   the watchdog gives it), the state became non-finite (``non_finite_state``), the
-  vehicle tumbled (|φ| or |θ| reached ``TUMBLE_ANGLE``: ``tumbled``), or it
-  ``diverged``: it ended farther from where it should be than the whole task spans.
+  vehicle tumbled (|φ| or |θ| reached ``TUMBLE_ANGLE``: ``tumbled``), it
+  ``diverged``: it ended farther from where it should be than the whole task spans,
+  or, on a path, its time-aligned RMSE over the tracking window exceeded the task's
+  span (``tracking_error``: no lag along the path explains that, it left the task).
 * **degraded**: it ended more than ``TARGET_TOLERANCE`` from a fixed target
   (``target_not_reached``; ``no_progress`` when it got no closer than it started),
-  more than ``PATH_END_TOLERANCE`` from a path's end (``path_end_not_reached``), it
-  left the angle or input bounds (``left_angle_bounds``, ``left_input_bounds``), or
-  the fallback law flew more than ``FALLBACK_SHARE_LIMIT`` of its ticks
+  more than ``PATH_END_TOLERANCE`` from a path's end (``path_end_not_reached``), its
+  time-aligned RMSE over the tracking window exceeded ``TRACKING_TOLERANCE`` with
+  the reference's state fed forward, or, with hover targets, the error of a lag of
+  ``HOVER_TARGET_LAG`` at the reference's speed (``tracking_error``), it left the
+  angle or input bounds (``left_angle_bounds``, ``left_input_bounds``), or the
+  fallback law flew more than ``FALLBACK_SHARE_LIMIT`` of its ticks
   (``fallback_share``).
 * **ok**: none of the above.
 
+The tracking window (``path_metrics.tracking_window``) runs from
+``TRACKING_WINDOW_START`` after the flight's start to the reference's end. Hover
+targets (``tracking: target`` or ``preview``, the paper's method) lag the reference
+by the closed loop's time constant by design: an RMSE above ``TRACKING_TOLERANCE``
+but within that lag is a note (``tracking_lag``), not a reason.
+
 "Where it should be": y_ref − d with the output disturbance model (d: the sensor's
 offset, logged), else y_ref. Counts expected by design are notes, not reasons
-(``terminal_set_out_of_reach``, ``fallback_ticks``, ``angle_bound_overshoot``). The
+(``terminal_set_out_of_reach``, ``fallback_ticks``, ``angle_bound_overshoot``). A force
+that the output disturbance model cannot reject (a wind, a mass error) is a note
+(``force_with_output_model``) naming the force model. The
 Lyapunov decrease is reported where it is meaningful (see
 :func:`~drake_quad.evaluation.lyapunov.lyapunov_check`). Every threshold is a named
 constant below; docs/choices.md ("Trust") gives the reasons for their values.
@@ -33,8 +46,9 @@ from dataclasses import dataclass
 import numpy as np
 
 from drake_quad.control.controller_base import Fallback, MpcStatus
-from drake_quad.evaluation.flight_task import FlightTask, flight_task
+from drake_quad.evaluation.flight_task import FlightTask, flight_task, output_model_hint
 from drake_quad.evaluation.lyapunov import lyapunov_check
+from drake_quad.evaluation.path_metrics import TRACKING_WINDOW_START, tracking_numbers, tracking_window_text
 from drake_quad.model.dynamics import PITCH, POSITION, ROLL
 
 __all__ = [
@@ -42,17 +56,22 @@ __all__ = [
     "DIVERGENCE_MIN_SCALE",
     "DIVERGENCE_RATIO",
     "FALLBACK_SHARE_LIMIT",
+    "HOVER_TARGET_LAG",
     "INPUT_TOLERANCE",
     "MIN_PROGRESS",
     "PATH_END_TOLERANCE",
     "SETTLE_WINDOW",
     "TARGET_TOLERANCE",
+    "TRACKING_TOLERANCE",
+    "TRACKING_WINDOW_START",
     "TUMBLE_ANGLE",
     "VERDICTS",
     "Reason",
     "Verdict",
+    "goal_positions",
     "judge",
     "reason_codes",
+    "task_span",
 ]
 
 VERDICTS = ("ok", "degraded", "failed")
@@ -91,6 +110,16 @@ FALLBACK_SHARE_LIMIT = 0.15
 
 TUMBLE_ANGLE = math.pi / 2
 """rad: |φ| or |θ| at this angle means the vehicle is on its side: control is lost."""
+
+TRACKING_TOLERANCE = 0.10
+"""m: the largest time-aligned RMSE over the tracking window of a path flight that is
+``ok`` (with the reference's state fed forward; hover targets: ``HOVER_TARGET_LAG``)."""
+
+HOVER_TARGET_LAG = 2.0
+"""s: with hover targets a path flight may lag the reference by up to this (its RMSE up
+to HOVER_TARGET_LAG × the reference's RMS speed over the window, and at least
+TRACKING_TOLERANCE); the LQR of the paper's weights lags a ramp by 1.46 s (ZOH; 1.61 s
+Euler) and the §V flights that the report calls good by 0.6–1.6 s."""
 
 
 @dataclass(frozen=True)
@@ -138,12 +167,26 @@ def reason_codes(metrics: dict) -> list[str]:
     return [r["code"] if isinstance(r, dict) else str(r) for r in metrics.get("reasons", [])]
 
 
-def _goal(result, task: FlightTask) -> np.ndarray:
-    """Where the position should be at each tick (T×3), m (see the module docstring)."""
+def goal_positions(result, task: FlightTask) -> np.ndarray:
+    """Where the position should be at each tick (T×3), m: y_ref − d with the output
+    disturbance model, else y_ref (see the module docstring)."""
     goal = np.asarray(result.y_ref, float)
     if task.disturbance_model == "output":
         goal = goal - np.asarray(result.d, float)
     return goal
+
+
+_goal = goal_positions
+
+
+def task_span(goal, start) -> float:
+    """The task's span, m: the diagonal of the box that holds every goal position (T×3)
+    and the start (3,), at least DIVERGENCE_MIN_SCALE. No two points of the task are
+    farther apart, so no lag along the path gives a larger error."""
+    points = np.vstack([np.asarray(goal, float), np.asarray(start, float)[None, :]])
+    points = points[np.all(np.isfinite(points), axis=1)]
+    extent = float(np.linalg.norm(points.max(axis=0) - points.min(axis=0))) if len(points) else 0.0
+    return max(extent, DIVERGENCE_MIN_SCALE)
 
 
 # -- the checks --------------------------------------------------------------------------------
@@ -199,6 +242,45 @@ def _arrival(result, task: FlightTask) -> list[Reason]:
     why = " (the reference had not reached its end when the flight stopped)" if moving else ""
     return [Reason("path_end_not_reached", "degraded", f"ended {end:.3g} m from the path's end "
                    f"(tolerance {PATH_END_TOLERANCE:g} m){why}")]
+
+
+def _tracking(result, task: FlightTask, metrics: dict) -> tuple[list[Reason], list[Reason]]:
+    """(reasons, notes) about the time-aligned error of a path flight over its tracking
+    window (the numbers of ``flight_metrics``, else computed here)."""
+    if not task.follows_path:
+        return [], []
+    position = np.asarray(result.state, float)[:, POSITION]
+    goal = goal_positions(result, task)
+    numbers = metrics if "tracking_rmse" in metrics else tracking_numbers(
+        result.t, position, goal, reference_end=metrics.get("tracking_reference_end"))
+    rmse = float(numbers["tracking_rmse"])
+    if not numbers["tracking_window_ticks"] or not math.isfinite(rmse):
+        return [], []
+    where = f"time-aligned RMSE {_length(rmse)} {tracking_window_text(numbers)}"
+    span = DIVERGENCE_RATIO * task_span(goal, position[0])
+    if rmse > span:
+        return [Reason("tracking_error", "failed", f"{where}: more than the task spans ({span:.3g} m), so no lag "
+                       "along the path explains it: the flight left the task")], []
+    if task.tracks_in_time:
+        if rmse > TRACKING_TOLERANCE:
+            return [Reason("tracking_error", "degraded", f"{where} (tolerance {_length(TRACKING_TOLERANCE)})")], []
+        return [], []
+    speed = float(numbers["tracking_reference_speed"])
+    allowed = max(TRACKING_TOLERANCE, HOVER_TARGET_LAG * speed)
+    lag = float(numbers["tracking_equivalent_lag"])
+    lag_text = f"a lag of {lag:.2g} s at the reference's RMS speed {speed:.3g} m/s" if math.isfinite(lag) else ""
+    if rmse > allowed:
+        return [Reason("tracking_error", "degraded", f"{where}, {lag_text}: more than hover targets (tracking: "
+                       f"{task.tracking}) lag by design (tolerance {HOVER_TARGET_LAG:g} s, {_length(allowed)})")], []
+    if rmse > TRACKING_TOLERANCE:
+        return [], [Reason("tracking_lag", "note", f"{where}, {lag_text}: hover targets (tracking: {task.tracking}) "
+                           "lag the reference by design; tracking: feedforward follows it in time")]
+    return [], []
+
+
+def _length(metres: float) -> str:
+    """A length in the unit that reads best: cm below 1 m, else m."""
+    return f"{100.0 * metres:.3g} cm" if abs(metres) < 1.0 else f"{metres:.3g} m"
 
 
 def _bounds(metrics: dict) -> tuple[list[Reason], list[Reason]]:
@@ -261,7 +343,8 @@ def judge(result, *, task: FlightTask | None = None, metrics: dict | None = None
         task: what the flight was asked to do; default ``flight_task(result.scenario)``
             (a Scenario, its dict, or None for the default Scenario).
         metrics: the flight's standard metrics (``metrics.flight_metrics``; default
-            ``result.metrics``): max_angle_violation and max_input_violation are read.
+            ``result.metrics``): max_angle_violation, max_input_violation and the
+            tracking_* numbers are read (the latter computed here when absent).
         stop: the watchdog's record if ``closed_loop.run`` stopped the flight early
             ({"code", "text", "time"}; default ``result.metrics.get("watchdog")``).
         Q, R: the stage weights for the Lyapunov check (default the paper's).
@@ -276,13 +359,19 @@ def judge(result, *, task: FlightTask | None = None, metrics: dict | None = None
     notes = []
     if not any(r.code == "non_finite_state" for r in reasons):
         bound_reasons, notes = _bounds(metrics)
-        reasons += _arrival(result, task) + bound_reasons
+        tracking_reasons, tracking_notes = _tracking(result, task, metrics)
+        reasons += _arrival(result, task) + tracking_reasons + bound_reasons
+        notes += tracking_notes
     fallback_reasons, fallback_notes = _fallbacks(result, task)
     reasons += fallback_reasons
     notes += fallback_notes
+    hint = output_model_hint(task)
+    if hint is not None:
+        notes.append(Reason("force_with_output_model", "note", hint))
     # One stopping reason is enough: a stopped or tumbled flight has not arrived either.
     if reasons and reasons[0].severity == "failed":
-        reasons = [r for r in reasons if r.code not in ("target_not_reached", "no_progress", "path_end_not_reached")]
+        reasons = [r for r in reasons if r.code not in ("target_not_reached", "no_progress", "path_end_not_reached")
+                   and not (r.code == "tracking_error" and r.severity == "degraded")]
     lyapunov, skipped = lyapunov_check(result, task, Q=Q, R=R)
     if any(r.severity == "failed" for r in reasons):
         verdict = "failed"
