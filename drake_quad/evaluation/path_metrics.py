@@ -302,8 +302,8 @@ def tracking_numbers(t, position, reference_position, *, reference_end: float | 
     return {
         "tracking_rmse": rms, "tracking_max_error": float(np.max(e)),
         "tracking_window_start": float(times[window][0]), "tracking_window_end": float(times[window][-1]),
-        "tracking_reference_end": float(end), "tracking_window_ticks": int(window.sum()), "tracking_reference_speed": speed,
-        "tracking_equivalent_lag": rms / speed if speed > 0.0 else nan,
+        "tracking_reference_end": float(end), "tracking_window_ticks": int(window.sum()),
+        "tracking_reference_speed": speed, "tracking_equivalent_lag": rms / speed if speed > 0.0 else nan,
     }
 
 
@@ -317,7 +317,7 @@ def tracking_window_text(numbers: dict) -> str:
     if not ticks:
         return f"no tracking window (the reference ends at {reference_end:.1f} s)"
     step = (end - start) / (ticks - 1) if ticks > 1 else 0.0
-    if math.isfinite(reference_end) and end + step < reference_end - 1e-9:  # a next tick would have been inside
+    if math.isfinite(reference_end) and end + step < reference_end - 1e-9:  # a next tick would be inside
         return f"from {start:.1f} s to the flight's end ({end:.1f} s; the reference ends at {reference_end:.1f} s)"
     return f"from {start:.1f} s to the reference's end ({end:.1f} s)"
 
