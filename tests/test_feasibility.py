@@ -38,7 +38,9 @@ def test_too_much_tilt_names_the_angle_time_and_limit():
     ref = min_snap_profile(circle_path(), v_max=5.0, a_max=9.0)
     with pytest.raises(ReferenceInfeasibleError,
                        match=r"^the reference needs (roll φ|pitch θ) = -?0\.\d+ rad at t = \d+\.\d\d s, beyond "
-                             r"controller\.max_tilt = 0\.349 rad$"):
+                             r"controller\.max_tilt = 0\.349 rad; it passes with the same path flown 0\.\d+× as "
+                             r"fast \(every speed ×0\.\d+, every acceleration ×0\.\d+: lower path\.v_max or "
+                             r"path\.a_max\), or with controller\.max_tilt ≥ 0\.\d+ rad \(--max-tilt; now 0\.349\)$"):
         check_reference(ref, MODEL.params, **LIMITS)
     extremes = check_reference(ref, MODEL.params, **{**LIMITS, "max_tilt": 0.8})
     assert 0.349 < extremes.max_tilt < 0.8
