@@ -268,7 +268,8 @@ def _tracking(result, task: FlightTask, metrics: dict) -> tuple[list[Reason], li
     speed = float(numbers["tracking_reference_speed"])
     allowed = max(TRACKING_TOLERANCE, HOVER_TARGET_LAG * speed)
     lag = float(numbers["tracking_equivalent_lag"])
-    lag_text = f"a lag of {lag:.2g} s at the reference's RMS speed {speed:.3g} m/s" if math.isfinite(lag) else ""
+    lag_text = (f"a lag of {lag:.2g} s at the reference's RMS speed {speed:.3g} m/s" if math.isfinite(lag)
+                else "with the reference at rest")
     if rmse > allowed:
         return [Reason("tracking_error", "degraded", f"{where}, {lag_text}: more than hover targets (tracking: "
                        f"{task.tracking}) lag by design (tolerance {HOVER_TARGET_LAG:g} s, {_length(allowed)})")], []
