@@ -10,6 +10,7 @@ The public API (see README.md)::
     sol = mpc.solve(x, x_ref, u_ref)
     c = dq.terminal_level_set(model, x_ref, u_ref)
     result = dq.simulate(dq.Scenario(...))
+    flight = dq.fly(dq.Scenario(...), "out/flight")     # the flight and its files (drake-quad fly)
 """
 
 from drake_quad.control.constraints import Polytope, input_polytope, project_input, state_polytope
@@ -45,13 +46,13 @@ from drake_quad.evaluation.path_metrics import (
 )
 from drake_quad.io.result_files import ResultFileError, SimulationResult
 from drake_quad.io.typed_yaml import ConfigError, load_config
-from drake_quad.model.dynamics import INPUT_NAMES, STATE_NAMES, quadrotor_dynamics, rotation_matrix
+from drake_quad.model.dynamics import quadrotor_dynamics, rotation_matrix
 from drake_quad.model.linear_model import LinearModel, hover_linear_model
 from drake_quad.model.linear_plant import LinearQuadrotorPlant
 from drake_quad.model.params import QuadrotorParams
 from drake_quad.model.plant import QuadrotorPlant, QuadrotorPlant_, hover_state
 from drake_quad.model.stage_models import pack_stage_models, unpack_stage_models
-from drake_quad.model.state import QuadrotorInput, QuadrotorState
+from drake_quad.model.state import INPUT_NAMES, STATE_NAMES, QuadrotorInput, QuadrotorState
 from drake_quad.reference.feasibility import (
     ReferenceExtremes,
     ReferenceInfeasibleError,
@@ -83,7 +84,9 @@ from drake_quad.reference.trajectories import (
     smooth_profile,
     time_parametrize,
 )
-from drake_quad.simulation.closed_loop import ClosedLoop, build_closed_loop, run, simulate
+from drake_quad.simulation.closed_loop import ClosedLoop, build_closed_loop, simulate, simulate_loop
+from drake_quad.simulation.flight import FlightRecord, fly
+from drake_quad.simulation.flight_setup import check_scenario
 from drake_quad.simulation.scenario import (
     TRACKING_MODES,
     ControllerSpec,
@@ -91,6 +94,7 @@ from drake_quad.simulation.scenario import (
     PathSpec,
     PlantErrors,
     Scenario,
+    default_simulator_config,
 )
 from drake_quad.viz.plots import save_standard_plots
 from drake_quad.viz.visualization import QuadrotorScene, QuadrotorVisualizer, ReplayInfo, make_meshcat, save_replay
@@ -99,6 +103,7 @@ __all__ = [
     "bang_bang_profile",
     "build_closed_loop",
     "check_reference",
+    "check_scenario",
     "circle_path",
     "ClosedLoop",
     "ConfigError",
@@ -109,6 +114,7 @@ __all__ = [
     "ControllerSpec",
     "DEFAULT_Q_WEIGHT",
     "DEFAULT_R_WEIGHT",
+    "default_simulator_config",
     "DerivativeTable",
     "DisturbanceObserver",
     "DisturbanceSpec",
@@ -117,6 +123,8 @@ __all__ = [
     "flat_state_input",
     "FlatnessError",
     "FlatReference",
+    "FlightRecord",
+    "fly",
     "GaussianNoise",
     "helix_path",
     "hover_linear_model",
@@ -173,12 +181,12 @@ __all__ = [
     "ReplayInfo",
     "ResultFileError",
     "rotation_matrix",
-    "run",
     "save_replay",
     "save_standard_plots",
     "Scenario",
     "SetCheck",
     "simulate",
+    "simulate_loop",
     "SimulationResult",
     "smooth_profile",
     "STATE_NAMES",

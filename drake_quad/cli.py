@@ -21,12 +21,13 @@ from __future__ import annotations
 
 import argparse
 import dataclasses
-import json
 import math
 import os
 import sys
 import time
 from pathlib import Path
+
+from drake_quad.io.progress import ProgressBar
 
 __all__ = [
     "CliError",
@@ -39,11 +40,8 @@ __all__ = [
     "campaign_lines",
     "check_output_folder",
     "flag_message",
-    "fly",
     "main",
     "scenario_from_args",
-    "summary_lines",
-    "verdict_line",
 ]
 
 USAGE_ERROR = 2
@@ -70,61 +68,6 @@ class CliError(Exception):
 class _Parser(argparse.ArgumentParser):
     def error(self, message):  # one clear line instead of usage + error
         raise CliError(f"{self.prog}: {message} (see {self.prog} --help)")
-
-
-class ProgressBar:
-    """A text progress line on stderr, callable with the fraction done.
-
-    On a terminal: a bar with the percentage (one decimal, so that a long flight
-    visibly moves), the elapsed time and an estimate of the time left, redrawn at most
-    ``refresh`` times a second. Elsewhere (a log file, a pipe) it is silent unless the
-    flight takes long: then one plain line every ``log_period`` seconds of wall time.
-    ``force`` draws the bar on any stream; ``clock`` is for tests.
-    """
-
-    def __init__(self, label: str, *, stream=None, force: bool = False, width: int = 30,
-                 refresh: float = 4.0, log_period: float = 30.0, clock=time.perf_counter):
-        self.label, self.width = label, width
-        self.stream = stream or sys.stderr
-        self.tty = force or self.stream.isatty()
-        self.enabled = True
-        self._clock = clock
-        self._start = self._last_draw = clock()
-        self._min_interval = 1.0 / refresh
-        self._log_period = log_period
-        self._last_text = None
-
-    def __call__(self, fraction: float, detail: str = "") -> None:
-        """Draw ``fraction`` done (0…1), with an optional ``detail`` after the times."""
-        fraction = max(0.0, min(1.0, float(fraction)))
-        now = self._clock()
-        elapsed = now - self._start
-        left = f", ~{_duration_text(elapsed * (1 - fraction) / fraction)} left" if 0.0 < fraction < 1.0 else ""
-        tail = f" {detail}" if detail else ""
-        if self.tty:
-            if fraction < 1.0 and now - self._last_draw < self._min_interval:
-                return
-            filled = int(round(self.width * fraction))
-            text = (f"\r{self.label} [{'#' * filled}{'.' * (self.width - filled)}] {100 * fraction:5.1f}% "
-                    f"{_duration_text(elapsed)}{left}{tail}\x1b[K")
-            if text == self._last_text:
-                return
-            self._last_text, self._last_draw = text, now
-            self.stream.write(text + ("\n" if fraction >= 1.0 else ""))
-        else:
-            if fraction >= 1.0 or now - self._last_draw < self._log_period:
-                return
-            self._last_draw = now
-            self.stream.write(f"{self.label}: {100 * fraction:.1f}% after {_duration_text(elapsed)}{left}{tail}\n")
-        self.stream.flush()
-
-
-def _duration_text(seconds: float) -> str:
-    if seconds < 60:
-        return f"{seconds:.1f} s"
-    if seconds < 3600:
-        return f"{seconds / 60:.1f} min"
-    return f"{seconds / 3600:.1f} h"
 
 
 def check_output_folder(path: str | os.PathLike, flag: str = "--out", *, legacy_patterns=()) -> Path:
@@ -183,7 +126,6 @@ def _add_fly(sub):
     c.add_argument("--model", choices=("hover", "along_reference"),
                    help="the MPC's prediction model: hover (the paper's) or along_reference (the plant "
                         "linearized at every stage's flat reference; needs --tracking feedforward) (default hover)")
-    c.add_argument("--preview", action="store_true", default=None, help=argparse.SUPPRESS)  # replaced: an error
     c.add_argument("--max-tilt", type=float, metavar="RAD", help="bound on |roll| and |pitch|, rad, in (0, π/2) "
                    "(default π/9)")
     c.add_argument("--q-weight", type=float, nargs="+", metavar="W", help="state weight: one number (Q = w·I) "
@@ -226,10 +168,12 @@ def _add_fly(sub):
 # user typed names the flag (--path-file), not the YAML field (file).
 FLAG_OF_FIELD = {
     "plant": "plant", "duration": "duration", "dt": "dt", "seed": "seed", "noise_std": "noise",
-    "kind": "controller", "horizon": "horizon", "terminal": "terminal", "beta": "beta", "preview": "preview",
-    "solver": "solver", "output_offset": "output_offset", "wind_force": "wind", "model": "disturbance_model",
+    "kind": "controller", "horizon": "horizon", "terminal": "terminal", "beta": "beta",
+    "solver": "solver", "Q": "q_weight", "R": "r_weight", "tracking": "tracking", "max_tilt": "max_tilt",
+    "controller.model": "model", "output_offset": "output_offset", "wind_force": "wind",
+    "model": "disturbance_model", "disturbance.model": "disturbance_model",
     "shape": "path", "file": "path_file", "profile": "profile", "v_max": "v_max", "a_max": "a_max",
-    "path.v_max": "v_max", "path.a_max": "a_max", "target": "target",
+    "path.v_max": "v_max", "path.a_max": "a_max", "target": "target", "discretization": "discretization",
 }
 
 
@@ -264,24 +208,24 @@ def scenario_from_args(args):
 
 
 def _apply_flags(scenario, args):
-    top, controller, disturbance, path = {}, {}, {}, None
-    if args.preview:
-        raise CliError("drake-quad fly: --preview was replaced by --tracking preview")
+    top, controller, mpc, disturbance, path = {}, {}, {}, {}, None
     for flag, key in (("plant", "plant"), ("duration", "duration"), ("dt", "dt"), ("seed", "seed"),
                       ("noise", "noise_std"), ("discretization", "discretization")):
         if getattr(args, flag) is not None:
             top[key] = getattr(args, flag)
-    for flag, key in (("controller", "kind"), ("horizon", "horizon"), ("terminal", "terminal"), ("beta", "beta"),
-                      ("tracking", "tracking"), ("model", "model"), ("max_tilt", "max_tilt"), ("solver", "solver")):
+    for flag, key in (("controller", "kind"), ("tracking", "tracking"), ("model", "model"), ("max_tilt", "max_tilt")):
         if getattr(args, flag) is not None:
             controller[key] = getattr(args, flag)
-    for flag, key, n in (("q_weight", "q_weight", 12), ("r_weight", "r_weight", 4)):
+    for flag, key in (("horizon", "horizon"), ("terminal", "terminal"), ("beta", "beta"), ("solver", "solver")):
+        if getattr(args, flag) is not None:
+            mpc[key] = getattr(args, flag)
+    for flag, key, n in (("q_weight", "Q", 12), ("r_weight", "R", 4)):
         value = getattr(args, flag)
         if value is not None:
             if len(value) not in (1, n):
                 raise CliError(f"drake-quad fly: --{flag.replace('_', '-')}: give one number or {n}, "
                                f"got {len(value)}")
-            controller[key] = value[0] if len(value) == 1 else tuple(value)
+            mpc[key] = value[0] if len(value) == 1 else tuple(value)
     for flag, key in (("output_offset", "output_offset"), ("wind", "wind_force"),
                       ("disturbance_model", "model"), ("thrust_offset", "thrust_offset")):
         if getattr(args, flag) is not None:
@@ -304,102 +248,13 @@ def _apply_flags(scenario, args):
         top["target"], top["path"] = tuple(args.target), None
     if args.yaw is not None and not on_path:
         top["target_yaw"] = args.yaw
+    if mpc:
+        controller["mpc"] = dataclasses.replace(scenario.controller.mpc, **mpc)
     if controller:
         top["controller"] = dataclasses.replace(scenario.controller, **controller)
     if disturbance:
         top["disturbance"] = dataclasses.replace(scenario.disturbance, **disturbance)
     return scenario.replace(**top) if top else scenario
-
-
-def _fallback_text(m: dict) -> str:
-    notes = [n["text"] for n in m.get("notes", []) if n.get("code") in ("terminal_set_out_of_reach", "fallback_ticks")]
-    return "; ".join(notes) if notes else f"{m.get('fallback_count', 0)} ticks"
-
-
-def _lyapunov_text(m: dict) -> str:
-    lyap = m.get("lyapunov") or {}
-    if "checked" not in lyap:
-        return f"not checked: {lyap.get('skipped') or 'not meaningful for this flight'}"
-    n, holds = lyap["checked"], lyap["checked"] - lyap["violations"]
-    where = f"from t = {lyap['from_time']:.1f} s, fixed target, nominal"
-    if holds == n:
-        return f"V*(x⁺) − V*(x) ≤ −ℓ at all {n} ticks checked ({where})"
-    ratio = lyap["min_decrease_ratio"]
-    margin = (f"V* falls by at least {100 * ratio:.0f} % of ℓ everywhere" if ratio > 0
-              else f"V* rises by up to {lyap['max_excess']:.3g} more than −ℓ allows")
-    return f"V*(x⁺) − V*(x) ≤ −ℓ at {holds} of {n} ticks checked ({where}); {margin}"
-
-
-def _reasons_text(metrics: dict) -> str:
-    return "; ".join(f"{r['code']}: {r['text']}" for r in metrics.get("reasons", []))
-
-
-def verdict_line(metrics: dict) -> str:
-    """"verdict: ok" or "verdict: failed (diverged: ...; ...)" from a flight's metrics."""
-    verdict = metrics.get("verdict", "unknown")
-    return f"verdict: {verdict} ({_reasons_text(metrics)})" if metrics.get("reasons") else f"verdict: {verdict}"
-
-
-def summary_lines(result) -> list[str]:
-    m = result.metrics
-    rows = [
-        ("duration", f"{m['duration']:.1f} s"), ("ticks", f"{m['num_ticks']}"),
-        ("final position error", f"{m['final_error']:.4f} m"),
-        ("final output error", f"{m['final_output_error']:.4f} m"),
-        ("settling time (1 cm)", f"{m['settling_time']:.1f} s"), ("RMSE", f"{m['rmse']:.4f} m"),
-        ("max angle violation", f"{m['max_angle_violation']:.2e} rad"),
-        ("max input violation", f"{m['max_input_violation']:.2e}"),
-        ("fallbacks", _fallback_text(m)),
-        ("Lyapunov decrease", _lyapunov_text(m)),
-        ("solve time median / max", f"{1e3 * m['solve_time_median']:.2f} / {1e3 * m['solve_time_max']:.2f} ms"),
-    ]
-    if "contour_rmse" in m:
-        rows.append(("contour RMSE / max", f"{m['contour_rmse']:.4f} / {m['contour_max_error']:.4f} m"))
-    width = max(len(k) for k, _ in rows)
-    return [f"  {k:<{width}}  {v}" for k, v in rows]
-
-
-FLY_OUTPUTS = ("result.npz", "result.json", "metrics.json", "replay.html", "*.png")
-
-
-def fly(scenario, out_dir, *, replay: bool = True, plots: bool = True, progress=None, flag: str | None = None,
-        meshcat=None, realtime_rate: float | None = None) -> dict:
-    """Fly ``scenario`` and write its outputs into ``out_dir`` as one transaction.
-
-    The folder's lock is taken before the flight (another writer: ``OutputFolderBusy``);
-    everything is written into a staging folder beside it, which replaces ``out_dir`` only
-    when every file is complete: ``out_dir`` then holds exactly this run's files (no stale
-    replay after ``replay=False``). On any error or interrupt ``out_dir`` is left as it was.
-    ``flag`` names the folder in error messages (the CLI's "--out"). ``meshcat``: draw
-    the flight live there; ``realtime_rate``: simulated seconds per wall second (None: as
-    fast as possible).
-    Returns {"result": SimulationResult, "files": [final paths], "loop": ClosedLoop}.
-    """
-    from drake_quad.evaluation.path_metrics import path_metrics
-    from drake_quad.io.output_folder import output_transaction
-    from drake_quad.io.result_files import atomic_write_bytes, jsonable
-    from drake_quad.simulation.closed_loop import build_closed_loop, run
-
-    with output_transaction(out_dir, what="output", flag=flag, legacy_patterns=FLY_OUTPUTS) as staging:
-        loop = build_closed_loop(scenario, meshcat=meshcat)
-        result = run(loop, progress=progress, realtime_rate=realtime_rate)
-        if loop.trajectory is not None:
-            ref = loop.trajectory
-            result.metrics.update({k: v for k, v in path_metrics(result.t, result.position, result.y_ref,
-                                                                 ref.waypoints).items()
-                                   if k not in result.metrics})
-        files = list(result.save(staging / "result"))
-        files.append(atomic_write_bytes(staging / "metrics.json", json.dumps(
-            jsonable(result.metrics, nan_as_string=True), indent=2, sort_keys=True).encode()))
-        reference_path = loop.trajectory.waypoints if loop.trajectory is not None else None
-        if plots:
-            from drake_quad.viz.plots import save_standard_plots
-            files += save_standard_plots(result, loop.model, staging, reference_path=reference_path)
-        if replay:
-            from drake_quad.viz.visualization import save_replay
-            files.append(save_replay(result, staging / "replay.html", reference_path=reference_path).path)
-    out = Path(out_dir)
-    return {"result": result, "files": [out / Path(f).relative_to(staging) for f in files], "loop": loop}
 
 
 def _fly(args) -> int:
@@ -411,7 +266,7 @@ def _fly(args) -> int:
         raise CliError("drake-quad fly: --rate needs --live")
     if args.rate is not None and not (math.isfinite(args.rate) and args.rate > 0):
         raise CliError(f"drake-quad fly: --rate: must be a finite number > 0, got {args.rate:g}")
-    from drake_quad.simulation.closed_loop import check_scenario
+    from drake_quad.simulation.flight_setup import check_scenario
     try:  # before the output folder is made: a bad path, reference or limit leaves nothing behind
         check_scenario(scenario)
     except ValueError as e:
@@ -426,9 +281,10 @@ def _fly(args) -> int:
         if not args.quiet:
             print(f"drake-quad fly: live view at {meshcat.web_url()}", flush=True)
     bar = None if args.quiet else ProgressBar("flying")
+    from drake_quad.simulation.flight import fly, reasons_text
     try:
-        outcome = fly(scenario, args.out, replay=not args.no_replay, plots=not args.no_plots, progress=bar,
-                      flag="--out", meshcat=meshcat, realtime_rate=(args.rate or 1.0) if args.live else None)
+        flight = fly(scenario, args.out, replay=not args.no_replay, plots=not args.no_plots, progress=bar,
+                     flag="--out", meshcat=meshcat, realtime_rate=(args.rate or 1.0) if args.live else None)
     except OutputFolderError as e:
         raise CliError(f"drake-quad fly: {e}") from None
     except (MpcInfeasibleError, TargetUnreachableError) as e:  # fallback: strict, as the user asked
@@ -439,20 +295,20 @@ def _fly(args) -> int:
         return _write_failed("fly", args.out, e)
     except ValueError as e:  # a limit or a value found while building: name the flag if one set it
         raise CliError(flag_message(str(e), args)) from None
-    metrics = outcome["result"].metrics
+    metrics = flight.result.metrics
     if not args.quiet:
-        print(f"drake-quad fly: {len(outcome['files'])} files in {args.out}")
-        print("\n".join(summary_lines(outcome["result"])))
-        if metrics["verdict"] == "ok":
-            print(verdict_line(metrics))
+        print(f"drake-quad fly: {len(flight.files)} files in {args.out}")
+        print("\n".join(flight.summary_lines()))
+        if flight.verdict == "ok":
+            print(flight.verdict_line())
     # A degraded or failed verdict goes to stderr as one line (also under --quiet).
     code = 0
-    if metrics["verdict"] == "failed":
-        print(f"drake-quad fly: error: the flight failed ({_reasons_text(metrics)}); its outputs are in {args.out}",
+    if flight.verdict == "failed":
+        print(f"drake-quad fly: error: the flight failed ({reasons_text(metrics)}); its outputs are in {args.out}",
               file=sys.stderr)
         code = FLIGHT_FAILED
-    elif metrics["verdict"] == "degraded":
-        print(f"drake-quad fly: warning: the flight is degraded ({_reasons_text(metrics)})", file=sys.stderr)
+    elif flight.verdict == "degraded":
+        print(f"drake-quad fly: warning: the flight is degraded ({reasons_text(metrics)})", file=sys.stderr)
     if meshcat is not None:
         _hold_live_view(meshcat, quiet=args.quiet)
     return code

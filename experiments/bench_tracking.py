@@ -32,13 +32,14 @@ import time
 
 import numpy as np
 
+from drake_quad.control.mpc_config import MpcConfig
 from drake_quad.evaluation.path_metrics import contour_rmse
 from drake_quad.model.linear_model import hover_linear_model
 from drake_quad.reference.min_snap import min_snap_profile, peak_speed_and_acceleration
 from drake_quad.reference.paths import path_from_spec
 from drake_quad.reference.tracking_reference import TrackingReference
 from drake_quad.reference.trajectories import smooth_profile
-from drake_quad.simulation.closed_loop import build_closed_loop, run
+from drake_quad.simulation.closed_loop import build_closed_loop, simulate_loop
 from drake_quad.simulation.scenario import ControllerSpec, DisturbanceSpec, PathSpec, Scenario
 
 DEFAULT_OUT = "results/bench_tracking.json"
@@ -129,10 +130,10 @@ def fly(v_max: float, a_max: float, variant: str, *, duration: float | None = No
     tracking, discretization, model, q = FLIGHT_VARIANTS[variant]
     scenario = Scenario(path=PathSpec(shape="figure_eight", profile="min_snap", v_max=v_max, a_max=a_max),
                         discretization=discretization, duration=duration,
-                        controller=ControllerSpec(horizon=10, terminal="cost", tracking=tracking, q_weight=q),
+                        controller=ControllerSpec(tracking=tracking, mpc=MpcConfig(horizon=10, terminal="cost", Q=q)),
                         disturbance=DisturbanceSpec(model=model))
     loop = build_closed_loop(scenario, log_plan=False)
-    result = run(loop)
+    result = simulate_loop(loop)
     moving = (result.t >= 2.0) & (result.t <= loop.trajectory.end_time)
     e = np.linalg.norm(result.position - result.y_ref, axis=1)[moving]
     return {"v_max": v_max, "a_max": a_max, "variant": variant, "tracking": tracking,

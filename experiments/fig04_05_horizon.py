@@ -16,6 +16,7 @@ import sys
 
 import numpy as np
 
+from drake_quad.control.mpc_config import MpcConfig
 from drake_quad.simulation.scenario import ControllerSpec, Scenario
 
 from .common import Claim, StudyOutput, StudyResult, new_figure, run_many, study_main, tracking_error
@@ -32,21 +33,21 @@ CLOSE = 1.25  # "comes close": integrated error within 25 % of the terminal-ingr
 def scenarios(*, smoke: bool) -> list[Scenario]:
     duration = 3.0 if smoke else 10.0
     horizons = SMOKE_HORIZONS if smoke else HORIZONS
-    return [Scenario(plant=plant, duration=duration, controller=ControllerSpec(horizon=N, terminal=mode))
+    return [Scenario(plant=plant, duration=duration, controller=ControllerSpec(mpc=MpcConfig(horizon=N, terminal=mode)))
             for plant in PLANTS for mode in MODES for N in horizons]
 
 
 def run(output: StudyOutput, *, smoke: bool = False, executor=None) -> StudyResult:
     runs = scenarios(smoke=smoke)
     results = run_many(runs, executor=executor, label="horizon sweep")
-    numbers = {"horizons": sorted({s.controller.horizon for s in runs}), "runs": []}
+    numbers = {"horizons": sorted({s.controller.mpc.horizon for s in runs}), "runs": []}
     by_key = {}
     for s, r in zip(runs, results):
         e = tracking_error(r)
-        key = (s.plant, s.controller.terminal, s.controller.horizon)
+        key = (s.plant, s.controller.mpc.terminal, s.controller.mpc.horizon)
         by_key[key] = (r, e)
         numbers["runs"].append({
-            "plant": s.plant, "terminal": s.controller.terminal, "horizon": s.controller.horizon,
+            "plant": s.plant, "terminal": s.controller.mpc.terminal, "horizon": s.controller.mpc.horizon,
             "final_error": float(e[-1]), "iae": float(np.sum(e) * s.dt), "error_at_2s": float(np.interp(2.0, r.t, e)),
             "fallback_count": r.metrics["fallback_count"], "first_feasible_tick": int(np.argmax(r.status == 0)),
             "max_angle_violation": r.metrics["max_angle_violation"],

@@ -29,6 +29,7 @@ import sys
 
 import numpy as np
 
+from drake_quad.control.mpc_config import MpcConfig
 from drake_quad.model.linear_model import hover_linear_model
 from drake_quad.model.params import QuadrotorParams
 from drake_quad.simulation.scenario import ControllerSpec, Scenario
@@ -61,9 +62,11 @@ def scenarios(*, smoke: bool) -> list[Scenario]:
     for plant in PLANTS:
         out.append(Scenario(plant=plant, duration=duration, controller=ControllerSpec(kind="lqr")))
         for mode in COMPARED:
-            out += [Scenario(plant=plant, duration=duration, controller=ControllerSpec(horizon=N, terminal=mode))
+            out += [Scenario(plant=plant, duration=duration,
+                             controller=ControllerSpec(mpc=MpcConfig(horizon=N, terminal=mode)))
                     for N in horizons]
-        out += [Scenario(plant=plant, duration=duration, controller=ControllerSpec(horizon=N, terminal=EQUALITY_MODE))
+        out += [Scenario(plant=plant, duration=duration,
+                         controller=ControllerSpec(mpc=MpcConfig(horizon=N, terminal=EQUALITY_MODE)))
                 for N in eq_horizons]
     return out
 

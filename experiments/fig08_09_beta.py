@@ -33,6 +33,7 @@ import sys
 
 import numpy as np
 
+from drake_quad.control.mpc_config import MpcConfig
 from drake_quad.control.target_selection import TargetSelector
 from drake_quad.control.terminal import terminal_set
 from drake_quad.evaluation.metrics import lyapunov_decrease, stage_costs
@@ -72,7 +73,7 @@ def scenarios(*, smoke: bool) -> list[Scenario]:
     duration = SMOKE_DURATION if smoke else DURATION
     betas = SMOKE_BETAS if smoke else BETAS
     return [Scenario(plant=plant, duration=duration, target=TARGET,
-                     controller=ControllerSpec(horizon=HORIZON, terminal="cost", beta=beta))
+                     controller=ControllerSpec(mpc=MpcConfig(horizon=HORIZON, terminal="cost", beta=beta)))
             for plant in PLANTS for beta in betas]
 
 
@@ -102,7 +103,7 @@ def diverged_tick(result) -> int | None:
 
 def analyse(scenario: Scenario, result, errors, ts, late_window: float) -> dict:
     """Numbers of one flight (see the module docstring); arrays prefixed '_' are for the figures."""
-    row = {"plant": scenario.plant, "beta": scenario.controller.beta, "errors": errors,
+    row = {"plant": scenario.plant, "beta": scenario.controller.mpc.beta, "errors": errors,
            "flown_duration": None if result is None else float(result.t[-1] + scenario.dt)}
     if result is None:
         return {**row, "verdict": "unstable", "diverged_at": 0.0, "final_error": math.inf,
@@ -130,7 +131,7 @@ def analyse(scenario: Scenario, result, errors, ts, late_window: float) -> dict:
         verdict = "converges"
     else:
         verdict = "slow"  # decreasing but not within CONVERGED by the end
-    law_excess_N = scenario.controller.beta * (np.einsum("ij,jk,ik->i", eN @ A_K.T, P, eN @ A_K.T) - vN) \
+    law_excess_N = scenario.controller.mpc.beta * (np.einsum("ij,jk,ik->i", eN @ A_K.T, P, eN @ A_K.T) - vN) \
         + np.einsum("ij,jk,ik->i", eN, Q, eN) + np.einsum("ij,jk,ik->i", eN @ K.T, R, eN @ K.T)
     return {
         **row, "verdict": verdict, "diverged_at": None if k_div is None else float(result.t[k_div]),
@@ -187,7 +188,7 @@ def run(output: StudyOutput, *, smoke: bool = False, executor=None) -> StudyResu
                "converged": CONVERGED, "lyapunov_tolerance": {"rel": LYAP_REL_TOL, "abs": LYAP_ABS_TOL},
                "runs": [strip(r) for r in rows], "terminal_law": strip(law)}
     output.json(numbers)
-    by = {(s.plant, s.controller.beta): r for s, (r, _) in zip(runs, flights)}
+    by = {(s.plant, s.controller.mpc.beta): r for s, (r, _) in zip(runs, flights)}
     headline = by.get(("nonlinear", betas[0])) or by.get(("nonlinear", 1.0))
     if headline is not None:
         output.replay(headline, f"fig08_beta_{betas[0]:g}_N{HORIZON}.html")

@@ -45,6 +45,7 @@ import time
 
 import numpy as np
 
+from drake_quad.control.mpc_config import MpcConfig
 from drake_quad.control.terminal import lqr, terminal_level_set
 from drake_quad.model.linear_model import hover_linear_model
 from drake_quad.model.params import QuadrotorParams
@@ -84,8 +85,8 @@ def scenario(method: str, *, duration: float) -> Scenario:
     m = METHODS[method]
     return Scenario(
         plant="nonlinear", duration=duration,
-        controller=ControllerSpec(horizon=HORIZON, terminal=m["terminal"], beta=BETA, solver=m["solver"],
-                                  level_method=m["level_method"]),
+        controller=ControllerSpec(mpc=MpcConfig(horizon=HORIZON, terminal=m["terminal"], beta=BETA, solver=m["solver"],
+                                                level_method=m["level_method"])),
         disturbance=DisturbanceSpec(output_offset=OFFSET), noise_std=NOISE_STD, observer_gain=OBSERVER_GAIN,
         seed=SEED)
 

@@ -36,6 +36,7 @@ import sys
 import numpy as np
 
 from drake_quad.control.mpc import MpcController
+from drake_quad.control.mpc_config import MpcConfig
 from drake_quad.evaluation.metrics import settling_time, stage_costs
 from drake_quad.model.linear_model import hover_linear_model
 from drake_quad.simulation.scenario import ControllerSpec, DisturbanceSpec, Scenario
@@ -65,7 +66,7 @@ HEADLINE = ("nonlinear", True, "cost")
 
 def scenario(plant: str, noisy: bool, terminal: str, *, duration: float) -> Scenario:
     return Scenario(plant=plant, duration=duration,
-                    controller=ControllerSpec(horizon=HORIZON, terminal=terminal, beta=BETA),
+                    controller=ControllerSpec(mpc=MpcConfig(horizon=HORIZON, terminal=terminal, beta=BETA)),
                     disturbance=DisturbanceSpec(output_offset=OFFSET, model="output"),
                     noise_std=NOISE_STD if noisy else 0.0, observer_gain=OBSERVER_GAIN, seed=SEED)
 
@@ -76,7 +77,7 @@ def noise_floor(sigma: float = NOISE_STD, gain: float = OBSERVER_GAIN) -> float:
 
 
 def _weights(s: Scenario):
-    return s.controller.q_weight * np.eye(12), s.controller.r_weight * np.eye(4)
+    return s.controller.mpc.Q, s.controller.mpc.R
 
 
 def same_target_values(args) -> np.ndarray:
@@ -121,7 +122,7 @@ def analyse(s: Scenario, r, V_next_same: np.ndarray) -> dict:
     same = V_next_same - V[:-1] + ell[:-1]
     after = steady[:-1]
     return {
-        "plant": s.plant, "noise_std": s.noise_std, "terminal": s.controller.terminal,
+        "plant": s.plant, "noise_std": s.noise_std, "terminal": s.controller.mpc.terminal,
         "steady_from": float(t[steady][0]),
         "final_disturbance_error": float(e[-1]),
         "steady_disturbance_error_rms": float(np.sqrt(np.mean(e[steady] ** 2))),

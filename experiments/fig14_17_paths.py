@@ -37,8 +37,9 @@ import time
 
 import numpy as np
 
+from drake_quad.control.mpc_config import MpcConfig
 from drake_quad.evaluation.path_metrics import contour_error, path_metrics
-from drake_quad.simulation.closed_loop import build_trajectory
+from drake_quad.simulation.flight_setup import build_trajectory
 from drake_quad.simulation.scenario import ControllerSpec, PathSpec, Scenario
 
 from .common import Claim, StudyOutput, StudyResult, new_figure, run_many, study_main
@@ -86,8 +87,8 @@ def _path_spec(shape: str, profile: str, smoke: bool) -> PathSpec:
 def scenario_for(shape: str, setting: str, plant: str = "nonlinear", *, smoke: bool = False) -> Scenario:
     N, terminal, beta, preview, profile, _ = SETTINGS[setting]
     return Scenario(plant=plant, path=_path_spec(shape, profile, smoke),
-                    controller=ControllerSpec(horizon=N, terminal=terminal, beta=beta,
-                                              tracking="preview" if preview else "target"))
+                    controller=ControllerSpec(tracking="preview" if preview else "target",
+                                              mpc=MpcConfig(horizon=N, terminal=terminal, beta=beta)))
 
 
 def runs(*, smoke: bool) -> list[tuple[str, str, str]]:

@@ -45,6 +45,7 @@ from pathlib import Path
 
 import numpy as np
 
+from drake_quad.control.mpc_config import MpcConfig
 from drake_quad.evaluation.path_metrics import contour_error
 from drake_quad.io.result_files import atomic_write_bytes, jsonable
 from drake_quad.reference.paths import path_from_spec
@@ -231,7 +232,7 @@ def fly_laps(
         log_plan: also log the MPC's predicted plan ((N+1)·12 numbers per tick).
         on_lap: optional callable(LapRow) after every lap (e.g. to print it).
     """
-    controller = ControllerSpec(horizon=10, terminal="cost+set") if controller is None else controller
+    controller = ControllerSpec(mpc=MpcConfig(horizon=10, terminal="cost+set")) if controller is None else controller
     points = path_from_spec(shape, every=subsample) if waypoints is None else np.asarray(waypoints, float)
     lap = closed_lap(points, dt=dt, v_max=v_max, a_max=a_max)
     if num_laps is None:
@@ -298,7 +299,7 @@ def _lap_row(i: int, data: dict, lap: Lap, loop, wall: float) -> LapRow:
     fallback = data["fallback"][held, 0]
     from drake_quad.control.constraints import input_polytope  # noqa: PLC0415
 
-    kind = loop.scenario.controller.input_constraints
+    kind = loop.scenario.controller.mpc.input_constraints
     violation = float(input_polytope(loop.model, kind).violation_many(data["u"][held]).max())
     rss = vm_rss_kib()
     return LapRow(
@@ -428,7 +429,8 @@ def main(argv=None) -> int:
         print(format_row(row), flush=True)
 
     report = fly_laps(shape=args.shape, subsample=args.subsample, num_laps=args.laps, minutes=args.minutes,
-                      plant=args.plant, controller=ControllerSpec(horizon=args.horizon, terminal=args.terminal),
+                      plant=args.plant,
+                      controller=ControllerSpec(mpc=MpcConfig(horizon=args.horizon, terminal=args.terminal)),
                       clear_logs=not args.keep_logs, log_plan=not args.no_plan, on_lap=on_lap)
     print()
     print(format_table(report))

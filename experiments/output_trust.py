@@ -375,7 +375,7 @@ def _saved_flight(work: Path) -> Path:
     if not stem.with_suffix(".json").exists():
         stem.parent.mkdir(exist_ok=True)
         import drake_quad as dq
-        dq.simulate(dq.Scenario(duration=3.0, controller=dq.ControllerSpec(horizon=5))).save(stem)
+        dq.simulate(dq.Scenario(duration=3.0, controller=dq.ControllerSpec(mpc=dq.MpcConfig(horizon=5)))).save(stem)
     return stem
 
 

@@ -29,6 +29,7 @@ import sys
 
 import numpy as np
 
+from drake_quad.control.mpc_config import MpcConfig
 from drake_quad.model.params import QuadrotorParams
 from drake_quad.model.state import PITCH, ROLL
 from drake_quad.simulation.scenario import ControllerSpec, DisturbanceSpec, PlantErrors, Scenario
@@ -68,7 +69,7 @@ FORCE_REL_TOL, FORCE_ABS_TOL = 0.03, 0.05  # ŵ vs its first-order expectation: 
 def scenario(condition: str, model: str, *, duration: float) -> Scenario:
     _, mass, inertia, wind = CONDITIONS[condition]
     return Scenario(plant="nonlinear", duration=duration, target=(1.0, 1.0, 1.0),
-                    controller=ControllerSpec(horizon=HORIZON, terminal=TERMINAL, beta=BETA),
+                    controller=ControllerSpec(mpc=MpcConfig(horizon=HORIZON, terminal=TERMINAL, beta=BETA)),
                     disturbance=DisturbanceSpec(wind_force=wind, model=model), noise_std=0.0,
                     observer_gain=OBSERVER_GAIN, plant_errors=PlantErrors(mass_scale=mass, inertia_scale=inertia))
 

@@ -116,7 +116,7 @@ def run(output: StudyOutput, *, smoke: bool = False, executor=None) -> StudyResu
     numbers = {
         "settings": {"spec": SPEC_NAME, "count": spec.count, "seed": spec.seed,
                      "fingerprint": spec.fingerprint(), "smoke": smoke, "duration": spec.base.duration,
-                     "horizon": spec.base.controller.horizon, "beta": spec.base.controller.beta,
+                     "horizon": spec.base.controller.mpc.horizon, "beta": spec.base.controller.mpc.beta,
                      "noise_std": spec.base.noise_std, "vary": spec.to_dict()["vary"]},
         "overall": {k: overall[k] for k in ("flights", "ok", "degraded", "failed", "success_rate", "degraded_rate",
                                              "failure_rate", "reasons")},

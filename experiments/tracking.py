@@ -75,13 +75,14 @@ from dataclasses import dataclass
 
 import numpy as np
 
+from drake_quad.control.mpc_config import MpcConfig
 from drake_quad.control.weights import DEFAULT_Q_WEIGHT
 from drake_quad.model.params import QuadrotorParams
 from drake_quad.reference.feasibility import ReferenceInfeasibleError, check_reference, reference_extremes
 from drake_quad.reference.min_snap import peak_speed_and_acceleration
 from drake_quad.reference.paths import path_from_spec
-from drake_quad.simulation.closed_loop import build_closed_loop, build_trajectory, controller_model
-from drake_quad.simulation.closed_loop import run as run_loop
+from drake_quad.simulation.closed_loop import build_closed_loop, simulate_loop
+from drake_quad.simulation.flight_setup import build_trajectory, controller_model
 from drake_quad.simulation.scenario import ControllerSpec, DisturbanceSpec, PathSpec, PlantErrors, Scenario
 
 from .common import Claim, StudyOutput, StudyResult, new_figure, run_tasks, study_main
@@ -189,8 +190,8 @@ def scenario_for(shape: str, speed: float, mode: str, condition: str, *, observe
         duration = build_trajectory(Scenario(path=path)).end_time + SETTLE
     q_weight = DEFAULT_Q if q_position == DEFAULT_Q else (q_position,) * 3 + (DEFAULT_Q,) * 9
     return Scenario(plant="nonlinear", dt=DT, duration=duration, discretization=discretization, path=path,
-                    controller=ControllerSpec(horizon=HORIZON, terminal=TERMINAL, tracking=tracking, model=model,
-                                              max_tilt=max_tilt, q_weight=q_weight),
+                    controller=ControllerSpec(tracking=tracking, model=model, max_tilt=max_tilt,
+                                              mpc=MpcConfig(horizon=HORIZON, terminal=TERMINAL, Q=q_weight)),
                     disturbance=DisturbanceSpec(wind_force=wind, model=disturbance_model,
                                                 thrust_offset=condition == THRUST),
                     plant_errors=PlantErrors(mass_scale=mass), observer_gain=observer_gain, noise_std=0.0)
@@ -246,8 +247,8 @@ def feasibility(args: tuple[str, float, float]) -> dict:
     spec = path_spec(shape, speed, a_max)
     max_tilt = SPEEDS[speed][1]
     scenario = Scenario(path=spec, dt=DT, discretization=DISCRETIZATION,
-                        controller=ControllerSpec(horizon=HORIZON, terminal=TERMINAL, tracking="feedforward",
-                                                  max_tilt=max_tilt))
+                        controller=ControllerSpec(tracking="feedforward", max_tilt=max_tilt,
+                                                  mpc=MpcConfig(horizon=HORIZON, terminal=TERMINAL)))
     trajectory = build_trajectory(scenario)
     model = controller_model(scenario, params)
     v_peak, a_peak = peak_speed_and_acceleration(trajectory.position_trajectory)
@@ -375,7 +376,7 @@ def fly(case: Case) -> dict:
     and, for the replay case, the whole result."""
     start = time.perf_counter()
     loop = build_closed_loop(case.scenario, log_plan=case.replay)
-    result = run_loop(loop)
+    result = simulate_loop(loop)
     numbers = flight_numbers(case, result, loop.trajectory)
     numbers["wall_seconds"] = time.perf_counter() - start
     series = {"t": result.t, "error": np.linalg.norm(result.position - loop.trajectory.position(result.t), axis=1),

@@ -6,6 +6,7 @@ import pytest
 from pydrake.systems.analysis import Simulator
 
 from drake_quad import cli
+from drake_quad.control.mpc_config import MpcConfig
 from drake_quad.estimation.observer import InputDisturbanceObserver
 from drake_quad.io.typed_yaml import ConfigError
 from drake_quad.model.linear_model import hover_linear_model
@@ -15,7 +16,7 @@ from drake_quad.simulation.scenario import ControllerSpec, DisturbanceSpec, Path
 
 MODEL = hover_linear_model()
 FIG8 = PathSpec(shape="figure_eight", profile="min_snap", v_max=1.0, a_max=1.0)
-ALONG = ControllerSpec(horizon=10, terminal="cost", tracking="feedforward", model="along_reference")
+ALONG = ControllerSpec(tracking="feedforward", model="along_reference", mpc=MpcConfig(horizon=10, terminal="cost"))
 
 
 def tracking_rmse_after(result, t0=2.0):
@@ -41,8 +42,8 @@ def test_along_the_reference_a_figure_eight_is_tracked_far_closer_than_with_the_
     bound = 1e-3
     base = Scenario(path=FIG8, discretization="zoh", controller=ALONG, disturbance=DisturbanceSpec(model="none"))
     along = tracking_rmse_after(simulate(base, log_plan=False))
-    hover = tracking_rmse_after(simulate(base.replace(controller=ControllerSpec(
-        horizon=10, terminal="cost", tracking="feedforward")), log_plan=False))
+    hover_controller = ControllerSpec(tracking="feedforward", mpc=MpcConfig(horizon=10, terminal="cost"))
+    hover = tracking_rmse_after(simulate(base.replace(controller=hover_controller), log_plan=False))
     assert along < bound and along < 0.6 * hover, (along, hover)
 
 
@@ -123,8 +124,8 @@ def test_a_mass_error_on_a_fast_circle_needs_the_thrust_offset():
     follow a disturbance that turns with the thrust; the thrust offset can."""
     base = Scenario(dt=0.1, discretization="zoh", observer_gain=0.3, duration=9.0,
                     path=PathSpec(shape="circle", profile="min_snap", v_max=5.0, a_max=10.0),
-                    controller=ControllerSpec(horizon=10, terminal="cost", tracking="feedforward",
-                                              model="along_reference", max_tilt=0.8),
+                    controller=ControllerSpec(tracking="feedforward", model="along_reference", max_tilt=0.8,
+                                              mpc=MpcConfig(horizon=10, terminal="cost")),
                     disturbance=DisturbanceSpec(model="input"), plant_errors=PlantErrors(mass_scale=1.1))
     force_only = tracking_rmse_after(simulate(base, log_plan=False), 4.0)
     with_thrust = tracking_rmse_after(simulate(base.replace(disturbance=DisturbanceSpec(

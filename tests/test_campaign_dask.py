@@ -18,7 +18,7 @@ from drake_quad.cli import main  # noqa: E402
 SPEC = """
 base:
   duration: 2.0
-  controller: {horizon: 5, terminal: cost, beta: 4.0}
+  controller: {mpc: {horizon: 5, terminal: cost, beta: 4.0}}
   noise_std: 0.01
 count: 8
 seed: 5

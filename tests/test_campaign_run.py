@@ -19,7 +19,7 @@ from drake_quad.io.typed_yaml import ConfigError
 TINY = """
 base:
   duration: 2.0
-  controller: {horizon: 5, terminal: cost, beta: 4.0}
+  controller: {mpc: {horizon: 5, terminal: cost, beta: 4.0}}
   noise_std: 0.01
 count: 6
 seed: 11

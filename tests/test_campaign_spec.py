@@ -14,7 +14,7 @@ ISSUE_EXAMPLE = """
 base:
   target: [1.0, 1.0, 1.0]
   duration: 15.0
-  controller: {horizon: 10, terminal: cost, beta: 4.0}
+  controller: {mpc: {horizon: 10, terminal: cost, beta: 4.0}}
   disturbance: {model: input}
 count: 200
 seed: 7
@@ -22,7 +22,7 @@ vary:
   plant_errors.mass_scale: {uniform: [0.8, 1.2]}
   disturbance.wind_force: {normal: {mean: [0.0, 0.0, 0.0], std: [0.3, 0.3, 0.0]}}
   initial_position: {uniform: [[-1.0, -1.0, 0.0], [1.0, 1.0, 1.0]]}
-  controller.horizon: {choice: [5, 10, 20]}
+  controller.mpc.horizon: {choice: [5, 10, 20]}
 """
 
 
@@ -40,7 +40,7 @@ def _spec(vary: str = "", *, count: int = 20, seed: int = 1, base: str = "{durat
 def test_the_issue_example_loads_and_every_flight_is_a_valid_scenario(tmp_path):
     spec = CampaignSpec.load(_write(tmp_path, ISSUE_EXAMPLE))
     assert spec.count == 200 and spec.seed == 7 and spec.grid_size == 1
-    assert spec.base.controller.horizon == 10 and spec.base.disturbance.model == "input"
+    assert spec.base.controller.mpc.horizon == 10 and spec.base.disturbance.model == "input"
     flights = spec.flights()
     assert [f.index for f in flights] == list(range(200))
     mass = np.array([f.scenario.plant_errors.mass_scale for f in flights])
@@ -50,10 +50,10 @@ def test_the_issue_example_loads_and_every_flight_is_a_valid_scenario(tmp_path):
     wind = np.array([f.scenario.disturbance.wind_force for f in flights])
     np.testing.assert_array_equal(wind[:, 2], 0.0)  # std 0: exactly the mean
     assert 0.22 < wind[:, 0].std() < 0.38  # σ = 0.3 from 200 draws (±25 % covers > 99.9 %)
-    assert {f.scenario.controller.horizon for f in flights} == {5, 10, 20}
+    assert {f.scenario.controller.mpc.horizon for f in flights} == {5, 10, 20}
     # Everything that is not varied is the base's.
     assert {f.scenario.duration for f in flights} == {15.0}
-    assert {f.scenario.controller.beta for f in flights} == {4.0}
+    assert {f.scenario.controller.mpc.beta for f in flights} == {4.0}
     # The varied values are those of the Scenario.
     f = flights[17]
     assert f.values["plant_errors.mass_scale"] == f.scenario.plant_errors.mass_scale
@@ -61,12 +61,12 @@ def test_the_issue_example_loads_and_every_flight_is_a_valid_scenario(tmp_path):
 
 
 def test_draws_depend_only_on_seed_index_and_field():
-    vary = "plant_errors.mass_scale: {uniform: [0.8, 1.2]}\ncontroller.horizon: {choice: [5, 10, 20]}\n"
+    vary = "plant_errors.mass_scale: {uniform: [0.8, 1.2]}\ncontroller.mpc.horizon: {choice: [5, 10, 20]}\n"
     a = _spec(vary, count=50)
     # Another count, another field added before them: flight i's draws are unchanged.
     b = _spec("noise_std: {uniform: [0.0, 0.1]}\n" + vary, count=7)
     for i in range(7):
-        for key in ("plant_errors.mass_scale", "controller.horizon"):
+        for key in ("plant_errors.mass_scale", "controller.mpc.horizon"):
             assert a.values(i)[key] == b.values(i)[key]
     assert a.values(3) == a.values(3)  # a pure function
     # Another seed gives other draws; flights differ from each other.
@@ -80,8 +80,8 @@ def test_draws_depend_only_on_seed_index_and_field():
 
 
 def test_integer_uniform_is_inclusive_and_choice_is_equally_likely():
-    spec = _spec("controller.horizon: {uniform: [3, 5]}\nseed: {choice: [11, 22]}\n", count=600)
-    horizons = [spec.values(i)["controller.horizon"] for i in range(600)]
+    spec = _spec("controller.mpc.horizon: {uniform: [3, 5]}\nseed: {choice: [11, 22]}\n", count=600)
+    horizons = [spec.values(i)["controller.mpc.horizon"] for i in range(600)]
     assert set(horizons) == {3, 4, 5} and all(isinstance(h, int) for h in horizons)
     seeds = [spec.values(i)["seed"] for i in range(600)]
     assert abs(seeds.count(11) - 300) < 60  # binomial(600, 0.5): σ ≈ 12
@@ -99,15 +99,15 @@ def test_grid_is_a_full_factorial_repeated_over_count():
     assert points[6:] == points[:6]  # i mod G
     assert spec.values(0)["noise_std"] != spec.values(6)["noise_std"]  # random fields still drawn per flight
     # Without count, a grid flies each point once.
-    only = CampaignSpec.loads("vary:\n  controller.horizon: {grid: [5, 10]}\n")
-    assert only.count == 2 and [f.scenario.controller.horizon for f in only.flights()] == [5, 10]
+    only = CampaignSpec.loads("vary:\n  controller.mpc.horizon: {grid: [5, 10]}\n")
+    assert only.count == 2 and [f.scenario.controller.mpc.horizon for f in only.flights()] == [5, 10]
 
 
 def test_vectors_and_strings_apply_to_nested_fields():
     s = apply_values(Scenario(), {"disturbance.wind_force": (0.1, 0.2, 0.3), "disturbance.model": "input",
-                                  "plant_errors.mass_scale": 1.1, "controller.horizon": 7})
+                                  "plant_errors.mass_scale": 1.1, "controller.mpc.horizon": 7})
     assert s.disturbance == dataclasses.replace(s.disturbance, wind_force=(0.1, 0.2, 0.3), model="input")
-    assert s.plant_errors.mass_scale == 1.1 and s.controller.horizon == 7
+    assert s.plant_errors.mass_scale == 1.1 and s.controller.mpc.horizon == 7
     assert "plant_errors.mass_scale" in scenario_fields() and "controller" not in scenario_fields()
 
 
@@ -132,7 +132,7 @@ def test_relative_path_file_is_relative_to_the_campaign_file(tmp_path):
 @pytest.mark.parametrize("text, message", [
     ("count: 3\nsead: 1\n", "unknown key 'sead' (did you mean 'seed'?)"),
     ("count: 3\nbase: {duraton: 2.0}\n", "unknown key 'base.duraton' (did you mean 'base.duration'?)"),
-    ("count: 3\nbase: {controller: {horizon: 0}}\n", "base.controller.horizon"),
+    ("count: 3\nbase: {controller: {mpc: {horizon: 0}}}\n", "base.controller.mpc.horizon"),
     ("count: 3\nbase: {duration: fast}\n", "base.duration: expected a number"),
     ("count: 3\nvary:\n  plant_errors.mas_scale: {uniform: [0.8, 1.2]}\n",
      "vary: unknown scenario field 'plant_errors.mas_scale' (did you mean 'plant_errors.mass_scale'?)"),
@@ -148,15 +148,16 @@ def test_relative_path_file_is_relative_to_the_campaign_file(tmp_path):
      "vary.noise_std: uniform low is not a valid value: noise_std: must be >= 0"),
     ("count: 3\nvary:\n  disturbance.model: {choice: [output, wind]}\n",
      "vary.disturbance.model: choice value #2 ('wind') is not a valid value: disturbance.model: must be one of"),
-    ("count: 3\nvary:\n  controller.horizon: {choice: [5, 0]}\n",
-     "vary.controller.horizon: choice value #2 (0) is not a valid value: controller.horizon"),
+    ("count: 3\nvary:\n  controller.mpc.horizon: {choice: [5, 0]}\n",
+     "vary.controller.mpc.horizon: choice value #2 (0) is not a valid value: controller.mpc.horizon"),
     ("count: 3\nvary:\n  plant_errors.mass_scale: {choice: []}\n", "must be a non-empty list of values"),
-    ("count: 3\nvary:\n  controller.horizon: {normal: {mean: 10, std: 2}}\n",
-     "vary.controller.horizon: normal: needs a real-valued field"),
+    ("count: 3\nvary:\n  controller.mpc.horizon: {normal: {mean: 10, std: 2}}\n",
+     "vary.controller.mpc.horizon: normal: needs a real-valued field"),
     ("count: 3\nvary:\n  noise_std: {normal: {mean: 0.01, std: -1}}\n", "vary.noise_std: normal: std must be >= 0"),
     ("count: 3\nvary:\n  noise_std: {normal: {mean: 0.01}}\n", "vary.noise_std: normal: must be {mean: m, std: s}"),
     ("count: 3\nvary:\n  disturbance.model: {uniform: [a, b]}\n", "vary.disturbance.model: uniform: needs a numeric"),
-    ("count: 3\nvary:\n  controller.horizon: {uniform: [2.5, 9]}\n", "bounds of the integer field must be integers"),
+    ("count: 3\nvary:\n  controller.mpc.horizon: {uniform: [2.5, 9]}\n",
+     "bounds of the integer field must be integers"),
     ("count: 3\nvary:\n  initial_position: {uniform: [0.0, 1.0]}\n",
      "vary.initial_position: uniform low must be a list of numbers"),
     ("count: 3\nvary:\n  initial_position: {uniform: [[0, 0], [1, 1]]}\n",

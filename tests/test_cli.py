@@ -30,17 +30,17 @@ def test_fly_writes_replay_plots_and_metrics(tmp_path, capsys):
     result = SimulationResult.load(out / "result")
     assert metrics["final_error"] == pytest.approx(result.metrics["final_error"])
     assert result.scenario.disturbance.output_offset == (0.0, 0.5, 0.0)
-    assert result.scenario.controller.horizon == 5 and result.num_ticks == 31
+    assert result.scenario.controller.mpc.horizon == 5 and result.num_ticks == 31
 
 
 def test_fly_a_scenario_file_with_flags_on_top(tmp_path):
     scenario = tmp_path / "s.yaml"
-    scenario.write_text("plant: linear\ntarget: [0.5, 0.0, 0.2]\ncontroller: {horizon: 4, terminal: cost}\n")
+    scenario.write_text("plant: linear\ntarget: [0.5, 0.0, 0.2]\ncontroller: {mpc: {horizon: 4, terminal: cost}}\n")
     out = tmp_path / "run"
     assert main(["fly", "--scenario", str(scenario), "--out", str(out), "--duration", "2", "--horizon", "6",
                  "--no-replay", "--no-plots", "--quiet"]) == 0
     result = SimulationResult.load(out / "result")
-    assert result.scenario.plant == "linear" and result.scenario.controller.horizon == 6
+    assert result.scenario.plant == "linear" and result.scenario.controller.mpc.horizon == 6
     np.testing.assert_allclose(result.y_ref[0], [0.5, 0.0, 0.2])
     assert not (out / "replay.html").exists()
 

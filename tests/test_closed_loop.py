@@ -5,6 +5,7 @@ import numpy as np
 import pytest
 
 from drake_quad.control.mpc import MpcController, MpcStatus
+from drake_quad.control.mpc_config import MpcConfig
 from drake_quad.control.target_selection import TargetSelector
 from drake_quad.io.typed_yaml import ConfigError
 from drake_quad.model.linear_model import hover_linear_model
@@ -38,7 +39,8 @@ def algorithm_1(scenario: Scenario, noise: np.ndarray) -> dict:
 
 @pytest.mark.parametrize("terminal,noise_std", [("cost+set", 0.01), ("cost", 0.0)])
 def test_one_tick_of_the_diagram_is_one_pass_of_algorithm_1(terminal, noise_std):
-    scenario = Scenario(plant="linear", duration=6.0, controller=ControllerSpec(horizon=8, terminal=terminal, beta=4.0),
+    scenario = Scenario(plant="linear", duration=6.0,
+                        controller=ControllerSpec(mpc=MpcConfig(horizon=8, terminal=terminal, beta=4.0)),
                         disturbance=PAPER_DISTURBANCE, noise_std=noise_std, seed=3)
     result = simulate(scenario)
     noise = result.y - result.state[:, :3] - result.d  # the diagram's own noise samples
@@ -50,7 +52,7 @@ def test_one_tick_of_the_diagram_is_one_pass_of_algorithm_1(terminal, noise_std)
 
 
 def test_point_to_point_on_the_nonlinear_plant_with_terminal_set():
-    result = simulate(Scenario(controller=ControllerSpec(horizon=5, terminal="cost+set"), duration=10.0))
+    result = simulate(Scenario(controller=ControllerSpec(mpc=MpcConfig(horizon=5, terminal="cost+set")), duration=10.0))
     m = result.metrics
     assert m["settling_time"] < 10.0 and m["settling_tolerance"] == 0.01
     assert m["final_error"] < 0.01
@@ -60,7 +62,7 @@ def test_point_to_point_on_the_nonlinear_plant_with_terminal_set():
 
 
 def test_paper_disturbance_case_on_the_nonlinear_plant():
-    scenario = Scenario(duration=30.0, controller=ControllerSpec(horizon=20, terminal="cost", beta=4.0),
+    scenario = Scenario(duration=30.0, controller=ControllerSpec(mpc=MpcConfig(horizon=20, terminal="cost", beta=4.0)),
                         disturbance=PAPER_DISTURBANCE, noise_std=0.01, observer_gain=0.1, seed=0)
     result = simulate(scenario)
     m = result.metrics
@@ -77,7 +79,8 @@ def test_paper_disturbance_case_on_the_nonlinear_plant():
 
 
 def test_without_noise_on_the_linear_plant_both_errors_vanish():
-    scenario = Scenario(plant="linear", duration=40.0, controller=ControllerSpec(horizon=20, terminal="cost", beta=4.0),
+    scenario = Scenario(plant="linear", duration=40.0,
+                        controller=ControllerSpec(mpc=MpcConfig(horizon=20, terminal="cost", beta=4.0)),
                         disturbance=PAPER_DISTURBANCE, noise_std=0.0)
     result = simulate(scenario)
     assert np.linalg.norm(result.y[-1] - result.y_ref[-1]) < 1e-5
@@ -86,7 +89,7 @@ def test_without_noise_on_the_linear_plant_both_errors_vanish():
 
 @pytest.mark.parametrize("model,reaches", [("input", True), ("output", False)])
 def test_constant_wind_needs_the_force_model(model, reaches):
-    scenario = Scenario(duration=25.0, controller=ControllerSpec(horizon=10, terminal="cost"),
+    scenario = Scenario(duration=25.0, controller=ControllerSpec(mpc=MpcConfig(horizon=10, terminal="cost")),
                         disturbance=DisturbanceSpec(wind_force=(0.6, -0.4, 0.3), model=model))
     result = simulate(scenario)
     error = result.metrics["final_error"]
@@ -104,7 +107,7 @@ def test_constant_wind_needs_the_force_model(model, reaches):
 
 
 def test_the_same_seed_gives_the_same_logs_and_another_seed_other_noise():
-    base = Scenario(duration=3.0, controller=ControllerSpec(horizon=5, terminal="cost"),
+    base = Scenario(duration=3.0, controller=ControllerSpec(mpc=MpcConfig(horizon=5, terminal="cost")),
                     disturbance=PAPER_DISTURBANCE, noise_std=0.01, seed=11)
     a, b, c = simulate(base), simulate(base), simulate(base.replace(seed=12))
     for name in ("state", "y", "u", "d_hat", "x_ref", "cost"):
@@ -122,7 +125,7 @@ def test_a_misspelt_key_names_the_key_and_the_file(tmp_path):
 
 def test_a_bad_value_in_a_file_names_the_key_the_value_and_the_file(tmp_path):
     path = tmp_path / "flight.yaml"
-    path.write_text("controller: {horizon: 0}\n")
+    path.write_text("controller: {mpc: {horizon: 0}}\n")
     with pytest.raises(ConfigError, match=r"flight\.yaml: controller\.horizon: must be an integer >= 1, got 0"):
         Scenario.load(path)
     path.write_text("noise_std: lots\n")
@@ -132,7 +135,8 @@ def test_a_bad_value_in_a_file_names_the_key_the_value_and_the_file(tmp_path):
 
 def test_a_scenario_round_trips_through_yaml(tmp_path):
     from pydrake.common.yaml import yaml_dump
-    scenario = Scenario(plant="linear", target=(1.0, 2.0, 3.0), controller=ControllerSpec(horizon=7, terminal="cost"),
+    scenario = Scenario(plant="linear", target=(1.0, 2.0, 3.0),
+                        controller=ControllerSpec(mpc=MpcConfig(horizon=7, terminal="cost")),
                         disturbance=PAPER_DISTURBANCE, noise_std=0.02, seed=5)
     path = tmp_path / "s.yaml"
     path.write_text(yaml_dump(scenario.to_dict()))

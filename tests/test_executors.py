@@ -12,7 +12,7 @@ from drake_quad.campaign.executors import DASK_INSTALL, ExecutorError, SerialExe
 from drake_quad.cli import main
 
 TINY = """
-base: {duration: 2.0, controller: {horizon: 5, terminal: cost}}
+base: {duration: 2.0, controller: {mpc: {horizon: 5, terminal: cost}}}
 count: 2
 seed: 1
 vary:

@@ -2,6 +2,7 @@
 
 import numpy as np
 
+from drake_quad.control.mpc_config import MpcConfig
 from drake_quad.simulation.scenario import ControllerSpec, DisturbanceSpec, Scenario
 from experiments import fig04_05_horizon
 from experiments.common import SerialExecutor, StudyOutput, make_executor, run_many
@@ -9,7 +10,7 @@ from experiments.compose_by_hand import fly_by_hand
 
 
 def _flights():
-    return [Scenario(duration=1.5, controller=ControllerSpec(horizon=4, terminal="cost"),
+    return [Scenario(duration=1.5, controller=ControllerSpec(mpc=MpcConfig(horizon=4, terminal="cost")),
                      disturbance=DisturbanceSpec(output_offset=(0, 0.5, 0)), noise_std=0.01, seed=s) for s in (1, 2, 3)]
 
 

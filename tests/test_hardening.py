@@ -48,7 +48,7 @@ DERANDOMIZED = settings(derandomize=True, database=None, deadline=None, max_exam
 
 
 def short_flight(**changes) -> Scenario:
-    controller = changes.pop("controller", ControllerSpec(horizon=8, terminal="cost"))
+    controller = changes.pop("controller", ControllerSpec(mpc=MpcConfig(horizon=8, terminal="cost")))
     return Scenario(target=TARGET, duration=changes.pop("duration", 10.0), controller=controller, **changes)
 
 
@@ -64,8 +64,8 @@ def fault_free():
 
 @pytest.mark.parametrize("fallback,k", [("shift_then_lqr", 3), ("shift_then_lqr", 2), ("lqr", 4), ("lqr", 1)])
 def test_injected_solver_faults_use_the_fallback_are_counted_and_the_flight_converges(fallback, k, fault_free):
-    result = simulate(short_flight(controller=ControllerSpec(horizon=8, terminal="cost", fallback=fallback,
-                                                             fault_injection_period=k)))
+    result = simulate(short_flight(controller=ControllerSpec(mpc=MpcConfig(
+        horizon=8, terminal="cost", fallback=fallback, fault_injection_period=k))))
     T = result.num_ticks
     injected = (np.arange(T) + 1) % k == 0
     status, used = result.status.astype(int), result.fallback.astype(int)
@@ -88,8 +88,8 @@ def test_injected_solver_faults_use_the_fallback_are_counted_and_the_flight_conv
 
 
 def test_injected_faults_in_strict_mode_stop_the_flight_saying_why():
-    scenario = short_flight(controller=ControllerSpec(horizon=8, terminal="cost", fallback="strict",
-                                                      fault_injection_period=5))
+    scenario = short_flight(controller=ControllerSpec(mpc=MpcConfig(horizon=8, terminal="cost", fallback="strict",
+                                                                    fault_injection_period=5)))
     with pytest.raises(MpcInfeasibleError, match="fault injection"):
         simulate(scenario)
 
@@ -193,7 +193,7 @@ def _tilted_start(plant_kind: str) -> tuple:
                                                ("cost", "lqr")])
 def test_a_start_outside_the_feasible_set_is_infeasible_then_recovers(plant, terminal, fallback):
     scenario = Scenario(plant=plant, initial_state=_tilted_start(plant), target=TARGET, duration=12.0,
-                        controller=ControllerSpec(horizon=5, terminal=terminal, fallback=fallback))
+                        controller=ControllerSpec(mpc=MpcConfig(horizon=5, terminal=terminal, fallback=fallback)))
     result = simulate(scenario)
     assert result.status[0] == MpcStatus.INFEASIBLE and result.fallback[0] == Fallback.CLIPPED_LQR
     assert np.all(np.isfinite(result.u)) and result.metrics["max_input_violation"] == 0.0
@@ -209,7 +209,7 @@ def test_a_start_outside_the_feasible_set_is_infeasible_then_recovers(plant, ter
 @pytest.mark.parametrize("terminal", ["cost", "cost+set"])
 def test_a_start_outside_the_feasible_set_in_strict_mode_is_a_clear_error(terminal):
     scenario = Scenario(initial_state=_tilted_start("nonlinear"), target=TARGET, duration=5.0,
-                        controller=ControllerSpec(horizon=5, terminal=terminal, fallback="strict"))
+                        controller=ControllerSpec(mpc=MpcConfig(horizon=5, terminal=terminal, fallback="strict")))
     with pytest.raises(MpcInfeasibleError, match=r"roll φ of the first predicted step is 0\.5, outside "
                                                  r"\[-0\.3491, 0\.3491\] whatever the input"):
         simulate(scenario)
@@ -222,7 +222,7 @@ def test_a_start_outside_the_feasible_set_in_strict_mode_is_a_clear_error(termin
 
 @pytest.fixture(scope="module")
 def flight():
-    return simulate(Scenario(duration=1.0, controller=ControllerSpec(horizon=3, terminal="cost")))
+    return simulate(Scenario(duration=1.0, controller=ControllerSpec(mpc=MpcConfig(horizon=3, terminal="cost"))))
 
 
 def _listing(folder: Path) -> dict:
@@ -477,7 +477,8 @@ def test_two_flights_in_two_processes_get_two_ports_and_their_own_replays(tmp_pa
 
 def test_two_flights_in_two_threads_get_two_ports_and_their_own_replays(tmp_path):
     targets = [(0.5, 0.25, 1.0), (-1.0, 0.75, 2.0)]
-    results = [simulate(Scenario(target=t, duration=1.0, controller=ControllerSpec(horizon=3, terminal="cost")))
+    results = [simulate(Scenario(target=t, duration=1.0,
+                                 controller=ControllerSpec(mpc=MpcConfig(horizon=3, terminal="cost"))))
                for t in targets]
     barrier, ports, errors = threading.Barrier(2, timeout=60), {}, []
 
@@ -523,7 +524,7 @@ def test_a_closed_lap_lasts_a_whole_number_of_control_periods():
 def test_laps_flown_back_to_back_agree_and_memory_does_not_grow():
     triangle = [[0.0, 0.0, 1.0], [1.0, 0.0, 1.0], [1.0, 1.0, 1.5]]
     report = long_flight.fly_laps(waypoints=triangle, num_laps=5,
-                                  controller=ControllerSpec(horizon=5, terminal="cost+set"))
+                                  controller=ControllerSpec(mpc=MpcConfig(horizon=5, terminal="cost+set")))
     checks = long_flight.check_laps(report, rss_growth_mib=4.0, solve_growth=3.0)
     assert checks["ok"], checks["problems"]
     assert checks["compared_laps"] == [1, 2, 3, 4]

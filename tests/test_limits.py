@@ -9,6 +9,7 @@ import numpy.lib.format as npy_format
 import pytest
 
 import drake_quad as dq
+from drake_quad.control.mpc_config import MpcConfig
 from drake_quad.io import work_limits as limits
 from drake_quad.io.typed_yaml import ConfigError
 from drake_quad.io.work_limits import LimitError
@@ -52,13 +53,15 @@ def test_a_program_beyond_the_memory_limit_is_refused_before_allocating(monkeypa
                                          r"limit of"):
         dq.MpcController(dq.hover_linear_model(dt=0.1), dq.MpcConfig(horizon=1000, terminal="cost", solver="osqp"))
     with pytest.raises(LimitError, match=r"^horizon: an estimated .* \(the MPC program \(osqp, N = 1000\)"):
-        build_closed_loop(Scenario(controller=ControllerSpec(horizon=1000, terminal="cost", solver="osqp")))
+        build_closed_loop(Scenario(controller=ControllerSpec(mpc=MpcConfig(horizon=1000, terminal="cost",
+                                                                             solver="osqp"))))
 
 
 def test_the_logs_count_towards_the_memory_limit(monkeypatch):
     monkeypatch.setenv("DRAKE_QUAD_MAX_MEMORY_BYTES", str(10 * 1024**2))
     with pytest.raises(LimitError, match=r"^duration: an estimated .* the logs of 10,001 ticks"):
-        build_closed_loop(Scenario(duration=1000.0, controller=ControllerSpec(horizon=5, terminal="cost")))
+        build_closed_loop(Scenario(duration=1000.0,
+                                   controller=ControllerSpec(mpc=MpcConfig(horizon=5, terminal="cost"))))
 
 
 def _npy_with_header(path, shape, data_bytes):
@@ -160,7 +163,7 @@ def test_a_runaway_vehicle_is_stopped_at_the_scene_scale(monkeypatch):
 
 def test_normal_flights_are_never_stopped():
     r = dq.simulate(Scenario(path=PathSpec(shape="helix"), duration=20.0,
-                             controller=ControllerSpec(horizon=5, terminal="cost", beta=4.0)))
+                             controller=ControllerSpec(mpc=MpcConfig(horizon=5, terminal="cost", beta=4.0))))
     assert "watchdog" not in r.metrics and r.num_ticks == 201
 
 

@@ -8,7 +8,7 @@ import textwrap
 import weakref
 
 import drake_quad as dq
-from drake_quad.simulation.closed_loop import build_closed_loop, run
+from drake_quad.simulation.closed_loop import build_closed_loop, simulate_loop
 
 
 def test_a_flown_loop_and_every_system_in_it_are_freed():
@@ -16,22 +16,22 @@ def test_a_flown_loop_and_every_system_in_it_are_freed():
     them (before: pydrake's reference cycles through them could never be collected)."""
     def fly(scenario):
         loop = build_closed_loop(scenario)
-        run(loop)
+        simulate_loop(loop)
         systems = [loop.diagram, loop.plant, loop.controller, loop.ots, loop.sensor, loop.observer, loop.reference]
         return [weakref.ref(s) for s in systems if s is not None]
 
     scenarios = [
-        dq.Scenario(duration=0.3, controller=dq.ControllerSpec(horizon=3)),
+        dq.Scenario(duration=0.3, controller=dq.ControllerSpec(mpc=dq.MpcConfig(horizon=3))),
         dq.Scenario(duration=0.3, controller=dq.ControllerSpec(kind="lqr"), plant="linear",
                     disturbance=dq.DisturbanceSpec(model="input")),
-        dq.Scenario(duration=0.3, path=dq.PathSpec(shape="zigzag"), controller=dq.ControllerSpec(horizon=3,
-                                                                                                 tracking="preview")),
+        dq.Scenario(duration=0.3, path=dq.PathSpec(shape="zigzag"),
+                    controller=dq.ControllerSpec(tracking="preview", mpc=dq.MpcConfig(horizon=3))),
         dq.Scenario(duration=0.3, path=dq.PathSpec(shape="circle", profile="min_snap"),
-                    controller=dq.ControllerSpec(horizon=3, tracking="feedforward")),
+                    controller=dq.ControllerSpec(tracking="feedforward", mpc=dq.MpcConfig(horizon=3))),
         dq.Scenario(duration=0.3, path=dq.PathSpec(shape="circle", profile="min_snap"),
                     disturbance=dq.DisturbanceSpec(model="input"),
-                    controller=dq.ControllerSpec(horizon=3, tracking="feedforward", model="along_reference",
-                                                 terminal="cost")),
+                    controller=dq.ControllerSpec(tracking="feedforward", model="along_reference",
+                                                 mpc=dq.MpcConfig(horizon=3, terminal="cost"))),
     ]
     for scenario in scenarios:
         refs = fly(scenario)

@@ -12,6 +12,7 @@ import pytest
 
 from drake_quad import QuadrotorParams
 from drake_quad.cli import main
+from drake_quad.control.mpc_config import MpcConfig
 from drake_quad.io.typed_yaml import ConfigError
 from drake_quad.reference.paths import load_path
 from drake_quad.simulation.scenario import ControllerSpec, Scenario
@@ -31,16 +32,16 @@ def one_line(text: str) -> str:
 # -- YAML ----------------------------------------------------------------------------------
 
 def test_yaml_numbers_in_every_form_users_write():
-    s = Scenario.loads("integrator_accuracy: 1e-6\nduration: 1e3\ndt: .05\nseed: 0x1F\n"
-                       "controller: {beta: 4., q_weight: 1E-1}\n")
-    assert (s.integrator_accuracy, s.duration, s.dt, s.seed) == (1e-6, 1000.0, 0.05, 31)
-    assert (s.controller.beta, s.controller.q_weight) == (4.0, 0.1)
+    s = Scenario.loads("simulator_config: {accuracy: 1e-6}\nduration: 1e3\ndt: .05\nseed: 0x1F\n"
+                       "controller: {mpc: {beta: 4., Q: 1E-1}}\n")
+    assert (s.simulator_config.accuracy, s.duration, s.dt, s.seed) == (1e-6, 1000.0, 0.05, 31)
+    assert s.controller.mpc.beta == 4.0 and np.array_equal(s.controller.mpc.Q, 0.1 * np.eye(12))
 
 
 @pytest.mark.parametrize("text,needle", [
     ("duration: .inf\n", "<yaml string>: duration: must be finite, got '.inf' (line 1)"),
-    ("controller:\n  beta: 1.0e+400\n", "<yaml string>: controller.beta: must be finite, got '1.0e+400', which "
-                                        "overflows to infinity"),
+    ("controller:\n  mpc:\n    beta: 1.0e+400\n",
+     "<yaml string>: controller.mpc.beta: must be finite, got '1.0e+400', which overflows to infinity"),
     ("target: [1, .nan, 2]\n", "<yaml string>: target: must be finite, got '.nan'"),
 ])
 def test_non_finite_numbers_are_refused_naming_the_key(text, needle):
@@ -136,7 +137,7 @@ def test_inputs_that_raised_tracebacks_are_one_line(tmp_path):
         npy_format.write_array_header_1_0(f, {"descr": "<f8", "fortran_order": False, "shape": (10**12, 3)})
         f.write(b"\0" * 72)
     np.save(tmp_path / "far.npy", np.array([[0.0, 0, 0], [1e300, 0, 0], [1, 1, 1]]))
-    (tmp_path / "strict.yaml").write_text("controller: {horizon: 5, terminal: cost+set, fallback: strict}\n")
+    (tmp_path / "strict.yaml").write_text("controller: {mpc: {horizon: 5, terminal: cost+set, fallback: strict}}\n")
     cases = {
         ("fly", "--path", "file", "--path-file", "liar.npy"): (2, "1,000,000,000,000 waypoints"),
         ("fly", "--path", "file", "--path-file", "far.npy"): (2, "a coordinate of 1e+300 m (waypoint 1)"),
@@ -166,4 +167,4 @@ def test_the_strict_controller_in_python_still_raises():
     from drake_quad import simulate
     from drake_quad.control.mpc import MpcInfeasibleError
     with pytest.raises(MpcInfeasibleError):
-        simulate(Scenario(controller=ControllerSpec(horizon=5, terminal="cost+set", fallback="strict")))
+        simulate(Scenario(controller=ControllerSpec(mpc=MpcConfig(horizon=5, terminal="cost+set", fallback="strict"))))

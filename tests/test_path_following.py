@@ -25,8 +25,10 @@ import math
 import numpy as np
 import pytest
 
+from drake_quad.control.mpc_config import MpcConfig
 from drake_quad.evaluation.path_metrics import path_metrics
-from drake_quad.simulation.closed_loop import build_trajectory, simulate
+from drake_quad.simulation.closed_loop import simulate
+from drake_quad.simulation.flight_setup import build_trajectory
 from drake_quad.simulation.scenario import ControllerSpec, PathSpec, Scenario
 
 N = 5
@@ -44,8 +46,8 @@ PREVIEW_GAIN = 0.8  # preview RMSE ≤ 80 % of the RMSE without
 
 def _scenario(shape, *, terminal="cost", preview=False):
     return Scenario(path=PathSpec(shape=shape, profile="bang_bang", v_max=1.0, a_max=1.0),
-                    controller=ControllerSpec(horizon=N, terminal=terminal, beta=BETA,
-                                              tracking="preview" if preview else "target"))
+                    controller=ControllerSpec(tracking="preview" if preview else "target",
+                                              mpc=MpcConfig(horizon=N, terminal=terminal, beta=BETA)))
 
 
 def _fly(scenario):

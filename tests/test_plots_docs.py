@@ -6,15 +6,17 @@ import numpy as np
 import pytest
 
 import drake_quad as dq
+from drake_quad.control.mpc_config import MpcConfig
 from drake_quad.io.result_files import SimulationResult
-from drake_quad.simulation.closed_loop import build_trajectory
+from drake_quad.simulation.flight_setup import build_trajectory
 from drake_quad.simulation.scenario import ControllerSpec, DisturbanceSpec, PathSpec, Scenario
 from drake_quad.viz.plots import plot_disturbance, plot_path_3d
 
 
 @pytest.fixture(scope="module")
 def windy():
-    return dq.simulate(Scenario(duration=6.0, controller=ControllerSpec(horizon=10, terminal="cost", beta=4.0),
+    return dq.simulate(Scenario(duration=6.0,
+                                controller=ControllerSpec(mpc=MpcConfig(horizon=10, terminal="cost", beta=4.0)),
                                 disturbance=DisturbanceSpec(wind_force=(0.5, -0.3, 0.0), wind_step_time=2.0,
                                                             model="input")))
 
@@ -38,7 +40,7 @@ def test_the_force_model_plots_the_true_force_beside_the_estimate_in_newtons(win
 
 def test_the_output_model_plot_is_in_metres():
     r = dq.simulate(Scenario(duration=3.0, disturbance=DisturbanceSpec(output_offset=(0.0, 0.5, 0.0)),
-                             controller=ControllerSpec(horizon=5, terminal="cost")))
+                             controller=ControllerSpec(mpc=MpcConfig(horizon=5, terminal="cost"))))
     ax = plot_disturbance(r).axes[1]
     assert set(_lines(ax)) == {"true offset $d$ (m)", r"estimate $\hat d$ (m)"}
     np.testing.assert_array_equal(_lines(ax)["true offset $d$ (m)"].get_ydata(), r.d[:, 1])
@@ -48,7 +50,8 @@ def test_the_3d_plot_draws_what_its_legend_lists(windy):
     ax = plot_path_3d(windy).axes[0]
     labels = [t.get_text() for t in ax.get_legend().get_texts()]
     assert "reference" not in labels and "target" in labels  # a fixed target is a marker, not a line
-    scenario = Scenario(path=PathSpec(shape="zigzag"), duration=3.0, controller=ControllerSpec(horizon=5))
+    scenario = Scenario(path=PathSpec(shape="zigzag"), duration=3.0,
+                        controller=ControllerSpec(mpc=MpcConfig(horizon=5)))
     r = dq.simulate(scenario)
     ax = plot_path_3d(r, reference_path=build_trajectory(scenario).waypoints).axes[0]
     ref = [line for line in ax.get_lines() if line.get_label() == "reference"]
@@ -64,7 +67,7 @@ def test_the_helix_tick_labels_do_not_overlap():
     """The helix is drawn 3× taller than wide: its x and y axes get a third of the ticks of
     z (6 on the longest axis), so that their labels fit (matplotlib's 3-D axes give no
     reliable label extents to test the overlap itself; it was checked on the PNG)."""
-    scenario = Scenario(path=PathSpec(shape="helix"), duration=5.0, controller=ControllerSpec(horizon=5))
+    scenario = Scenario(path=PathSpec(shape="helix"), duration=5.0, controller=ControllerSpec(mpc=MpcConfig(horizon=5)))
     r = dq.simulate(scenario)
     fig = plot_path_3d(r, reference_path=build_trajectory(scenario).waypoints)
     ax = fig.axes[0]
@@ -78,7 +81,7 @@ def test_cost_is_documented_as_it_is():
     lqr = dq.simulate(Scenario(duration=2.0, controller=ControllerSpec(kind="lqr")))
     assert np.all(np.isfinite(lqr.cost))  # the LQR's cost-to-go, not NaN
     assert "NaN for the LQR" not in SimulationResult.__doc__
-    mpc = dq.simulate(Scenario(controller=ControllerSpec(horizon=5, terminal="cost+set")))
+    mpc = dq.simulate(Scenario(controller=ControllerSpec(mpc=MpcConfig(horizon=5, terminal="cost+set"))))
     fell_back = mpc.fallback != 0
     assert fell_back.sum() == 10
     assert np.all(np.isnan(mpc.cost[fell_back])) and np.all(np.isfinite(mpc.cost[~fell_back]))

@@ -110,19 +110,19 @@ def controllers(draw, fixed_level: bool) -> ControllerSpec:
     up to seconds per new target (measured 3 s per tick), and a moving target
     recomputes it every tick (reported in issue 8 with a closed-form patch)."""
     kind = draw(st.sampled_from(("mpc", "mpc", "mpc", "mpc", "lqr")))
-    return ControllerSpec(
-        kind=kind,
+    mpc = MpcConfig(
         horizon=draw(st.integers(1, 15)),
         terminal=draw(st.sampled_from(TERMINAL_MODES)),
         beta=draw(_floats(0.0, 10.0)),
         level_method=draw(st.sampled_from(LEVEL_METHODS)) if fixed_level else "exact",
         input_constraints=draw(st.sampled_from(INPUT_CONSTRAINTS)),
-        tracking=draw(st.sampled_from(TRACKING_MODES if kind == "mpc" else ("target", "feedforward"))),
-        q_weight=draw(st.sampled_from((0.1, 0.1, 0.01, 1.0, (1.0,) * 3 + (0.1,) * 9))),
-        r_weight=draw(st.sampled_from((0.01, 0.01, 0.001, 0.1))),
+        Q=draw(st.sampled_from((0.1, 0.1, 0.01, 1.0, (1.0,) * 3 + (0.1,) * 9))),
+        R=draw(st.sampled_from((0.01, 0.01, 0.001, 0.1))),
         fallback=draw(st.sampled_from(FALLBACKS)),
         fault_injection_period=draw(st.sampled_from((0, 0, 0, 2, 3, 7))),
     )
+    tracking = draw(st.sampled_from(TRACKING_MODES if kind == "mpc" else ("target", "feedforward")))
+    return ControllerSpec(kind=kind, tracking=tracking, mpc=mpc)
 
 
 @st.composite
@@ -509,7 +509,8 @@ def test_a_huge_finite_weight_stays_finite():
 def test_a_valid_wind_step_time_flies(step_time):
     # PiecewisePolynomial.ZeroOrderHold([0, t0, t0 + 1]) needs breaks ≥ 2.2e-16 apart:
     # RuntimeError "Times must be at least ... apart" / "... in increasing order".
-    scenario = Scenario(plant="linear", duration=0.2, controller=ControllerSpec(horizon=2, terminal="cost"),
+    scenario = Scenario(plant="linear", duration=0.2,
+                        controller=ControllerSpec(mpc=MpcConfig(horizon=2, terminal="cost")),
                         disturbance=DisturbanceSpec(wind_force=(0.0, 0.0, 0.5), wind_step_time=step_time))
     assert np.all(np.isfinite(simulate(scenario).u))
 

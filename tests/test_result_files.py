@@ -35,7 +35,8 @@ def owner_of_arrays(result) -> str:
 
 @pytest.fixture(scope="module")
 def flight():
-    result = dq.simulate(dq.Scenario(duration=0.5, controller=dq.ControllerSpec(horizon=3, terminal="cost")))
+    result = dq.simulate(dq.Scenario(duration=0.5,
+                                     controller=dq.ControllerSpec(mpc=dq.MpcConfig(horizon=3, terminal="cost"))))
     result.metrics["a_nan_metric"] = math.nan
     result.metrics["minus_inf"] = -math.inf
     return result

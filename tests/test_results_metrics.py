@@ -6,6 +6,7 @@ import math
 import numpy as np
 import pytest
 
+from drake_quad.control.mpc_config import MpcConfig
 from drake_quad.evaluation import metrics
 from drake_quad.io.result_files import ResultFileError, SimulationResult
 from drake_quad.model.linear_model import hover_linear_model
@@ -17,7 +18,7 @@ MODEL = hover_linear_model()
 
 @pytest.fixture(scope="module")
 def flight():
-    return simulate(Scenario(duration=2.0, controller=ControllerSpec(horizon=5, terminal="cost")))
+    return simulate(Scenario(duration=2.0, controller=ControllerSpec(mpc=MpcConfig(horizon=5, terminal="cost"))))
 
 
 def test_rows_are_control_ticks(flight):
@@ -43,7 +44,7 @@ def test_save_and_load_round_trip(flight, tmp_path):
     for name in ("t", "state", "u", "plan", "status", "cost"):
         np.testing.assert_array_equal(getattr(back, name), getattr(flight, name))
     assert back.metrics["final_error"] == flight.metrics["final_error"]
-    assert back.scenario == flight.scenario and back.scenario.controller.horizon == 5
+    assert back.scenario == flight.scenario and back.scenario.controller.mpc.horizon == 5
     assert not list(tmp_path.glob(".*tmp"))  # no temporary files left
 
 

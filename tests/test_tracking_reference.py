@@ -6,6 +6,7 @@ from __future__ import annotations
 import numpy as np
 import pytest
 
+from drake_quad.control.mpc_config import MpcConfig
 from drake_quad.control.target_selection import TargetSelector
 from drake_quad.model.dynamics import POSITION, YAW, rotation_matrix
 from drake_quad.model.linear_model import hover_linear_model
@@ -14,7 +15,7 @@ from drake_quad.reference.min_snap import min_snap_profile
 from drake_quad.reference.paths import figure_eight_path
 from drake_quad.reference.tracking_reference import TrackingReference, trajectory_reference
 from drake_quad.reference.trajectories import constant_reference
-from drake_quad.simulation.closed_loop import build_closed_loop, run
+from drake_quad.simulation.closed_loop import build_closed_loop, simulate_loop
 from drake_quad.simulation.scenario import ControllerSpec, DisturbanceSpec, PathSpec, PlantErrors, Scenario
 
 MODEL = hover_linear_model(dt=0.1, discretization="zoh")
@@ -137,7 +138,7 @@ CIRCLE = PathSpec(shape="circle", profile="min_snap", v_max=0.5, a_max=0.5)  # r
 
 def _tracking_errors(scenario, *, steady_from: float):
     loop = build_closed_loop(scenario, log_plan=False)
-    result = run(loop)
+    result = simulate_loop(loop)
     moving = (result.t >= steady_from) & (result.t <= loop.trajectory.end_time)
     position = np.linalg.norm(result.state[:, :3] - result.y_ref, axis=1)[moving]
     measured = np.linalg.norm(result.y - result.y_ref, axis=1)[moving]
@@ -150,7 +151,7 @@ def windy_heavy_circle():
     3 m), tracked with the flat reference: with the force model, and without an estimate."""
     def scenario(model):
         return Scenario(path=CIRCLE, duration=45.0, discretization="zoh",
-                        controller=ControllerSpec(horizon=N, terminal="cost", tracking="feedforward"),
+                        controller=ControllerSpec(tracking="feedforward", mpc=MpcConfig(horizon=N, terminal="cost")),
                         disturbance=DisturbanceSpec(wind_force=(0.5, -0.3, 0.0), model=model),
                         plant_errors=PlantErrors(mass_scale=1.1))
     return {model: _tracking_errors(scenario(model), steady_from=25.0) for model in ("input", "none")}
@@ -177,7 +178,7 @@ def test_output_model_makes_the_measured_output_track_the_reference():
     """An offset of 0.5 m on the measured y: the measured output tracks y_ref, the true
     position sits 0.5 m off (it must: y = C·x + d). Measured 0.09 mm RMSE of y − y_ref."""
     scenario = Scenario(path=CIRCLE, duration=45.0, discretization="zoh",
-                        controller=ControllerSpec(horizon=N, terminal="cost", tracking="feedforward"),
+                        controller=ControllerSpec(tracking="feedforward", mpc=MpcConfig(horizon=N, terminal="cost")),
                         disturbance=DisturbanceSpec(output_offset=(0.0, 0.5, 0.0), model="output"))
     position, measured, _ = _tracking_errors(scenario, steady_from=25.0)
     assert float(np.sqrt(np.mean(measured**2))) <= 1e-3 and measured.max() <= 3e-3

@@ -12,16 +12,18 @@ import numpy as np
 import pytest
 
 from drake_quad import cli
+from drake_quad.control.mpc_config import MpcConfig
 from drake_quad.io.result_files import SimulationResult
 from drake_quad.io.typed_yaml import ConfigError
 from drake_quad.model.dynamics import YAW
 from drake_quad.reference.paths import PATH_SHAPES
 from drake_quad.reference.trajectories import PROFILES
-from drake_quad.simulation.closed_loop import build_closed_loop, check_scenario, run, simulate
+from drake_quad.simulation.closed_loop import build_closed_loop, simulate, simulate_loop
+from drake_quad.simulation.flight_setup import check_scenario
 from drake_quad.simulation.scenario import TRACKING_MODES, ControllerSpec, PathSpec, Scenario
 
 FIG8 = PathSpec(shape="figure_eight", profile="min_snap", v_max=1.0, a_max=1.0)
-FF = ControllerSpec(horizon=10, terminal="cost", tracking="feedforward")
+FF = ControllerSpec(tracking="feedforward", mpc=MpcConfig(horizon=10, terminal="cost"))
 
 
 # -- configuration ------------------------------------------------------------------------------
@@ -38,10 +40,10 @@ def test_tracking_defaults_to_the_papers_target():
 
 def test_vector_weights_in_python_and_yaml(tmp_path):
     q = (1.0, 1.0, 2.0) + (0.1,) * 9
-    spec = ControllerSpec(q_weight=q, r_weight=[0.01, 0.02, 0.02, 0.03])
+    spec = ControllerSpec(mpc=MpcConfig(Q=q, R=[0.01, 0.02, 0.02, 0.03]))
     np.testing.assert_array_equal(np.diag(spec.Q), q)
     np.testing.assert_array_equal(spec.mpc_config().R, np.diag([0.01, 0.02, 0.02, 0.03]))
-    assert ControllerSpec(q_weight=[0.5]).q_weight == 0.5  # one number in a list is a number
+    assert ControllerSpec(mpc=MpcConfig(Q=[0.5])).q_weight == 0.5  # one number in a list is a number
     loaded = Scenario.loads(f"controller: {{q_weight: {list(q)}, r_weight: 2}}\n").controller
     assert loaded.q_weight == q and loaded.r_weight == 2.0
     back = Scenario.from_dict(Scenario(controller=spec).to_dict()).controller
@@ -92,7 +94,8 @@ def test_feedforward_wires_the_tracking_reference_instead_of_the_target_selectio
     assert names == {"tracking_reference", "controller"} and loop.ots is None
     assert not loop.diagram.HasSubsystemNamed("target_selection")
     assert loop.controller.GetInputPort("x_ref").size() == 11 * 12
-    preview = build_closed_loop(Scenario(path=FIG8, controller=ControllerSpec(horizon=10, tracking="preview")),
+    preview = build_closed_loop(Scenario(path=FIG8,
+                                         controller=ControllerSpec(tracking="preview", mpc=MpcConfig(horizon=10))),
                                 loggers=False)
     assert preview.ots is not None and preview.controller.GetInputPort("u_ref").size() == 11 * 4
 
@@ -102,7 +105,7 @@ def test_a_yawed_path_starts_at_its_yaw_with_the_model_linearized_there():
                         discretization="zoh", duration=12.0)
     loop = build_closed_loop(scenario, log_plan=False)
     assert loop.initial_state[YAW] == 0.8 and loop.model.x_op[YAW] == 0.8
-    result = run(loop)
+    result = simulate_loop(loop)
     e = np.linalg.norm(result.position - result.y_ref, axis=1)[result.t >= 2.0]
     assert e.max() < 0.01  # measured 4.1 mm (the start from rest)
     np.testing.assert_allclose(result.state[:, YAW], 0.8, atol=0.01)
@@ -145,9 +148,10 @@ def test_an_infeasible_reference_is_an_error_before_any_simulation():
         check_scenario(fast)
     with pytest.raises(ValueError, match="^path: the reference needs"):
         build_closed_loop(fast)
-    check_scenario(fast.replace(controller=ControllerSpec(horizon=10, terminal="cost", tracking="feedforward",
-                                                          max_tilt=0.8)))
-    check_scenario(fast.replace(controller=ControllerSpec(horizon=10, tracking="preview")))  # hover targets
+    check_scenario(fast.replace(controller=ControllerSpec(tracking="feedforward", max_tilt=0.8,
+                                                          mpc=MpcConfig(horizon=10, terminal="cost"))))
+    check_scenario(fast.replace(controller=ControllerSpec(tracking="preview",
+                                                          mpc=MpcConfig(horizon=10))))  # hover targets
 
 
 # -- the command line -----------------------------------------------------------------------------

@@ -12,7 +12,7 @@ import numpy as np
 import pytest
 
 sys.path.insert(0, os.path.join(os.path.dirname(__file__), os.pardir))
-from drake_quad.simulation.closed_loop import build_trajectory  # noqa: E402
+from drake_quad.simulation.flight_setup import build_trajectory  # noqa: E402
 from drake_quad.simulation.scenario import PathSpec, Scenario  # noqa: E402
 from experiments import tracking as study_module  # noqa: E402
 from experiments.common import StudyOutput  # noqa: E402
@@ -90,7 +90,7 @@ def test_full_cases_without_flying():
     for c in cases:
         s = c.scenario
         assert s.duration == pytest.approx(10.0 + study_module.SETTLE)
-        assert (s.dt, s.controller.horizon, s.controller.terminal) == (0.1, 10, "cost")
+        assert (s.dt, s.controller.mpc.horizon, s.controller.mpc.terminal) == (0.1, 10, "cost")
         assert s.discretization == ("euler" if c.group == "euler" else "zoh")
         assert s.path.profile == "min_snap" and s.plant == "nonlinear"
         if c.condition == "nominal":
@@ -216,7 +216,7 @@ def test_readme_tracking_examples_are_valid_scenarios():
     import re
 
     from drake_quad.cli import build_parser, scenario_from_args
-    from drake_quad.simulation.closed_loop import check_scenario
+    from drake_quad.simulation.flight_setup import check_scenario
     with open(README) as f:
         readme = f.read()
     section = readme[readme.index("### Tracking a trajectory"):readme.index("### Every flight gets a verdict")]
@@ -227,6 +227,6 @@ def test_readme_tracking_examples_are_valid_scenarios():
     from_flags = scenario_from_args(build_parser().parse_args(argv))
     for scenario in (from_file, from_flags):
         assert scenario.controller.model == "along_reference" and scenario.controller.tracking == "feedforward"
-        assert scenario.discretization == "zoh" and scenario.controller.horizon == 10
+        assert scenario.discretization == "zoh" and scenario.controller.mpc.horizon == 10
         assert scenario.path.shape == "figure_eight" and scenario.path.profile == "min_snap"
         check_scenario(scenario)  # the reference is feasible

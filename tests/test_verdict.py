@@ -12,6 +12,7 @@ import pytest
 import drake_quad as dq
 from drake_quad.cli import FLIGHT_FAILED, main
 from drake_quad.control.mpc import Fallback, MpcStatus
+from drake_quad.control.mpc_config import MpcConfig
 from drake_quad.evaluation import verdict as vd
 from drake_quad.simulation.scenario import ControllerSpec, DisturbanceSpec, PathSpec, Scenario
 
@@ -20,7 +21,7 @@ from drake_quad.simulation.scenario import ControllerSpec, DisturbanceSpec, Path
 def readme_flight():
     """The README's own example: N = 5 with terminal cost and set (the set is out of
     reach for the first 10 ticks)."""
-    return dq.simulate(Scenario(controller=ControllerSpec(horizon=5, terminal="cost+set")))
+    return dq.simulate(Scenario(controller=ControllerSpec(mpc=MpcConfig(horizon=5, terminal="cost+set"))))
 
 
 @pytest.fixture(scope="module")
@@ -66,7 +67,7 @@ def test_a_flight_mostly_on_the_fallback_is_degraded():
 
 
 def test_a_vehicle_that_never_moves_is_not_ok():
-    r = dq.simulate(Scenario(controller=ControllerSpec(horizon=1, terminal="none")))
+    r = dq.simulate(Scenario(controller=ControllerSpec(mpc=MpcConfig(horizon=1, terminal="none"))))
     assert r.metrics["final_error"] == pytest.approx(math.sqrt(3), rel=1e-6)
     assert r.metrics["verdict"] == "degraded"
     assert codes(r) == ["no_progress"]
@@ -126,7 +127,7 @@ def test_the_offset_case_is_judged_on_the_measured_output():
     """With the paper's output model the true position settles at y_ref − d, 0.5 m from
     y_ref: that is the design, not a missed target."""
     r = dq.simulate(Scenario(disturbance=DisturbanceSpec(output_offset=(0.0, 0.5, 0.0)),
-                             controller=ControllerSpec(terminal="cost", beta=4.0), duration=20.0))
+                             controller=ControllerSpec(mpc=MpcConfig(terminal="cost", beta=4.0)), duration=20.0))
     assert r.metrics["final_error"] == pytest.approx(0.5, abs=1e-3)
     assert r.metrics["verdict"] == "ok", r.metrics["reasons"]
 
@@ -143,7 +144,7 @@ def test_lyapunov_is_checked_only_where_it_is_meaningful(default_flight):
     noisy = dq.simulate(Scenario(noise_std=0.01, duration=2.0))
     assert "measurement noise" in noisy.metrics["lyapunov"]["skipped"]
     path = dq.simulate(Scenario(path=PathSpec(shape="zigzag", v_max=3.0, a_max=3.0), duration=3.0,
-                                controller=ControllerSpec(horizon=5, terminal="cost")))
+                                controller=ControllerSpec(mpc=MpcConfig(horizon=5, terminal="cost"))))
     assert "path" in path.metrics["lyapunov"]["skipped"]
     assert codes(path) == ["path_end_not_reached"] and "had not reached its end" in path.metrics["reasons"][0]["text"]
 

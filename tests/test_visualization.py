@@ -22,6 +22,7 @@ from pydrake.systems.framework import DiagramBuilder
 from pydrake.systems.primitives import ConstantVectorSource
 from synthetic_flight import synthetic_result
 
+from drake_quad.control.mpc_config import MpcConfig
 from drake_quad.model.dynamics import rotation_matrix
 from drake_quad.model.params import QuadrotorParams
 from drake_quad.viz import visualization as viz
@@ -337,7 +338,7 @@ def test_replay_of_a_real_60_s_flight_is_under_5_mb(tmp_path):
     from drake_quad.simulation.closed_loop import simulate
     from drake_quad.simulation.scenario import ControllerSpec, PathSpec, Scenario
     result = simulate(Scenario(path=PathSpec(shape="helix", v_max=2.0, a_max=2.0), duration=60.0,
-                               controller=ControllerSpec(horizon=20, terminal="cost", beta=4.0)))
+                               controller=ControllerSpec(mpc=MpcConfig(horizon=20, terminal="cost", beta=4.0))))
     assert result.num_ticks == 601 and result.plan.shape == (601, 21, 12)
     info = save_replay(result, tmp_path / "helix.html")
     assert info.num_frames == 601 and info.size_bytes < 5 * MB

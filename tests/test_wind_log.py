@@ -6,12 +6,13 @@ import json
 import numpy as np
 
 import drake_quad as dq
+from drake_quad.control.mpc_config import MpcConfig
 from drake_quad.io.result_files import SimulationResult
 from drake_quad.simulation.scenario import ControllerSpec, DisturbanceSpec, Scenario
 
 
 def test_the_wind_source_output_is_logged_per_tick(tmp_path):
-    r = dq.simulate(Scenario(duration=4.0, controller=ControllerSpec(horizon=5, terminal="cost"),
+    r = dq.simulate(Scenario(duration=4.0, controller=ControllerSpec(mpc=MpcConfig(horizon=5, terminal="cost")),
                              disturbance=DisturbanceSpec(wind_force=(0.5, -0.3, 0.0), wind_step_time=2.0,
                                                          model="input")))
     assert r.wind.shape == (41, 3)
@@ -23,7 +24,7 @@ def test_the_wind_source_output_is_logged_per_tick(tmp_path):
 
 def test_a_result_file_without_the_wind_array_still_loads(tmp_path):
     """A format-1 file (written before checksums and the wind array) still loads."""
-    r = dq.simulate(Scenario(duration=1.0, controller=ControllerSpec(horizon=5, terminal="cost")))
+    r = dq.simulate(Scenario(duration=1.0, controller=ControllerSpec(mpc=MpcConfig(horizon=5, terminal="cost"))))
     npz, json_path = r.save(tmp_path / "old")
     with np.load(npz) as data:
         arrays = {k: data[k] for k in data.files if k != "wind"}

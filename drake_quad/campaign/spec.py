@@ -6,7 +6,7 @@ naming the key and the file)::
     base:                       # a Scenario (see drake_quad/simulation/scenario.py), every key optional
       target: [1.0, 1.0, 1.0]
       duration: 15.0
-      controller: {horizon: 10, terminal: cost, beta: 4.0}
+      controller: {mpc: {horizon: 10, terminal: cost, beta: 4.0}}
       disturbance: {model: input}
     count: 200                  # flights (1 … MAX_FLIGHTS; with a grid: a multiple of its size)
     seed: 7                     # campaign seed (integer ≥ 0)
@@ -14,7 +14,7 @@ naming the key and the file)::
       plant_errors.mass_scale: {uniform: [0.8, 1.2]}
       disturbance.wind_force: {normal: {mean: [0.0, 0.0, 0.0], std: [0.3, 0.3, 0.0]}}
       initial_position: {uniform: [[-1.0, -1.0, 0.0], [1.0, 1.0, 1.0]]}
-      controller.horizon: {choice: [5, 10, 20]}
+      controller.mpc.horizon: {choice: [5, 10, 20]}
       disturbance.model: {grid: [output, input]}
 
 Distributions (vectors are drawn per component):
@@ -56,7 +56,16 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from drake_quad.io.typed_yaml import ConfigError, _unwrap_optional, load_config_mapping, parse_yaml, read_yaml_file
+from drake_quad.io.typed_yaml import (
+    ConfigError,
+    _unwrap_optional,
+    config_fields,
+    is_config_class,
+    load_config_mapping,
+    parse_yaml,
+    read_yaml_file,
+    replace_config,
+)
 from drake_quad.simulation.scenario import Scenario
 
 __all__ = [
@@ -98,13 +107,12 @@ def _kind(tp) -> str:
 
 
 def _leaf_fields(cls, prefix: tuple[str, ...]):
-    hints = typing.get_type_hints(cls)
-    for f in dataclasses.fields(cls):
-        tp = _unwrap_optional(hints[f.name]) or hints[f.name]
-        if dataclasses.is_dataclass(tp):
-            yield from _leaf_fields(tp, prefix + (f.name,))
+    for name, hint in config_fields(cls).items():  # a dataclass's or a Drake struct's (SimulatorConfig)
+        tp = _unwrap_optional(hint) or hint
+        if is_config_class(tp):
+            yield from _leaf_fields(tp, prefix + (name,))
         else:
-            yield _FieldInfo(prefix + (f.name,), _kind(hints[f.name]))
+            yield _FieldInfo(prefix + (name,), _kind(hint))
 
 
 _FIELDS = {".".join(i.path): i for i in _leaf_fields(Scenario, ())}
@@ -485,4 +493,4 @@ def _replace(obj, changes: dict):
                 raise ValueError(f"{name}.{e}") from None
         else:
             kwargs[name] = change
-    return dataclasses.replace(obj, **kwargs)
+    return replace_config(obj, **kwargs)

@@ -32,6 +32,7 @@ from pydrake.systems.framework import LeafSystem
 from drake_quad._systems import weak_calc
 from drake_quad.control.constraints import INPUT_CONSTRAINTS, input_polytope, state_polytope
 from drake_quad.io import validation as v
+from drake_quad.model.disturbance_models import DISTURBANCE_MODELS
 from drake_quad.model.linear_model import LinearModel
 
 __all__ = [
@@ -43,7 +44,6 @@ __all__ = [
     "TargetUnreachableError",
 ]
 
-DISTURBANCE_MODELS = ("output", "input", "none")
 _RESIDUAL_WEIGHT, _OUTPUT_WEIGHT, _NORM_WEIGHT = 1e6, 1.0, 1e-6
 
 

@@ -187,6 +187,7 @@ def _task(result) -> _Task:
         sc = Scenario()
     elif not isinstance(sc, Scenario):
         sc = Scenario.from_dict(sc)
+    sc = sc.resolved()
     dist, errors = sc.disturbance, sc.plant_errors
     why = []
     if any(dist.output_offset):
@@ -197,10 +198,10 @@ def _task(result) -> _Task:
         why.append("measurement noise")
     if errors.mass_scale != 1.0 or errors.inertia_scale != 1.0:
         why.append("plant errors")
-    if sc.controller.fault_injection_period:
+    if sc.controller.mpc.fault_injection_period:
         why.append("injected solver faults")
     return _Task(is_path=sc.path is not None, output_model=dist.model == "output", nominal=not why,
-                 why_not_nominal=" and ".join(why), terminal_set=sc.controller.terminal in ("set", "cost+set"),
+                 why_not_nominal=" and ".join(why), terminal_set=sc.controller.mpc.has_terminal_set,
                  controller=sc.controller.kind)
 
 

@@ -19,14 +19,24 @@ or the line) in its error:
    every validation error of their ``__post_init__`` names its dotted key.
 
 A field typed ``Union[float, tuple[float, ...]]`` takes one number or a list of
-numbers (a weight given as a scalar or as a diagonal): the dataclass gets a float (one
-number, also a one-element list) or a tuple. A config class may name
-keys it no longer has in a class attribute ``renamed_keys`` ({old key: what to use
-instead}); such a key is an error that says so.
+numbers: the dataclass gets a float (one number, also a one-element list) or a tuple. A
+field typed ``object`` (MpcConfig's weights Q and R) takes a number, a list of numbers
+or a list of lists of numbers (a matrix); the class checks the shape.
+
+A config may nest a Drake struct, a C++ class bound with ``DefAttributesUsingSerialize``
+(``pydrake.systems.analysis.SimulatorConfig``): its keys and value types are checked
+here like a dataclass's, from its ``__fields__``, and it is then built by Drake's own
+``pydrake.common.yaml.yaml_load_typed``, merging the given keys into the field's default
+(keys left out keep the project's default, not Drake's). The whole document is not
+loaded with ``yaml_load_typed``: it reads with YAML 1.1's resolver, keeps the last of
+duplicate keys, accepts ``.inf``/``.nan``, has no size limits, does not name the file,
+and sets attributes on default-constructed objects, which frozen, validated dataclasses
+refuse (and which would skip their checks).
 """
 
 from __future__ import annotations
 
+import copy
 import dataclasses
 import difflib
 import math
@@ -36,7 +46,9 @@ import types
 import typing
 from pathlib import Path
 
+import numpy as np
 import yaml
+from pydrake.common.yaml import yaml_dump, yaml_load_typed
 
 from drake_quad.io import validation as v
 from drake_quad.io import work_limits as limits
@@ -44,12 +56,16 @@ from drake_quad.io.validation import ConfigError
 
 __all__ = [
     "ConfigError",
+    "config_fields",
     "config_from_dict",
+    "config_key",
     "dump_dict",
+    "is_config_class",
     "load_config",
     "load_config_mapping",
     "parse_yaml",
     "read_yaml_file",
+    "replace_config",
 ]
 
 
@@ -220,15 +236,52 @@ def _is_number_or_list(tp) -> bool:
     return args == {float, tuple[float, ...]}
 
 
+def _is_drake_struct(tp) -> bool:
+    """True for a C++ class bound with DefAttributesUsingSerialize (e.g. SimulatorConfig)."""
+    return isinstance(tp, type) and not dataclasses.is_dataclass(tp) and isinstance(
+        getattr(tp, "__fields__", None), tuple)
+
+
+def is_config_class(tp) -> bool:
+    """True for a class this module loads as a mapping: a dataclass or a Drake struct."""
+    return isinstance(tp, type) and (dataclasses.is_dataclass(tp) or _is_drake_struct(tp))
+
+
+def config_fields(cls) -> dict:
+    """{field name: type} of a config class, in declaration order: a dataclass's fields
+    (ClassVars left out), or a Drake struct's ``__fields__`` (as ``yaml_load_typed`` reads them)."""
+    if dataclasses.is_dataclass(cls):
+        hints = typing.get_type_hints(cls)
+        return {f.name: hints[f.name] for f in dataclasses.fields(cls)}
+    if _is_drake_struct(cls):
+        return {f.name: f.type for f in cls.__fields__}
+    raise TypeError(f"{cls!r} is neither a dataclass nor a Drake struct with __fields__")
+
+
+def replace_config(obj, **changes):
+    """A copy of the config ``obj`` with some fields changed: ``dataclasses.replace`` for a
+    dataclass (validated again), a copy with the attributes set for a Drake struct (a
+    value of the wrong type is a ValueError naming the field)."""
+    if dataclasses.is_dataclass(obj):
+        return dataclasses.replace(obj, **changes)
+    names = config_fields(type(obj))
+    out = copy.copy(obj)
+    for name, value in changes.items():
+        if name not in names:
+            raise ValueError(f"{name}: not a field of {type(obj).__name__} (fields: {', '.join(names)})")
+        try:
+            setattr(out, name, value)
+        except TypeError:
+            raise ValueError(f"{name}: expected {names[name].__name__}, got {v.cut(value)}") from None
+    return out
+
+
 def _check_keys(cls, data, where: str, prefix: str = ""):
     if not isinstance(data, dict):
         raise ConfigError(f"{where}: {prefix.rstrip('.') or 'the document'} must be a mapping of keys to values")
-    hints = typing.get_type_hints(cls)
-    names = [f.name for f in dataclasses.fields(cls)]
-    renamed = getattr(cls, "renamed_keys", {})
+    hints = config_fields(cls)
+    names = list(hints)
     for key, value in data.items():
-        if key in renamed and key not in names:
-            raise ConfigError(f"{where}: key '{prefix}{key}' was replaced: {renamed[key]}")
         if key not in names:
             hint = difflib.get_close_matches(str(key), names, n=1)
             suggestion = f" (did you mean '{prefix}{hint[0]}'?)" if hint else ""
@@ -239,7 +292,7 @@ def _check_keys(cls, data, where: str, prefix: str = ""):
         if value is None:
             if optional is None:
                 raise ConfigError(f"{where}: {prefix}{key}: needs a value")
-        elif dataclasses.is_dataclass(tp):
+        elif is_config_class(tp):
             _check_keys(tp, value, where, f"{prefix}{key}.")
         else:
             _check_scalar_type(tp, value, where, f"{prefix}{key}")
@@ -251,6 +304,15 @@ _KIND = {float: ("a number", (int, float)), int: ("an integer", (int,)), str: ("
 
 def _check_scalar_type(tp, value, where: str, key: str):
     """Name the key when a value has the wrong type."""
+    if tp is object:  # a weight: a number, a list of numbers or a list of lists of numbers
+        rows = value if isinstance(value, list) else [value]
+        items = [x for row in rows for x in (row if isinstance(row, list) else [row])]
+        if not items or any(isinstance(x, (list, dict)) for x in items):
+            raise ConfigError(f"{where}: {key}: expected a number, a list of numbers or a list of lists of "
+                              f"numbers (a matrix), got {v.cut(value)}")
+        for x in items:
+            _check_scalar_type(float, x, where, key)
+        return
     if _is_number_or_list(tp):
         if isinstance(value, list):
             if not value:
@@ -277,9 +339,30 @@ def _check_scalar_type(tp, value, where: str, key: str):
             raise ConfigError(f"{where}: {key}: must be finite, got {value}")
 
 
+def _tuples(value):
+    return tuple(_tuples(x) for x in value) if isinstance(value, list) else value
+
+
+def _field_default(f):
+    if f.default is not dataclasses.MISSING:
+        return f.default
+    if f.default_factory is not dataclasses.MISSING:
+        return f.default_factory()
+    return None
+
+
+def _build_drake_struct(cls, data: dict, default, where: str, prefix: str):
+    """A Drake struct from checked data by Drake's yaml_load_typed, merged into ``default``."""
+    defaults = copy.copy(default) if isinstance(default, cls) else cls()
+    try:
+        return yaml_load_typed(schema=cls, data=yaml_dump(data), defaults=defaults)
+    except (RuntimeError, TypeError, ValueError) as e:
+        raise ConfigError(f"{where}: {prefix.rstrip('.')}: {' '.join(str(e).split())}") from None
+
+
 def _build(cls, data: dict, where: str, prefix: str):
     """cls from checked data (missing keys keep their defaults), bottom-up."""
-    hints = typing.get_type_hints(cls)
+    hints = config_fields(cls)
     kwargs = {}
     for f in dataclasses.fields(cls):
         if f.name not in data:
@@ -288,10 +371,12 @@ def _build(cls, data: dict, where: str, prefix: str):
         tp = _unwrap_optional(hints[f.name]) or hints[f.name]
         if value is not None and dataclasses.is_dataclass(tp):
             value = _build(tp, value, where, f"{prefix}{f.name}.")
+        elif value is not None and _is_drake_struct(tp):
+            value = _build_drake_struct(tp, value, _field_default(f), where, f"{prefix}{f.name}.")
         elif _is_number_or_list(hints[f.name]) and isinstance(value, list) and len(value) == 1:
             value = value[0]  # one number in a list is that number
         elif isinstance(value, list):
-            value = tuple(value)
+            value = _tuples(value)
         kwargs[f.name] = value
     try:
         return cls(**kwargs)
@@ -337,11 +422,31 @@ def read_yaml_file(filename: str | os.PathLike):
 
 
 def dump_dict(obj) -> dict:
-    """A config dataclass as plain dicts, lists and scalars (for JSON and YAML)."""
+    """A config (dataclasses, Drake structs, arrays) as plain dicts, lists and scalars (for
+    JSON and YAML)."""
     def convert(value):
-        if dataclasses.is_dataclass(value):
+        if dataclasses.is_dataclass(value) and not isinstance(value, type):
             return {f.name: convert(getattr(value, f.name)) for f in dataclasses.fields(value)}
+        if _is_drake_struct(type(value)):
+            return {name: convert(getattr(value, name)) for name in config_fields(type(value))}
+        if isinstance(value, np.ndarray):
+            return convert(value.tolist())
+        if isinstance(value, np.generic):
+            return value.item()
         if isinstance(value, (tuple, list)):
             return [convert(v) for v in value]
         return value
     return convert(obj)
+
+
+def config_key(obj):
+    """A hashable value that two configs share exactly when they dump to the same data
+    (``dump_dict``): equality and hashing for configs that hold arrays or Drake structs,
+    which compare by identity."""
+    def freeze(value):
+        if isinstance(value, dict):
+            return tuple((k, freeze(x)) for k, x in value.items())
+        if isinstance(value, list):
+            return tuple(freeze(x) for x in value)
+        return value
+    return freeze(dump_dict(obj))

@@ -13,6 +13,7 @@ import shutil
 import subprocess
 from pathlib import Path
 
+from drake_quad.control.mpc_config import MpcConfig
 from drake_quad.io.result_files import atomic_write_bytes
 from drake_quad.simulation.closed_loop import build_closed_loop
 from drake_quad.simulation.scenario import ControllerSpec, DisturbanceSpec, PathSpec, Scenario
@@ -25,23 +26,24 @@ __all__ = [
 
 STANDARD_LOOPS = {
     # The paper's offset-free loop: output disturbance, noise, observer, OTS, MPC, nonlinear plant.
-    "offset_free_mpc": Scenario(controller=ControllerSpec(horizon=5, terminal="cost+set"),
+    "offset_free_mpc": Scenario(controller=ControllerSpec(mpc=MpcConfig(horizon=5, terminal="cost+set")),
                                 disturbance=DisturbanceSpec(output_offset=(0.0, 0.5, 0.0)), noise_std=0.01),
     # Beyond the paper: the force (input-disturbance) model feeds the MPC's prediction too.
-    "force_model_mpc": Scenario(controller=ControllerSpec(horizon=5, terminal="cost"),
+    "force_model_mpc": Scenario(controller=ControllerSpec(mpc=MpcConfig(horizon=5, terminal="cost")),
                                 disturbance=DisturbanceSpec(wind_force=(0.5, 0.0, 0.0), model="input")),
     # The unconstrained LQR baseline in the same loop.
     "lqr_baseline": Scenario(controller=ControllerSpec(kind="lqr"), disturbance=DisturbanceSpec(model="none")),
     # Path following with a reference preview (one target per stage).
     "path_preview_mpc": Scenario(path=PathSpec(shape="helix"), controller=ControllerSpec(
-        horizon=5, terminal="cost", tracking="preview"), disturbance=DisturbanceSpec(model="none")),
+        tracking="preview", mpc=MpcConfig(horizon=5, terminal="cost")), disturbance=DisturbanceSpec(model="none")),
     # Trajectory tracking: the flat full-state reference per stage (TrackingReference), force model.
     "tracking_feedforward_mpc": Scenario(
         path=PathSpec(shape="figure_eight", profile="min_snap", v_max=1.0, a_max=1.0), discretization="zoh",
-        controller=ControllerSpec(horizon=10, terminal="cost", tracking="feedforward"),
+        controller=ControllerSpec(tracking="feedforward", mpc=MpcConfig(horizon=10, terminal="cost")),
         disturbance=DisturbanceSpec(model="input")),
     # The published code's loop: the linear model as the plant.
-    "linear_plant_mpc": Scenario(plant="linear", controller=ControllerSpec(horizon=5, terminal="cost+set")),
+    "linear_plant_mpc": Scenario(plant="linear", controller=ControllerSpec(mpc=MpcConfig(horizon=5,
+                                                                                         terminal="cost+set"))),
 }
 
 

@@ -9,53 +9,69 @@ Example (every key optional; unknown keys are errors naming the key and file)::
     target: [1.0, 1.0, 1.0]       # a fixed y_ref ... or a path:
     # target_yaw: 0.0            # rad, the fixed target's yaw (default: 0)
     # path: {shape: lissajous, profile: bang_bang, v_max: 1.0, a_max: 1.0, subsample: 4, yaw: 0.0}
-    controller: {kind: mpc, horizon: 5, terminal: cost+set, beta: 1.0, tracking: target, max_tilt: 0.349}
+    controller:
+      kind: mpc                   # or: lqr
+      tracking: target            # or: preview, feedforward
+      max_tilt: 0.349
+      mpc: {horizon: 5, terminal: cost+set, beta: 1.0, Q: 0.1, R: 0.01}   # MpcConfig, as it is
     disturbance: {output_offset: [0.0, 0.5, 0.0], output_step_time: 0.0, wind_force: [0, 0, 0], model: output}
     noise_std: 0.01               # m, measurement noise per axis
     observer_gain: 0.1            # L = 0.1·I
     seed: 0
+    simulator_config: {integration_scheme: runge_kutta3, accuracy: 1.0e-6}  # Drake's SimulatorConfig
+
+Fields typed ``Optional[...] = None`` that ``presets.RESOLVED_FIELDS`` lists are "not
+given" when None; ``Scenario.resolved()`` fills them (``presets.resolve``), and the
+resolved scenario is what flies.
 """
 
 from __future__ import annotations
 
+import copy
 import dataclasses
 import math
 import os
 from dataclasses import dataclass, field
-from typing import ClassVar, Optional, Union
+from typing import Optional
 
 import numpy as np
+from pydrake.systems.analysis import GetIntegrationSchemes, SimulatorConfig
 
-from drake_quad.control.constraints import INPUT_CONSTRAINTS
-from drake_quad.control.mpc_config import FALLBACKS, PREDICTION_MODELS, SOLVERS, TERMINAL_MODES, MpcConfig
-from drake_quad.control.target_selection import DISTURBANCE_MODELS
-from drake_quad.control.terminal import LEVEL_METHODS
-from drake_quad.control.weights import DEFAULT_Q_WEIGHT, DEFAULT_R_WEIGHT
+from drake_quad.control.mpc_config import PREDICTION_MODELS, MpcConfig
 from drake_quad.io import validation as v
 from drake_quad.io import work_limits as limits
-from drake_quad.io.typed_yaml import config_from_dict, dump_dict, load_config
+from drake_quad.io.typed_yaml import config_from_dict, config_key, dump_dict, load_config
+from drake_quad.model.disturbance_models import DISTURBANCE_MODELS
 from drake_quad.model.linear_model import DISCRETIZATIONS
 from drake_quad.model.params import QuadrotorParams
 from drake_quad.model.state import PITCH, ROLL
 from drake_quad.reference.paths import PATH_SHAPES
 from drake_quad.reference.trajectories import PROFILES
+from drake_quad.simulation.presets import resolve, unset_fields
 
 __all__ = [
     "CONTROLLER_KINDS",
     "DEFAULT_MAX_TILT",
+    "DEFAULT_SIMULATOR_CONFIG",
     "ControllerSpec",
     "DisturbanceSpec",
-    "INTEGRATORS",
+    "INTEGRATION_SCHEMES",
     "PLANTS",
     "PathSpec",
     "PlantErrors",
     "Scenario",
     "TRACKING_MODES",
+    "default_simulator_config",
 ]
 
 PLANTS = ("nonlinear", "linear")
 CONTROLLER_KINDS = ("mpc", "lqr")
-INTEGRATORS = ("runge_kutta3", "runge_kutta5", "runge_kutta2", "radau3")
+# Drake's schemes that run this loop ("cenic" needs a MultibodyPlant).
+INTEGRATION_SCHEMES = tuple(s for s in GetIntegrationSchemes() if s != "cenic")
+# The integrator of the nonlinear plant when the scenario gives none (docs/performance.md
+# says how it was chosen); the keys a scenario's simulator_config leaves out keep these.
+DEFAULT_SIMULATOR_CONFIG = {"integration_scheme": "runge_kutta3", "accuracy": 1e-6, "max_step_size": 0.1,
+                            "use_error_control": True}
 # target: the paper's hover target from y_ref(t) (eq. (8)); preview: one hover target per stage
 # from y_ref(t + k·dt); feedforward: the flat full-state reference per stage (TrackingReference).
 TRACKING_MODES = ("target", "preview", "feedforward")
@@ -71,8 +87,8 @@ class PathSpec:
         turns at z = 0, ``paths.circle_path``) or "file".
     file: a .npy or .csv waypoint file (M×3 or 3×M, m), for shape "file"; relative
         paths are relative to the scenario file's folder.
-    profile: "bang_bang" (rest at every waypoint, the paper's), "smooth" (a C² cubic
-        spline) or "min_snap" (minimum snap, C⁶: the profile for ``tracking: feedforward``).
+    profile: "bang_bang" (rest at every waypoint, the paper's; the default), "smooth" (a C²
+        cubic spline) or "min_snap" (minimum snap, C⁶: the profile for ``tracking: feedforward``).
     v_max: m/s (> 0); a_max: m/s² (> 0).
     subsample: keep every k-th waypoint (k ≥ 1; the last is always kept); default 4
         for the sampled curves (lissajous, helix), 1 for zigzag and files.
@@ -83,7 +99,7 @@ class PathSpec:
 
     shape: str = "lissajous"
     file: str = ""
-    profile: str = "bang_bang"
+    profile: Optional[str] = None
     v_max: float = 1.0
     a_max: float = 1.0
     subsample: Optional[int] = None
@@ -99,7 +115,8 @@ class PathSpec:
             raise ValueError("file: required when shape is 'file'")
         if self.shape != "file" and self.file:
             raise ValueError(f"file: only used when shape is 'file' (shape is {self.shape!r})")
-        v.one_of("profile", self.profile, PROFILES)
+        if self.profile is not None:
+            v.one_of("profile", self.profile, PROFILES)
         object.__setattr__(self, "v_max", v.positive_finite("v_max", self.v_max))
         object.__setattr__(self, "a_max", v.positive_finite("a_max", self.a_max))
         if self.subsample is not None:
@@ -115,112 +132,94 @@ class PathSpec:
         return 4 if self.shape in ("lissajous", "helix") else 1
 
 
-def _weight(field_name: str, value, n: int, *, positive: bool):
-    """A weight given as one number or n numbers (a diagonal): a float or a tuple."""
-    check = v.positive_finite if positive else v.nonnegative_finite
-    if isinstance(value, (list, tuple, np.ndarray)):
-        values = v.finite_vector(field_name, value)
-        if len(values) == 1:
-            return check(field_name, values[0])
-        if len(values) != n:
-            raise ValueError(f"{field_name}: must be one number or {n} numbers (the diagonal), got {len(values)}")
-        for x in values:
-            check(field_name, x)
-        return values
-    return check(field_name, value)
-
-
 @dataclass(frozen=True)
 class ControllerSpec:
-    """The controller: kind "mpc" or "lqr", and the MPC's settings (see MpcConfig).
+    """The controller: its kind, how the reference reaches it, and the MPC's own settings.
 
+    kind: "mpc" (default) or "lqr" (u = u_ref + K(x − x_ref), unconstrained, with the
+        weights ``mpc.Q``, ``mpc.R``; its predicted plan is ``mpc.horizon`` steps long).
     tracking: how the reference reaches the controller:
         "target" (default, the paper's): one hover target per tick from y_ref(t) (eq. (8));
         "preview": one hover target per stage from y_ref(t + k·dt), k = 0…N (MPC only);
         "feedforward": the flat full-state reference per stage (position, velocity,
             attitude, body rates, thrust and torques; ``TrackingReference``), corrected
-            by the disturbance estimate. With kind "lqr" the LQR tracks its stage 0
-            (u = u_ref + K(x − x_ref)).
+            by the disturbance estimate. With kind "lqr" the LQR tracks its stage 0.
     model: the MPC's prediction model: "hover" (default, the paper's: one model linearized at
         hover) or "along_reference" (the plant linearized by Drake at the flat reference of
-        every stage, A_k, B_k and the affine term with the reference's one-step defect,
-        precomputed along the trajectory before the flight; ``ReferenceLinearization``).
-        "along_reference" needs kind "mpc", tracking "feedforward" and terminal "none" or
-        "cost"; with the force model the feed-forward compensates d̂ exactly (force_law
-        "flat" of TrackingReference) and the observer predicts with the same stage models.
+        every stage, precomputed along the trajectory before the flight;
+        ``ReferenceLinearization``). "along_reference" needs kind "mpc", tracking
+        "feedforward" and terminal "none" or "cost"; with the force model the feed-forward
+        compensates d̂ exactly and the observer predicts with the same stage models.
     max_tilt: the bound on |φ| and |θ|, rad, in (0, π/2) (default π/9, the paper's); the
         MPC's state bound, and with ``tracking: feedforward`` a limit the reference is
         checked against before the flight.
-    q_weight: Q = q_weight·I, or diag(q_weight) for 12 numbers (default 0.1).
-    r_weight: R = r_weight·I, or diag(r_weight) for 4 numbers (default 0.01).
+    mpc: the MpcConfig (horizon, Q, R, terminal, beta, solver, fallback, ...). Its
+        ``preview`` and ``prediction_model`` are set from ``tracking`` and ``model``
+        (``mpc_config()``): leave them out.
+
+    tracking and model are None when not given (``presets.resolve`` fills them).
     """
 
     kind: str = "mpc"
-    horizon: int = 20
-    terminal: str = "cost+set"
-    beta: float = 1.0
-    level_method: str = "exact"
-    input_constraints: str = "box"
-    solver: str = "auto"
-    tracking: str = "target"
-    model: str = "hover"
+    tracking: Optional[str] = None
+    model: Optional[str] = None
     max_tilt: float = DEFAULT_MAX_TILT
-    q_weight: Union[float, tuple[float, ...]] = DEFAULT_Q_WEIGHT
-    r_weight: Union[float, tuple[float, ...]] = DEFAULT_R_WEIGHT
-    fallback: str = "shift_then_lqr"
-    fault_injection_period: int = 0
-
-    # Keys that no longer exist, with what replaces them (yaml_io names them in its error).
-    renamed_keys: ClassVar[dict] = {"preview": "use 'tracking: preview' (and 'tracking: target' for preview: false)"}
+    mpc: MpcConfig = field(default_factory=MpcConfig)
 
     def __post_init__(self):
         v.one_of("kind", self.kind, CONTROLLER_KINDS)
-        v.one_of("terminal", self.terminal, TERMINAL_MODES)
-        v.one_of("level_method", self.level_method, LEVEL_METHODS)
-        v.one_of("input_constraints", self.input_constraints, INPUT_CONSTRAINTS)
-        v.one_of("solver", self.solver, SOLVERS)
-        v.one_of("fallback", self.fallback, FALLBACKS)
-        v.one_of("tracking", self.tracking, TRACKING_MODES)
-        if self.kind == "lqr" and self.tracking == "preview":
-            raise ValueError("tracking: 'preview' needs kind 'mpc' (the LQR has no horizon to preview over)")
-        v.one_of("model", self.model, PREDICTION_MODELS)
-        if self.model == "along_reference":
-            if self.kind != "mpc" or self.tracking != "feedforward":
-                raise ValueError("model: 'along_reference' needs kind 'mpc' and tracking 'feedforward' (the model "
-                                 "is linearized at the flat reference of every stage)")
-            if self.terminal in ("set", "cost+set"):
-                raise ValueError(f"model: 'along_reference' cannot use terminal {self.terminal!r}: the terminal "
-                                 f"set is admissible only for the hover model's LQR law (use 'cost' or 'none')")
+        if self.tracking is not None:
+            v.one_of("tracking", self.tracking, TRACKING_MODES)
+        if self.model is not None:
+            v.one_of("model", self.model, PREDICTION_MODELS)
         tilt = v.positive_finite("max_tilt", self.max_tilt)
         if tilt >= math.pi / 2:
             raise ValueError(f"max_tilt: must be in (0, π/2) rad (the Euler angles are singular at π/2), got {tilt}")
         object.__setattr__(self, "max_tilt", tilt)
-        object.__setattr__(self, "q_weight", _weight("q_weight", self.q_weight, 12, positive=False))
-        object.__setattr__(self, "r_weight", _weight("r_weight", self.r_weight, 4, positive=True))
-        self.mpc_config()  # every remaining check (horizon, beta, solver availability, ...)
+        if not isinstance(self.mpc, MpcConfig):
+            raise ValueError(f"mpc: must be an MpcConfig, got {type(self.mpc).__name__}")
+        if self.mpc.preview:
+            raise ValueError("mpc.preview: set by tracking ('preview' and 'feedforward' give a reference per "
+                             "stage); leave it out")
+        if self.mpc.prediction_model != "hover":
+            raise ValueError(f"mpc.prediction_model: set by model (model: {self.mpc.prediction_model}); leave it "
+                             "out")
+        if self.kind == "lqr" and self.tracking == "preview":
+            raise ValueError("tracking: 'preview' needs kind 'mpc' (the LQR has no horizon to preview over)")
+        if self.model == "along_reference":
+            if self.kind != "mpc" or self.tracking not in (None, "feedforward"):
+                raise ValueError("model: 'along_reference' needs kind 'mpc' and tracking 'feedforward' (the model "
+                                 "is linearized at the flat reference of every stage)")
+            if self.mpc.has_terminal_set:
+                raise ValueError(f"model: 'along_reference' cannot use terminal {self.mpc.terminal!r}: the terminal "
+                                 f"set is admissible only for the hover model's LQR law (use 'cost' or 'none')")
+        if self.tracking is not None and self.model is not None:
+            self.mpc_config()  # the checks of MpcConfig that depend on them (e.g. the solver's horizon)
 
-    @property
-    def Q(self) -> np.ndarray:
-        """The state weight, 12×12."""
-        return np.diag(np.broadcast_to(np.asarray(self.q_weight, float), (12,)))
+    def __eq__(self, other):
+        return type(other) is type(self) and config_key(self) == config_key(other)
 
-    @property
-    def R(self) -> np.ndarray:
-        """The input weight, 4×4."""
-        return np.diag(np.broadcast_to(np.asarray(self.r_weight, float), (4,)))
+    def __hash__(self):
+        return hash(config_key(self))
 
     @property
     def per_stage(self) -> bool:
         """True when the MPC gets one reference per stage (preview or feedforward)."""
-        return self.kind == "mpc" and self.tracking != "target"
+        return self.kind == "mpc" and self._given("tracking") != "target"
+
+    def _given(self, name: str):
+        value = getattr(self, name)
+        if value is None:
+            raise ValueError(f"{name}: not resolved; use Scenario.resolved() (presets.resolve) first")
+        return value
 
     def mpc_config(self) -> MpcConfig:
-        return MpcConfig(
-            horizon=self.horizon, Q=self.Q, R=self.R, terminal=self.terminal, beta=self.beta,
-            level_method=self.level_method, input_constraints=self.input_constraints, solver=self.solver,
-            fallback=self.fallback, fault_injection_period=self.fault_injection_period, preview=self.per_stage,
-            prediction_model=self.model,
-        )
+        """The MpcConfig the controller is built with: ``mpc`` with a reference per stage
+        (``preview``) for tracking "preview" and "feedforward", and the prediction model."""
+        model = self._given("model")
+        if not self.per_stage and model == "hover":
+            return self.mpc
+        return dataclasses.replace(self.mpc, preview=self.per_stage, prediction_model=model)
 
 
 @dataclass(frozen=True)
@@ -231,30 +230,33 @@ class DisturbanceSpec:
     output_step_time: when d appears, s (≥ 0).
     wind_force (3,): constant external force on the body, world frame, N.
     wind_step_time: when the wind starts, s (≥ 0).
-    model: the controller's disturbance model: "output" (the paper's observer of d),
-        "input" (a force observer, beyond the paper) or "none" (no observer).
+    model: the controller's disturbance model: "output" (the paper's observer of d; the
+        default), "input" (a force observer, beyond the paper) or "none" (no observer).
     thrust_offset: with model "input" and tracking "feedforward", also estimate a thrust
         offset δT (N; what a mass error is on an accelerating reference, where its effect turns
         with the thrust) and compensate it in the prediction and the feed-forward (see
         observer.InputDisturbanceObserver). Default false.
+
+    model and thrust_offset are None when not given (``presets.resolve`` fills them).
     """
 
     output_offset: tuple[float, ...] = (0.0, 0.0, 0.0)
     output_step_time: float = 0.0
     wind_force: tuple[float, ...] = (0.0, 0.0, 0.0)
     wind_step_time: float = 0.0
-    model: str = "output"
-    thrust_offset: bool = False
+    model: Optional[str] = None
+    thrust_offset: Optional[bool] = None
 
     def __post_init__(self):
         object.__setattr__(self, "output_offset", v.finite_vector("output_offset", self.output_offset, 3))
         object.__setattr__(self, "wind_force", v.finite_vector("wind_force", self.wind_force, 3))
         object.__setattr__(self, "output_step_time", v.nonnegative_finite("output_step_time", self.output_step_time))
         object.__setattr__(self, "wind_step_time", v.nonnegative_finite("wind_step_time", self.wind_step_time))
-        v.one_of("model", self.model, DISTURBANCE_MODELS)
-        if not isinstance(self.thrust_offset, bool):
+        if self.model is not None:
+            v.one_of("model", self.model, DISTURBANCE_MODELS)
+        if self.thrust_offset is not None and not isinstance(self.thrust_offset, bool):
             raise ValueError(f"thrust_offset: must be true or false, got {self.thrust_offset!r}")
-        if self.thrust_offset and self.model != "input":
+        if self.thrust_offset and self.model not in (None, "input"):
             raise ValueError(f"thrust_offset: needs model 'input' (the force observer), got model {self.model!r}")
 
 
@@ -278,6 +280,28 @@ class PlantErrors:
                                    ix=params.ix * s, iy=params.iy * s, iz=params.iz * s)
 
 
+def default_simulator_config() -> SimulatorConfig:
+    """A new SimulatorConfig with the project's default integrator (DEFAULT_SIMULATOR_CONFIG);
+    change its fields and give it to ``Scenario(simulator_config=...)``."""
+    return SimulatorConfig(**DEFAULT_SIMULATOR_CONFIG)
+
+
+def _checked_simulator_config(config) -> SimulatorConfig:
+    """A copy of ``config`` (the scenario keeps its own), each field checked."""
+    if not isinstance(config, SimulatorConfig):
+        raise ValueError(f"simulator_config: must be a pydrake.systems.analysis.SimulatorConfig, got "
+                         f"{type(config).__name__}")
+    config = copy.copy(config)
+    v.one_of("simulator_config.integration_scheme", config.integration_scheme, INTEGRATION_SCHEMES)
+    v.positive_finite("simulator_config.max_step_size", config.max_step_size)
+    v.positive_finite("simulator_config.accuracy", config.accuracy)
+    if config.start_time != 0.0:
+        raise ValueError(f"simulator_config.start_time: must be 0 (a flight's ticks start at t = 0), got "
+                         f"{config.start_time:g}")
+    v.nonnegative_finite("simulator_config.target_realtime_rate", config.target_realtime_rate)
+    return config
+
+
 @dataclass(frozen=True)
 class Scenario:
     """One closed-loop flight (see the module docstring for the YAML form).
@@ -287,7 +311,7 @@ class Scenario:
     dt: control period, s (> 0).
     duration: simulated time, s (≥ dt); default 10 s for a target, and the
         path's duration + 5 s for a path.
-    discretization: the controller's model, "euler" (eq. (5)) or "zoh".
+    discretization: the controller's model, "euler" (eq. (5), the default) or "zoh".
     initial_position (3,): m; the flight starts in hover there (default: the
         origin for a target, the path's first point for a path), unless
         initial_state (12,) is given (it then wins).
@@ -298,18 +322,24 @@ class Scenario:
     path: a path to follow instead (PathSpec).
     controller: ControllerSpec. disturbance: DisturbanceSpec.
     noise_std: σ of the measurement noise per axis, m (≥ 0).
-    observer_gain: L = observer_gain·I (0 < L < 2).
+    observer_gain: L = observer_gain·I (0 < L < 2; default 0.1).
     seed: the noise seed (integer ≥ 0).
     plant_errors: PlantErrors (the true plant vs the controller's model).
     saturate_rotors: the plant clips rotor speeds to [0, Ω_max].
-    integrator: Drake integration scheme for the nonlinear plant.
-    integrator_accuracy: its target accuracy (error-controlled).
+    simulator_config: Drake's SimulatorConfig for the nonlinear plant's integration
+        (``ApplySimulatorConfig``); default ``default_simulator_config()``. In YAML the keys
+        left out keep that default. The scenario holds its own copy: do not change it in
+        place, use ``replace(simulator_config=...)``. ``start_time`` must be 0.
+
+    discretization, observer_gain and the Optional fields of the parts listed in
+    ``presets.RESOLVED_FIELDS`` are None when not given; ``resolved()`` fills them.
+    Scenarios compare equal when their ``to_dict()`` is equal.
     """
 
     plant: str = "nonlinear"
     dt: float = 0.1
     duration: Optional[float] = None
-    discretization: str = "euler"
+    discretization: Optional[str] = None
     initial_position: Optional[tuple[float, ...]] = None
     initial_state: Optional[tuple[float, ...]] = None
     target: Optional[tuple[float, ...]] = None
@@ -318,12 +348,11 @@ class Scenario:
     controller: ControllerSpec = field(default_factory=ControllerSpec)
     disturbance: DisturbanceSpec = field(default_factory=DisturbanceSpec)
     noise_std: float = 0.0
-    observer_gain: float = 0.1
+    observer_gain: Optional[float] = None
     seed: int = 0
     plant_errors: PlantErrors = field(default_factory=PlantErrors)
     saturate_rotors: bool = False
-    integrator: str = "runge_kutta3"
-    integrator_accuracy: float = 1e-6
+    simulator_config: SimulatorConfig = field(default_factory=default_simulator_config)
 
     def __post_init__(self):
         set_ = lambda name, value: object.__setattr__(self, name, value)  # noqa: E731
@@ -333,7 +362,8 @@ class Scenario:
             set_("duration", v.positive_finite("duration", self.duration))
             if self.duration < self.dt:
                 raise ValueError(f"duration: must be at least one control period dt = {self.dt}, got {self.duration}")
-        v.one_of("discretization", self.discretization, DISCRETIZATIONS)
+        if self.discretization is not None:
+            v.one_of("discretization", self.discretization, DISCRETIZATIONS)
         if self.initial_position is not None:
             set_("initial_position", v.finite_vector("initial_position", self.initial_position, 3))
             limits.check_coordinates("initial_position", self.initial_position)
@@ -357,19 +387,39 @@ class Scenario:
                           ("plant_errors", PlantErrors)):
             if not isinstance(getattr(self, name), cls):
                 raise ValueError(f"{name}: must be a {cls.__name__}, got {type(getattr(self, name)).__name__}")
-        if self.disturbance.thrust_offset and self.controller.tracking != "feedforward":
-            raise ValueError("disturbance.thrust_offset: needs controller.tracking 'feedforward' (the flat reference "
-                             "compensates the offset; a hover target has no thrust to correct)")
         set_("noise_std", v.nonnegative_finite("noise_std", self.noise_std))
-        gain = v.real_scalar("observer_gain", self.observer_gain)
-        if not 0.0 < gain < 2.0:
-            raise ValueError(f"observer_gain: must be in (0, 2) so that I − L is stable, got {gain}")
-        set_("observer_gain", gain)
+        if self.observer_gain is not None:
+            gain = v.real_scalar("observer_gain", self.observer_gain)
+            if not 0.0 < gain < 2.0:
+                raise ValueError(f"observer_gain: must be in (0, 2) so that I − L is stable, got {gain}")
+            set_("observer_gain", gain)
         set_("seed", v.positive_int("seed", self.seed, minimum=0))
         if not isinstance(self.saturate_rotors, bool):
             raise ValueError(f"saturate_rotors: must be true or false, got {self.saturate_rotors!r}")
-        v.one_of("integrator", self.integrator, INTEGRATORS)
-        set_("integrator_accuracy", v.positive_finite("integrator_accuracy", self.integrator_accuracy))
+        set_("simulator_config", _checked_simulator_config(self.simulator_config))
+        if unset_fields(self):
+            resolve(self)  # the combination with the defaults filled in is checked there
+        else:
+            self._check_combination()
+
+    def _check_combination(self) -> None:
+        """The checks across parts, on a resolved scenario."""
+        if self.disturbance.thrust_offset and self.controller.tracking != "feedforward":
+            raise ValueError("disturbance.thrust_offset: needs controller.tracking 'feedforward' (the flat reference "
+                             "compensates the offset; a hover target has no thrust to correct)")
+
+    def __eq__(self, other):
+        return type(other) is type(self) and config_key(self) == config_key(other)
+
+    def __hash__(self):
+        return hash(config_key(self))
+
+    def __reduce__(self):  # SimulatorConfig cannot be pickled: go through the plain data
+        return (_scenario_from_dict, (self.to_dict(),))
+
+    def resolved(self) -> Scenario:
+        """This scenario with every unset field filled (``presets.resolve``): what flies."""
+        return resolve(self)
 
     @property
     def fixed_target(self) -> tuple[float, float, float] | None:
@@ -390,7 +440,13 @@ class Scenario:
         return dataclasses.replace(self, **changes)
 
     def to_dict(self) -> dict:
-        return dump_dict(self)
+        """The scenario as plain data (YAML/JSON); the weights mpc.Q and mpc.R in their
+        shortest form (a number for s·I, the diagonal for a diagonal matrix)."""
+        data = dump_dict(self)
+        mpc = data["controller"]["mpc"]
+        for key in ("Q", "R"):
+            mpc[key] = _short_weight(mpc[key])
+        return data
 
     @staticmethod
     def from_dict(data: dict) -> Scenario:
@@ -411,3 +467,16 @@ class Scenario:
     def loads(text: str) -> Scenario:
         """Read a scenario from a YAML string."""
         return load_config(Scenario, data=text)
+
+
+def _short_weight(matrix):
+    """A weight matrix (lists) as s for s·I, its diagonal if diagonal, else as it is."""
+    W = np.asarray(matrix, dtype=float)
+    if W.ndim != 2 or np.count_nonzero(W - np.diag(np.diag(W))):
+        return matrix
+    diagonal = np.diag(W)
+    return float(diagonal[0]) if np.all(diagonal == diagonal[0]) else diagonal.tolist()
+
+
+def _scenario_from_dict(data: dict) -> Scenario:
+    return Scenario.from_dict(data)

@@ -9,10 +9,10 @@ base:
   plant: nonlinear
   target: [1.0, 1.0, 1.0]
   duration: 10.0              # s: the farthest starts settle (to 1 cm) within 7 s
-  controller: {horizon: 10, terminal: cost, beta: 4.0}
+  controller: {mpc: {horizon: 10, terminal: cost, beta: 4.0}}
   noise_std: 0.01             # m per axis
   observer_gain: 0.1
-  integrator_accuracy: 1.0e-4 # a third faster than the default 1e-6; all 240 verdicts are the same (checked)
+  simulator_config: {accuracy: 1.0e-4}  # RK3 at 1e-4: a third faster than 1e-6; all 240 verdicts the same (checked)
 count: 240
 seed: 2026
 vary:

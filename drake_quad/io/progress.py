@@ -1,0 +1,63 @@
+"""A text progress line for long runs (``drake-quad fly`` and ``campaign``)."""
+
+from __future__ import annotations
+
+import sys
+import time
+
+__all__ = ["ProgressBar"]
+
+
+class ProgressBar:
+    """A text progress line on stderr, callable with the fraction done.
+
+    On a terminal: a bar with the percentage (one decimal, so that a long flight
+    visibly moves), the elapsed time and an estimate of the time left, redrawn at most
+    ``refresh`` times a second. Elsewhere (a log file, a pipe) it is silent unless the
+    flight takes long: then one plain line every ``log_period`` seconds of wall time.
+    ``force`` draws the bar on any stream; ``clock`` is for tests.
+    """
+
+    def __init__(self, label: str, *, stream=None, force: bool = False, width: int = 30,
+                 refresh: float = 4.0, log_period: float = 30.0, clock=time.perf_counter):
+        self.label, self.width = label, width
+        self.stream = stream or sys.stderr
+        self.tty = force or self.stream.isatty()
+        self.enabled = True
+        self._clock = clock
+        self._start = self._last_draw = clock()
+        self._min_interval = 1.0 / refresh
+        self._log_period = log_period
+        self._last_text = None
+
+    def __call__(self, fraction: float, detail: str = "") -> None:
+        """Draw ``fraction`` done (0…1), with an optional ``detail`` after the times."""
+        fraction = max(0.0, min(1.0, float(fraction)))
+        now = self._clock()
+        elapsed = now - self._start
+        left = f", ~{_duration_text(elapsed * (1 - fraction) / fraction)} left" if 0.0 < fraction < 1.0 else ""
+        tail = f" {detail}" if detail else ""
+        if self.tty:
+            if fraction < 1.0 and now - self._last_draw < self._min_interval:
+                return
+            filled = int(round(self.width * fraction))
+            text = (f"\r{self.label} [{'#' * filled}{'.' * (self.width - filled)}] {100 * fraction:5.1f}% "
+                    f"{_duration_text(elapsed)}{left}{tail}\x1b[K")
+            if text == self._last_text:
+                return
+            self._last_text, self._last_draw = text, now
+            self.stream.write(text + ("\n" if fraction >= 1.0 else ""))
+        else:
+            if fraction >= 1.0 or now - self._last_draw < self._log_period:
+                return
+            self._last_draw = now
+            self.stream.write(f"{self.label}: {100 * fraction:.1f}% after {_duration_text(elapsed)}{left}{tail}\n")
+        self.stream.flush()
+
+
+def _duration_text(seconds: float) -> str:
+    if seconds < 60:
+        return f"{seconds:.1f} s"
+    if seconds < 3600:
+        return f"{seconds / 60:.1f} min"
+    return f"{seconds / 3600:.1f} h"
