@@ -76,7 +76,7 @@ def test_the_observer_predicts_with_the_stage_model_it_is_given():
     ("controller: {model: along_reference}", "controller.model: 'along_reference' needs kind 'mpc' and tracking"),
     ("controller: {model: along_reference, tracking: feedforward}",
      "controller.model: 'along_reference' cannot use terminal 'cost+set'"),
-    ("controller: {model: along_reference, tracking: feedforward, kind: lqr, terminal: cost}",
+    ("controller: {model: along_reference, tracking: feedforward, kind: lqr, mpc: {terminal: cost}}",
      "needs kind 'mpc'"),
 ])
 def test_bad_model_settings_name_the_key_and_file(tmp_path, text, needle):

@@ -18,6 +18,7 @@ PAPER_DISTURBANCE = DisturbanceSpec(output_offset=(0.0, 0.5, 0.0), model="output
 def algorithm_1(scenario: Scenario, noise: np.ndarray) -> dict:
     """A plain numpy loop of Algorithm 1 on the linear plant, with the diagram's order:
     measure y_t, update d̂, select the target, solve, step. ``noise`` is v_t per tick."""
+    scenario = scenario.resolved()  # the defaults filled in: observer_gain, tracking, ...
     model = hover_linear_model(dt=scenario.dt)
     mpc = MpcController(model, scenario.controller.mpc_config())
     ots = TargetSelector(model, disturbance_model="output")
@@ -118,7 +119,7 @@ def test_the_same_seed_gives_the_same_logs_and_another_seed_other_noise():
 def test_a_misspelt_key_names_the_key_and_the_file(tmp_path):
     path = tmp_path / "flight.yaml"
     path.write_text("dt: 0.1\ncontroller:\n  kind: mpc\n  horizn: 5\n")
-    expected = r"flight\.yaml: unknown key 'controller\.horizn' \(did you mean 'controller\.horizon'\?\)"
+    expected = r"flight\.yaml: unknown key 'controller\.horizn' \(did you mean 'controller\.mpc\.horizon'\?\)"
     with pytest.raises(ConfigError, match=expected):
         Scenario.load(path)
 
@@ -126,7 +127,7 @@ def test_a_misspelt_key_names_the_key_and_the_file(tmp_path):
 def test_a_bad_value_in_a_file_names_the_key_the_value_and_the_file(tmp_path):
     path = tmp_path / "flight.yaml"
     path.write_text("controller: {mpc: {horizon: 0}}\n")
-    with pytest.raises(ConfigError, match=r"flight\.yaml: controller\.horizon: must be an integer >= 1, got 0"):
+    with pytest.raises(ConfigError, match=r"flight\.yaml: controller\.mpc\.horizon: must be an integer >= 1, got 0"):
         Scenario.load(path)
     path.write_text("noise_std: lots\n")
     with pytest.raises(ConfigError, match=r"flight\.yaml: noise_std: expected a number, got 'lots'"):

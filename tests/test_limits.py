@@ -170,7 +170,7 @@ def test_normal_flights_are_never_stopped():
 def test_the_progress_line_moves_on_a_long_flight():
     import io
 
-    from drake_quad.cli import ProgressBar
+    from drake_quad.io.progress import ProgressBar
 
     class Clock:
         now = 0.0

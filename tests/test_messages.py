@@ -152,12 +152,12 @@ def test_inputs_that_raised_tracebacks_are_one_line(tmp_path):
 
 
 def test_an_os_error_while_writing_is_one_line_exit_1(tmp_path, monkeypatch, capsys):
-    import drake_quad.cli as cli
+    import drake_quad.simulation.flight as flight
 
     def full_disk(*args, **kwargs):
         raise OSError(28, "No space left on device", str(tmp_path / "o" / "result.npz"))
 
-    monkeypatch.setattr(cli, "fly", full_disk)
+    monkeypatch.setattr(flight, "fly", full_disk)
     assert main(["fly", "--out", str(tmp_path / "o"), "--quiet"]) == 1
     line = one_line(capsys.readouterr().err)
     assert line.startswith("drake-quad fly: error: ") and "No space left on device" in line

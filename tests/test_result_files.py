@@ -122,23 +122,15 @@ def test_load_takes_a_fly_out_folder(tmp_path):
 
 
 def test_format_1_files_still_load():
-    """tests/data/result_v1.*: written by the format-1 code (main before issue 14)."""
+    """tests/data/result_v1.*: written by the format-1 code (main before issue 14); its scenario
+    rewritten in today's shape (controller.mpc, simulator_config)."""
     back = SimulationResult.load(DATA / "result_v1")
     assert json.loads((DATA / "result_v1.json").read_text())["format_version"] == 1
     assert back.metrics["settling_time"] == math.inf
     assert math.isnan(back.metrics["nan_metric_for_the_test"])  # null in format 1
     assert isinstance(back.scenario, dq.Scenario) and back.scenario.target == (0.2, 0.0, 0.1)
     assert back.num_ticks == 6 and back.plan.shape == (6, 4, 12)
-    assert back.scenario.controller.tracking == "target"  # it says preview: false, a key renamed since
-
-
-def test_a_stored_preview_true_is_tracking_preview(tmp_path):
-    for name in ("result_v1.npz", "result_v1.json"):
-        shutil.copy(DATA / name, tmp_path / name)
-    meta = json.loads((tmp_path / "result_v1.json").read_text())
-    meta["scenario"]["controller"]["preview"] = True
-    (tmp_path / "result_v1.json").write_text(json.dumps(meta))
-    assert SimulationResult.load(tmp_path / "result_v1").scenario.controller.tracking == "preview"
+    assert back.scenario.controller.tracking == "target" and back.scenario.controller.mpc.horizon == 3
 
 
 def test_a_string_format_version_says_what_is_wrong(tmp_path):

@@ -29,11 +29,12 @@ FF = ControllerSpec(tracking="feedforward", mpc=MpcConfig(horizon=10, terminal="
 # -- configuration ------------------------------------------------------------------------------
 
 def test_tracking_defaults_to_the_papers_target():
-    spec = ControllerSpec()
+    spec = Scenario().resolved().controller
+    assert ControllerSpec().tracking is None  # not given: the scenario's resolution decides
     assert spec.tracking == "target" and spec.max_tilt == pytest.approx(math.pi / 9)
     assert not spec.mpc_config().preview
-    assert ControllerSpec(tracking="preview").mpc_config().preview
-    assert ControllerSpec(tracking="feedforward").mpc_config().preview
+    assert ControllerSpec(tracking="preview", model="hover").mpc_config().preview
+    assert ControllerSpec(tracking="feedforward", model="hover").mpc_config().preview
     assert TRACKING_MODES == ("target", "preview", "feedforward") == cli.TRACKING_CHOICES
     assert cli.PATH_CHOICES == PATH_SHAPES and cli.PROFILE_CHOICES == PROFILES
 
@@ -41,23 +42,32 @@ def test_tracking_defaults_to_the_papers_target():
 def test_vector_weights_in_python_and_yaml(tmp_path):
     q = (1.0, 1.0, 2.0) + (0.1,) * 9
     spec = ControllerSpec(mpc=MpcConfig(Q=q, R=[0.01, 0.02, 0.02, 0.03]))
-    np.testing.assert_array_equal(np.diag(spec.Q), q)
-    np.testing.assert_array_equal(spec.mpc_config().R, np.diag([0.01, 0.02, 0.02, 0.03]))
-    assert ControllerSpec(mpc=MpcConfig(Q=[0.5])).q_weight == 0.5  # one number in a list is a number
-    loaded = Scenario.loads(f"controller: {{q_weight: {list(q)}, r_weight: 2}}\n").controller
-    assert loaded.q_weight == q and loaded.r_weight == 2.0
+    np.testing.assert_array_equal(np.diag(spec.mpc.Q), q)
+    np.testing.assert_array_equal(spec.mpc.R, np.diag([0.01, 0.02, 0.02, 0.03]))
+    loaded = Scenario.loads(f"controller: {{mpc: {{Q: {list(q)}, R: 2}}}}\n").controller
+    np.testing.assert_array_equal(loaded.mpc.Q, np.diag(q))
+    np.testing.assert_array_equal(loaded.mpc.R, 2.0 * np.eye(4))
+    matrix = Scenario.loads(f"controller: {{mpc: {{R: {np.diag([1.0, 2, 3, 4]).tolist()}}}}}\n").controller
+    np.testing.assert_array_equal(matrix.mpc.R, np.diag([1.0, 2, 3, 4]))
+    data = Scenario(controller=spec).to_dict()["controller"]["mpc"]
+    assert data["Q"] == list(q) and data["R"] == [0.01, 0.02, 0.02, 0.03]  # the shortest form: the diagonal
+    assert Scenario().to_dict()["controller"]["mpc"]["Q"] == 0.1  # s·I as s
     back = Scenario.from_dict(Scenario(controller=spec).to_dict()).controller
-    assert back.q_weight == q and back.r_weight == spec.r_weight
-    for text, needle in (("controller: {q_weight: [1, 2]}", "controller.q_weight: must be one number or 12"),
-                         ("controller: {r_weight: [0.1, 0.1, 0.1, 0]}", "controller.r_weight: must be > 0"),
-                         ("controller: {q_weight: [1, x]}", "controller.q_weight: expected a number"),
-                         ("controller: {q_weight: []}", "controller.q_weight: expected a number or a list")):
+    assert back == spec and np.array_equal(back.mpc.Q, spec.mpc.Q)
+    for text, needle in (("controller: {mpc: {Q: [1, 2]}}", "controller.mpc.Q: must be 12 numbers"),
+                         ("controller: {mpc: {R: [0.1, 0.1, 0.1, 0]}}", "controller.mpc.R: must be positive definite"),
+                         ("controller: {mpc: {Q: [1, x]}}", "controller.mpc.Q: expected a number"),
+                         ("controller: {mpc: {Q: []}}", "controller.mpc.Q: expected a number, a list of numbers"),
+                         ("controller: {mpc: {Q: {a: 1}}}", "controller.mpc.Q: expected a number, a list of numbers")):
         with pytest.raises(ConfigError, match=needle):
             Scenario.loads(text)
 
 
 @pytest.mark.parametrize("text,needle", [
-    ("controller: {preview: true}", "key 'controller.preview' was replaced: use 'tracking: preview'"),
+    ("controller: {preview: true}", "unknown key 'controller.preview'"),
+    ("controller: {mpc: {preview: true}}", "controller.mpc.preview: set by tracking"),
+    ("controller: {mpc: {prediction_model: along_reference, preview: true, terminal: cost}}",
+     "controller.mpc.preview: set by"),
     ("controller: {tracking: ahead}", "controller.tracking: must be one of 'target', 'preview', 'feedforward'"),
     ("controller: {kind: lqr, tracking: preview}", "controller.tracking: 'preview' needs kind 'mpc'"),
     ("controller: {max_tilt: 1.6}", "controller.max_tilt: must be in (0, π/2)"),
@@ -170,7 +180,7 @@ def test_fly_with_the_tracking_flags(tmp_path):
                      "--no-replay", "--no-plots", "--quiet", "--out", str(out)]) == 0
     result = SimulationResult.load(out / "result")
     c, p = result.scenario.controller, result.scenario.path
-    assert c.tracking == "feedforward" and c.max_tilt == 0.5 and c.q_weight == (1.0,) * 3 + (0.1,) * 9
+    assert c.tracking == "feedforward" and c.max_tilt == 0.5 and np.array_equal(c.mpc.Q, np.diag((1.0,) * 3 + (0.1,) * 9))
     assert p.profile == "min_snap" and p.yaw == 0.3 and result.scenario.discretization == "zoh"
     assert json.loads((out / "metrics.json").read_text())["contour_rmse"] < 0.01
     target = cli.scenario_from_args(cli.build_parser().parse_args(
@@ -179,9 +189,9 @@ def test_fly_with_the_tracking_flags(tmp_path):
 
 
 @pytest.mark.parametrize("args,needle", [
-    (["--preview"], "--preview was replaced by --tracking preview"),
+    (["--preview"], "unrecognized arguments: --preview"),  # the flag before --tracking preview: gone
     (["--tracking", "ahead"], "argument --tracking: invalid choice: 'ahead'"),
-    (["--max-tilt", "2"], "max_tilt: must be in (0, π/2)"),
+    (["--max-tilt", "2"], "--max-tilt: must be in (0, π/2)"),
     (["--q-weight", "1", "2"], "--q-weight: give one number or 12, got 2"),
     (["--r-weight", "1", "2", "3"], "--r-weight: give one number or 4, got 3"),
     (["--yaw", "nan"], "target_yaw: must be finite"),

@@ -276,6 +276,17 @@ def replace_config(obj, **changes):
     return out
 
 
+def _nested_match(key: str, hints: dict) -> list[str]:
+    """["group.field"] for a key that belongs one level down (``horizon`` for ``mpc.horizon``)."""
+    for name, tp in hints.items():
+        tp = _unwrap_optional(tp) or tp
+        if is_config_class(tp):
+            match = difflib.get_close_matches(key, list(config_fields(tp)), n=1)
+            if match:
+                return [f"{name}.{match[0]}"]
+    return []
+
+
 def _check_keys(cls, data, where: str, prefix: str = ""):
     if not isinstance(data, dict):
         raise ConfigError(f"{where}: {prefix.rstrip('.') or 'the document'} must be a mapping of keys to values")
@@ -283,7 +294,7 @@ def _check_keys(cls, data, where: str, prefix: str = ""):
     names = list(hints)
     for key, value in data.items():
         if key not in names:
-            hint = difflib.get_close_matches(str(key), names, n=1)
+            hint = difflib.get_close_matches(str(key), names, n=1) or _nested_match(str(key), hints)
             suggestion = f" (did you mean '{prefix}{hint[0]}'?)" if hint else ""
             shown = key if len(str(key)) <= 60 else f"{str(key)[:60]}…"
             raise ConfigError(f"{where}: unknown key '{prefix}{shown}'{suggestion}; known keys: {', '.join(names)}")

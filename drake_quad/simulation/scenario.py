@@ -186,8 +186,8 @@ class ControllerSpec:
                              "out")
         if self.kind == "lqr" and self.tracking == "preview":
             raise ValueError("tracking: 'preview' needs kind 'mpc' (the LQR has no horizon to preview over)")
-        if self.model == "along_reference":
-            if self.kind != "mpc" or self.tracking not in (None, "feedforward"):
+        if self.model == "along_reference" and self.tracking is not None:  # else: checked once resolved
+            if self.kind != "mpc" or self.tracking != "feedforward":
                 raise ValueError("model: 'along_reference' needs kind 'mpc' and tracking 'feedforward' (the model "
                                  "is linearized at the flat reference of every stage)")
             if self.mpc.has_terminal_set:
