@@ -22,6 +22,7 @@ import numpy as np
 import pytest
 from hypothesis import HealthCheck, event, given, settings
 from hypothesis import strategies as st
+from pydrake.systems.analysis import SimulatorConfig
 
 from drake_quad.control.constraints import INPUT_CONSTRAINTS, input_polytope
 from drake_quad.control.mpc import (
@@ -33,16 +34,16 @@ from drake_quad.control.mpc import (
     MpcInfeasibleError,
     MpcStatus,
 )
-from drake_quad.control.target_selection import DISTURBANCE_MODELS
 from drake_quad.control.terminal import LEVEL_METHODS
 from drake_quad.io.typed_yaml import ConfigError
+from drake_quad.model.disturbance_models import DISTURBANCE_MODELS
 from drake_quad.model.linear_model import DISCRETIZATIONS, hover_linear_model
 from drake_quad.model.params import QuadrotorParams
 from drake_quad.reference.paths import PATH_SHAPES
 from drake_quad.reference.trajectories import PROFILES
 from drake_quad.simulation.closed_loop import simulate
 from drake_quad.simulation.scenario import (
-    INTEGRATORS,
+    INTEGRATION_SCHEMES,
     PLANTS,
     TRACKING_MODES,
     ControllerSpec,
@@ -169,7 +170,9 @@ def scenarios(draw) -> Scenario:
         seed=draw(st.integers(0, 2**40)),
         plant_errors=PlantErrors(mass_scale=draw(_floats(0.8, 1.25)), inertia_scale=draw(_floats(0.8, 1.25))),
         saturate_rotors=draw(st.booleans()),
-        integrator=draw(st.sampled_from(("runge_kutta3", "runge_kutta3", "runge_kutta5"))),
+        simulator_config=SimulatorConfig(
+            integration_scheme=draw(st.sampled_from(("runge_kutta3", "runge_kutta5", "runge_kutta5"))),
+            accuracy=draw(st.sampled_from((1e-4, 1e-6, 1e-8))), max_step_size=0.1),
         **reference,
     )
 
@@ -185,7 +188,7 @@ def test_every_valid_flight_finishes_with_admissible_inputs(scenario):
         result = simulate(scenario, log_plan=False)
     except MpcInfeasibleError as e:
         # Only strict mode may stop a flight, and it says why.
-        assert spec.kind == "mpc" and spec.fallback == "strict", e
+        assert spec.kind == "mpc" and spec.mpc.fallback == "strict", e
         assert str(e).startswith("MpcController: ")
         event("strict mode stopped the flight")
         return
@@ -212,7 +215,7 @@ def test_every_valid_flight_finishes_with_admissible_inputs(scenario):
         return  # the paper's baseline is unconstrained: only finiteness is promised
     assert MpcStatus.UNCONSTRAINED not in set(status)
     # Inside 𝕌 up to rounding (the rotor polytope's rows are in Ω², ~1e5 rad²/s²).
-    polytope = input_polytope(MODEL, spec.input_constraints)
+    polytope = input_polytope(MODEL, spec.mpc.input_constraints)
     tol = 1e-9 * max(1.0, float(np.abs(polytope.h).max()))
     assert polytope.violation_many(result.u).max() <= tol
     # A fallback is used exactly when the solve failed, and the optimal cost is
@@ -221,7 +224,7 @@ def test_every_valid_flight_finishes_with_admissible_inputs(scenario):
     event("some step used a fallback" if np.any(failed) else "no fallback")
     np.testing.assert_array_equal(fallback != Fallback.NONE, failed)
     assert np.all(np.isfinite(result.cost[~failed])) and np.all(np.isnan(result.cost[failed]))
-    k = spec.fault_injection_period
+    k = spec.mpc.fault_injection_period
     if k:
         injected = (np.arange(T) + 1) % k == 0
         assert np.all(status[injected] == MpcStatus.SOLVER_FAILED)
@@ -290,22 +293,6 @@ def real(optional=False):
     return _without_none(s) if optional else s
 
 
-def weight_list(n, bad_number):
-    """A weight given as one number or n numbers: bad numbers, lists of another length,
-    lists of n with one bad entry (lists of one valid number are valid)."""
-    def valid(value):
-        try:
-            return isinstance(value, list) and len(value) == 1 and float(value[0]) >= 0.0
-        except (TypeError, ValueError):
-            return False
-    wrong_length = st.integers(2, 2 * n).filter(lambda k: k != n).flatmap(
-        lambda k: st.lists(_floats(0.1, 1.0), min_size=k, max_size=k))
-    one_bad = st.tuples(st.lists(_floats(0.1, 1.0), min_size=n, max_size=n), st.integers(0, n - 1),
-                        bad_number.filter(lambda x: isinstance(x, (int, float)) and not isinstance(x, bool))).map(
-        lambda t: [*t[0][:t[1]], t[2], *t[0][t[1] + 1:]])
-    return st.one_of(bad_number.filter(lambda x: not valid(x)), wrong_length, one_bad, st.just([]))
-
-
 def weight(n, definite):
     """Q (PSD) or R (PD): negative scalars, indefinite diagonals, wrong shapes,
     asymmetric and non-finite matrices, strings."""
@@ -327,6 +314,23 @@ def initial_states():
     return st.one_of(vector(12, optional=True), tilted)
 
 
+def simulator_configs():
+    """Not a SimulatorConfig, or one with a field out of range (a scheme Drake does not have
+    or that needs a MultibodyPlant, a non-positive or non-finite accuracy or step, a start
+    time other than 0, a negative or non-finite real-time rate)."""
+    bad_float = st.one_of(st.floats(max_value=0.0, allow_nan=False), NON_FINITE)
+    return st.one_of(
+        NOT_A_SPEC,
+        st.one_of(TEXT.filter(lambda t: t not in INTEGRATION_SCHEMES), st.just("cenic")).map(
+            lambda t: SimulatorConfig(integration_scheme=t)),
+        bad_float.map(lambda a: SimulatorConfig(accuracy=a)),
+        bad_float.map(lambda h: SimulatorConfig(max_step_size=h)),
+        st.floats().filter(lambda t: t != 0.0).map(lambda t: SimulatorConfig(start_time=t)),
+        st.one_of(st.floats(max_value=-1e-300, allow_nan=False), NON_FINITE).map(
+            lambda r: SimulatorConfig(target_realtime_rate=r)),
+    )
+
+
 NOT_A_SPEC = st.one_of(st.integers(), TEXT, st.dictionaries(TEXT, st.integers(), max_size=2), st.booleans(),
                        st.just(QuadrotorParams()))
 
@@ -344,23 +348,21 @@ INVALID = {
         "prediction_model": choice(PREDICTION_MODELS),
     },
     ControllerSpec: {
-        "kind": choice(("mpc", "lqr")), "horizon": integer(1), "terminal": choice(TERMINAL_MODES),
-        "beta": nonnegative(), "level_method": choice(LEVEL_METHODS), "input_constraints": choice(INPUT_CONSTRAINTS),
-        "solver": st.one_of(choice(("auto", "daqp", "osqp", "clarabel", "scs", "drake_osqp", "ipopt", "snopt",
-                                    "mosek", "gurobi")), st.sampled_from(("mosek", "gurobi", "daqp", "osqp",
-                                                                          "drake_osqp"))),
-        "tracking": choice(TRACKING_MODES), "model": choice(PREDICTION_MODELS),
+        "kind": choice(("mpc", "lqr")), "tracking": choice(TRACKING_MODES, optional=True),
+        "model": choice(PREDICTION_MODELS, optional=True),
         "max_tilt": st.one_of(positive(), st.floats(min_value=math.pi / 2)),
-        "q_weight": weight_list(12, nonnegative()), "r_weight": weight_list(4, positive()),
-        "fallback": choice(FALLBACKS), "fault_injection_period": integer(0),
+        # An MpcConfig whose preview or prediction_model is set: ControllerSpec sets them from tracking and model.
+        "mpc": st.one_of(NOT_A_SPEC, st.just(MpcConfig(preview=True)),
+                         st.just(MpcConfig(preview=True, prediction_model="along_reference", terminal="cost"))),
     },
     DisturbanceSpec: {
         "output_offset": vector(3), "output_step_time": nonnegative(), "wind_force": vector(3),
-        "wind_step_time": nonnegative(), "model": choice(DISTURBANCE_MODELS),
-        "thrust_offset": st.one_of(boolean(), st.just(True)),  # True alone: the default model is 'output'
+        "wind_step_time": nonnegative(), "model": choice(DISTURBANCE_MODELS, optional=True),
+        "thrust_offset": _without_none(boolean()),  # (True alone is checked with the scenario's model)
     },
     PathSpec: {
-        "shape": choice(PATH_SHAPES), "profile": choice(PROFILES), "v_max": positive(), "a_max": positive(),
+        "shape": choice(PATH_SHAPES), "profile": choice(PROFILES, optional=True), "v_max": positive(),
+        "a_max": positive(),
         "subsample": integer(1).filter(lambda x: x is not None), "hold_start": nonnegative(),
         "yaw": real(),
     },
@@ -368,14 +370,13 @@ INVALID = {
     Scenario: {
         "plant": choice(PLANTS), "dt": positive(),
         "duration": st.one_of(positive(optional=True), st.floats(min_value=1e-6, max_value=0.0999)),
-        "discretization": choice(DISCRETIZATIONS), "initial_position": vector(3, optional=True),
+        "discretization": choice(DISCRETIZATIONS, optional=True), "initial_position": vector(3, optional=True),
         "initial_state": initial_states(), "target": vector(3, optional=True), "target_yaw": real(optional=True),
         "path": _without_none(NOT_A_SPEC), "controller": NOT_A_SPEC, "disturbance": NOT_A_SPEC,
         "plant_errors": NOT_A_SPEC, "noise_std": nonnegative(),
-        "observer_gain": st.one_of(GARBAGE, NON_FINITE, st.floats(min_value=2.0, allow_nan=False),
+        "observer_gain": st.one_of(_without_none(GARBAGE), NON_FINITE, st.floats(min_value=2.0, allow_nan=False),
                                    st.floats(max_value=0.0, allow_nan=False)),
-        "seed": integer(0), "saturate_rotors": boolean(), "integrator": choice(INTEGRATORS),
-        "integrator_accuracy": positive(),
+        "seed": integer(0), "saturate_rotors": boolean(), "simulator_config": simulator_configs(),
     },
 }
 # Not covered above: PathSpec.file, of which only emptiness is checked (REGRESSIONS).
@@ -386,7 +387,8 @@ def _assert_names_field(call, field: str, value):
     try:
         call()
     except ValueError as e:
-        assert str(e).startswith(f"{field}:"), f"{field}={value!r}: message does not start with the field: {e}"
+        assert str(e).startswith((f"{field}:", f"{field}.")), \
+            f"{field}={value!r}: message does not start with the field: {e}"
         return
     except Exception as e:  # noqa: BLE001 - any other type is the bug this test looks for
         raise AssertionError(f"{field}={value!r} raised {type(e).__name__}: {e}") from e
@@ -410,8 +412,8 @@ def test_every_field_has_an_invalid_value_strategy():
 
 # YAML --------------------------------------------------------------------------
 
-SECTIONS = {"controller": ControllerSpec, "disturbance": DisturbanceSpec, "path": PathSpec,
-            "plant_errors": PlantErrors}
+SECTIONS = {"controller": ControllerSpec, "controller.mpc": MpcConfig, "disturbance": DisturbanceSpec,
+            "path": PathSpec, "plant_errors": PlantErrors}
 
 
 def _yaml_value(value) -> str:
@@ -441,7 +443,8 @@ def _yaml_representable(value) -> bool:
 
 YAML_CASES = [(None, name) for name in INVALID[Scenario] if name not in SECTIONS] + [
     (section, name) for section, cls in SECTIONS.items() for name in INVALID[cls]]
-YAML_CASES = [(s, n) for s, n in YAML_CASES if (s, n) not in (("controller", "Q"), ("controller", "R"))]
+YAML_CASES = [(s, n) for s, n in YAML_CASES if (s, n) not in (("controller.mpc", "Q"), ("controller.mpc", "R"))]
+GROUPS = ("path", "controller", "disturbance", "plant_errors", "simulator_config", "mpc")  # mappings in YAML
 
 
 @pytest.mark.parametrize("section,field", YAML_CASES, ids=[f"{s}.{n}" if s else n for s, n in YAML_CASES])
@@ -451,8 +454,10 @@ def test_an_invalid_yaml_value_names_the_dotted_key(section, field, data):
     cls = SECTIONS[section] if section else Scenario
     value = data.draw(INVALID[cls][field].filter(_yaml_representable), label=field)
     dotted = f"{section}.{field}" if section else field
-    text = f"{section}:\n  {field}: {_yaml_value(value)}\n" if section else f"{field}: {_yaml_value(value)}\n"
-    if field in ("controller", "disturbance", "plant_errors", "path") and value is None:
+    text = f"{field}: {_yaml_value(value)}\n"
+    for group in reversed(section.split(".") if section else []):
+        text = f"{group}:\n" + "".join(f"  {line}\n" for line in text.splitlines())
+    if field in GROUPS and value is None:
         return  # `key: null` keeps the default for an optional section
     try:
         Scenario.loads(text)
@@ -463,7 +468,7 @@ def test_an_invalid_yaml_value_names_the_dotted_key(section, field, data):
         return
     except Exception as e:  # noqa: BLE001
         raise AssertionError(f"{text!r} raised {type(e).__name__}: {e}") from e
-    if section is None and field in ("path", "controller", "disturbance", "plant_errors"):
+    if field in GROUPS:
         # A YAML mapping is a valid section whatever the Python check refuses.
         assert isinstance(value, dict) and not value, text
         return
@@ -533,3 +538,12 @@ def test_huge_seeds_stay_distinct():
     b = simulate(base.replace(seed=2**70 + 1))
     assert not np.array_equal(a.y, b.y)
     np.testing.assert_array_equal(a.y, simulate(base.replace(seed=2**70)).y)
+
+
+def test_a_thrust_offset_without_the_force_model_names_the_field():
+    # DisturbanceSpec(thrust_offset=True) alone is valid (its model is not given yet); the
+    # scenario resolves the model to the default "output" and refuses the combination.
+    with pytest.raises(ValueError, match=r"^disturbance\.thrust_offset: needs model 'input'"):
+        Scenario(disturbance=DisturbanceSpec(thrust_offset=True))
+    with pytest.raises(ValueError, match=r"^thrust_offset: needs model 'input'"):
+        DisturbanceSpec(thrust_offset=True, model="output")

@@ -180,7 +180,8 @@ def test_fly_with_the_tracking_flags(tmp_path):
                      "--no-replay", "--no-plots", "--quiet", "--out", str(out)]) == 0
     result = SimulationResult.load(out / "result")
     c, p = result.scenario.controller, result.scenario.path
-    assert c.tracking == "feedforward" and c.max_tilt == 0.5 and np.array_equal(c.mpc.Q, np.diag((1.0,) * 3 + (0.1,) * 9))
+    assert c.tracking == "feedforward" and c.max_tilt == 0.5
+    assert np.array_equal(c.mpc.Q, np.diag((1.0,) * 3 + (0.1,) * 9))
     assert p.profile == "min_snap" and p.yaw == 0.3 and result.scenario.discretization == "zoh"
     assert json.loads((out / "metrics.json").read_text())["contour_rmse"] < 0.01
     target = cli.scenario_from_args(cli.build_parser().parse_args(
