@@ -73,7 +73,7 @@ def scenarios(*, smoke: bool) -> list[Scenario]:
 
 def _key(s: Scenario):
     c = s.controller
-    return (s.plant, "lqr", 0) if c.kind == "lqr" else (s.plant, c.terminal, c.horizon)
+    return (s.plant, "lqr", 0) if c.kind == "lqr" else (s.plant, c.mpc.terminal, c.mpc.horizon)
 
 
 def constraint_margins(result, model) -> dict:

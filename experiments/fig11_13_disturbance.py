@@ -84,6 +84,7 @@ def same_target_values(args) -> np.ndarray:
     """V*(x_{t+1}) re-solved with tick t's target (x_ref_t, u_ref_t), t = 0 … T−2 (NaN
     where that solve fell back). Module-level so that an executor can run it."""
     s, state, x_ref, u_ref = args
+    s = s.resolved()  # the defaults of the fields it leaves unset (discretization, tracking, ...)
     model = hover_linear_model(dt=s.dt, discretization=s.discretization)
     mpc = MpcController(model, s.controller.mpc_config())
     return np.array([mpc.solve(state[k + 1], x_ref[k], u_ref[k]).cost for k in range(len(state) - 1)])
@@ -103,6 +104,7 @@ def _violations(excess, V) -> dict:
 
 
 def analyse(s: Scenario, r, V_next_same: np.ndarray) -> dict:
+    s = s.resolved()
     t = r.t
     steady = t >= STEADY_FROM - 1e-9
     if not np.any(steady):

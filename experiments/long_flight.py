@@ -381,8 +381,8 @@ def format_table(report: LongFlight) -> str:
     s = report.settings
     lines = [
         f"{s['shape']} ×{s['num_laps']} laps of {s['lap_duration_s']:.1f} s ({s['lap_ticks']} ticks), "
-        f"{s['simulated_minutes']:.1f} simulated min, {s['plant']} plant, N = {s['controller']['horizon']} "
-        f"{s['controller']['terminal']}, logs {'cleared per lap' if s['clear_logs'] else 'kept'}"
+        f"{s['simulated_minutes']:.1f} simulated min, {s['plant']} plant, N = {s['controller']['mpc']['horizon']} "
+        f"{s['controller']['mpc']['terminal']}, logs {'cleared per lap' if s['clear_logs'] else 'kept'}"
         f"{', plan logged' if s['log_plan'] else ''}",
         format_header(),
         *[format_row(r) for r in report.laps],

@@ -431,7 +431,7 @@ FLIGHT_SCRIPT = textwrap.dedent("""
     from net_check import listening_addresses
     index, target, out, barrier = int(sys.argv[1]), json.loads(sys.argv[2]), Path(sys.argv[3]), Path(sys.argv[4])
     result = dq.simulate(dq.Scenario(target=target, duration=2.0,
-                                     controller=dq.ControllerSpec(horizon=3, terminal="cost")))
+                                     controller=dq.ControllerSpec(mpc=dq.MpcConfig(horizon=3, terminal="cost"))))
     meshcat = make_meshcat()
     # Wait until the other flight's Meshcat is up too, so both listen at once.
     (barrier / f"ready_{index}").write_text(str(meshcat.port()))

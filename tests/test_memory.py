@@ -91,7 +91,7 @@ RSS_SCRIPT = textwrap.dedent("""
                 if line.startswith("VmRSS:"):
                     return int(line.split()[1]) / 1024
 
-    scenario = dq.Scenario(duration=1.0, controller=dq.ControllerSpec(horizon=5))
+    scenario = dq.Scenario(duration=1.0, controller=dq.ControllerSpec(mpc=dq.MpcConfig(horizon=5)))
     rss = []
     for _ in range(16):
         dq.simulate(scenario)

@@ -426,10 +426,12 @@ def _collect(loop: ClosedLoop, context, stop: dict | None) -> SimulationResult:
 
 
 def simulate_loop(loop: ClosedLoop, *, progress=None, watchdog: bool = True,
-                  realtime_rate: float | None = None) -> SimulationResult:
+                  realtime_rate: float | None = None, simulator: Simulator | None = None) -> SimulationResult:
     """Simulate a built loop and collect its logs into a SimulationResult.
 
     Args:
+        simulator: a fresh ``make_simulator(loop)`` to fly with (e.g. to read its
+            integrator's statistics afterwards); default: a new one.
         progress: optional callable(fraction_done) called about every simulated second.
         realtime_rate: fly no faster than this many simulated seconds per wall second
             (e.g. 1.0 for a live view); None: the scenario's simulator_config says
@@ -440,7 +442,7 @@ def simulate_loop(loop: ClosedLoop, *, progress=None, watchdog: bool = True,
     """
     if not loop.loggers:
         raise ValueError("loop: built with loggers=False; build_closed_loop(scenario) to simulate it")
-    simulator = make_simulator(loop)
+    simulator = make_simulator(loop) if simulator is None else simulator
     if realtime_rate is not None:
         simulator.set_target_realtime_rate(v.positive_finite("realtime_rate", realtime_rate))
     dog = _watchdog(loop, simulator) if watchdog else None
