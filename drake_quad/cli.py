@@ -257,6 +257,14 @@ def _apply_flags(scenario, args):
     return scenario.replace(**top) if top else scenario
 
 
+def _scenario_message(message: str, args) -> str:
+    """A scenario error: the flag that set the value, else the scenario file, else the field."""
+    message = flag_message(message, args)
+    if args.scenario and message.startswith("drake-quad: error: "):
+        message = f"drake-quad: error: {args.scenario}: {message[len('drake-quad: error: '):]}"
+    return message
+
+
 def _fly(args) -> int:
     from drake_quad.control.mpc import MpcInfeasibleError
     from drake_quad.control.target_selection import TargetUnreachableError
@@ -266,16 +274,13 @@ def _fly(args) -> int:
         raise CliError("drake-quad fly: --rate needs --live")
     if args.rate is not None and not (math.isfinite(args.rate) and args.rate > 0):
         raise CliError(f"drake-quad fly: --rate: must be a finite number > 0, got {args.rate:g}")
-    from drake_quad.simulation.flight_setup import check_scenario
-    try:  # before the output folder is made: a bad path, reference or limit leaves nothing behind
-        check_scenario(scenario)
-    except ValueError as e:
-        message = flag_message(str(e), args)
-        if args.scenario and message.startswith("drake-quad: error: "):
-            message = f"drake-quad: error: {args.scenario}: {message[len('drake-quad: error: '):]}"
-        raise CliError(message) from None
     meshcat = None
     if args.live:
+        from drake_quad.simulation.flight_setup import check_scenario
+        try:  # fly checks it too, but before the live page is opened
+            check_scenario(scenario)
+        except ValueError as e:
+            raise CliError(_scenario_message(str(e), args)) from None
         from drake_quad.viz.visualization import make_meshcat
         meshcat = make_meshcat(quiet=True)
         if not args.quiet:
@@ -293,8 +298,8 @@ def _fly(args) -> int:
         return FLIGHT_FAILED
     except OSError as e:  # a full disk, an I/O error: the transaction left the folder as it was
         return _write_failed("fly", args.out, e)
-    except ValueError as e:  # a limit or a value found while building: name the flag if one set it
-        raise CliError(flag_message(str(e), args)) from None
+    except ValueError as e:  # found before the folder was touched: name the flag or the file that set it
+        raise CliError(_scenario_message(str(e), args)) from None
     metrics = flight.result.metrics
     if not args.quiet:
         print(f"drake-quad fly: {len(flight.files)} files in {args.out}")

@@ -185,11 +185,15 @@ def main(argv=None) -> int:
     p.add_argument("--repeats", type=int, default=3, help="interleaved runs per candidate (the CPU time's median)")
     p.add_argument("--section5", action="store_true", help="also every nonlinear flight of the §V studies")
     p.add_argument("--smoke", action="store_true", help="short flights, two candidates, one repeat (seconds)")
+    p.add_argument("--candidates", nargs="+", choices=list(CANDIDATES), metavar="NAME",
+                   help=f"fly only these candidates ({', '.join(CANDIDATES)})")
+    p.add_argument("--only-section5", action="store_true", help="the §V flights without the standard ones")
     a = p.parse_args(argv)
     from threadpoolctl import threadpool_limits
-    flights = standard_flights(smoke=a.smoke)
-    candidates = {k: CANDIDATES[k] for k in SMOKE_CANDIDATES} if a.smoke else CANDIDATES
-    if a.section5 and not a.smoke:
+    flights = {} if a.only_section5 else standard_flights(smoke=a.smoke)
+    names = SMOKE_CANDIDATES if a.smoke else (a.candidates or list(CANDIDATES))
+    candidates = {k: CANDIDATES[k] for k in names}
+    if (a.section5 or a.only_section5) and not a.smoke:
         flights.update(section5_flights())
     with threadpool_limits(1):
         result = study(flights, candidates, repeats=1 if a.smoke else a.repeats,

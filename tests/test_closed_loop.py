@@ -156,3 +156,15 @@ def test_lqr_scenario_runs_with_the_same_loop():
     assert np.all(result.status == MpcStatus.UNCONSTRAINED)
     assert result.plan.shape == (101, 0, 12)
     assert result.metrics["final_error"] < 0.01
+
+
+def test_the_loop_is_built_one_subsystem_at_a_time_through_named_port_accessors():
+    import inspect
+
+    from drake_quad.simulation import closed_loop
+    source = inspect.getsource(closed_loop)
+    assert "GetInputPort(" not in source and "GetOutputPort(" not in source  # get_input_port_u() & co.
+    for helper in ("_add_plant", "_add_controller", "_add_sensor", "_add_reference_chain", "_add_observer",
+                   "_add_loggers", "_add_visualizer"):
+        assert callable(getattr(closed_loop, helper)), helper
+    assert len(inspect.getsource(closed_loop.build_closed_loop).splitlines()) < 60

@@ -15,6 +15,7 @@ from drake_quad.evaluation.path_metrics import path_metrics
 from drake_quad.io.output_folder import output_transaction
 from drake_quad.io.result_files import SimulationResult, atomic_write_bytes, jsonable
 from drake_quad.simulation.closed_loop import ClosedLoop, build_closed_loop, simulate_loop
+from drake_quad.simulation.flight_setup import check_scenario
 from drake_quad.simulation.scenario import Scenario
 
 __all__ = ["FLY_OUTPUTS", "FlightRecord", "fly", "reasons_text", "summary_lines", "verdict_line"]
@@ -58,7 +59,8 @@ def fly(scenario: Scenario, out, *, replay: bool = True, plots: bool = True, pro
     result.npz/json (``SimulationResult.save``), metrics.json, the PNG plots (``plots``) and
     replay.html (``replay``).
 
-    The folder's lock is taken before the flight (another writer: ``OutputFolderBusy``);
+    The scenario is checked first (``check_scenario``: a ValueError naming the field, and
+    nothing written). The folder's lock is taken before the flight (another writer: ``OutputFolderBusy``);
     everything is written into a staging folder beside it, which replaces ``out`` only
     when every file is complete: ``out`` then holds exactly this run's files (no stale
     replay after ``replay=False``). On any error or interrupt ``out`` is left as it was.
@@ -66,6 +68,7 @@ def fly(scenario: Scenario, out, *, replay: bool = True, plots: bool = True, pro
     the flight live there; ``realtime_rate``: simulated seconds per wall second (None: as
     fast as possible). ``progress``: callable(fraction) about every simulated second.
     """
+    check_scenario(scenario)  # a bad path, reference or limit: refused before the folder is touched
     with output_transaction(out, what="output", flag=flag, legacy_patterns=FLY_OUTPUTS) as staging:
         loop = build_closed_loop(scenario, meshcat=meshcat)
         result = simulate_loop(loop, progress=progress, realtime_rate=realtime_rate)
