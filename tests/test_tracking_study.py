@@ -102,7 +102,7 @@ def test_full_cases_without_flying():
         if c.condition == study_module.THRUST:
             assert c.mode == "feedforward_along"
     hard = [c for c in cases if c.group == "hard_case" and c.q_position == 10.0]
-    assert hard and all(c.scenario.controller.q_weight == (10.0,) * 3 + (0.1,) * 9 for c in hard)
+    assert hard and all(np.array_equal(np.diag(c.scenario.controller.mpc.Q), (10.0,) * 3 + (0.1,) * 9) for c in hard)
 
 
 def test_metrics_invariants(smoke):

@@ -45,3 +45,26 @@ def test_a_runaway_inside_one_tick_is_stopped_inside_that_tick():
     r = dq.simulate(dq.Scenario(target=(1000.0, 0.0, 0.0), controller=dq.ControllerSpec(kind="lqr")))
     stop = r.metrics["watchdog"]
     assert stop["code"] == "body_rate_runaway" and 0.0 < stop["time"] < 0.1
+
+
+@pytest.mark.parametrize("entries,code", [
+    ({3: float("nan")}, "non_finite_state"),
+    ({5: float("inf")}, "non_finite_state"),
+    ({6: 1.6}, "tumbled"),
+    ({11: -150.0}, "body_rate_runaway"),
+    ({0: 1e4}, "position_runaway"),
+    ({3: 1e308, 4: 1e308}, None),  # finite, within every limit: only the plain-float sum overflows
+])
+def test_each_check_of_the_state_names_its_reason(entries, code):
+    import numpy as np
+    loop = closed_loop.build_closed_loop(dq.Scenario(duration=1.0), loggers=False)
+    simulator = closed_loop.make_simulator(loop)
+    dog = Watchdog(plant=loop.plant, diagram=loop.diagram, integrator=simulator.get_integrator(), dt=0.1,
+                   start=np.zeros(3), task_points=np.ones((1, 3)))
+    context = simulator.get_mutable_context()
+    x = np.zeros(12)
+    for i, value in entries.items():
+        x[i] = value
+    loop.plant.GetMyMutableContextFromRoot(context).SetContinuousState(x)
+    dog(context)
+    assert (dog.stop or {}).get("code") == code, dog.stop

@@ -18,7 +18,7 @@ Example (every key optional; unknown keys are errors naming the key and file)::
     noise_std: 0.01               # m, measurement noise per axis
     observer_gain: 0.1            # L = 0.1·I
     seed: 0
-    simulator_config: {integration_scheme: runge_kutta3, accuracy: 1.0e-6}  # Drake's SimulatorConfig
+    simulator_config: {integration_scheme: runge_kutta5, accuracy: 1.0e-8}  # Drake's SimulatorConfig
 
 Fields typed ``Optional[...] = None`` that ``presets.RESOLVED_FIELDS`` lists are "not
 given" when None; ``Scenario.resolved()`` fills them (``presets.resolve``), and the
@@ -70,7 +70,7 @@ CONTROLLER_KINDS = ("mpc", "lqr")
 INTEGRATION_SCHEMES = tuple(s for s in GetIntegrationSchemes() if s != "cenic")
 # The integrator of the nonlinear plant when the scenario gives none (docs/performance.md
 # says how it was chosen); the keys a scenario's simulator_config leaves out keep these.
-DEFAULT_SIMULATOR_CONFIG = {"integration_scheme": "runge_kutta3", "accuracy": 1e-6, "max_step_size": 0.1,
+DEFAULT_SIMULATOR_CONFIG = {"integration_scheme": "runge_kutta5", "accuracy": 1e-8, "max_step_size": 0.1,
                             "use_error_control": True}
 # target: the paper's hover target from y_ref(t) (eq. (8)); preview: one hover target per stage
 # from y_ref(t + k·dt); feedforward: the flat full-state reference per stage (TrackingReference).

@@ -61,6 +61,9 @@ class Watchdog:
         self.max_rate = limits.MAX_BODY_RATE.value()
         self.stop: dict | None = None
         self._port = plant.get_output_port_state()
+        self._continuous = plant.num_continuous_states() > 0  # the nonlinear plant: read its state directly
+        self._start_list = self.start.tolist()
+        self._tumble, self._runaway_squared = float(TUMBLE_ANGLE), self.runaway ** 2
         self._succeeded = EventStatus.Succeeded()
         self._calls = 0
         self._tick, self._steps_at_tick = -1, 0
@@ -91,7 +94,18 @@ class Watchdog:
                               f"control tick (limit {self.max_steps}; {limits.MAX_STEPS_PER_TICK.env} raises it)", t)
         # the next check: at the next tick, or after CHECK_EVERY_STEPS more calls, or just past the step limit
         self._next_call = self._calls + min(CHECK_EVERY_STEPS, self._steps_at_tick + self.max_steps + 1 - steps)
-        x = self._port.Eval(self.plant.GetMyContextFromRoot(root_context))
+        context = self.plant.GetMyContextFromRoot(root_context)
+        x = context.get_continuous_state_vector().CopyToVector() if self._continuous else self._port.Eval(context)
+        v = x.tolist()
+        total = sum(v)
+        # One pass in plain floats (a NaN fails every comparison; an infinite entry makes the sum non-finite) ...
+        if (total - total == 0.0 and abs(v[ROLL]) < self._tumble and abs(v[PITCH]) < self._tumble
+                and max(map(abs, v[BODY_RATES])) <= self.max_rate
+                and sum((a - b) ** 2 for a, b in zip(v[POSITION], self._start_list)) <= self._runaway_squared):
+            return self._succeeded
+        return self._diagnose(np.asarray(x, float), t)  # ... and the reason, when one fails
+
+    def _diagnose(self, x: np.ndarray, t: float):
         if not np.all(np.isfinite(x)):
             return self._trip("non_finite_state", "the state is not finite", t)
         tilt = max(abs(x[ROLL]), abs(x[PITCH]))
@@ -105,4 +119,4 @@ class Watchdog:
         if distance > self.runaway:
             return self._trip("position_runaway", f"the vehicle is {distance:.3g} m from its start (limit "
                               f"{self.runaway:.3g} m)", t)
-        return self._succeeded
+        return self._succeeded  # a sum that overflowed: every entry is finite and within the limits

@@ -12,7 +12,6 @@ base:
   controller: {mpc: {horizon: 10, terminal: cost, beta: 4.0}}
   noise_std: 0.01             # m per axis
   observer_gain: 0.1
-  simulator_config: {accuracy: 1.0e-4}  # RK3 at 1e-4: a third faster than 1e-6; all 240 verdicts the same (checked)
 count: 240
 seed: 2026
 vary:
