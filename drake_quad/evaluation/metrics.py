@@ -122,7 +122,7 @@ def summarize(result, model: LinearModel, *, Q=None, R=None, input_constraints: 
     verdict ("ok", "degraded" or "failed"), reasons and notes (lists of {code,
         severity, text}), lyapunov (the decrease where it is meaningful, or
         {"skipped": why}): see ``verdict.judge``; ``stop`` is the watchdog's record
-        when ``closed_loop.run`` stopped the flight early (also kept as "watchdog").
+        when ``closed_loop.simulate_loop`` stopped the flight early (also kept as "watchdog").
     """
     Q0, R0 = default_weights()
     Q = Q0 if Q is None else np.asarray(Q)

@@ -4,7 +4,7 @@
 metrics of ``metrics.summarize``) and answers three questions:
 
 * **failed**: the flight cannot be trusted at all. The simulation was stopped by
-  the watchdog of ``closed_loop.run`` (a stalled integrator, a non-finite or
+  the watchdog of ``closed_loop.simulate_loop`` (a stalled integrator, a non-finite or
   runaway state, a tumble; code as the watchdog gives it), the state became
   non-finite, the vehicle tumbled (|φ| or |θ| reached ``TUMBLE_ANGLE``), or it
   ``diverged``: it ended farther from its reference than the whole task spans.
@@ -367,7 +367,7 @@ def judge(result, *, metrics: dict | None = None, stop: dict | None = None, Q=No
             taken as the default Scenario).
         metrics: the flight's standard metrics (``metrics.summarize``; default
             ``result.metrics``): max_angle_violation and max_input_violation are read.
-        stop: the watchdog's record if ``closed_loop.run`` stopped the flight early
+        stop: the watchdog's record if ``closed_loop.simulate_loop`` stopped the flight early
             ({"code", "text", "time"}; default ``result.metrics.get("watchdog")``).
         Q, R: the stage weights for the Lyapunov check (default the paper's).
     """

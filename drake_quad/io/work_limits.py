@@ -27,7 +27,7 @@ Limits (name: default; environment variable):
 - ``MAX_YAML_NODES``, values in a scenario, aliases expanded: 100,000;
   DRAKE_QUAD_MAX_YAML_NODES.
 
-The integrator watchdog of ``closed_loop.run`` does not refuse a flight: it stops a
+The integrator watchdog of ``closed_loop.simulate_loop`` does not refuse a flight: it stops a
 running one (its verdict is then "failed") and returns the result up to that point:
 
 - ``MAX_STEPS_PER_TICK``, integrator steps within one control tick: 1,000;
@@ -122,7 +122,7 @@ MAX_PATH_FILE_BYTES = Limit("MAX_PATH_FILE_BYTES", 64 * 1024**2, "bytes", "DRAKE
 MAX_YAML_BYTES = Limit("MAX_YAML_BYTES", 1024**2, "bytes", "DRAKE_QUAD_MAX_YAML_BYTES",
                        "size of a scenario file; a scenario is a few hundred bytes")
 MAX_YAML_DEPTH = Limit("MAX_YAML_DEPTH", 32, "levels", "DRAKE_QUAD_MAX_YAML_DEPTH",
-                       "nesting of mappings and lists in a scenario; the schema needs 3")
+                       "nesting of mappings and lists in a scenario; the schema needs 5 (controller.mpc.Q as a matrix)")
 MAX_YAML_NODES = Limit("MAX_YAML_NODES", 100_000, "values", "DRAKE_QUAD_MAX_YAML_NODES",
                        "values in a scenario, aliases expanded (a 'billion laughs' document is refused)")
 MAX_STEPS_PER_TICK = Limit("MAX_STEPS_PER_TICK", 1000, "steps", "DRAKE_QUAD_MAX_STEPS_PER_TICK",
