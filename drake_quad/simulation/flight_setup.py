@@ -16,9 +16,9 @@ import os
 import numpy as np
 
 from drake_quad.io import work_limits as limits
-from drake_quad.model.dynamics import YAW
 from drake_quad.model.linear_model import LinearModel, hover_linear_model
 from drake_quad.model.params import QuadrotorParams
+from drake_quad.model.state import YAW
 from drake_quad.reference.feasibility import check_reference
 from drake_quad.reference.paths import path_from_spec
 from drake_quad.reference.trajectories import ReferenceTrajectory, constant_reference, time_parametrize
