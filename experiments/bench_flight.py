@@ -70,23 +70,24 @@ def _log(msg: str) -> None:
 
 def scenario(name: str, *, smoke: bool = False):
     """The Scenario of one benchmark flight."""
-    from drake_quad.simulation.closed_loop import build_trajectory
+    from drake_quad.control.mpc_config import MpcConfig
+    from drake_quad.simulation.flight_setup import build_trajectory
     from drake_quad.simulation.scenario import ControllerSpec, DisturbanceSpec, PathSpec, Scenario
 
     duration = SMOKE_DURATION[name] if smoke else None
     if name == "fixed_target":
         return Scenario(duration=duration or 10.0, noise_std=0.01, seed=0,
-                        controller=ControllerSpec(horizon=10, terminal="cost", beta=4.0))
+                        controller=ControllerSpec(mpc=MpcConfig(horizon=10, terminal="cost", beta=4.0)))
     if name == "lissajous":
         return Scenario(duration=duration, path=PathSpec(shape="lissajous", profile="bang_bang"),
-                        controller=ControllerSpec(horizon=5, terminal="cost", beta=4.0))
+                        controller=ControllerSpec(mpc=MpcConfig(horizon=5, terminal="cost", beta=4.0)))
     if name == "min_snap_along":
         path = PathSpec(shape="figure_eight", profile="min_snap", v_max=1.0, a_max=1.0)
         if duration is None:
             duration = build_trajectory(Scenario(path=path)).end_time + 2.0
         return Scenario(duration=duration, discretization="zoh", path=path,
-                        controller=ControllerSpec(horizon=10, terminal="cost", tracking="feedforward",
-                                                  model="along_reference"),
+                        controller=ControllerSpec(tracking="feedforward", model="along_reference",
+                                                  mpc=MpcConfig(horizon=10, terminal="cost")),
                         disturbance=DisturbanceSpec(model="none"))
     raise ValueError(f"flights: unknown flight {name!r} (choose from {', '.join(FLIGHTS)})")
 
@@ -128,14 +129,15 @@ class BareLoop:
         from drake_quad.estimation.noise import CounterGaussian
         from drake_quad.model.dynamics import plant_constants
 
-        sc, loop = self.scenario, self.loop
-        model, spec = loop.model, sc.controller
+        loop = self.loop
+        sc = loop.scenario  # resolved: every field the flight used
+        model, spec, mpc = loop.model, sc.controller, sc.controller.mpc
         if sc.disturbance.model == "input" or spec.tracking == "preview" or spec.kind != "mpc" \
-                or spec.terminal not in ("cost", "none"):
+                or mpc.terminal not in ("cost", "none"):
             raise ValueError("bare loop: only the MPC with terminal cost or none, target or feed-forward tracking, "
                              "and the output model or none")
         self.dt, self.K = sc.dt, loop.num_ticks
-        self.N, n, m = spec.horizon, 12, 4
+        self.N, n, m = mpc.horizon, 12, 4
         self.k_plant = plant_constants(sc.plant_errors.apply(model.params))
         self.saturate = sc.saturate_rotors
         self.wind = list(map(float, sc.disturbance.wind_force)) if any(sc.disturbance.wind_force) else None
@@ -153,9 +155,9 @@ class BareLoop:
         self.x_op, self.u_op = x_op, u_op
         self.u_lower, self.u_upper = np.asarray(model.u_lower, float), np.asarray(model.u_upper, float)
         # Costs: Σ (x_k − r_k)ᵀQ(x_k − r_k) + (u_k − v_k)ᵀR(u_k − v_k) + βP at stage N; Hessian blocks 2Q, 2R.
-        Q, R = np.asarray(spec.Q, float), np.asarray(spec.R, float)
+        Q, R = np.asarray(mpc.Q, float), np.asarray(mpc.R, float)
         P = solve_discrete_are(A, B, Q, R)
-        terminal = spec.beta * 0.5 * (P + P.T) if spec.terminal == "cost" else np.zeros((n, n))
+        terminal = mpc.beta * 0.5 * (P + P.T) if mpc.terminal == "cost" else np.zeros((n, n))
         self.P_st = 2.0 * np.array([Q] * (self.N - 1) + [terminal])
         self.P_UU = 2.0 * np.kron(np.eye(self.N), R)
         self.bounded = np.asarray(model.bounded_states)
@@ -403,7 +405,7 @@ class _Profiler:
 
 def breakdown(sc) -> dict:
     """One instrumented flight: exclusive Python time per system, integrator counts, the rest."""
-    from drake_quad.simulation.closed_loop import run
+    from drake_quad.simulation.closed_loop import simulate_loop as run
 
     profiler = _Profiler()
     restore = profiler.patch()
@@ -435,7 +437,7 @@ def breakdown(sc) -> dict:
 
 def bench_flight(name: str, *, repeats: int, smoke: bool) -> dict:
     from drake_quad.io.blas_threads import single_blas_thread
-    from drake_quad.simulation.closed_loop import run
+    from drake_quad.simulation.closed_loop import simulate_loop as run
 
     sc = scenario(name, smoke=smoke)
     bare = BareLoop(sc, _build(sc))
@@ -497,7 +499,7 @@ def bench_blas(*, repeats: int, smoke: bool, load: int) -> dict:
     """The along-reference flight (build: the ZOH linearization; run: re-condensing every tick)
     with BLAS on one thread and at its default, interleaved, wall and CPU time."""
     from drake_quad.io.blas_threads import ENV
-    from drake_quad.simulation.closed_loop import run
+    from drake_quad.simulation.closed_loop import simulate_loop as run
 
     sc = scenario("min_snap_along", smoke=smoke)
     saved = os.environ.get(ENV)

@@ -70,6 +70,7 @@ def test_a_bad_value_names_the_variable(raw, monkeypatch):
 
 
 def test_a_flight_is_built_and_flown_with_one_blas_thread(many_threads, monkeypatch):
+    from drake_quad.control.mpc_config import MpcConfig
     from drake_quad.simulation import closed_loop
     from drake_quad.simulation.scenario import ControllerSpec, Scenario
 
@@ -87,6 +88,7 @@ def test_a_flight_is_built_and_flown_with_one_blas_thread(many_threads, monkeypa
 
     monkeypatch.setattr(closed_loop, "controller_model", model)
     monkeypatch.setattr(closed_loop, "make_simulator", simulator)
-    result = closed_loop.simulate(Scenario(duration=0.5, controller=ControllerSpec(horizon=5, terminal="cost")))
+    controller = ControllerSpec(mpc=MpcConfig(horizon=5, terminal="cost"))
+    result = closed_loop.simulate(Scenario(duration=0.5, controller=controller))
     assert seen == {"build": 1, "run": 1} and np.isfinite(result.state).all()
     assert max(_blas_threads()) == 2

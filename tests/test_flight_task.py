@@ -6,6 +6,7 @@ import types
 import numpy as np
 import pytest
 
+from drake_quad.control.mpc_config import MpcConfig
 from drake_quad.evaluation import verdict as vd
 from drake_quad.evaluation.flight_task import FlightTask, flight_task
 from drake_quad.evaluation.lyapunov import lyapunov_check
@@ -25,7 +26,7 @@ def test_the_default_task_is_the_default_scenarios():
     (Scenario(noise_std=0.01), "measurement noise"),
     (Scenario(plant_errors=PlantErrors(mass_scale=1.2)), "plant errors"),
     (Scenario(plant_errors=PlantErrors(inertia_scale=0.8)), "plant errors"),
-    (Scenario(controller=ControllerSpec(fault_injection_period=7)), "injected solver faults"),
+    (Scenario(controller=ControllerSpec(mpc=MpcConfig(fault_injection_period=7))), "injected solver faults"),
 ])
 def test_each_departure_from_the_nominal_flight_is_named(scenario, departure):
     task = flight_task(scenario.to_dict())
@@ -38,7 +39,7 @@ def test_the_task_reads_the_path_the_disturbance_model_and_the_terminal_set():
     assert path.follows_path and not FlightTask().follows_path
     assert flight_task(Scenario(disturbance=DisturbanceSpec(model="input")).to_dict()).disturbance_model == "input"
     for terminal, has_set in (("cost", False), ("none", False), ("set", True), ("cost+set", True)):
-        sc = Scenario(controller=ControllerSpec(horizon=5, terminal=terminal))
+        sc = Scenario(controller=ControllerSpec(mpc=MpcConfig(horizon=5, terminal=terminal)))
         assert flight_task(sc.to_dict()).terminal_set is has_set
 
 
@@ -46,7 +47,7 @@ def test_the_task_reads_the_path_the_disturbance_model_and_the_terminal_set():
 def offset_flight():
     """A flight whose scenario changes the verdict: the offset moves the goal to y_ref − d."""
     return simulate(Scenario(duration=6.0, disturbance=DisturbanceSpec(output_offset=(0.0, 0.5, 0.0)),
-                             controller=ControllerSpec(horizon=5, terminal="cost")))
+                             controller=ControllerSpec(mpc=MpcConfig(horizon=5, terminal="cost"))))
 
 
 def test_judge_gives_one_verdict_for_a_scenario_its_dict_and_the_task_built_by_the_caller(offset_flight):
@@ -68,7 +69,7 @@ def test_the_lyapunov_check_is_skipped_off_the_nominal_flight_saying_why(offset_
     assert check is None and why == "not a nominal flight (a measurement offset)"
     check, why = lyapunov_check(offset_flight, FlightTask(follows_path=True))
     assert check is None and why == "the target moves (a path)"
-    nominal = simulate(Scenario(duration=4.0, controller=ControllerSpec(horizon=5, terminal="cost")))
+    nominal = simulate(Scenario(duration=4.0, controller=ControllerSpec(mpc=MpcConfig(horizon=5, terminal="cost"))))
     check, why = lyapunov_check(nominal, flight_task(nominal.scenario))
     assert why == "" and check["checked"] > 0 and np.isfinite(check["min_decrease_ratio"])
     assert check == nominal.metrics["lyapunov"]

@@ -5,6 +5,7 @@ import numpy as np
 import pytest
 from pydrake.systems.analysis import Simulator
 
+from drake_quad.control.mpc_config import MpcConfig
 from drake_quad.estimation import noise as noise_module
 from drake_quad.estimation.noise import BLOCK, CounterGaussian, GaussianNoise, gaussian_sample
 from drake_quad.simulation.closed_loop import simulate
@@ -69,7 +70,8 @@ def test_the_system_publishes_sample_k_at_tick_k_and_reseeds():
 
 @pytest.fixture(scope="module")
 def noisy_flights():
-    scenario = Scenario(duration=3.0, noise_std=0.01, controller=ControllerSpec(horizon=5, terminal="cost"))
+    controller = ControllerSpec(mpc=MpcConfig(horizon=5, terminal="cost"))
+    scenario = Scenario(duration=3.0, noise_std=0.01, controller=controller)
     return [simulate(scenario.replace(seed=s), log_plan=False) for s in (3, 3, 4)]
 
 

@@ -70,14 +70,16 @@ def flight_task(scenario: Mapping | None) -> FlightTask:
     if scenario is None:
         return FlightTask()
     if not isinstance(scenario, Mapping):
-        scenario = scenario.to_dict()
+        resolved = getattr(scenario, "resolved", None)  # a Scenario: what its unset fields became
+        scenario = (resolved() if resolved is not None else scenario).to_dict()
     controller = scenario.get("controller") or {}
+    mpc = controller.get("mpc") or {}
     disturbance = scenario.get("disturbance") or {}
     return FlightTask(
         follows_path=scenario.get("path") is not None,
         disturbance_model=str(disturbance.get("model") or FlightTask.disturbance_model),
-        departures=_departures(scenario, controller, disturbance),
-        terminal_set=controller.get("terminal", "cost+set") in _WITH_TERMINAL_SET,
+        departures=_departures(scenario, mpc, disturbance),
+        terminal_set=mpc.get("terminal", "cost+set") in _WITH_TERMINAL_SET,
         tracking=str(controller.get("tracking") or FlightTask.tracking),
         unmodelled_forces=_unmodelled_forces(scenario, disturbance),
     )
@@ -124,7 +126,7 @@ def output_model_hint(scenario: Mapping | FlightTask | None) -> str | None:
             "--disturbance-model input) rejects it")
 
 
-def _departures(scenario: Mapping, controller: Mapping, disturbance: Mapping) -> tuple[str, ...]:
+def _departures(scenario: Mapping, mpc: Mapping, disturbance: Mapping) -> tuple[str, ...]:
     errors = scenario.get("plant_errors") or {}
     found = []
     if any(disturbance.get("output_offset") or ()):
@@ -144,6 +146,6 @@ def _departures(scenario: Mapping, controller: Mapping, disturbance: Mapping) ->
         found.append("input delay")
     if any(float(x) != 0.0 for x in scenario.get("state_noise_std") or ()):
         found.append("state noise")
-    if controller.get("fault_injection_period"):
+    if mpc.get("fault_injection_period"):
         found.append("injected solver faults")
     return tuple(found)

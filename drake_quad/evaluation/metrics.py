@@ -165,8 +165,8 @@ def flight_metrics(result, model: LinearModel, *, Q=None, R=None, input_constrai
     "polyline") when a trajectory or waypoints are given. NaN where the window is empty.
     verdict ("ok", "degraded" or "failed"), reasons and notes (lists of {code,
         severity, text}), lyapunov (the decrease where it is meaningful, or
-        {"skipped": why}): see ``verdict.judge``; ``stop`` is the watchdog's record when
-        ``closed_loop.run`` stopped the flight early (also kept as "watchdog").
+        {"skipped": why}): see ``verdict.judge``; ``stop`` is the watchdog's record
+        when ``closed_loop.simulate_loop`` stopped the flight early (also kept as "watchdog").
     """
     task = flight_task(result.scenario) if task is None else task
     disturbance_model = task.disturbance_model if disturbance_model is None else disturbance_model

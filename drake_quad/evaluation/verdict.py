@@ -5,7 +5,7 @@
 :class:`~drake_quad.evaluation.flight_task.FlightTask`, by default read from the
 result's scenario), and answers:
 
-* **failed**: the watchdog of ``closed_loop.run`` stopped the simulation (code as
+* **failed**: the watchdog of ``closed_loop.simulate_loop`` stopped the simulation (code as
   the watchdog gives it), the state became non-finite (``non_finite_state``), the
   vehicle tumbled (|φ| or |θ| reached ``TUMBLE_ANGLE``: ``tumbled``), it
   ``diverged``: it ended farther from where it should be than the whole task spans,
@@ -346,7 +346,7 @@ def judge(result, *, task: FlightTask | None = None, metrics: dict | None = None
         metrics: the flight's standard metrics (``metrics.flight_metrics``; default
             ``result.metrics``): max_angle_violation, max_input_violation and the
             tracking_* numbers are read (the latter computed here when absent).
-        stop: the watchdog's record if ``closed_loop.run`` stopped the flight early
+        stop: the watchdog's record if ``closed_loop.simulate_loop`` stopped the flight early
             ({"code", "text", "time"}; default ``result.metrics.get("watchdog")``).
         Q, R: the stage weights for the Lyapunov check (default the paper's).
     """
