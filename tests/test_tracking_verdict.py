@@ -46,7 +46,7 @@ def path_flight(position_of_t, *, tracking="feedforward", model="input", d=None,
         d_hat=d, x_ref=np.zeros((n, 12)), u_ref=np.tile(hover, (n, 1)), status=np.zeros(n, dtype=int),
         fallback=np.zeros(n, dtype=int), solve_time=np.full(n, 1e-4), cost=np.linspace(1.0, 0.0, n),
         plan=np.zeros((n, 0, 12)),
-        scenario={"path": {"shape": "zigzag"}, "controller": {"tracking": tracking, "terminal": "cost"},
+        scenario={"path": {"shape": "zigzag"}, "controller": {"tracking": tracking, "mpc": {"terminal": "cost"}},
                   "disturbance": {"model": model, "wind_force": list(wind)}})
 
 
