@@ -43,7 +43,7 @@ from drake_quad.evaluation.path_metrics import (
     tracking_max_error,
     tracking_rmse,
 )
-from drake_quad.io.result_files import ResultFileError, SimulationResult
+from drake_quad.io.result_files import ResultFileError
 from drake_quad.io.typed_yaml import ConfigError, load_config
 from drake_quad.model.dynamics import INPUT_NAMES, STATE_NAMES, quadrotor_dynamics, rotation_matrix
 from drake_quad.model.linear_model import LinearModel, hover_linear_model
@@ -84,6 +84,7 @@ from drake_quad.reference.trajectories import (
     time_parametrize,
 )
 from drake_quad.simulation.closed_loop import ClosedLoop, build_closed_loop, run, simulate
+from drake_quad.simulation.result import SimulationResult
 from drake_quad.simulation.scenario import (
     TRACKING_MODES,
     ControllerSpec,

@@ -23,8 +23,9 @@ from pathlib import Path
 import numpy as np
 
 from drake_quad.campaign.executors import SerialExecutor, make_executor
-from drake_quad.io.result_files import SimulationResult, atomic_write_bytes, jsonable
+from drake_quad.io.result_files import atomic_write_bytes, jsonable
 from drake_quad.simulation.closed_loop import simulate
+from drake_quad.simulation.result import SimulationResult
 from drake_quad.simulation.scenario import Scenario
 
 # What a study's folder of drake_quad versions before the marker file holds.

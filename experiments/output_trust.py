@@ -120,7 +120,7 @@ def case_concurrent_fly(work: Path, trials: int) -> dict:
 
 SYNTHETIC = textwrap.dedent("""
     import numpy as np
-    from drake_quad.io.result_files import SimulationResult
+    from drake_quad.simulation.result import SimulationResult
 
     def synthetic(writer, ticks=101, horizon=20):
         rng = np.random.default_rng(0 if writer == "A" else 1)
@@ -183,7 +183,8 @@ def case_racing_readers(work: Path, seconds: float) -> dict:
     """)
     reader = textwrap.dedent("""
         import sys, time, json
-        from drake_quad.io.result_files import SimulationResult, ResultFileError
+        from drake_quad.io.result_files import ResultFileError
+        from drake_quad.simulation.result import SimulationResult
         end = time.time() + float(sys.argv[2])
         loads = torn = errors = 0
         while time.time() < end:
@@ -334,7 +335,7 @@ def case_killed_save(work: Path, kills: int) -> dict:
 
 
 def _flip_trials(stem: Path, which: str, trials: int, seed: int) -> dict:
-    from drake_quad.io.result_files import SimulationResult
+    from drake_quad.simulation.result import SimulationResult
     original = SimulationResult.load(stem)
     path = stem.with_suffix(which)
     data = path.read_bytes()
@@ -395,7 +396,7 @@ def case_npz_bit_flips(work: Path, trials: int) -> dict:
 
 def case_round_trip(work: Path) -> dict:
     import drake_quad as dq
-    from drake_quad.io.result_files import SimulationResult
+    from drake_quad.simulation.result import SimulationResult
     out = work / "round_trip"
     # N = 1 without terminal ingredients never settles: settling_time = inf
     subprocess.run(fly_args(out, [1, 1, 1], "--no-replay", "--no-plots", "--horizon", "1", "--terminal", "none",

@@ -11,7 +11,7 @@ from __future__ import annotations
 
 import numpy as np
 
-from drake_quad.io.result_files import SimulationResult
+from drake_quad.simulation.result import SimulationResult
 
 GRAVITY = 9.80665
 

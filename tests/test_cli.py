@@ -8,7 +8,7 @@ import numpy as np
 import pytest
 
 from drake_quad.cli import main
-from drake_quad.io.result_files import SimulationResult
+from drake_quad.simulation.result import SimulationResult
 
 
 def run_cli(*args, cwd=None):

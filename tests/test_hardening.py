@@ -28,11 +28,12 @@ from drake_quad.control.mpc import Fallback, MpcConfig, MpcController, MpcInfeas
 from drake_quad.control.target_selection import OptimalTargetSelection
 from drake_quad.estimation.observer import DisturbanceObserver, InputDisturbanceObserver
 from drake_quad.estimation.sensor import OutputSensor
-from drake_quad.io.result_files import ResultFileError, SimulationResult
+from drake_quad.io.result_files import ResultFileError
 from drake_quad.model.linear_model import hover_linear_model
 from drake_quad.model.linear_plant import LinearQuadrotorPlant
 from drake_quad.model.plant import QuadrotorPlant
 from drake_quad.simulation.closed_loop import simulate
+from drake_quad.simulation.result import SimulationResult
 from drake_quad.simulation.scenario import ControllerSpec, Scenario
 from drake_quad.viz import visualization as viz
 
@@ -329,11 +330,12 @@ def test_a_corrupted_npz_is_an_error_or_loads_unchanged(saved, flight, tmp_path_
 
 
 @pytest.mark.parametrize("version,message", [
-    (3, "format version 3 is newer"), (10**6, "is newer"), (0, "format version 0 is not one"),
-    (-1, "is not one drake_quad ever wrote"), (True, "format_version must be an integer (1, 2, ...), got bool true"),
-    ("1", 'format_version must be an integer (1, 2, ...), got str "1"'),
-    (1.0, "format_version must be an integer (1, 2, ...), got float 1.0"),
-    (None, "format_version must be an integer (1, 2, ...), got NoneType null"),
+    (3, "format version 3 is newer"), (10**6, "is newer"), (0, "format version 0 is not read by this drake_quad"),
+    (1, "format version 1 is not read by this drake_quad (it reads format 2, with checksums)"),
+    (-1, "format version -1 is not read"), (True, "format_version must be the integer 2, got bool true"),
+    ("1", 'format_version must be the integer 2, got str "1"'),
+    (1.0, "format_version must be the integer 2, got float 1.0"),
+    (None, "format_version must be the integer 2, got NoneType null"),
 ])
 def test_a_wrong_format_version_is_a_clear_error(saved, tmp_path, version, message):
     meta = json.loads(saved[1])
@@ -383,11 +385,11 @@ def test_other_damaged_results_are_clear_errors(saved, flight, tmp_path):
     buffer = io.BytesIO()
     np.savez(buffer, **arrays)
     write(npz=buffer.getvalue(), js=signed(json.loads(saved[1]), buffer.getvalue()))
-    fails(r"run\.npz: inconsistent arrays: u: expected 11 rows")
+    fails(r"run\.npz: malformed: u: expected 11 rows")
     meta = json.loads(saved[1])
     meta["metrics"] = [1, 2]
     write(js=signed(meta))
-    fails(r"run\.json: 'metrics' and 'scenario' must be mappings")
+    fails(r"run\.json: 'metrics' must be a mapping, got list")
     meta = json.loads(saved[1])
     meta["num_ticks"] = 5
     write(js=signed(meta))
@@ -395,7 +397,7 @@ def test_other_damaged_results_are_clear_errors(saved, flight, tmp_path):
     meta["num_ticks"] = 11
     meta["scenario"]["dt"] = -1
     write(js=signed(meta))
-    fails(r"run\.json: its scenario is not a valid Scenario: .*dt")
+    fails(r"run\.json: its scenario is not a valid scenario: .*dt")
     write(js=json.dumps(meta).encode())  # changed without a new checksum
     fails(r"run\.json: damaged: its checksum does not match its content")
     write(js=b"[]")

@@ -6,8 +6,8 @@ import numpy as np
 import pytest
 
 import drake_quad as dq
-from drake_quad.io.result_files import SimulationResult
 from drake_quad.simulation.closed_loop import build_trajectory
+from drake_quad.simulation.result import SimulationResult
 from drake_quad.simulation.scenario import ControllerSpec, DisturbanceSpec, PathSpec, Scenario
 from drake_quad.viz.plots import plot_disturbance, plot_path_3d
 

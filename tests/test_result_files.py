@@ -1,4 +1,5 @@
-"""Result files (format 2): checksums, concurrent writers and readers, killed saves, round trips."""
+"""Result files (format 2, the only one): checksums, shapes, malformed files, concurrent writers and
+readers, killed saves, round trips."""
 
 import json
 import math
@@ -17,7 +18,8 @@ import pytest
 
 import drake_quad as dq
 from drake_quad.io.output_folder import FileLock
-from drake_quad.io.result_files import FORMAT_VERSION, ResultFileError, SimulationResult, jsonable, restore_floats
+from drake_quad.io.result_files import FORMAT_VERSION, ResultFileError, jsonable, restore_floats
+from drake_quad.simulation.result import SimulationResult
 from experiments.output_trust import SYNTHETIC
 
 DATA = Path(__file__).parent / "data"
@@ -120,34 +122,170 @@ def test_load_takes_a_fly_out_folder(tmp_path):
     assert restore_floats(metrics)["settling_time"] == math.inf
 
 
-def test_format_1_files_still_load():
-    """tests/data/result_v1.*: written by the format-1 code (main before issue 14)."""
-    back = SimulationResult.load(DATA / "result_v1")
-    assert json.loads((DATA / "result_v1.json").read_text())["format_version"] == 1
-    assert back.metrics["settling_time"] == math.inf
-    assert math.isnan(back.metrics["nan_metric_for_the_test"])  # null in format 1
-    assert isinstance(back.scenario, dq.Scenario) and back.scenario.target == (0.2, 0.0, 0.1)
-    assert back.num_ticks == 6 and back.plan.shape == (6, 4, 12)
-    assert back.scenario.controller.tracking == "target"  # it says preview: false, a key renamed since
+def _signed(meta: dict, npz: bytes) -> bytes:
+    """A result JSON with both checksums right: damage the checksums cannot see."""
+    import hashlib
+
+    from drake_quad.io.result_files import _self_checksum
+
+    meta = {**meta, "arrays_sha256": hashlib.sha256(npz).hexdigest()}
+    return json.dumps({**meta, "sha256": _self_checksum(meta)}).encode()
 
 
-def test_a_stored_preview_true_is_tracking_preview(tmp_path):
-    for name in ("result_v1.npz", "result_v1.json"):
-        shutil.copy(DATA / name, tmp_path / name)
-    meta = json.loads((tmp_path / "result_v1.json").read_text())
-    meta["scenario"]["controller"]["preview"] = True
-    (tmp_path / "result_v1.json").write_text(json.dumps(meta))
-    assert SimulationResult.load(tmp_path / "result_v1").scenario.controller.tracking == "preview"
+def _resigned(tmp_path, *, meta=None, arrays=None):
+    """Rewrite run.npz/run.json of tmp_path with changed arrays or JSON and valid checksums."""
+    import io
+
+    meta = meta if meta is not None else json.loads((tmp_path / "run.json").read_text())
+    if arrays is not None:
+        buffer = io.BytesIO()
+        np.savez(buffer, **arrays)
+        (tmp_path / "run.npz").write_bytes(buffer.getvalue())
+    (tmp_path / "run.json").write_bytes(_signed(meta, (tmp_path / "run.npz").read_bytes()))
 
 
-def test_a_string_format_version_says_what_is_wrong(tmp_path):
-    for name in ("result_v1.npz", "result_v1.json"):
-        shutil.copy(DATA / name, tmp_path / name)
-    meta = json.loads((tmp_path / "result_v1.json").read_text())
-    meta["format_version"] = "1"
-    (tmp_path / "result_v1.json").write_text(json.dumps(meta))
-    with pytest.raises(ResultFileError, match=r'format_version must be an integer \(1, 2, \.\.\.\), got str "1"'):
-        SimulationResult.load(tmp_path / "result_v1")
+def test_a_format_1_file_is_refused_naming_it(flight, tmp_path):
+    """Format 1 had no checksums: a file that claims it is refused, however it was made
+    (its arrays could have been changed without a trace)."""
+    flight.save(tmp_path / "run")
+    meta = json.loads((tmp_path / "run.json").read_text())
+    meta["format_version"] = 1
+    for key in ("sha256", "arrays_sha256"):
+        meta.pop(key)
+    (tmp_path / "run.json").write_text(json.dumps(meta))
+    with pytest.raises(ResultFileError, match=re.escape(str(tmp_path / "run.json")) + r": format version 1 is "
+                       r"not read by this drake_quad \(it reads format 2, with checksums\); fly the scenario again"):
+        SimulationResult.load(tmp_path / "run")
+
+
+def test_a_string_format_version_says_what_is_wrong(flight, tmp_path):
+    flight.save(tmp_path / "run")
+    meta = json.loads((tmp_path / "run.json").read_text())
+    meta["format_version"] = "2"
+    _resigned(tmp_path, meta=meta)
+    with pytest.raises(ResultFileError, match=r'format_version must be the integer 2, got str "2"'):
+        SimulationResult.load(tmp_path / "run")
+
+
+@pytest.mark.parametrize("name,change,message", [
+    ("state", lambda a: a[:, :11], r"state: expected shape T×12 \(one row per tick\), got shape \(6, 11\)"),
+    ("u", lambda a: a[:-1], r"u: expected 6 rows \(one per tick, as t\), got shape \(5, 4\)"),
+    ("t", lambda a: a[:, None], r"t: expected shape T \(one row per tick\), got shape \(6, 1\)"),
+    ("plan", lambda a: a[:, :, :3], r"plan: expected shape T×any×12"),
+    ("wind", lambda a: a[:, :2], r"wind: expected shape T×3"),
+    ("status", lambda a: np.array(["ok"] * len(a)), r"status: must hold numbers, got dtype <U2"),
+])
+def test_arrays_of_inconsistent_shapes_are_refused_naming_the_file_and_array(flight, tmp_path, name, change,
+                                                                            message):
+    flight.save(tmp_path / "run")
+    arrays = dict(np.load(tmp_path / "run.npz"))
+    arrays[name] = change(arrays[name])
+    _resigned(tmp_path, arrays=arrays)
+    with pytest.raises(ResultFileError, match=re.escape(str(tmp_path / "run.npz")) + ": malformed: " + message):
+        SimulationResult.load(tmp_path / "run")
+
+
+def test_a_result_checks_its_shapes_when_built(flight):
+    fields = {n: getattr(flight, n) for n in ("t", "state", "u", "y", "y_ref", "d", "d_hat", "x_ref", "u_ref",
+                                              "status", "fallback", "solve_time", "cost", "plan")}
+    with pytest.raises(ValueError, match=r"^y: expected shape T×3 \(one row per tick\), got shape \(6, 2\)"):
+        SimulationResult(**{**fields, "y": flight.y[:, :2]})
+    with pytest.raises(ValueError, match="^scenario: must be a Scenario, a dict or None, got int"):
+        SimulationResult(**fields, scenario=3)
+
+
+def test_an_empty_stem_is_refused_and_nothing_is_written(flight, tmp_path, monkeypatch):
+    """save('') wrote result.npz into the current folder; an empty name is now an error."""
+    stem = ""
+    monkeypatch.chdir(tmp_path)
+    with pytest.raises(ValueError, match=r"^path: empty; name the result's files, e\.g\. out/result"):
+        flight.save(stem)
+    with pytest.raises(ResultFileError, match=r"^path: empty"):
+        SimulationResult.load(stem)
+    assert os.listdir(tmp_path) == []
+
+
+@pytest.mark.parametrize("text,message", [
+    (b"[" * 100_000 + b"]" * 100_000, "nested too deeply"),
+    (b'{"format_version": 2, "a": ' + b"[" * 100_000 + b"]" * 100_000 + b"}", "nested too deeply"),
+    (b"\xff\xfe{}", "not a valid results file"),
+    (b"1e999999", "has no format_version"),
+    (b"null", "has no format_version"),
+    (b'{"format_version": 2, "sha256": "x"}', "damaged: its checksum does not match its content"),
+])
+def test_any_malformed_json_is_a_result_file_error_naming_it(flight, tmp_path, text, message):
+    flight.save(tmp_path / "run")
+    (tmp_path / "run.json").write_bytes(text)
+    with pytest.raises(ResultFileError, match=re.escape(str(tmp_path / "run.json")) + ".*" + message):
+        SimulationResult.load(tmp_path / "run")
+
+
+def test_a_deeply_nested_json_with_valid_checksums_is_a_result_file_error(flight, tmp_path):
+    """Nesting that parses but is too deep to walk (metrics within metrics) is refused too."""
+    flight.save(tmp_path / "run")
+    meta = json.loads((tmp_path / "run.json").read_text())
+    deep = "x"
+    for _ in range(900):
+        deep = [deep]
+    meta["metrics"] = {"deep": deep}
+    (tmp_path / "run.json").write_text(json.dumps(meta))  # no valid checksum can be made of it either way
+    with pytest.raises(ResultFileError, match=re.escape(str(tmp_path / "run.json"))):
+        SimulationResult.load(tmp_path / "run")
+
+
+def test_wrong_types_in_the_json_are_refused_naming_the_key(flight, tmp_path):
+    flight.save(tmp_path / "run")
+    original = json.loads((tmp_path / "run.json").read_text())
+    for key, value, message in (("num_ticks", "6", "'num_ticks' must be int, got str"),
+                                ("num_ticks", True, "'num_ticks' must be int, got bool"),
+                                ("metrics", None, "'metrics' must be a mapping, got NoneType"),
+                                ("scenario", [1], "'scenario' must be a mapping or null, got list")):
+        _resigned(tmp_path, meta={**original, key: value})
+        with pytest.raises(ResultFileError, match=re.escape(f"{tmp_path / 'run.json'}: {message}")):
+            SimulationResult.load(tmp_path / "run")
+
+
+def test_a_huge_json_or_a_decompression_bomb_is_refused_before_it_is_read(flight, tmp_path, monkeypatch):
+    flight.save(tmp_path / "run")
+    with open(tmp_path / "run.json", "ab") as f:
+        f.truncate(17 * 1024**2)
+    with pytest.raises(ResultFileError, match=r"run\.json: larger than 16 MiB; not a drake_quad results file"):
+        SimulationResult.load(tmp_path / "run")
+    flight.save(tmp_path / "run")
+    arrays = dict(np.load(tmp_path / "run.npz"))
+    arrays["t"] = np.zeros(len(arrays["t"]))
+    import io
+    buffer = io.BytesIO()
+    np.savez_compressed(buffer, **arrays, padding=np.zeros(3 * 1024**2))  # 24 MB of zeros in a few kB
+    (tmp_path / "run.npz").write_bytes(buffer.getvalue())
+    (tmp_path / "run.json").write_bytes(_signed(json.loads((tmp_path / "run.json").read_text()),
+                                                buffer.getvalue()))
+    monkeypatch.setenv("DRAKE_QUAD_MAX_MEMORY_BYTES", str(16 * 1024**2))
+    with pytest.raises(ResultFileError, match=r"run\.npz: its arrays claim 24 MiB once decompressed, beyond the "
+                                              r"limit of 16 MiB"):
+        SimulationResult.load(tmp_path / "run")
+
+
+def test_a_file_without_an_array_is_refused_naming_it(flight, tmp_path):
+    flight.save(tmp_path / "run")
+    arrays = dict(np.load(tmp_path / "run.npz"))
+    arrays.pop("wind")
+    _resigned(tmp_path, arrays=arrays)
+    with pytest.raises(ResultFileError, match=re.escape(str(tmp_path / "run.npz")) + ": missing array 'wind'"):
+        SimulationResult.load(tmp_path / "run")
+
+
+def test_io_knows_arrays_and_dicts_and_the_scenario_converts_itself(flight, tmp_path):
+    """The file format's FlightLog gives the scenario as the file's dict; SimulationResult
+    (drake_quad.simulation.result) gives the Scenario."""
+    from drake_quad.io.result_files import FlightLog
+    flight.save(tmp_path / "run")
+    log = FlightLog.load(tmp_path / "run")
+    assert type(log) is FlightLog and isinstance(log.scenario, dict)
+    assert log.scenario == flight.scenario.to_dict() == log.scenario_dict
+    back = SimulationResult.load(tmp_path / "run")
+    assert isinstance(back, FlightLog) and back.scenario == flight.scenario
+    assert dq.SimulationResult is SimulationResult
 
 
 # -- real processes ---------------------------------------------------------------------------------
@@ -179,7 +317,8 @@ def test_concurrent_saves_never_tear_a_pair_and_readers_never_get_one(tmp_path):
     """
     reader = wait_for_go + """
         import json
-        from drake_quad.io.result_files import SimulationResult, ResultFileError
+        from drake_quad.io.result_files import ResultFileError
+        from drake_quad.simulation.result import SimulationResult
         loads = torn = errors = 0
         while time.time() < end:
             try:
@@ -245,10 +384,7 @@ def test_a_live_writers_temporaries_are_kept(tmp_path):
         lock.release()
     synthetic("A").save(tmp_path / "mine")
     assert not fake.exists()
-    legacy = tmp_path / ".mine.npz.ab12cd34.tmp"  # what a killed format-1 save left
-    legacy.write_bytes(b"x")
+    other = tmp_path / ".mine.npz.ab12cd34.tmp"  # not a name save() writes: never touched
+    other.write_bytes(b"x")
     synthetic("A").save(tmp_path / "mine")
-    assert legacy.exists()  # too recent to be sure
-    os.utime(legacy, (time.time() - 3600, time.time() - 3600))
-    synthetic("A").save(tmp_path / "mine")
-    assert not legacy.exists()
+    assert other.exists()

@@ -7,9 +7,10 @@ import numpy as np
 import pytest
 
 from drake_quad.evaluation import metrics
-from drake_quad.io.result_files import ResultFileError, SimulationResult
+from drake_quad.io.result_files import ResultFileError
 from drake_quad.model.linear_model import hover_linear_model
 from drake_quad.simulation.closed_loop import simulate
+from drake_quad.simulation.result import SimulationResult
 from drake_quad.simulation.scenario import ControllerSpec, Scenario
 
 MODEL = hover_linear_model()

@@ -12,12 +12,12 @@ import numpy as np
 import pytest
 
 from drake_quad import cli
-from drake_quad.io.result_files import SimulationResult
 from drake_quad.io.typed_yaml import ConfigError
 from drake_quad.model.dynamics import YAW
 from drake_quad.reference.paths import PATH_SHAPES
 from drake_quad.reference.trajectories import PROFILES
 from drake_quad.simulation.closed_loop import build_closed_loop, check_scenario, run, simulate
+from drake_quad.simulation.result import SimulationResult
 from drake_quad.simulation.scenario import TRACKING_MODES, ControllerSpec, PathSpec, Scenario
 
 FIG8 = PathSpec(shape="figure_eight", profile="min_snap", v_max=1.0, a_max=1.0)

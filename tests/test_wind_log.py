@@ -1,12 +1,11 @@
 """The true wind force is logged with every flight (issue 14, item 6), and result files
 saved before it was logged still load (their wind is NaN: unknown)."""
 
-import json
 
 import numpy as np
 
 import drake_quad as dq
-from drake_quad.io.result_files import SimulationResult
+from drake_quad.simulation.result import SimulationResult
 from drake_quad.simulation.scenario import ControllerSpec, DisturbanceSpec, Scenario
 
 
@@ -21,17 +20,3 @@ def test_the_wind_source_output_is_logged_per_tick(tmp_path):
     np.testing.assert_array_equal(SimulationResult.load(tmp_path / "run").wind, r.wind)
 
 
-def test_a_result_file_without_the_wind_array_still_loads(tmp_path):
-    """A format-1 file (written before checksums and the wind array) still loads."""
-    r = dq.simulate(Scenario(duration=1.0, controller=ControllerSpec(horizon=5, terminal="cost")))
-    npz, json_path = r.save(tmp_path / "old")
-    with np.load(npz) as data:
-        arrays = {k: data[k] for k in data.files if k != "wind"}
-    np.savez_compressed(npz, **arrays)
-    meta = json.loads(json_path.read_text())
-    meta = {k: v for k, v in meta.items() if "sha256" not in k}
-    meta["format_version"] = 1
-    json_path.write_text(json.dumps(meta))
-    old = SimulationResult.load(tmp_path / "old")
-    assert old.wind.shape == (11, 3) and np.all(np.isnan(old.wind))
-    np.testing.assert_array_equal(old.state, r.state)

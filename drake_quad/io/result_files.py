@@ -1,22 +1,31 @@
-"""SimulationResult: the logs of one closed-loop flight, one row per control tick.
+"""Result files: the logs of one flight as a pair of files, arrays and dicts only.
 
-Saved as a pair of files side by side: ``<stem>.npz`` (the arrays, no pickles) and
-``<stem>.json`` (metrics, the scenario, the format version, checksums). Format 2:
+A :class:`FlightLog` (the arrays of a flight, one row per control tick, its metrics and its
+scenario as a plain dict) is saved as two files side by side: ``<stem>.npz`` (the arrays,
+no pickles) and ``<stem>.json`` (metrics, the scenario, the format version, checksums).
+This module knows nothing of flights: ``drake_quad.simulation.result.SimulationResult``
+is the FlightLog whose scenario is a ``Scenario`` (it converts the dict itself).
+
+Format 2 (the only one read):
 
 * ``arrays_sha256``: the SHA-256 of the .npz file's bytes; ``sha256``: of the JSON's own
   content (its canonical form without this key). ``load`` verifies both, so a damaged
   file (one flipped bit) is a ``ResultFileError`` naming it, and a pair whose halves come
   from two different saves is never returned.
+* Every array's shape is checked on load (``ARRAY_COLUMNS``: one row per tick, the
+  documented columns), and so are the JSON's types; anything else, however malformed
+  (a truncated or deeply nested JSON, a missing array, a row too few), is a
+  ``ResultFileError`` naming the file.
 * Non-finite floats in metrics are the strings ``"inf"``, ``"-inf"``, ``"nan"`` (strict
   JSON); ``load`` gives them back as floats (a string metric can therefore not take these
   three values).
 
 Concurrent writers of one stem take turns on a lock file ``.<stem>.result.lock`` beside
-the pair (``fcntl.flock``), and each writes both files to temporary names before renaming
-them, so the pair on disk is always one save's. ``load`` reads without a lock; when the
-arrays do not match the JSON (another save replaced the pair between its two reads) it
-reads again, waiting for the writer's lock, up to ``LOAD_ATTEMPTS`` times in all, then
-calls the pair damaged. Format 1 files (no checksums, NaN metrics as null) still load.
+the pair (``fcntl.flock``), and each writes both files to temporary names
+(``.<stem>.npz.saving-<hex>``) before renaming them, so the pair on disk is always one
+save's. ``load`` reads without a lock; when the arrays do not match the JSON (another
+save replaced the pair between its two reads) it reads again, waiting for the writer's
+lock, up to ``LOAD_ATTEMPTS`` times in all, then calls the pair damaged.
 """
 
 from __future__ import annotations
@@ -29,49 +38,75 @@ import os
 import re
 import secrets
 import time
+import zipfile
 from dataclasses import dataclass, field, fields
 from pathlib import Path
 
 import numpy as np
 
+from drake_quad.io import work_limits as limits
 from drake_quad.io.output_folder import FileLock, writable_folder, writing_into
 
 __all__ = [
+    "ARRAY_COLUMNS",
     "ARRAY_FIELDS",
     "FORMAT_VERSION",
+    "FlightLog",
     "LOAD_ATTEMPTS",
-    "OPTIONAL_ARRAY_FIELDS",
+    "MAX_JSON_BYTES",
     "ResultFileError",
-    "SimulationResult",
     "atomic_write_bytes",
+    "check_arrays",
     "jsonable",
     "restore_floats",
     "result_fields",
     "writable_folder",
 ]
 
-FORMAT_VERSION = 2  # 2: checksums, "nan" for NaN metrics; 1: neither
+FORMAT_VERSION = 2  # checksums of both files, "nan" for NaN metrics
 LOAD_ATTEMPTS = 3  # reads of a pair whose arrays do not match its JSON before it is called damaged
-_UMASK = os.umask(0)
-os.umask(_UMASK)
-_STALE_LEGACY_SECONDS = 600.0  # temporaries of format-1 writers (no lock) older than this are leftovers
+MAX_JSON_BYTES = 16 * 1024**2  # a result's JSON holds metrics and a scenario: a few kB
 
 ARRAY_FIELDS = (
     "t", "state", "u", "y", "y_ref", "d", "d_hat", "x_ref", "u_ref",
-    "status", "fallback", "solve_time", "cost", "plan",
+    "status", "fallback", "solve_time", "cost", "plan", "wind",
 )
-# Arrays added later: saved with the others; missing from an older file, they load as NaN.
-OPTIONAL_ARRAY_FIELDS = ("wind",)
+# The shape of each array after its first axis (one row per tick); None: any length.
+ARRAY_COLUMNS = {
+    "t": (), "state": (12,), "u": (4,), "y": (3,), "y_ref": (3,), "d": (3,), "d_hat": (3,),
+    "x_ref": (12,), "u_ref": (4,), "status": (), "fallback": (), "solve_time": (), "cost": (),
+    "plan": (None, 12), "wind": (3,),
+}
 
 
 class ResultFileError(ValueError):
-    """A results file is missing, truncated, damaged (a checksum that does not match), or
-    from an unknown format version; the message names the file."""
+    """A results file is missing, truncated, damaged (a checksum that does not match), malformed,
+    or of a format version this drake_quad does not read; the message names the file."""
+
+
+def check_arrays(arrays: dict) -> int:
+    """Check the arrays of a flight against ``ARRAY_COLUMNS``: numeric, one row per tick (as
+    many as ``t``), the documented columns. Returns the number of ticks; a ValueError naming
+    the array otherwise."""
+    n = None
+    for name in ARRAY_FIELDS:
+        arr = arrays[name]
+        if arr.dtype.kind not in "biuf":
+            raise ValueError(f"{name}: must hold numbers, got dtype {arr.dtype}")
+        columns = ARRAY_COLUMNS[name]
+        if arr.ndim != 1 + len(columns) or any(c is not None and c != s for c, s in zip(columns, arr.shape[1:])):
+            want = "×".join(["T"] + ["any" if c is None else str(c) for c in columns])
+            raise ValueError(f"{name}: expected shape {want} (one row per tick), got shape {arr.shape}")
+        if n is None:
+            n = len(arr)
+        elif len(arr) != n:
+            raise ValueError(f"{name}: expected {n} rows (one per tick, as t), got shape {arr.shape}")
+    return n
 
 
 @dataclass(eq=False)
-class SimulationResult:
-    """Arrays per control tick k = 0…T−1 at times t_k = k·dt.
+class FlightLog:
+    """Arrays per control tick k = 0…T−1 at times t_k = k·dt, and the flight's dicts.
 
     Row k holds the state x(t_k) the controller measured, and what it did with it:
         t (T,): s.
@@ -91,12 +126,13 @@ class SimulationResult:
             (x_k − x_ref)ᵀP(x_k − x_ref).
         plan (T×(N+1)×12): predicted states x_0…x_N of the solve at tick k
             (empty second axis for the LQR).
-        metrics: dict of scalar numbers (see metrics.py).
-        scenario: the Scenario that was flown, or None (a plain dict given here is
-            read as a Scenario; ``scenario_dict`` gives the dict).
+        metrics: dict of scalar numbers (see drake_quad.evaluation.metrics).
+        scenario: the scenario that was flown: a plain dict (as a file holds it), an object
+            with ``to_dict()``, or None (``SimulationResult`` makes it a Scenario).
         wind (T×3): true external (wind) force on the body at t_k, world frame, N,
-            as the wind source gave it; NaN when unknown (a file saved before it was
-            logged).
+            as the wind source gave it; None when built means unknown (NaN).
+
+    Every array's shape is checked (``check_arrays``): a ValueError names the array.
     """
 
     t: np.ndarray
@@ -114,21 +150,15 @@ class SimulationResult:
     cost: np.ndarray
     plan: np.ndarray
     metrics: dict = field(default_factory=dict)
-    scenario: object = None  # Scenario | None
+    scenario: object = None
     wind: np.ndarray | None = None
 
     def __post_init__(self):
-        if isinstance(self.scenario, dict):
-            from drake_quad.simulation.scenario import Scenario
-            self.scenario = Scenario.from_dict(self.scenario)
-        n = len(self.t)
         if self.wind is None:
-            self.wind = np.full((n, 3), np.nan)
-        for name in ARRAY_FIELDS + OPTIONAL_ARRAY_FIELDS:
-            arr = np.asarray(getattr(self, name))
-            if arr.shape[:1] != (n,):
-                raise ValueError(f"{name}: expected {n} rows (one per tick), got shape {arr.shape}")
-            setattr(self, name, arr)
+            self.wind = np.full((len(np.asarray(self.t)), 3), np.nan)
+        for name in ARRAY_FIELDS:
+            setattr(self, name, np.asarray(getattr(self, name)))
+        check_arrays({name: getattr(self, name) for name in ARRAY_FIELDS})
 
     @property
     def num_ticks(self) -> int:
@@ -142,11 +172,19 @@ class SimulationResult:
     @property
     def scenario_dict(self) -> dict | None:
         """The scenario as a plain dict (YAML-able), or None."""
-        return None if self.scenario is None else self.scenario.to_dict()
+        if self.scenario is None or isinstance(self.scenario, dict):
+            return self.scenario
+        return self.scenario.to_dict()
+
+    @staticmethod
+    def scenario_from_dict(data: dict):
+        """The scenario of a loaded file from its dict (here: the dict; a subclass converts it).
+        A ValueError makes ``load`` refuse the file, naming it."""
+        return data
 
     def save(self, path: str | os.PathLike) -> tuple[Path, Path]:
-        """Write ``<path>.npz`` and ``<path>.json`` (a suffix on ``path`` is dropped; an
-        existing folder means ``<folder>/result``). Returns both paths.
+        """Write ``<path>.npz`` and ``<path>.json`` (a suffix .npz or .json on ``path`` is
+        dropped; an existing folder means ``<folder>/result``). Returns both paths.
 
         Both files are written to temporary names in the same folder and renamed only once
         both are complete, under the stem's lock: concurrent saves to one name take turns,
@@ -154,15 +192,17 @@ class SimulationResult:
         unwritable folder) leaves no partial file and keeps a previous result of the same
         name. Temporaries left by killed saves into this folder are deleted (only ones no
         live writer holds).
-        Raises ``OSError`` (with the folder named) if the folder does not exist or is not
-        writable, or the write fails.
+        Raises ``ValueError`` for an empty ``path``, ``OSError`` (with the folder named) if
+        the folder does not exist or is not writable, or the write fails.
         """
+        if os.fspath(path) == "":
+            raise ValueError("path: empty; name the result's files, e.g. out/result (writes out/result.npz "
+                             "and out/result.json)")
         stem = _stem(path)
         folder = stem.parent if str(stem.parent) else Path(".")
         writable_folder(folder, what="results")
         buffer = io.BytesIO()
-        np.savez_compressed(buffer, **{name: getattr(self, name)
-                                       for name in ARRAY_FIELDS + OPTIONAL_ARRAY_FIELDS})
+        np.savez_compressed(buffer, **{name: getattr(self, name) for name in ARRAY_FIELDS})
         data = buffer.getvalue()
         meta = {
             "format_version": FORMAT_VERSION,
@@ -173,43 +213,22 @@ class SimulationResult:
         }
         meta["sha256"] = _self_checksum(meta)
         text = json.dumps(meta, indent=2, sort_keys=True).encode()
-        npz_path, json_path = stem.with_suffix(".npz"), stem.with_suffix(".json")
-        with writing_into(folder):
-            lock = FileLock.take(_lock_path(stem), blocking=True)
-            try:
-                _remove_stale_temporaries(folder, own=stem.name)
-                tmp_npz = _write_temporary(npz_path, data, kind="saving")
-                try:
-                    tmp_json = _write_temporary(json_path, text, kind="saving")
-                except BaseException:
-                    _remove(tmp_npz)
-                    raise
-                try:
-                    os.replace(tmp_npz, npz_path)
-                except BaseException:
-                    _remove(tmp_npz)
-                    _remove(tmp_json)
-                    raise
-                try:
-                    os.replace(tmp_json, json_path)
-                except BaseException:
-                    _remove(tmp_json)
-                    raise
-            finally:
-                lock.release()
-        return npz_path, json_path
+        return _write_pair(stem, folder, data, text)
 
     @classmethod
-    def load(cls, path: str | os.PathLike) -> SimulationResult:
+    def load(cls, path: str | os.PathLike):
         """Read a result written by ``save``: ``path`` is the stem, either file, or a folder
         holding ``result.npz``/``result.json`` (a ``drake-quad fly --out`` folder).
 
         Raises ``ResultFileError`` naming the file when it is missing, truncated, damaged
         (a checksum does not match: the .json's own, or the .npz's as the .json records
-        it), or from a newer format version. A pair whose .npz does not match its .json is
-        read again (a save may have replaced it between the two reads), up to
-        ``LOAD_ATTEMPTS`` times, waiting for a writer's lock, before it is called damaged.
+        it), malformed (an array of the wrong shape, a JSON of the wrong types), or of
+        another format version. A pair whose .npz does not match its .json is read again
+        (a save may have replaced it between the two reads), up to ``LOAD_ATTEMPTS`` times,
+        waiting for a writer's lock, before it is called damaged.
         """
+        if os.fspath(path) == "":
+            raise ResultFileError("path: empty; name a result's files (out/result) or a fly --out folder")
         stem = _stem(path)
         for attempt in range(LOAD_ATTEMPTS):
             try:
@@ -221,18 +240,17 @@ class SimulationResult:
         raise AssertionError("unreachable")
 
     @classmethod
-    def _load_once(cls, stem: Path, *, locked: bool) -> SimulationResult:
+    def _load_once(cls, stem: Path, *, locked: bool):
         npz_path, json_path = stem.with_suffix(".npz"), stem.with_suffix(".json")
         lock = FileLock.take(_lock_path(stem), exclusive=False, blocking=True, create=False) if locked else None
         try:
-            text = _read(json_path)
+            text = _read(json_path, limit=MAX_JSON_BYTES)
             data = _read(npz_path)
         finally:
             if lock is not None:
                 lock.release(remove=False)
         meta = _parse_meta(json_path, text)
-        version = meta["format_version"]
-        if version >= 2 and meta.get("arrays_sha256") != hashlib.sha256(data).hexdigest():
+        if meta.get("arrays_sha256") != hashlib.sha256(data).hexdigest():
             try:
                 _parse_arrays(npz_path, data)
             except ResultFileError as e:  # truncated: say so
@@ -240,25 +258,22 @@ class SimulationResult:
             raise _Mismatch(f"{npz_path}: damaged: its checksum does not match the one in {json_path} "
                             "(or the two files are from different saves)")
         arrays = _parse_arrays(npz_path, data)
-        if len(arrays["t"]) != meta.get("num_ticks"):
-            raise ResultFileError(
-                f"{npz_path}: holds {len(arrays['t'])} ticks, {json_path} says {meta.get('num_ticks')}")
-        metrics, scenario = meta.get("metrics") or {}, meta.get("scenario")
-        if not isinstance(metrics, dict) or not (scenario is None or isinstance(scenario, dict)):
-            raise ResultFileError(f"{json_path}: 'metrics' and 'scenario' must be mappings")
-        metrics = restore_floats(metrics)
-        if version == 1:  # format 1 wrote NaN metrics as null
-            metrics = {k: (math.nan if v is None else v) for k, v in metrics.items()}
-        if scenario is not None:
-            from drake_quad.simulation.scenario import Scenario
-            try:
-                scenario = Scenario.from_dict(_current_scenario_keys(restore_floats(scenario)))
-            except ValueError as e:
-                raise ResultFileError(f"{json_path}: its scenario is not a valid Scenario: {e}") from None
         try:
-            return cls(**arrays, metrics=metrics, scenario=scenario)
-        except ValueError as e:  # an array with the wrong number of rows
-            raise ResultFileError(f"{npz_path}: inconsistent arrays: {e}") from None
+            ticks = check_arrays(arrays)
+        except ValueError as e:
+            raise ResultFileError(f"{npz_path}: malformed: {e}") from None
+        if ticks != meta["num_ticks"]:
+            raise ResultFileError(f"{npz_path}: holds {ticks} ticks, {json_path} says {meta['num_ticks']}")
+        try:
+            metrics = restore_floats(meta["metrics"])
+            scenario = None if meta["scenario"] is None else restore_floats(meta["scenario"])
+        except RecursionError:
+            raise ResultFileError(f"{json_path}: malformed: nested too deeply") from None
+        try:
+            scenario = None if scenario is None else cls.scenario_from_dict(scenario)
+        except (ValueError, TypeError, RecursionError) as e:
+            raise ResultFileError(f"{json_path}: its scenario is not a valid scenario: {e}") from None
+        return cls(**arrays, metrics=metrics, scenario=scenario)
 
 
 class _Mismatch(Exception):
@@ -274,18 +289,6 @@ def _stem(path) -> Path:
     return stem
 
 
-def _current_scenario_keys(scenario: dict) -> dict:
-    """A stored scenario with the keys renamed since it was written (the YAML loader refuses
-    the old names): ``controller.preview`` (a bool, before issue 12) is ``controller.tracking``."""
-    controller = scenario.get("controller")
-    if isinstance(controller, dict) and "preview" in controller:
-        controller = dict(controller)
-        if controller.pop("preview") is True:
-            controller.setdefault("tracking", "preview")
-        scenario = {**scenario, "controller": controller}
-    return scenario
-
-
 def _lock_path(stem: Path) -> Path:
     return stem.with_name(f".{stem.name}.result.lock")
 
@@ -298,54 +301,73 @@ def _self_checksum(meta: dict) -> str:
     return hashlib.sha256(_canonical({k: v for k, v in meta.items() if k != "sha256"})).hexdigest()
 
 
-def _read(path: Path) -> bytes:
+def _read(path: Path, *, limit: int | None = None) -> bytes:
     try:
-        return path.read_bytes()
+        with open(path, "rb") as f:
+            data = f.read() if limit is None else f.read(limit + 1)
     except FileNotFoundError:
         raise ResultFileError(f"{path}: no such results file") from None
     except OSError as e:  # a folder of that name, no permission, an I/O error
         raise ResultFileError(f"{path}: cannot be read: {e.strerror or e}") from None
+    if limit is not None and len(data) > limit:
+        raise ResultFileError(f"{path}: larger than {limits.format_bytes(limit)}; not a drake_quad results file "
+                              "(its JSON holds metrics and a scenario, a few kB)")
+    return data
 
 
 def _parse_meta(json_path: Path, text: bytes) -> dict:
-    """The JSON half, its format version and (format ≥ 2) its own checksum checked."""
+    """The JSON half: format version 2, its own checksum, and the types of its keys checked."""
     try:
         meta = json.loads(text.decode("utf-8"))
-    except (json.JSONDecodeError, UnicodeDecodeError) as e:
-        raise ResultFileError(f"{json_path}: not a valid results file (truncated or damaged?): {e}") from None
+    except (ValueError, UnicodeDecodeError, RecursionError) as e:  # JSONDecodeError is a ValueError
+        detail = "nested too deeply" if isinstance(e, RecursionError) else str(e)
+        raise ResultFileError(f"{json_path}: not a valid results file (truncated or damaged?): {detail}") from None
     if not isinstance(meta, dict) or "format_version" not in meta:
         raise ResultFileError(f"{json_path}: has no format_version; not a drake_quad results file")
     version = meta["format_version"]
     if isinstance(version, bool) or not isinstance(version, int):
-        raise ResultFileError(f"{json_path}: format_version must be an integer (1, 2, ...), got "
+        raise ResultFileError(f"{json_path}: format_version must be the integer {FORMAT_VERSION}, got "
                               f"{type(version).__name__} {str(json.dumps(version))[:40]}")
-    if version < 1:
-        raise ResultFileError(f"{json_path}: format version {version} is not one drake_quad ever wrote")
     if version > FORMAT_VERSION:
         raise ResultFileError(
             f"{json_path}: format version {version} is newer than this drake_quad reads "
-            f"({FORMAT_VERSION}); upgrade drake_quad"
-        )
-    if version >= 2:
-        try:
-            ok = meta.get("sha256") == _self_checksum(meta)
-        except ValueError:  # a non-finite number where none is written
-            ok = False
-        if not ok:
-            raise ResultFileError(f"{json_path}: damaged: its checksum does not match its content")
+            f"({FORMAT_VERSION}); upgrade drake_quad")
+    if version != FORMAT_VERSION:
+        raise ResultFileError(f"{json_path}: format version {version} is not read by this drake_quad (it reads "
+                              f"format {FORMAT_VERSION}, with checksums); fly the scenario again to write it")
+    try:
+        ok = meta.get("sha256") == _self_checksum(meta)
+    except (ValueError, RecursionError):  # a non-finite number where none is written; too deep
+        ok = False
+    if not ok:
+        raise ResultFileError(f"{json_path}: damaged: its checksum does not match its content")
+    for key, kind, allowed in (("num_ticks", int, False), ("metrics", dict, False), ("scenario", dict, True),
+                               ("arrays_sha256", str, False)):
+        value = meta.get(key)
+        if not (isinstance(value, kind) and not isinstance(value, bool) or (allowed and value is None)):
+            raise ResultFileError(f"{json_path}: '{key}' must be {'a mapping' if kind is dict else kind.__name__}"
+                                  f"{' or null' if allowed else ''}, got {type(value).__name__}")
     return meta
 
 
 def _parse_arrays(npz_path: Path, data: bytes) -> dict:
     try:
+        with zipfile.ZipFile(io.BytesIO(data)) as archive:
+            claimed = sum(info.file_size for info in archive.infolist())
+        limits.check(limits.MAX_MEMORY_BYTES, claimed, str(npz_path),
+                     what=f"its arrays claim {limits.format_bytes(claimed)} once decompressed")
         with np.load(io.BytesIO(data), allow_pickle=False) as npz:
+            missing = [name for name in ARRAY_FIELDS if name not in npz.files]
+            if missing:
+                raise ResultFileError(f"{npz_path}: missing array {', '.join(map(repr, missing))}")
             arrays = {name: npz[name] for name in ARRAY_FIELDS}
-            arrays.update({name: npz[name] for name in OPTIONAL_ARRAY_FIELDS if name in npz.files})
-            return arrays
-    except KeyError as e:
-        raise ResultFileError(f"{npz_path}: missing array {e}") from None
-    except Exception as e:  # zipfile.BadZipFile, EOFError, ValueError on truncation
+    except ResultFileError:
+        raise
+    except limits.LimitError as e:
+        raise ResultFileError(str(e)) from None
+    except Exception as e:  # zipfile.BadZipFile, EOFError, ValueError on truncation or an object array
         raise ResultFileError(f"{npz_path}: not a valid results file (truncated or damaged?): {e}") from None
+    return arrays
 
 
 def _remove(path) -> None:
@@ -355,11 +377,37 @@ def _remove(path) -> None:
         pass
 
 
-# Temporaries of save(): ".<stem>.npz.saving-<hex>" (written only under the stem's lock) and
-# format-1 writers' ".<stem>.npz.<8 chars>.tmp" (no lock: removed once old, and a .json one only
-# beside a .npz of the same stem, since atomic_write_bytes of format 1 wrote such names too).
+def _write_pair(stem: Path, folder: Path, data: bytes, text: bytes) -> tuple[Path, Path]:
+    """Both files to temporaries, then renamed, under the stem's lock (see the module docstring)."""
+    npz_path, json_path = stem.with_suffix(".npz"), stem.with_suffix(".json")
+    with writing_into(folder):
+        lock = FileLock.take(_lock_path(stem), blocking=True)
+        try:
+            _remove_stale_temporaries(folder, own=stem.name)
+            tmp_npz = _write_temporary(npz_path, data, kind="saving")
+            try:
+                tmp_json = _write_temporary(json_path, text, kind="saving")
+            except BaseException:
+                _remove(tmp_npz)
+                raise
+            try:
+                os.replace(tmp_npz, npz_path)
+            except BaseException:
+                _remove(tmp_npz)
+                _remove(tmp_json)
+                raise
+            try:
+                os.replace(tmp_json, json_path)
+            except BaseException:
+                _remove(tmp_json)
+                raise
+        finally:
+            lock.release()
+    return npz_path, json_path
+
+
+# Temporaries of save(): ".<stem>.npz.saving-<hex>", written only under the stem's lock.
 _TEMPORARY = re.compile(r"\.(?P<stem>.+)\.(npz|json)\.saving-[0-9a-f]{12}")
-_LEGACY_TEMPORARY = re.compile(r"\.(?P<stem>.+)\.(?P<kind>npz|json)\.[a-z0-9_]{8}\.tmp")
 
 
 def _remove_stale_temporaries(folder: Path, *, own: str) -> None:
@@ -370,19 +418,10 @@ def _remove_stale_temporaries(folder: Path, *, own: str) -> None:
     except OSError:
         return
     by_stem: dict[str, list[str]] = {}
-    now = time.time()
     for entry in entries:
         m = _TEMPORARY.fullmatch(entry)
-        if m is None:
-            m = _LEGACY_TEMPORARY.fullmatch(entry)
-            if m is None or (m["kind"] == "json" and f"{m['stem']}.npz" not in entries):
-                continue
-            try:
-                if now - os.stat(folder / entry).st_mtime < _STALE_LEGACY_SECONDS:
-                    continue
-            except OSError:
-                continue
-        by_stem.setdefault(m["stem"], []).append(entry)
+        if m is not None:
+            by_stem.setdefault(m["stem"], []).append(entry)
     for stem, names in by_stem.items():
         lock = None if stem == own else FileLock.take(_lock_path(folder / stem))
         if stem != own and lock is None:
@@ -468,5 +507,5 @@ def restore_floats(obj):
 
 
 def result_fields() -> tuple[str, ...]:
-    """Names of every field of SimulationResult, in order."""
-    return tuple(f.name for f in fields(SimulationResult))
+    """Names of every field of FlightLog (and SimulationResult), in order."""
+    return tuple(f.name for f in fields(FlightLog))

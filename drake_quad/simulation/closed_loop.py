@@ -48,7 +48,6 @@ from drake_quad.evaluation.metrics import summarize
 from drake_quad.evaluation.verdict import TUMBLE_ANGLE
 from drake_quad.io import validation as v
 from drake_quad.io import work_limits as limits
-from drake_quad.io.result_files import SimulationResult
 from drake_quad.model.dynamics import BODY_RATES, PITCH, POSITION, ROLL, YAW
 from drake_quad.model.linear_model import LinearModel, hover_linear_model
 from drake_quad.model.linear_plant import LinearQuadrotorPlant
@@ -60,6 +59,7 @@ from drake_quad.reference.paths import path_from_spec
 from drake_quad.reference.sources import ReferencePreview, ReferenceSource
 from drake_quad.reference.tracking_reference import TrackingReference
 from drake_quad.reference.trajectories import ReferenceTrajectory, constant_reference, time_parametrize
+from drake_quad.simulation.result import SimulationResult
 from drake_quad.simulation.scenario import PathSpec, Scenario
 
 __all__ = [

@@ -19,7 +19,7 @@ from matplotlib.backends.backend_agg import FigureCanvasAgg
 from matplotlib.figure import Figure
 from matplotlib.ticker import FuncFormatter, MaxNLocator
 
-from drake_quad.io.result_files import SimulationResult, atomic_write_bytes, writable_folder
+from drake_quad.io.result_files import FlightLog, atomic_write_bytes, writable_folder
 from drake_quad.model.dynamics import PITCH, ROLL
 from drake_quad.model.linear_model import LinearModel
 
@@ -61,7 +61,7 @@ def _new_figure(nrows: int, *, height_per_row: float = 2.0, width: float = 8.0, 
     return fig, axes
 
 
-def _check(result: SimulationResult) -> None:
+def _check(result: FlightLog) -> None:
     if result.num_ticks == 0:
         raise ValueError("result.t: the result has no ticks to plot")
 
@@ -75,7 +75,7 @@ def _bound_lines(ax, lower: float, upper: float, *, label: str = "bound") -> Non
             first = False
 
 
-def plot_position(result: SimulationResult) -> Figure:
+def plot_position(result: FlightLog) -> Figure:
     """x, y, z against time: reference y_ref (dashed), measured y (thin, with the
     disturbance and noise) and the true position, m."""
     _check(result)
@@ -92,7 +92,7 @@ def plot_position(result: SimulationResult) -> Figure:
     return fig
 
 
-def plot_inputs(result: SimulationResult, model: LinearModel) -> Figure:
+def plot_inputs(result: FlightLog, model: LinearModel) -> Figure:
     """The four absolute inputs (steps, held over each tick) with the bounds
     ``model.u_lower``, ``model.u_upper`` dashed, and u_ref dotted."""
     _check(result)
@@ -111,7 +111,7 @@ def plot_inputs(result: SimulationResult, model: LinearModel) -> Figure:
     return fig
 
 
-def plot_attitude(result: SimulationResult, model: LinearModel) -> Figure:
+def plot_attitude(result: FlightLog, model: LinearModel) -> Figure:
     """Roll φ and pitch θ (rad) with their bounds from ``model.x_lower/x_upper``
     (±π/9 by default), dashed."""
     _check(result)
@@ -129,7 +129,7 @@ def plot_attitude(result: SimulationResult, model: LinearModel) -> Figure:
     return fig
 
 
-def disturbance_unit(result: SimulationResult) -> str:
+def disturbance_unit(result: FlightLog) -> str:
     """Unit of ``result.d_hat``: "N" when the scenario's disturbance model is a
     force ("input", "force", "wind"), else "m" (the output model)."""
     scenario = result.scenario_dict or {}
@@ -137,7 +137,7 @@ def disturbance_unit(result: SimulationResult) -> str:
     return "N" if str(disturbance.get("model", "output")).lower() in _FORCE_MODELS else "m"
 
 
-def plot_disturbance(result: SimulationResult, *, d_hat_unit: str | None = None,
+def plot_disturbance(result: FlightLog, *, d_hat_unit: str | None = None,
                      d_hat_label: str = r"estimate $\hat d$") -> Figure:
     """The disturbance and the observer's estimate d̂, per axis, each in its own unit.
 
@@ -185,7 +185,7 @@ def plot_disturbance(result: SimulationResult, *, d_hat_unit: str | None = None,
     return fig
 
 
-def plot_solve_time(result: SimulationResult) -> Figure:
+def plot_solve_time(result: FlightLog) -> Figure:
     """Wall time of the controller per step, ms, log scale; ticks whose solve was
     not optimal (status ≠ 0) or that used a fallback are marked."""
     _check(result)
@@ -219,7 +219,7 @@ def plot_solve_time(result: SimulationResult) -> Figure:
     return fig
 
 
-def plot_path_3d(result: SimulationResult, *, reference_path=None) -> Figure:
+def plot_path_3d(result: FlightLog, *, reference_path=None) -> Figure:
     """The flown path (true position) against the reference path in 3-D, m.
 
     Args:
@@ -269,7 +269,7 @@ def save_figure(fig: Figure, path: str | os.PathLike, *, dpi: int = 120) -> Path
 
 
 def save_standard_plots(
-    result: SimulationResult,
+    result: FlightLog,
     model: LinearModel,
     out_dir: str | os.PathLike,
     *,

@@ -8,7 +8,7 @@ Three entry points share one piece of drawing code, :class:`QuadrotorScene`:
 
 * :func:`make_meshcat` — a ``Meshcat`` that listens on localhost only, on a
   port Drake picks (7000, 7001, … for the instances of one process);
-* :func:`save_replay` — animates a logged :class:`~drake_quad.io.result_files.SimulationResult`
+* :func:`save_replay` — animates a logged :class:`~drake_quad.io.result_files.FlightLog`
   tick by tick into a Meshcat recording and writes the self-contained
   ``StaticHtml()`` to a file, whole or not at all;
 * :class:`QuadrotorVisualizer` — a ``LeafSystem`` (inputs ``state`` and,
@@ -50,7 +50,7 @@ from pydrake.geometry import Box, Cylinder, Meshcat, MeshcatParams, Rgba, Sphere
 from pydrake.math import RigidTransform, RotationMatrix
 from pydrake.systems.framework import BasicVector, LeafSystem
 
-from drake_quad.io.result_files import SimulationResult, atomic_write_bytes, writable_folder
+from drake_quad.io.result_files import FlightLog, atomic_write_bytes, writable_folder
 from drake_quad.model.dynamics import NUM_STATES, rotation_matrix
 from drake_quad.model.params import QuadrotorParams
 from drake_quad.model.state import PITCH, POSITION, ROLL, YAW
@@ -482,7 +482,7 @@ class ReplayInfo:
 
 
 def save_replay(
-    result: SimulationResult,
+    result: FlightLog,
     path: str | os.PathLike,
     *,
     reference_path=None,
