@@ -7,6 +7,8 @@ import math
 
 import numpy as np
 import pytest
+from hypothesis import HealthCheck, assume, given, settings
+from hypothesis import strategies as st
 from pydrake.solvers import MathematicalProgram, Solve
 
 from drake_quad.reference import min_snap as ms
@@ -155,8 +157,9 @@ def test_time_parametrize_reaches_min_snap_with_a_yaw():
 
 
 @pytest.mark.parametrize("waypoints,message", [
-    ([[0, 0, 0], [1, 0, 0], [1, 0, 0], [2, 0, 0]], "^waypoints: waypoints 1 and 2 coincide"),
     ([[0, 0, 0], [1, 0, 0], [1.001, 0, 0], [2, 0, 0]], "^waypoints: segment 1→2 is 0.001 m long"),
+    ([[0, 0, 0], [1, 0, 0], [1, 0, 0], [1.001, 0, 0], [2, 0, 0]], "^waypoints: segment 2→3 is 0.001 m long"),
+    ([[1, 1, 1]] * 4, "^waypoints: all waypoints coincide"),
     ([[0, 0, 0]], "^waypoints: needs at least 2"),
     ([[0, 0, 0], [1, np.nan, 0]], "^waypoints: every entry must be finite"),
 ])
@@ -174,3 +177,117 @@ def test_bad_limits_and_durations_are_errors():
         ms.min_snap_polynomial(WAYPOINTS, [1.0, 0.0, 1.0, 1.0])
     with pytest.raises(ValueError, match="^durations"):
         ms.min_snap_polynomial(WAYPOINTS, [1.0, 1.0])
+
+
+# -- what bang-bang flies, min_snap flies (issue 20) ---------------------------------------------------
+
+FLOWN = {
+    "repeated points": [[0, 0, 0], [1, 0, 0], [1, 0, 0], [1, 0, 0], [1, 1, 0], [1, 1, 0.5]],
+    "out and back": [[0, 0, 0], [2, 1, 0.5], [0, 0, 0]],
+    "out and back twice": [[0, 0, 0], [1, 0, 0], [0, 0, 0], [1, 0, 0], [0, 0, 0]],
+    "closed loop": [[0, 0, 0], [1, 0, 0], [1, 1, 0], [0, 1, 0], [0, 0, 0]],
+    "reversal on a line": [[0, 0, 0], [2, 0, 0], [1, 0, 0], [3, 0, 0]],
+    "one segment": [[0, 0, 0], [0, 0, 1]],
+    "repeated start and end": [[0, 0, 0], [0, 0, 0], [1, 1, 1], [1, 1, 1]],
+}
+
+
+@pytest.mark.parametrize("name", FLOWN)
+def test_every_sequence_bang_bang_flies_min_snap_flies(name):
+    """Repeated points (passed once, at their predecessor's time, as bang_bang does), out-and-back
+    moves and closed loops (the out-and-back raised 'Factor is exactly singular'): both profiles
+    pass every waypoint at its time, and min_snap stays within its limits."""
+    w = np.array(FLOWN[name], float)
+    bang = time_parametrize(w, profile="bang_bang", v_max=1.0, a_max=1.0)
+    ref = ms.min_snap_profile(w, v_max=1.0, a_max=1.0)
+    for r in (bang, ref):
+        np.testing.assert_allclose(r.position(r.waypoint_times), w, atol=1e-9)
+        assert np.all(np.diff(r.waypoint_times) >= 0.0)
+    repeats = np.flatnonzero(np.linalg.norm(np.diff(w, axis=0), axis=1) == 0.0)
+    assert np.all(ref.waypoint_times[repeats + 1] == ref.waypoint_times[repeats])
+    v_p, a_p = ms.peak_speed_and_acceleration(ref.position_trajectory)
+    assert v_p <= 1.0 and a_p <= 1.0
+    t = np.linspace(ref.start_time, ref.end_time, 20_001)
+    assert np.linalg.norm(ref.velocity_trajectory.vector_values(t), axis=0).max() <= 1.0
+
+
+def test_waypoints_min_snap_refuses_are_named_in_one_line():
+    w = [[0, 0, 0], [1, 0, 0], [1.0 + 1e-4, 0, 0], [1.0 + 1e-4, 0, 0], [2, 0, 0]]
+    with pytest.raises(ValueError) as e:
+        ms.min_snap_profile(w, v_max=1.0, a_max=1.0)
+    assert str(e.value).startswith("waypoints: segment 1→2 is 0.0001 m long") and "\n" not in str(e.value)
+    bang = time_parametrize(np.array(w), profile="bang_bang", v_max=1.0, a_max=1.0)  # what bang_bang does
+    np.testing.assert_allclose(bang.position(bang.waypoint_times), w, atol=1e-9)
+
+
+def test_more_waypoints_than_the_documented_limit_are_refused_before_any_work(monkeypatch):
+    from drake_quad.io import work_limits as limits
+    assert limits.MAX_MIN_SNAP_WAYPOINTS.default == 5_000
+    t = np.linspace(0.0, 4 * np.pi, 5_001)
+    w = np.stack([np.cos(t), np.sin(t), 0.01 * t], axis=1)
+    monkeypatch.setattr(ms, "_cached_shapes", lambda *a: pytest.fail("the allocation started"))
+    with pytest.raises(limits.LimitError, match=r"^waypoints: 5,001 waypoints for min_snap, beyond the limit of "
+                                                r"5,000 waypoints .*set DRAKE_QUAD_MAX_MIN_SNAP_WAYPOINTS"):
+        ms.min_snap_profile(w, v_max=1.0, a_max=1.0)
+
+
+def _helix(m: int) -> np.ndarray:
+    t = np.linspace(0.0, 2 * np.pi * m / 50, m)
+    return np.stack([3 * np.cos(t), 3 * np.sin(t), 0.01 * np.arange(m)], axis=1)
+
+
+def test_the_fit_costs_linear_time_in_the_waypoints():
+    """One evaluation of the snap cost and its gradient (the allocation's unit of work: a
+    banded Cholesky solve) for 4× the waypoints takes about 4× the CPU time (measured
+    3.5–4.5; the dense-ordered sparse LU it replaces: ≈ 10), and the number of evaluations
+    per profile is bounded whatever the path (MAX_SHAPES × MAX_ALLOCATION_EVALUATIONS)."""
+    import time
+
+    def cpu_per_call(m):
+        w = _helix(m)
+        h = ms._initial_durations(w, 1.0, 1.0)
+        ms.snap_cost(w, h, gradient=True)
+        best = math.inf
+        for _ in range(5):  # the least disturbed of five runs of 10 calls
+            start = time.process_time()
+            for _ in range(10):
+                ms.snap_cost(w, h, gradient=True)
+            best = min(best, (time.process_time() - start) / 10)
+        return best
+
+    assert cpu_per_call(4000) / cpu_per_call(1000) < 7.0
+    calls = []
+    real = ms.snap_cost
+    try:
+        ms.snap_cost = lambda *a, **k: calls.append(1) or real(*a, **k)
+        ms._cached_shapes.cache_clear()
+        ms.min_snap_profile(_helix(300), v_max=1.0, a_max=1.0)
+    finally:
+        ms.snap_cost = real
+    assert len(calls) <= ms.MAX_SHAPES * ms.MAX_ALLOCATION_EVALUATIONS
+
+
+def test_a_larger_v_max_no_longer_makes_the_figure_eight_slower():
+    """Issue 20: at a_max 1 the figure-eight took 36.8 s at v_max 1 and 112 s at v_max 1e9."""
+    w = figure_eight_path()
+    durations = [ms.min_snap_profile(w, v_max=v_max, a_max=1.0).duration for v_max in (0.5, 1.0, 2.0, 10.0, 1e9)]
+    assert all(b <= a * (1 + 1e-12) for a, b in zip(durations, durations[1:])), durations
+    assert durations[1] <= 36.8 and durations[-1] < 30.0
+
+
+@given(points=st.lists(st.tuples(*[st.floats(-3.0, 3.0)] * 3), min_size=2, max_size=7),
+       v1=st.floats(0.2, 5.0), a1=st.floats(0.2, 5.0), dv=st.floats(1.0, 100.0), da=st.floats(1.0, 100.0))
+@settings(max_examples=60, deadline=None, derandomize=True, suppress_health_check=[HealthCheck.too_slow])
+def test_raising_v_max_or_a_max_never_makes_the_reference_slower(points, v1, a1, dv, da):
+    """Property: for any waypoints min_snap accepts and any limits, raising v_max, a_max or
+    both never lengthens the reference (to rounding, 1e-12 relative)."""
+    w = np.array(points)
+    try:
+        base = ms.min_snap_profile(w, v_max=v1, a_max=a1).duration
+    except ValueError:
+        assume(False)  # refused (all coincide, or a segment too short for the fit)
+    for v2, a2 in ((v1 * dv, a1), (v1, a1 * da), (v1 * dv, a1 * da)):
+        faster = ms.min_snap_profile(w, v_max=v2, a_max=a2)
+        assert faster.duration <= base * (1 + 1e-12), (v2, a2)
+        v_p, a_p = ms.peak_speed_and_acceleration(faster.position_trajectory)
+        assert v_p <= v2 and a_p <= a2

@@ -76,11 +76,11 @@ def test_bad_tracking_settings_name_the_key_and_file(tmp_path, text, needle):
 
 def test_waypoints_min_snap_cannot_fit_are_a_path_error(tmp_path):
     waypoints = tmp_path / "w.csv"
-    waypoints.write_text("0,0,0\n1,0,0\n1,0,0\n2,1,0\n")
+    waypoints.write_text("0,0,0\n1,0,0\n1,0,0\n1.001,0,0\n2,1,0\n")  # the repeat is flown, the 1 mm step not
     scenario = Scenario(path=PathSpec(shape="file", file=str(waypoints), profile="min_snap"))
-    with pytest.raises(ValueError, match="^path: waypoints: waypoints 1 and 2 coincide"):
+    with pytest.raises(ValueError, match="^path: waypoints: segment 2→3 is 0.001 m long"):
         check_scenario(scenario)
-    with pytest.raises(ValueError, match="^path: waypoints: waypoints 1 and 2 coincide"):
+    with pytest.raises(ValueError, match="^path: waypoints: segment 2→3 is 0.001 m long"):
         build_closed_loop(scenario)
 
 

@@ -16,6 +16,9 @@ Limits (name: default; environment variable):
 - ``MAX_MEMORY_BYTES``, estimated memory of one flight (the MPC program and the logs):
   2 GiB; DRAKE_QUAD_MAX_MEMORY_BYTES.
 - ``MAX_WAYPOINTS``, waypoints of a path: 100,000; DRAKE_QUAD_MAX_WAYPOINTS.
+- ``MAX_MIN_SNAP_WAYPOINTS``, waypoints of a min_snap reference (its time allocation
+  grows linearly with them: the limit runs in under a minute): 20,000;
+  DRAKE_QUAD_MAX_MIN_SNAP_WAYPOINTS.
 - ``MAX_COORDINATE``, largest |coordinate| of a waypoint, target or start, m: 1e6;
   DRAKE_QUAD_MAX_COORDINATE.
 - ``MAX_PATH_FILE_BYTES``, size of a waypoint file (.csv, .npy; a .npy header's claimed
@@ -55,6 +58,7 @@ __all__ = [
     "MAX_BODY_RATE",
     "MAX_COORDINATE",
     "MAX_MEMORY_BYTES",
+    "MAX_MIN_SNAP_WAYPOINTS",
     "MAX_PATH_FILE_BYTES",
     "MAX_STEPS_PER_TICK",
     "MAX_TICKS",
@@ -115,6 +119,8 @@ MAX_MEMORY_BYTES = Limit("MAX_MEMORY_BYTES", 2 * 1024**3, "bytes", "DRAKE_QUAD_M
                          "estimated memory of one flight: its MPC program and its logs")
 MAX_WAYPOINTS = Limit("MAX_WAYPOINTS", 100_000, "waypoints", "DRAKE_QUAD_MAX_WAYPOINTS",
                       "waypoints of a path; the paper's largest has 1000")
+MAX_MIN_SNAP_WAYPOINTS = Limit("MAX_MIN_SNAP_WAYPOINTS", 5_000, "waypoints", "DRAKE_QUAD_MAX_MIN_SNAP_WAYPOINTS",
+                               "waypoints of a min_snap reference, whose allocation takes about a minute at the limit")
 MAX_COORDINATE = Limit("MAX_COORDINATE", 1e6, "m", "DRAKE_QUAD_MAX_COORDINATE",
                        "largest |coordinate| of a waypoint, target or start position (1000 km)", integer=False)
 MAX_PATH_FILE_BYTES = Limit("MAX_PATH_FILE_BYTES", 64 * 1024**2, "bytes", "DRAKE_QUAD_MAX_PATH_FILE_BYTES",
@@ -134,8 +140,9 @@ RUNAWAY_FACTOR = Limit("RUNAWAY_FACTOR", 10.0, "×", "DRAKE_QUAD_RUNAWAY_FACTOR"
 RUNAWAY_MIN_DISTANCE = Limit("RUNAWAY_MIN_DISTANCE", 100.0, "m", "DRAKE_QUAD_RUNAWAY_MIN_DISTANCE",
                              "smallest runaway distance from the start", integer=False)
 
-LIMITS = (MAX_TICKS, MAX_MEMORY_BYTES, MAX_WAYPOINTS, MAX_COORDINATE, MAX_PATH_FILE_BYTES, MAX_YAML_BYTES,
-          MAX_YAML_DEPTH, MAX_YAML_NODES, MAX_STEPS_PER_TICK, MAX_BODY_RATE, RUNAWAY_FACTOR, RUNAWAY_MIN_DISTANCE)
+LIMITS = (MAX_TICKS, MAX_MEMORY_BYTES, MAX_WAYPOINTS, MAX_MIN_SNAP_WAYPOINTS, MAX_COORDINATE, MAX_PATH_FILE_BYTES,
+          MAX_YAML_BYTES, MAX_YAML_DEPTH, MAX_YAML_NODES, MAX_STEPS_PER_TICK, MAX_BODY_RATE, RUNAWAY_FACTOR,
+          RUNAWAY_MIN_DISTANCE)
 
 
 def value(limit: Limit) -> float:

@@ -6,136 +6,160 @@ ending at rest (ṗ = p̈ = p⃛ = 0 at both ends). Its minimiser is known in cl
 a piecewise polynomial of degree 7 (odd degree 2·4 − 1) whose derivatives up to the 6th
 are continuous at the interior waypoints (the Euler–Lagrange condition of the
 variational problem, e.g. de Boor, "A Practical Guide to Splines"). So the QP of
-minimum snap (Mellinger & Kumar 2011) is solved exactly by one square, sparse linear
-system per call: 8 coefficients per segment, from 2 interpolation conditions per
-segment, 3 + 3 rest conditions at the ends and 6 continuity conditions per interior
-waypoint (tests/test_min_snap.py checks it against the QP written as a
-``MathematicalProgram``). Coefficients are solved in the normalised time s = τ/h_i ∈ [0, 1]
-of each piece, with the continuity rows scaled by the shorter neighbour's duration,
-so that the system stays well conditioned for any overall time scale.
+minimum snap (Mellinger & Kumar 2011) is solved exactly by one square linear system:
+8 coefficients per segment, from 2 interpolation conditions per segment, 3 + 3 rest
+conditions at the ends and 6 continuity conditions per interior waypoint
+(tests/test_min_snap.py checks it against the QP written as a ``MathematicalProgram``).
+The unknowns are ordered by segment and the equations interleaved with them, so the
+system is banded (10 sub-, 4 super-diagonals) and solved by LAPACK's banded LU
+(``gbtrf``/``gbtrs``): time and memory grow linearly with the number of waypoints.
+Coefficients are solved in the normalised time s = τ/h_i ∈ [0, 1] of each piece, with
+the continuity rows scaled by the shorter neighbour's duration, so that the system
+stays well conditioned for any overall time scale.
 
 The time allocation (``min_snap_profile``):
-  1. initial durations from a speed plan at the waypoints (``trajectories._knot_speeds``:
-     at rest at both ends, ≤ v_max, ≤ sqrt(a/κ) at a bend of curvature κ);
-  2. fit, then for each segment its peak ratio r_i = max(v_peak/v_max, sqrt(a_peak/a_max))
-     (dense samples); scaling every duration by α = max_i r_i makes the whole trajectory
-     meet both limits exactly (a uniform time scale leaves the normalised coefficients
-     unchanged and divides speeds by α and accelerations by α²);
-  3. to shorten the flight, segments well below the limit are shortened,
-     h_i ← h_i·(r_i/α)^½, and the fit repeated (up to ``MAX_ALLOCATION_ITERATIONS``
-     times) while the scaled total time α·Σh_i falls; the shortest one is kept;
-  4. the final α comes from the *exact* extrema of every piece (roots of v·a and of
-     a·j, ``peak_speed_and_acceleration``), times (1 + 1e-9), so both limits hold on the
-     returned trajectory, with the binding one met to within 1e-9 of its value.
+  1. *Shapes*: for each L on a ladder of powers of √2 spanning the path's length scales
+     (``shape_ladder``), the relative segment durations allocated for v_max = 1 m/s,
+     a_max = 1/L m/s² (``allocate_durations``: a speed plan at the waypoints, then the
+     minimum of the scale-free snap cost within ``ALLOCATION_FREEDOM`` of it). By time
+     scaling, a plan depends on (v_max, a_max) only through L = v_max²/a_max.
+  2. A shape of unit total time with exact peak speed V and acceleration A flies at
+     (v_max, a_max) in max(V/v_max, sqrt(A/a_max)) s: the fastest shape is taken and
+     scaled by that factor times (1 + 1e-9), from the *exact* extrema of every piece
+     (roots of v·a and of a·j), so both limits hold on the returned trajectory, the
+     binding one to within 1e-9 of its value.
+  The shapes depend on the waypoints alone and each one's time falls as either limit
+  grows: raising v_max or a_max never makes the reference slower.
 
-Waypoints closer than the fit can handle are an error (``ValueError`` naming
-``waypoints``): coincident consecutive waypoints (the fit passes through every one at a
-distinct time), and a segment shorter than ``MIN_SEGMENT_RATIO`` of a neighbouring one
-(its duration would be so much shorter than its neighbour's that the continuity
-conditions of six derivatives lose all precision).
+Waypoints: repeated consecutive ones (closer than 1e-9 m) are passed once, at the time of
+the first (as ``bang_bang_profile`` does); out-and-back moves and closed loops are flown
+like any other. A segment shorter than ``MIN_SEGMENT_RATIO`` of a neighbouring one is an
+error naming its waypoints (its duration would be so much shorter than its neighbour's
+that the continuity conditions of six derivatives lose all precision), and so are more
+than ``MAX_MIN_SNAP_WAYPOINTS`` waypoints (limit documented in drake_quad.io.work_limits).
 """
 
 from __future__ import annotations
 
+import functools
 import math
+from fractions import Fraction
 
 import numpy as np
-import scipy.sparse as sp
-import scipy.sparse.linalg as spla
 from pydrake.polynomial import Polynomial
 from pydrake.trajectories import PiecewisePolynomial
+from scipy.linalg import lapack
 
 from drake_quad.io import validation as v
-from drake_quad.reference.trajectories import ReferenceTrajectory, _knot_speeds, _snap_to_breaks
+from drake_quad.io import work_limits as limits
+from drake_quad.reference.polynomial_peaks import exact_peaks, peak_speed_and_acceleration
+from drake_quad.reference.reference_trajectory import ReferenceTrajectory, snap_to_breaks
+from drake_quad.reference.speed_plan import knot_speeds
 
 __all__ = [
-    "DEGREE",
     "ALLOCATION_FREEDOM",
+    "DEGREE",
+    "MAX_ALLOCATION_EVALUATIONS",
     "MAX_ALLOCATION_ITERATIONS",
+    "MAX_SHAPES",
+    "MAX_SHAPE_WORK",
     "MIN_SEGMENT_RATIO",
+    "allocate_durations",
     "min_snap_polynomial",
     "min_snap_profile",
     "peak_speed_and_acceleration",
+    "shape_ladder",
+    "snap_cost",
 ]
 
 DEGREE = 7  # polynomial degree of each piece
 _NC = DEGREE + 1  # coefficients per piece and axis
 MIN_SEGMENT_RATIO = 1e-2  # shortest segment length / its longer neighbour's
 MAX_ALLOCATION_ITERATIONS = 50
+MAX_ALLOCATION_EVALUATIONS = 200  # of the snap cost per allocation (backtracking included): bounds the work
 ALLOCATION_FREEDOM = 1.5  # each duration stays within this factor of the speed plan's (relative to the others)
+MAX_SHAPES = 32  # allocations on the ladder of L = v_max²/a_max
+MAX_SHAPE_WORK = 30_000  # waypoints × shapes: a long path gets fewer shapes
 _LIMIT_MARGIN = 1e-9  # the final time scale is the exact one times (1 + this)
 _COINCIDENT = 1e-9  # m: consecutive waypoints closer than this coincide
-_SAMPLES_PER_PIECE = 24  # samples of each piece in the allocation loop (the final check is exact)
+_SAMPLES_PER_PIECE = 24  # samples of each piece in the allocation loop (the final scale is exact)
 _FIT_TOLERANCE = 1e-7  # relative residual of the linear system above which the fit is refused
 
 
-def _check_waypoints(waypoints) -> np.ndarray:
+# -- waypoints --------------------------------------------------------------------------------------
+
+def _segment_lengths(w: np.ndarray) -> np.ndarray:
+    return np.linalg.norm(np.diff(w, axis=0), axis=1)
+
+
+def _check_spacing(w: np.ndarray, index: np.ndarray) -> None:
+    """Refuse a segment much shorter than a neighbour (``index``: each row's first original
+    waypoint; a segment starts at the last repeat of its first row)."""
+    lengths = _segment_lengths(w)
+    neighbour = np.maximum(np.concatenate([[0.0], lengths[:-1]]), np.concatenate([lengths[1:], [0.0]]))
+    short = np.flatnonzero(lengths < MIN_SEGMENT_RATIO * neighbour)
+    if short.size:
+        i = int(short[0])
+        a, b = int(index[i + 1]) - 1, int(index[i + 1])
+        raise ValueError(
+            f"waypoints: segment {a}→{b} is {lengths[i]:.3g} m long, less than {MIN_SEGMENT_RATIO:g} of its "
+            f"neighbour ({neighbour[i]:.3g} m); the min_snap fit would be ill-conditioned there: drop or merge "
+            f"waypoint {b if i + 1 < len(lengths) else a}, or resample the path more evenly")
+
+
+def _distinct_waypoints(waypoints) -> tuple[np.ndarray, np.ndarray]:
+    """The waypoints without consecutive repeats, and the row of each original waypoint in them."""
     w = v.points("waypoints", waypoints, min_rows=2)
-    lengths = np.linalg.norm(np.diff(w, axis=0), axis=1)
-    for i, length in enumerate(lengths):
-        if length <= _COINCIDENT:
-            raise ValueError(
-                f"waypoints: waypoints {i} and {i + 1} coincide ({length:.3g} m apart); min_snap passes through "
-                "every waypoint at its own time, so remove the repeat (bang_bang and smooth skip repeats)")
-    for i, length in enumerate(lengths):
-        neighbour = max(lengths[i - 1] if i > 0 else 0.0, lengths[i + 1] if i + 1 < len(lengths) else 0.0)
-        if length < MIN_SEGMENT_RATIO * neighbour:
-            raise ValueError(
-                f"waypoints: segment {i}→{i + 1} is {length:.3g} m long, less than {MIN_SEGMENT_RATIO:g} of its "
-                f"neighbour ({neighbour:.3g} m); the min_snap fit would be ill-conditioned there: drop or merge "
-                f"waypoint {i + 1 if i + 1 < len(lengths) else i}, or resample the path more evenly")
+    limits.check(limits.MAX_MIN_SNAP_WAYPOINTS, len(w), "waypoints", what=f"{len(w):,} waypoints for min_snap",
+                 hint="subsample the path (path.subsample), or use the bang_bang or smooth profile")
+    keep = np.concatenate([[True], _segment_lengths(w) > _COINCIDENT])
+    if keep.sum() < 2:
+        raise ValueError("waypoints: all waypoints coincide; use constant_reference for a fixed target")
+    _check_spacing(w[keep], np.flatnonzero(keep))
+    return w[keep], np.cumsum(keep) - 1
+
+
+def _check_fit_waypoints(waypoints) -> np.ndarray:
+    """Waypoints for a fit with given durations: one duration per segment, so no repeats."""
+    w = v.points("waypoints", waypoints, min_rows=2)
+    lengths = _segment_lengths(w)
+    same = np.flatnonzero(lengths <= _COINCIDENT)
+    if same.size:
+        i = int(same[0])
+        raise ValueError(
+            f"waypoints: waypoints {i} and {i + 1} coincide ({lengths[i]:.3g} m apart); min_snap_polynomial "
+            "passes through every waypoint at its own time, so remove the repeat (min_snap_profile skips repeats)")
+    _check_spacing(w, np.arange(len(w)))
     return w
 
 
+# -- the fit: one banded linear system -------------------------------------------------------------
+
 _PERM = np.array([[math.perm(k, d) for k in range(_NC)] for d in range(_NC)], dtype=float)  # d/ds^d of s^k at 1
-_FACT = np.array([math.factorial(d) for d in range(_NC)], dtype=float)
-_ORDERS = np.arange(1, DEGREE)  # continuity orders 1…6 at interior waypoints
 
 
-def _continuity_layout(S: int):
-    """Row indices (S−1, 6) of the continuity conditions, after 2S interpolation and 6 rest rows."""
-    return 2 * S + 6 + np.arange((S - 1) * (DEGREE - 1)).reshape(S - 1, DEGREE - 1)
-
-
-def _system(h: np.ndarray) -> sp.csc_matrix:
-    """The square system of the fit for durations h (S,), unknowns a[i, k] at 8i + k
-    (normalised coefficients: p_i(s) = Σ_k a_ik s^k, s = τ/h_i).
-
-    Rows: p_i(0) = w_i and p_i(1) = w_{i+1} (2 per piece); ṗ, p̈, p⃛ zero at s = 0 of the
-    first and s = 1 of the last piece (6); at each interior waypoint i, for d = 1…6,
-    c·[h_{i−1}^−d Σ_k k!/(k−d)!/d! a_{i−1,k} − h_i^−d a_{i,d}] = 0 with c = min(h_{i−1}, h_i)^d
-    (the d-th time derivatives of both pieces agree; the scale c keeps the row O(1)).
-    """
-    S = len(h)
-    rows, cols, vals = [], [], []
-    seg = np.arange(S)
-    rows += [2 * seg, np.repeat(2 * seg + 1, _NC)]
-    cols += [_NC * seg, (_NC * seg[:, None] + np.arange(_NC)).ravel()]
-    vals += [np.ones(S), np.ones(S * _NC)]
-    for n, d in enumerate((1, 2, 3)):
-        r0 = 2 * S + 2 * n
-        rows += [np.array([r0]), np.full(_NC - d, r0 + 1)]
-        cols += [np.array([d]), _NC * (S - 1) + np.arange(d, _NC)]
-        vals += [np.ones(1), _PERM[d, d:] / _FACT[d]]
-    if S > 1:
-        r = _continuity_layout(S)  # (S−1, 6)
-        h_left, h_right = h[:-1, None], h[1:, None]
-        c = np.minimum(h_left, h_right) ** _ORDERS
-        left = (c / h_left**_ORDERS)[:, :, None] * (_PERM[_ORDERS] / _FACT[_ORDERS, None])[None]  # (S−1, 6, 8)
-        rows += [np.repeat(r.ravel(), _NC), r.ravel()]
-        cols += [(_NC * seg[:-1, None, None] + np.arange(_NC)[None, None, :] + 0 * _ORDERS[None, :, None]).ravel(),
-                 (_NC * seg[1:, None] + _ORDERS[None, :]).ravel()]
-        vals += [left.ravel(), (-c / h_right**_ORDERS).ravel()]
-    n = _NC * S
-    return sp.csc_matrix((np.concatenate(vals), (np.concatenate(rows), np.concatenate(cols))), shape=(n, n))
-
-
-def _rhs(w: np.ndarray) -> np.ndarray:
-    S = len(w) - 1
-    b = np.zeros((_NC * S, 3))
-    b[0 : 2 * S : 2] = w[:-1]
-    b[1 : 2 * S : 2] = w[1:]
-    return b
+def _hermite_basis() -> tuple[np.ndarray, np.ndarray]:
+    """(H, M) (8×8 each) with a = H·q and q = M·a: the normalised coefficients a of the
+    degree-7 piece whose s-derivatives 0…3 at s = 0 and at s = 1 are q (q_d = h^d × the d-th
+    time derivative)."""
+    M = [[Fraction(0)] * _NC for _ in range(_NC)]
+    for d in range(4):
+        M[d][d] = Fraction(math.factorial(d))
+        M[4 + d] = [Fraction(math.perm(k, d)) for k in range(_NC)]
+    M_exact = [row[:] for row in M]
+    inverse = [[Fraction(int(i == j)) for j in range(_NC)] for i in range(_NC)]
+    for col in range(_NC):  # Gauss–Jordan in exact arithmetic: H's entries are small rationals
+        pivot = next(r for r in range(col, _NC) if M[r][col] != 0)
+        M[col], M[pivot], inverse[col], inverse[pivot] = M[pivot], M[col], inverse[pivot], inverse[col]
+        scale = M[col][col]
+        M[col] = [x / scale for x in M[col]]
+        inverse[col] = [x / scale for x in inverse[col]]
+        for r in range(_NC):
+            if r != col and M[r][col] != 0:
+                f = M[r][col]
+                M[r] = [x - f * y for x, y in zip(M[r], M[col])]
+                inverse[r] = [x - f * y for x, y in zip(inverse[r], inverse[col])]
+    return np.array(inverse, dtype=float), np.array(M_exact, dtype=float)
 
 
 def _snap_gram() -> np.ndarray:
@@ -147,138 +171,143 @@ def _snap_gram() -> np.ndarray:
     return G
 
 
+_HERMITE, _ENDS = _hermite_basis()
 _GRAM = _snap_gram()
+_KERNEL = _HERMITE.T @ _GRAM @ _HERMITE  # snap of one piece: h⁻⁷ qᵀ K q
+_POWERS = np.array([0, 1, 2, 3, 0, 1, 2, 3])  # q = h^_POWERS ∘ u, u = [p, v, a, j] at both ends
+_FREE_START, _FREE_END, _POSITIONS = slice(1, 4), slice(5, 8), [0, 4]
+_KD = 5  # super-diagonals of the block-tridiagonal (3×3 blocks) system
 
 
-def _solve(w: np.ndarray, h: np.ndarray):
-    """(coefficients (8S, 3), the factorised system) of the fit for durations h."""
-    A = _system(h)
-    b = _rhs(w)
-    lu = spla.splu(A)
-    x = lu.solve(b)
-    residual = np.abs(A @ x - b).max()
-    if not np.all(np.isfinite(x)) or residual > _FIT_TOLERANCE * max(1.0, np.abs(b).max()):
-        raise ValueError(
-            f"waypoints: the min_snap fit is numerically singular for these segment durations (residual "
-            f"{residual:.3g}); resample the path more evenly")
-    return x, lu
+def _piece_weights(h: np.ndarray) -> np.ndarray:
+    """Q (S, 8, 8) with the snap of piece i = u_iᵀ Q_i u_i per axis, u_i its end data in time units."""
+    scale = _scales(h) * h[:, None] ** -3.5  # h⁻⁷ split between the two sides
+    return scale[:, :, None] * scale[:, None, :] * _KERNEL[None]
+
+
+def _scales(h: np.ndarray) -> np.ndarray:
+    """h^_POWERS (S, 8): 1, h, h², h³ twice."""
+    powers = np.stack([np.ones_like(h), h, h * h, h * h * h], axis=1)
+    return np.concatenate([powers, powers], axis=1)
+
+
+def _free_derivatives(w: np.ndarray, Q: np.ndarray) -> np.ndarray:
+    """Velocity, acceleration and jerk (S+1, 3 derivatives, 3 axes) at every waypoint that
+    minimise the total snap: zero at both ends (rest), and at the interior waypoints the
+    solution of the block-tridiagonal SPD system ∂J/∂x = 0, by LAPACK's banded Cholesky
+    (dpbtrf/dpbtrs) after a Jacobi scaling. A ValueError if it is numerically singular."""
+    S = len(Q)
+    out = np.zeros((S + 1, 3, 3))
+    if S == 1:
+        return out
+    ends = Q[:-1, _FREE_END, _FREE_END]      # (S−1, 3, 3): waypoint k as the end of piece k−1
+    starts = Q[1:, _FREE_START, _FREE_START]  # ... and as the start of piece k
+    diagonal = ends + starts
+    coupling = Q[1:-1, _FREE_START, _FREE_END]  # (S−2, 3, 3): waypoints k and k + 1 (piece k)
+    p = w[:, None, :]  # (S+1, 1, 3)
+    rhs = -(Q[:-1, _FREE_END][:, :, _POSITIONS] @ np.concatenate([p[:-2], p[1:-1]], 1)
+            + Q[1:, _FREE_START][:, :, _POSITIONS] @ np.concatenate([p[1:-1], p[2:]], 1))
+    n = 3 * (S - 1)
+    jacobi = 1.0 / np.sqrt(np.einsum("kaa->ka", diagonal).ravel())
+    band = np.zeros((_KD + 1, n))  # upper storage: A[i, j] at band[kd + i − j, j]; unknown 3k + a
+    blocks = band.reshape(_KD + 1, S - 1, 3)
+    for a in range(3):
+        for b in range(3):
+            if a <= b:
+                blocks[_KD + a - b, :, b] = diagonal[:, a, b]
+            blocks[_KD + a - b - 3, 1:, b] = coupling[:, a, b]
+    band *= jacobi[None, :]
+    for offset in range(min(_KD + 1, n)):  # row scaling of each diagonal: A[i, j]·s_i·s_j
+        band[_KD - offset, offset:] *= jacobi[: n - offset]
+    b = rhs.reshape(n, 3) * jacobi[:, None]
+    factor, info = lapack.dpbtrf(band)
+    if info != 0:
+        raise ValueError("waypoints: the min_snap fit is numerically singular for these segment durations; "
+                         "resample the path more evenly")
+    y, _ = lapack.dpbtrs(factor, b)
+    residual = _band_residual(band, y, b)
+    if not residual <= _FIT_TOLERANCE * max(1.0, np.abs(b).max()):
+        raise ValueError(f"waypoints: the min_snap fit is numerically singular for these segment durations "
+                         f"(residual {residual:.3g}); resample the path more evenly")
+    out[1:-1] = (y * jacobi[:, None]).reshape(S - 1, 3, 3)
+    return out
+
+
+def _band_residual(band: np.ndarray, x: np.ndarray, b: np.ndarray) -> float:
+    """max |A·x − b| for a symmetric A in upper band storage."""
+    ax = band[_KD][:, None] * x
+    for offset in range(1, min(_KD + 1, len(x))):
+        upper = band[_KD - offset, offset:][:, None]  # A[j − offset, j]
+        ax[:-offset] += upper * x[offset:]
+        ax[offset:] += upper * x[:-offset]
+    return float(np.abs(ax - b).max())
+
+
+def _end_data(w: np.ndarray, derivatives: np.ndarray) -> np.ndarray:
+    """u (S, 8, 3): [p, v, a, j] at the start and at the end of every piece, per axis."""
+    at = np.concatenate([w[:, None, :], derivatives], axis=1)  # (S+1, 4, 3)
+    return np.concatenate([at[:-1], at[1:]], axis=1)
+
+
+def _solve(w: np.ndarray, h: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+    """(u (S, 8, 3) the end data of every piece, Q (S, 8, 8) the pieces' snap weights)."""
+    Q = _piece_weights(h)
+    return _end_data(w, _free_derivatives(w, Q)), Q
 
 
 def _fit(w: np.ndarray, h: np.ndarray) -> np.ndarray:
     """Normalised coefficients (S, 3, 8) of the minimum-snap fit for durations h."""
-    x, _ = _solve(w, h)
-    return x.reshape(len(h), _NC, 3).transpose(0, 2, 1)
+    u, _ = _solve(w, h)
+    q = u * _scales(h)[:, :, None]
+    a = _HERMITE @ q
+    a += _HERMITE @ (q - _ENDS @ a)  # one refinement step:
+    return a.transpose(0, 2, 1)  # the end conditions (rest at both ends) then hold to rounding
 
 
 def snap_cost(w: np.ndarray, h: np.ndarray, *, gradient: bool = False):
     """J(h) = ∫‖p⁽⁴⁾‖² dt of the fit through w (M×3, m) for durations h (S,), m²/s⁷, and
-    optionally dJ/dh (S,) by the adjoint of the fit's linear system (one extra solve).
+    optionally dJ/dh (S,).
 
-    Per piece, in the normalised time, J_i = h_i⁻⁷ Σ_axes a_iᵀ G a_i. With A(h)·x = b the
-    fit, dJ/dh = ∂J/∂h − λᵀ (∂A/∂h) x with Aᵀλ = ∂J/∂x; only the continuity rows depend
-    on h (their scale c does not matter: those rows vanish at the solution).
+    Per piece, J_i = h_i⁻⁷ qᵀ K q with q its end data scaled by h_i^d. J(h) is the minimum
+    over the free derivatives at the interior waypoints, so (envelope theorem) dJ/dh_i is
+    the partial derivative of piece i's snap at the optimal end data: −7J_i/h_i +
+    2h_i⁻⁷ q'ᵀ K q, q' = ∂q/∂h_i.
     """
-    x, lu = _solve(w, h)
-    S = len(h)
-    a = x.reshape(S, _NC, 3)  # [segment, k, axis]
-    Ga = np.einsum("jk,skx->sjx", _GRAM, a)
-    quad = np.einsum("sjx,sjx->s", a, Ga)
-    J = float(np.sum(quad / h**7))
+    u, Q = _solve(w, h)
+    per_piece = np.sum(u * (Q @ u), axis=(1, 2))
+    J = float(per_piece.sum())
     if not gradient:
         return J
-    dJ_dx = (2.0 * Ga / h[:, None, None] ** 7).reshape(_NC * S, 3)
-    lam = lu.solve(dJ_dx, trans="T")
-    grad = -7.0 * quad / h**8
-    if S > 1:
-        r = _continuity_layout(S)
-        d = _ORDERS[None, :]
-        h_left, h_right = h[:-1, None], h[1:, None]
-        c = np.minimum(h_left, h_right) ** d
-        left_sum = np.einsum("dk,skx->sdx", _PERM[_ORDERS] / _FACT[_ORDERS, None], a[:-1])  # (S−1, 6, 3)
-        right_val = a[1:, _ORDERS, :]  # (S−1, 6, 3)
-        lam_r = lam[r]  # (S−1, 6, 3)
-        grad[:-1] -= np.sum(np.sum(lam_r * left_sum, axis=2) * (-d * c / h_left ** (d + 1)), axis=1)
-        grad[1:] -= np.sum(np.sum(lam_r * right_val, axis=2) * (d * c / h_right ** (d + 1)), axis=1)
+    scale = _scales(h)
+    d_scale = np.zeros_like(scale)  # d/dh of 1, h, h², h³
+    d_scale[:, [1, 5]] = 1.0
+    d_scale[:, [2, 6]] = 2.0 * h[:, None]
+    d_scale[:, [3, 7]] = 3.0 * h[:, None] ** 2
+    q, dq = u * scale[:, :, None], u * d_scale[:, :, None]
+    grad = -7.0 * per_piece / h + 2.0 * h**-7.0 * np.sum(dq * (_KERNEL @ q), axis=(1, 2))
     return J, grad
 
 
 def _to_polynomial(a: np.ndarray, h: np.ndarray, start_time: float) -> PiecewisePolynomial:
     """A PiecewisePolynomial in Drake's local time τ = t − t_i: c_k = a_k / h_i^k."""
     breaks = start_time + np.concatenate([[0.0], np.cumsum(h)])
-    scale = h[:, None, None] ** -np.arange(_NC)[None, None, :]
-    c = a * scale
+    c = a * h[:, None, None] ** -np.arange(_NC)[None, None, :]
     polys = [np.array([[Polynomial(c[i, j])] for j in range(3)]) for i in range(len(h))]
     return PiecewisePolynomial(polys, breaks.tolist())
 
 
 def min_snap_polynomial(waypoints, durations, *, start_time: float = 0.0) -> PiecewisePolynomial:
-    """The minimum-snap trajectory (3×1, m) through ``waypoints`` (M×3, m) with the given
-    segment ``durations`` (M−1,) s (each > 0), at rest at both ends; pieces of degree 7,
-    C⁶ at interior waypoints, starting at ``start_time`` (s)."""
-    w = _check_waypoints(waypoints)
+    """The minimum-snap trajectory (3×1, m) through ``waypoints`` (M×3, m, consecutive ones
+    distinct) with the given segment ``durations`` (M−1,) s (each > 0), at rest at both
+    ends; pieces of degree 7, C⁶ at interior waypoints, starting at ``start_time`` (s)."""
+    w = _check_fit_waypoints(waypoints)
     h = np.array(v.finite_vector("durations", durations, len(w) - 1))
     if np.any(h <= 0.0):
         raise ValueError("durations: every segment duration must be > 0 s")
     return _to_polynomial(_fit(w, h), h, v.real_scalar("start_time", start_time))
 
 
-def _sampled_peaks(a: np.ndarray, h: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
-    """Per-piece peak speed and acceleration norm from dense samples, (S,) each."""
-    s = np.linspace(0.0, 1.0, _SAMPLES_PER_PIECE)
-    k = np.arange(_NC)
-    d1 = np.where(k >= 1, k * s[:, None] ** np.maximum(k - 1, 0), 0.0)  # (n, 8)
-    d2 = np.where(k >= 2, k * (k - 1) * s[:, None] ** np.maximum(k - 2, 0), 0.0)
-    vel = np.einsum("ijk,nk->inj", a, d1) / h[:, None, None]
-    acc = np.einsum("ijk,nk->inj", a, d2) / h[:, None, None] ** 2
-    return np.linalg.norm(vel, axis=2).max(axis=1), np.linalg.norm(acc, axis=2).max(axis=1)
-
-
-def _poly_derivative(c: np.ndarray) -> np.ndarray:
-    """Coefficients (ascending, last axis) of the derivative."""
-    k = np.arange(1, c.shape[-1])
-    return c[..., 1:] * k
-
-
-def _inner_product_poly(f: np.ndarray, g: np.ndarray) -> np.ndarray:
-    """Σ_axes f_j(τ)·g_j(τ) as ascending coefficients, for f, g (3, n) and (3, m)."""
-    return sum(np.convolve(f[j], g[j]) for j in range(f.shape[0]))
-
-
-def _piece_maximum(c: np.ndarray, h: float) -> float:
-    """max over τ ∈ [0, h] of ‖c(τ)‖ for a polynomial vector c (3, n): at an end or at a
-    real root of d/dτ ‖c‖²/2 = c·c'."""
-    crit = _inner_product_poly(c, _poly_derivative(c)) if c.shape[-1] > 1 else np.zeros(1)
-    taus = [0.0, h]
-    trimmed = np.trim_zeros(crit[::-1], "f")  # descending, leading zeros dropped
-    if trimmed.size > 1:
-        roots = np.roots(trimmed)
-        taus += [r.real for r in roots if abs(r.imag) <= 1e-7 * max(1.0, h) and 0.0 < r.real < h]
-    taus = np.array(taus)
-    values = np.stack([np.polynomial.polynomial.polyval(taus, c[j]) for j in range(c.shape[0])])
-    return float(np.linalg.norm(values, axis=0).max())
-
-
-def peak_speed_and_acceleration(trajectory: PiecewisePolynomial, *, segments=None) -> tuple[float, float]:
-    """The exact maximum speed (m/s) and acceleration norm (m/s²) of a 3×1 piecewise
-    polynomial: per piece, the largest of its values at the ends and at the real roots
-    of v·a (speed) and of a·j (acceleration) inside the piece. ``segments`` restricts
-    it to some pieces (indices)."""
-    v_best = a_best = 0.0
-    indices = range(trajectory.get_number_of_segments()) if segments is None else segments
-    for i in indices:
-        mat = trajectory.getPolynomialMatrix(i)
-        coeffs = [np.asarray(mat[j, 0].GetCoefficients(), dtype=float) for j in range(3)]
-        n = max(len(c) for c in coeffs)
-        c = np.zeros((3, max(n, 2)))
-        for j, cj in enumerate(coeffs):
-            c[j, : len(cj)] = cj
-        vel = _poly_derivative(c)
-        acc = _poly_derivative(vel) if vel.shape[-1] > 1 else np.zeros((3, 1))
-        h = trajectory.duration(i)
-        v_best = max(v_best, _piece_maximum(vel, h))
-        a_best = max(a_best, _piece_maximum(acc, h))
-    return v_best, a_best
-
+# -- the time allocation ---------------------------------------------------------------------------
 
 def _ramp_speed(distance: np.ndarray, v_cruise: float, a_peak: float) -> np.ndarray:
     """Speed (m/s) at a distance (m) from rest along a ramp whose speed is the quintic
@@ -294,43 +323,60 @@ def _ramp_speed(distance: np.ndarray, v_cruise: float, a_peak: float) -> np.ndar
 
 def _initial_durations(w: np.ndarray, v_max: float, a_max: float) -> np.ndarray:
     """The speed plan's durations (S,) s: a speed at each waypoint, the smallest of
-    ``trajectories._knot_speeds`` (≤ v_max, ≤ sqrt(a/κ) at a bend of curvature κ, reachable
-    with a constant acceleration) and of a smooth ramp from rest at each end
-    (``_ramp_speed``; tangential and centripetal parts get a_max/√2 each); each chord
-    takes 2Δs/(v_i + v_{i+1}), the two end chords 4Δs/v (the ramp starts as v ∝ s^¾)."""
-    ds = np.linalg.norm(np.diff(w, axis=0), axis=1)
+    ``speed_plan.knot_speeds`` (≤ v_max, ≤ sqrt(a/κ) at a bend of curvature κ, zero where
+    the path turns back, reachable with a constant acceleration) and of a smooth ramp from
+    rest at each end (``_ramp_speed``; tangential and centripetal parts get a_max/√2 each);
+    each chord takes 2Δs/(v_i + v_{i+1}), the two end chords 4Δs/v (the ramp starts as
+    v ∝ s^¾), and never longer than a smooth rest-to-rest move (which also times a chord
+    between two stops)."""
+    ds = _segment_lengths(w)
     a_part = a_max / math.sqrt(2.0)
     arc = np.concatenate([[0.0], np.cumsum(ds)])
     speed = np.minimum.reduce([
-        _knot_speeds(w, v_max=v_max, a_tangential=a_part, a_normal=a_part),
+        knot_speeds(w, v_max=v_max, a_tangential=a_part, a_normal=a_part),
         _ramp_speed(arc, v_max, a_part),
         _ramp_speed(arc[-1] - arc, v_max, a_part),
     ])
-    with np.errstate(divide="ignore"):
+    rest_to_rest = 2.0 * 15.0 / 8.0 * np.sqrt(ds / (2.0 * a_part))
+    with np.errstate(divide="ignore", invalid="ignore"):
         h = 2.0 * ds / (speed[:-1] + speed[1:])
-    if len(ds) == 1:
-        return np.array([2.0 * 15.0 / 8.0 * math.sqrt(ds[0] / (2.0 * a_part))])  # one rest-to-rest piece
-    h[0], h[-1] = 4.0 * ds[0] / speed[1], 4.0 * ds[-1] / speed[-2]
-    return h
+        if len(ds) > 1:
+            h[0], h[-1] = 4.0 * ds[0] / speed[1], 4.0 * ds[-1] / speed[-2]
+    return np.where(np.isfinite(h), np.minimum(h, rest_to_rest), rest_to_rest)
 
 
-def _ratios(a, h, v_max, a_max) -> np.ndarray:
-    vp, ap = _sampled_peaks(a, h)
-    return np.maximum(vp / v_max, np.sqrt(ap / a_max))
+def _sampled_ratios(a: np.ndarray, h: np.ndarray, v_max: float, a_max: float) -> np.ndarray:
+    """Per piece max(v_peak/v_max, sqrt(a_peak/a_max)) from dense samples, (S,)."""
+    s = np.linspace(0.0, 1.0, _SAMPLES_PER_PIECE)
+    k = np.arange(_NC)
+    d1 = np.where(k >= 1, k * s[:, None] ** np.maximum(k - 1, 0), 0.0)  # (n, 8)
+    d2 = np.where(k >= 2, k * (k - 1) * s[:, None] ** np.maximum(k - 2, 0), 0.0)
+    vel = np.linalg.norm(np.einsum("ijk,nk->inj", a, d1), axis=2).max(axis=1) / h
+    acc = np.linalg.norm(np.einsum("ijk,nk->inj", a, d2), axis=2).max(axis=1) / h**2
+    return np.maximum(vel / v_max, np.sqrt(acc / a_max))
 
 
 def _projected_descent(objective, y0, lower, upper, *, max_iterations: int = MAX_ALLOCATION_ITERATIONS):
     """Minimise objective(y) → (f, ∇f) over the box [lower, upper]: projected gradient
     steps of Barzilai–Borwein length with an Armijo backtracking safeguard. (Elementwise
     numpy only: scipy's L-BFGS-B calls BLAS, whose threads slow it 50× on a busy 2-core
-    machine.) Stops when a step lowers f by less than 1e-9 or after max_iterations."""
+    machine.) Stops when a step lowers f by less than 1e-9, after max_iterations, or once
+    MAX_ALLOCATION_EVALUATIONS evaluations of the objective are spent."""
+    budget = [MAX_ALLOCATION_EVALUATIONS]
+
+    def evaluate(y):
+        budget[0] -= 1
+        return objective(y)
+
     y = np.clip(y0, lower, upper)
-    f, g = objective(y)
+    f, g = evaluate(y)
     step = 0.1 / max(float(np.abs(g).max()), 1e-12)
     for _ in range(max_iterations):
         for _ in range(30):  # backtracking
+            if budget[0] <= 0:
+                return y
             y_new = np.clip(y - step * g, lower, upper)
-            f_new, g_new = objective(y_new)
+            f_new, g_new = evaluate(y_new)
             if f_new <= f - 1e-4 * float(g @ (y - y_new)):
                 break
             step *= 0.5
@@ -348,19 +394,29 @@ def _projected_descent(objective, y0, lower, upper, *, max_iterations: int = MAX
 
 
 def allocate_durations(w: np.ndarray, *, v_max: float, a_max: float) -> np.ndarray:
-    """Segment durations (S,) s of the minimum-snap allocation (steps 1–3 of the module
-    docstring), before the final exact scaling to the limits.
+    """Segment durations (S,) s of the minimum-snap allocation for one (v_max, a_max), scaled
+    so that their sampled peaks meet the limits (``min_snap_profile`` then scales exactly).
 
     The relative durations minimise the scale-free snap cost F(h) = J(h)·(Σh)⁷ (J of
     ``snap_cost``; J(αh) = α⁻⁷J(h), so F depends only on how the time is shared out):
     projected gradient descent on log h with the exact gradient of ``snap_cost``, from the
-    speed plan's durations and within a factor ``ALLOCATION_FREEDOM`` of them (unbounded,
-    the smoothing would trade the plan's time efficiency away: it slows the zigzag path
-    from 103 s to 220 s, all of it spent in its corners). Then one uniform scale puts the
-    sampled peaks at the limits.
+    speed plan's durations (``_initial_durations``) and within a factor
+    ``ALLOCATION_FREEDOM`` of them (docs/choices.md says why the box is there).
     """
-    h0 = _initial_durations(w, v_max, a_max)
-    y0 = np.log(h0 / h0.mean())  # F is scale-free: work near unit durations
+    w = np.asarray(w, dtype=float)
+    h = np.exp(_allocated_log_durations(w, _initial_durations(w, v_max, a_max)))
+    return h * float(_sampled_ratios(_fit(w, h), h, v_max, a_max).max())
+
+
+def _allocated_log_durations(w: np.ndarray, plan: np.ndarray, start: np.ndarray | None = None) -> np.ndarray:
+    """log h of the allocation within the box around the speed ``plan`` (see
+    allocate_durations), descending from ``start`` (log durations of a neighbouring
+    allocation, for fewer iterations) or from the plan."""
+    y0 = np.log(plan / plan.mean())  # F is scale-free: work near unit durations
+    if len(plan) == 1:
+        return y0
+    if start is not None:
+        start = start - start.mean() + y0.mean()
 
     def objective(y):
         h = np.exp(y)
@@ -372,10 +428,56 @@ def allocate_durations(w: np.ndarray, *, v_max: float, a_max: float) -> np.ndarr
         # log F = log J + 7 log T, and its gradient with respect to y = log h.
         return math.log(J) + 7.0 * math.log(T), h * (g / J + 7.0 / T)
 
-    y = _projected_descent(objective, y0, y0 - math.log(ALLOCATION_FREEDOM), y0 + math.log(ALLOCATION_FREEDOM))
-    h = np.exp(y)
-    r = _ratios(_fit(w, h), h, v_max, a_max)
-    return h * float(r.max())
+    width = math.log(ALLOCATION_FREEDOM)
+    return _projected_descent(objective, y0 if start is None else start, y0 - width, y0 + width)
+
+
+def shape_ladder(w: np.ndarray) -> np.ndarray:
+    """The values of L = v_max²/a_max (m) at which ``min_snap_profile`` allocates a shape:
+    powers of √2 from a quarter of the path's shortest feature (segment, or radius of a
+    bend; turning back is not a bend) to twice its length, beyond which the speed plan no
+    longer changes its shape; at most ``MAX_SHAPES``, and at most ``MAX_SHAPE_WORK`` /
+    waypoints (but 4) for a long path (then every k-th power, 1 m kept)."""
+    ds = _segment_lengths(w)
+    features = [ds.min()]
+    if len(w) > 2:
+        a, b = np.diff(w, axis=0)[:-1], np.diff(w, axis=0)[1:]
+        chord = np.linalg.norm(w[2:] - w[:-2], axis=1)
+        cross = np.linalg.norm(np.cross(a, b), axis=1)
+        with np.errstate(divide="ignore", invalid="ignore"):
+            radius = ds[:-1] * ds[1:] * chord / (2.0 * cross)
+        radius = radius[np.isfinite(radius) & (radius > 0.0)]
+        if radius.size:
+            features.append(radius.min())
+    lo, hi = math.floor(2.0 * math.log2(0.25 * min(features))), math.ceil(2.0 * math.log2(2.0 * ds.sum()))
+    most = max(4, min(MAX_SHAPES, MAX_SHAPE_WORK // len(w)))
+    step = max(1, math.ceil((hi - lo + 1) / most))
+    exponents = [j for j in range(lo, hi + 1) if j % step == 0] or [lo]
+    return 2.0 ** (np.array(exponents, dtype=float) / 2.0)
+
+
+@functools.lru_cache(maxsize=16)
+def _cached_shapes(data: bytes, rows: int) -> tuple[tuple[np.ndarray, float, float], ...]:
+    w = np.frombuffer(data, dtype=float).reshape(rows, 3)
+    shapes, last_plan = [], None
+    for L in shape_ladder(w):
+        plan = _initial_durations(w, 1.0, 1.0 / L)
+        plan = plan / plan.sum()
+        if last_plan is not None and np.allclose(plan, last_plan, rtol=1e-12, atol=0.0):
+            continue  # the same plan allocates the same shape
+        last_plan = plan
+        y = _allocated_log_durations(w, plan)
+        h = np.exp(y - y.max())
+        h = h / math.fsum(h)
+        shapes.append((h, *exact_peaks(_fit(w, h), h)))
+    return tuple(shapes)
+
+
+def _shapes(w: np.ndarray) -> tuple[tuple[np.ndarray, float, float], ...]:
+    """The allocated shapes of ``w``: (durations of unit total time, exact peak speed, exact
+    peak acceleration) per distinct plan on the ladder; cached per waypoint array."""
+    w = np.ascontiguousarray(w, dtype=float)
+    return _cached_shapes(w.tobytes(), len(w))
 
 
 def min_snap_profile(
@@ -389,8 +491,8 @@ def min_snap_profile(
     """The minimum-snap reference through every waypoint within v_max and a_max.
 
     Args:
-        waypoints: M×3 (m), M ≥ 2, finite, consecutive ones distinct (see the module
-            docstring for "closer than the fit can handle").
+        waypoints: M×3 (m), M ≥ 2, finite; see the module docstring for repeats and
+            for what the fit refuses.
         v_max: speed limit, m/s (> 0); a_max: acceleration-norm limit, m/s² (> 0).
         start_time: s, when the reference begins (at waypoint 0, at rest).
         hold_start: s (≥ 0) at rest at waypoint 0 before moving.
@@ -398,25 +500,24 @@ def min_snap_profile(
     Returns:
         ReferenceTrajectory (profile "min_snap"): pieces of degree 7, C⁶ at the
         waypoints, at rest (zero velocity, acceleration and jerk) at both ends, passing
-        waypoint i at ``waypoint_times[i]``; its exact peak speed and acceleration are
-        at most v_max and a_max (``peak_speed_and_acceleration``).
+        waypoint i at ``waypoint_times[i]`` (a repeat at its predecessor's time); its
+        exact peak speed and acceleration are at most v_max and a_max
+        (``peak_speed_and_acceleration``).
 
-    Raises ``ValueError`` naming the field for bad arguments and for waypoints the fit
-    cannot handle.
+    Raises ``ValueError`` naming the field for bad arguments, and naming the waypoints
+    the fit cannot handle.
     """
-    w = _check_waypoints(waypoints)
+    w, row_of = _distinct_waypoints(waypoints)
     v_max = v.positive_finite("v_max", v_max)
     a_max = v.positive_finite("a_max", a_max)
     start_time = v.real_scalar("start_time", start_time)
     hold_start = v.nonnegative_finite("hold_start", hold_start)
 
-    h = allocate_durations(w, v_max=v_max, a_max=a_max)
-    a = _fit(w, h)
-    traj = _to_polynomial(a, h, 0.0)
-    vp, ap = peak_speed_and_acceleration(traj)
-    alpha = max(vp / v_max, math.sqrt(ap / a_max)) * (1.0 + _LIMIT_MARGIN)
-    h = h * alpha
-    motion = _to_polynomial(a, h, start_time + hold_start)
+    times = [max(speed / v_max, math.sqrt(accel / a_max)) for _, speed, accel in _shapes(w)]
+    best = int(np.argmin(times))
+    shape = _shapes(w)[best][0]
+    h = shape * (times[best] * (1.0 + _LIMIT_MARGIN))
+    motion = _to_polynomial(_fit(w, shape), h, start_time + hold_start)
     if hold_start > 0.0:
         position = PiecewisePolynomial.FirstOrderHold(
             [start_time, start_time + hold_start], np.column_stack([w[0], w[0]]))
@@ -424,11 +525,11 @@ def min_snap_profile(
     else:
         position = motion
     waypoint_times = start_time + hold_start + np.concatenate([[0.0], np.cumsum(h)])
-    waypoint_times = _snap_to_breaks(waypoint_times, np.asarray(position.get_segment_times()))
+    waypoint_times = snap_to_breaks(waypoint_times[row_of], np.asarray(position.get_segment_times()))
     return ReferenceTrajectory(
         position_trajectory=position,
         velocity_trajectory=position.derivative(1),
-        waypoints=w,
+        waypoints=v.points("waypoints", waypoints, min_rows=2),
         waypoint_times=waypoint_times,
         start_time=position.start_time(),
         end_time=position.end_time(),

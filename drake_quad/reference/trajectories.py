@@ -1,8 +1,8 @@
 """Time-parametrisation of reference paths as Drake ``PiecewisePolynomial``\\ s.
 
 A profile turns a path (an M×3 waypoint array from ``paths``) into a
-``ReferenceTrajectory``: an exact position trajectory y_ref(t) (a
-``PiecewisePolynomial``, 3×1) and its derivative.
+``ReferenceTrajectory`` (drake_quad.reference.reference_trajectory): an exact position
+trajectory y_ref(t) (a ``PiecewisePolynomial``, 3×1), its derivative and a yaw.
 
 - ``bang_bang_profile``: the paper's rest-to-rest motion; every straight segment
   between consecutive waypoints is flown with a trapezoidal (or, when v_max is
@@ -14,33 +14,26 @@ A profile turns a path (an M×3 waypoint array from ``paths``) into a
   to snap exist and are continuous, so the flat reference (attitude, body rates,
   torques; see ``flatness``) is dynamically consistent.
 
-Every reference carries the fourth flat output, a yaw ψ(t) (rad): a constant
-``yaw`` (default 0) unless a yaw trajectory is given.
-
-Time outside [start_time, end_time] is *held*: the position is the first (before)
-or the final (after) waypoint and the velocity is zero. ``PiecewisePolynomial``
-already clamps its *value* to the end of its time range (Drake evaluates it "at
-the closest point of the valid range"), but its derivatives do not vanish there;
-``ReferenceTrajectory.velocity`` and ``reference.ReferenceSource`` (via
-``TrajectorySource(zero_derivatives_beyond_limits=True)``) zero them. Every
-profile ends at rest, so the held state is consistent.
+``time_parametrize`` picks one by name. Every reference carries the fourth flat
+output, a yaw ψ(t) (rad): a constant ``yaw`` (default 0) unless a yaw trajectory is
+given. Time outside the reference's range is held (see ``ReferenceTrajectory``).
 """
 
 from __future__ import annotations
 
-import dataclasses
 import math
-from dataclasses import dataclass
-from functools import cached_property
 
 import numpy as np
 from pydrake.polynomial import Polynomial
 from pydrake.trajectories import PiecewisePolynomial
 
 from drake_quad.io import validation as v
-from drake_quad.reference.piecewise_eval import DerivativeTable
+from drake_quad.reference.min_snap import min_snap_profile
+from drake_quad.reference.reference_trajectory import FLAT_ORDER, ReferenceTrajectory, snap_to_breaks
+from drake_quad.reference.speed_plan import knot_speeds
 
 __all__ = [
+    "FLAT_ORDER",
     "PROFILES",
     "ReferenceTrajectory",
     "bang_bang_profile",
@@ -51,134 +44,11 @@ __all__ = [
 ]
 
 PROFILES = ("bang_bang", "smooth", "min_snap")
-FLAT_ORDER = 4  # derivatives of the position the flat reference needs (snap)
-YAW_ORDER = 2  # derivatives of the yaw it needs
-
 # Drake's PiecewiseTrajectory wants strictly increasing breaks; pieces shorter than
 # this (s) are not worth a polynomial and are folded into their neighbours.
 _MIN_PIECE_DURATION = 1e-9
 # Consecutive waypoints closer than this (m) are treated as one repeated waypoint.
 _MIN_SEGMENT_LENGTH = 1e-9
-
-
-def _readonly(a: np.ndarray) -> np.ndarray:
-    a = np.array(a, dtype=float)
-    a.setflags(write=False)
-    return a
-
-
-@dataclass(frozen=True, eq=False)
-class ReferenceTrajectory:
-    """A time-parametrised position reference y_ref(t) and its velocity.
-
-    Fields:
-        position_trajectory: ``PiecewisePolynomial`` 3×1, m, on [start_time, end_time].
-        velocity_trajectory: its exact time derivative, 3×1, m/s.
-        waypoints: M×3, m: the path it was built from (read-only).
-        waypoint_times: (M,), s: when each waypoint is passed. For the bang-bang
-            profile the reference is at rest there; a repeated waypoint shares the
-            time of the one before it; waypoint 0's time is when the motion starts
-            (start_time + hold_start).
-        start_time, end_time: s.
-        profile: "bang_bang", "smooth", "min_snap" or "constant".
-        yaw_trajectory: the yaw ψ(t), ``PiecewisePolynomial`` 1×1, rad; None means ψ ≡ 0.
-            Use ``with_yaw`` for a constant yaw.
-
-    Outside [start_time, end_time] the reference is held: ``position`` gives the
-    first/final point, ``velocity`` and every higher derivative zero, and the yaw its
-    value at the nearest end with zero rates.
-    """
-
-    position_trajectory: PiecewisePolynomial
-    velocity_trajectory: PiecewisePolynomial
-    waypoints: np.ndarray
-    waypoint_times: np.ndarray
-    start_time: float
-    end_time: float
-    profile: str
-    yaw_trajectory: PiecewisePolynomial | None = None
-
-    def __post_init__(self):
-        object.__setattr__(self, "waypoints", _readonly(self.waypoints))
-        object.__setattr__(self, "waypoint_times", _readonly(self.waypoint_times))
-        yaw = self.yaw_trajectory
-        if yaw is not None and (not isinstance(yaw, PiecewisePolynomial) or yaw.rows() != 1 or yaw.cols() != 1):
-            raise ValueError("yaw_trajectory: must be a 1×1 PiecewisePolynomial (rad) or None")
-
-    def with_yaw(self, yaw: float) -> ReferenceTrajectory:
-        """A copy whose yaw is the constant ``yaw`` (rad, finite) over the whole time."""
-        yaw = v.real_scalar("yaw", yaw)
-        traj = PiecewisePolynomial.ZeroOrderHold([self.start_time, self.end_time], [[yaw, yaw]])
-        return dataclasses.replace(self, yaw_trajectory=traj)
-
-    @cached_property
-    def _position_table(self) -> DerivativeTable:
-        return DerivativeTable(self.position_trajectory, max_order=FLAT_ORDER)
-
-    @cached_property
-    def _yaw_table(self) -> DerivativeTable | None:
-        return None if self.yaw_trajectory is None else DerivativeTable(self.yaw_trajectory, max_order=YAW_ORDER)
-
-    def yaw(self, t) -> np.ndarray:
-        """ψ at time(s) t (s): a float array of t's shape, rad."""
-        return self.flat_outputs(t)[1][0]
-
-    def flat_outputs(self, t) -> tuple[np.ndarray, np.ndarray]:
-        """The flat outputs and their derivatives at time(s) t (s), held outside the time range.
-
-        Returns (position_derivatives, yaw_derivatives): (5, ..., 3) = p, ṗ, p̈, p⃛, p⁗
-        (m, m/s, …, m/s⁴) and (3, ...) = ψ, ψ̇, ψ̈ (rad, rad/s, rad/s²), ``...`` the shape
-        of t. These are the arguments of ``flatness.flat_state_input``. The derivatives
-        are those of the pieces (one-sided at a break where the profile is not smooth
-        enough: the bang-bang profile's acceleration jumps, the smooth one's jerk).
-        """
-        t_arr = np.asarray(t, dtype=float)
-        flat = t_arr.ravel()
-        pos = self._position_table.evaluate(flat).reshape((FLAT_ORDER + 1,) + t_arr.shape + (3,))
-        if self._yaw_table is None:
-            yaw = np.zeros((YAW_ORDER + 1,) + t_arr.shape)
-        else:
-            yaw = self._yaw_table.evaluate(flat)[:, :, 0].reshape((YAW_ORDER + 1,) + t_arr.shape)
-        return pos, yaw
-
-    @property
-    def duration(self) -> float:
-        """end_time − start_time, s."""
-        return self.end_time - self.start_time
-
-    @property
-    def final_point(self) -> np.ndarray:
-        """The held end position (3,), m."""
-        return self.position(self.end_time)
-
-    def _eval(self, traj: PiecewisePolynomial, t) -> tuple[np.ndarray, np.ndarray, tuple]:
-        t_arr = np.asarray(t, dtype=float)
-        flat = t_arr.ravel()
-        clipped = np.clip(flat, self.start_time, self.end_time)
-        values = traj.vector_values(clipped).T  # (T, 3)
-        return values, flat, t_arr.shape
-
-    def position(self, t) -> np.ndarray:
-        """y_ref at time(s) t (s): (3,) for a scalar t, else t.shape + (3,), m."""
-        values, _, shape = self._eval(self.position_trajectory, t)
-        return values.reshape(shape + (3,))
-
-    def velocity(self, t) -> np.ndarray:
-        """dy_ref/dt at time(s) t: (3,) for a scalar t, else t.shape + (3,), m/s.
-        Zero outside [start_time, end_time]."""
-        values, flat, shape = self._eval(self.velocity_trajectory, t)
-        outside = (flat < self.start_time) | (flat > self.end_time)
-        values[outside] = 0.0
-        return values.reshape(shape + (3,))
-
-    def sample(self, dt: float) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
-        """(t, position, velocity) on the grid t_k = start_time + k·dt, k = 0…K,
-        where t_K is the first grid time ≥ end_time (so the held final point is the
-        last sample). Shapes (K+1,), (K+1)×3, (K+1)×3."""
-        dt = v.positive_finite("dt", dt)
-        k_last = max(0, math.ceil(self.duration / dt - 1e-9))
-        t = self.start_time + dt * np.arange(k_last + 1)
-        return t, self.position(t), self.velocity(t)
 
 
 def _start_args(start_time, hold_start) -> tuple[float, float]:
@@ -239,18 +109,36 @@ def bang_bang_profile(
     v_max = v.positive_finite("v_max", v_max)
     a_max = v.positive_finite("a_max", a_max)
     start_time, hold_start = _start_args(start_time, hold_start)
+    phases, seg_durations = _bang_bang_phases(w, v_max=v_max, a_max=a_max, hold_start=hold_start)
+    # The polynomials are built once the break times are known, from the durations Drake
+    # will actually use (diff of the cumulative breaks), so that each phase lands exactly
+    # on its anchor.
+    breaks = start_time + np.concatenate([[0.0], np.cumsum([p[0] for p in phases])])
+    position = PiecewisePolynomial([_phase_polynomial(kind, data, h) for (_, kind, data), h
+                                    in zip(phases, np.diff(breaks))], breaks.tolist())
+    waypoint_times = start_time + hold_start + np.concatenate([[0.0], np.cumsum(seg_durations)])
+    # Use the exact break times for the passing times, so y_ref(waypoint_times[i]) = w[i].
+    return ReferenceTrajectory(
+        position_trajectory=position,
+        velocity_trajectory=position.derivative(1),
+        waypoints=w,
+        waypoint_times=snap_to_breaks(waypoint_times, breaks),
+        start_time=float(breaks[0]),
+        end_time=float(breaks[-1]),
+        profile="bang_bang",
+    )
 
-    # Phases as (duration, kind, data); the polynomials are built once the break
-    # times are known, from the durations Drake will actually use (diff of the
-    # cumulative breaks), so that each phase lands exactly on its anchor.
-    pieces: list[tuple[float, str, tuple]] = []
-    if hold_start > 0.0:
-        pieces.append((hold_start, "hold", (w[0],)))
+
+def _bang_bang_phases(w: np.ndarray, *, v_max: float, a_max: float,
+                      hold_start: float) -> tuple[list[tuple[float, str, tuple]], np.ndarray]:
+    """The motion as phases (duration s, kind, data): an optional "hold" at w_0, then per
+    segment "accel", optional "cruise" and "brake" (``_segment_phases``); and the duration
+    of each segment (S,) s, zero for a repeated waypoint."""
+    phases: list[tuple[float, str, tuple]] = [(hold_start, "hold", (w[0],))] if hold_start > 0.0 else []
     seg_durations = np.zeros(len(w) - 1)
     current = w[0]  # where the reference actually is (skipped points are not moved to)
     for i in range(len(w) - 1):
-        target = w[i + 1]
-        delta = target - current
+        delta = w[i + 1] - current
         length = float(np.linalg.norm(delta))
         if length < _MIN_SEGMENT_LENGTH:
             continue  # a repeated waypoint: no motion, passed now
@@ -258,69 +146,49 @@ def bang_bang_profile(
             raise ValueError(f"a_max: at {a_max:g} m/s² the {length:.3g} m segment to waypoint {i + 1} takes "
                              f"{2.0 * math.sqrt(length / a_max):.2g} s, below the {_MIN_PIECE_DURATION:g} s "
                              "resolution of the reference; use a smaller a_max")
-        e = delta / length
-        t_cruise = (length - v_max**2 / a_max) / v_max
-        if t_cruise >= _MIN_PIECE_DURATION:  # trapezoid
-            t_acc = v_max / a_max
-            ea = e * a_max
-            p_acc_end = current + 0.5 * ea * t_acc**2
-            pieces.append((t_acc, "accel", (current, ea)))
-            pieces.append((t_cruise, "cruise", (p_acc_end, e * v_max)))
-            pieces.append((t_acc, "brake", (target, ea)))
-            seg_durations[i] = 2.0 * t_acc + t_cruise
-        else:
-            # Triangle. When a cruise of < 1 ns would be needed, the segment is flown
-            # as a triangle peaking at v_max with the slightly lower acceleration
-            # v_max²/L, so that neither limit is exceeded (the time then differs
-            # from the closed form by < 1 ns).
-            a_seg = a_max if t_cruise < 0.0 else v_max**2 / length
-            t_acc = math.sqrt(length / a_seg)
-            ea = e * a_seg
-            pieces.append((t_acc, "accel", (current, ea)))
-            pieces.append((t_acc, "brake", (target, ea)))
-            seg_durations[i] = 2.0 * t_acc
-        current = target
-    if not any(kind != "hold" for _, kind, _ in pieces):
+        segment = _segment_phases(current, w[i + 1], delta / length, length, v_max=v_max, a_max=a_max)
+        phases += segment
+        seg_durations[i] = sum(p[0] for p in segment)
+        current = w[i + 1]
+    if not any(kind != "hold" for _, kind, _ in phases):
         raise ValueError("waypoints: all waypoints coincide; use constant_reference for a fixed target")
+    return phases, seg_durations
 
-    breaks = start_time + np.concatenate([[0.0], np.cumsum([p[0] for p in pieces])])
+
+def _segment_phases(start: np.ndarray, target: np.ndarray, e: np.ndarray, length: float, *, v_max: float,
+                    a_max: float) -> list[tuple[float, str, tuple]]:
+    """One rest-to-rest move from ``start`` to ``target`` (direction e, ``length`` m): a
+    trapezoid (accelerate, cruise at v_max, brake) or a triangle."""
+    t_cruise = (length - v_max**2 / a_max) / v_max
+    if t_cruise >= _MIN_PIECE_DURATION:  # trapezoid
+        t_acc = v_max / a_max
+        ea = e * a_max
+        return [(t_acc, "accel", (start, ea)), (t_cruise, "cruise", (start + 0.5 * ea * t_acc**2, e * v_max)),
+                (t_acc, "brake", (target, ea))]
+    # Triangle. When a cruise of < 1 ns would be needed, the segment is flown as a triangle
+    # peaking at v_max with the slightly lower acceleration v_max²/L, so that neither limit
+    # is exceeded (the time then differs from the closed form by < 1 ns).
+    a_seg = a_max if t_cruise < 0.0 else v_max**2 / length
+    t_acc = math.sqrt(length / a_seg)
+    ea = e * a_seg
+    return [(t_acc, "accel", (start, ea)), (t_acc, "brake", (target, ea))]
+
+
+def _phase_polynomial(kind: str, data: tuple, h: float) -> np.ndarray:
+    """The 3×1 polynomial of one phase of duration h (local time τ ∈ [0, h])."""
     zero = np.zeros(3)
-    polys = []
-    for (_, kind, data), h in zip(pieces, np.diff(breaks)):
-        if kind == "hold":
-            polys.append(_poly_piece(data[0], zero, zero))
-        elif kind == "accel":  # from rest at p0: p0 + ½·a·e·τ²
-            p0, ea = data
-            polys.append(_poly_piece(p0, zero, 0.5 * ea))
-        elif kind == "cruise":  # at exactly v_max from pa: pa + v·e·τ
-            # (not (p_brake_start − pa)/h: for a short cruise, h = diff(breaks) carries
-            # the rounding of the cumulative times, which would then show up in the speed)
-            pa, velocity = data
-            polys.append(_poly_piece(pa, velocity, zero))
-        else:  # brake to rest at p1 at τ = h: p1 − ½·a·e·(h − τ)²
-            p1, ea = data
-            polys.append(_poly_piece(p1 - 0.5 * ea * h**2, ea * h, -0.5 * ea))
-    position = PiecewisePolynomial(polys, breaks.tolist())
-
-    waypoint_times = start_time + hold_start + np.concatenate([[0.0], np.cumsum(seg_durations)])
-    # Use the exact break times for the passing times, so y_ref(waypoint_times[i]) = w[i].
-    waypoint_times = _snap_to_breaks(waypoint_times, breaks)
-    return ReferenceTrajectory(
-        position_trajectory=position,
-        velocity_trajectory=position.derivative(1),
-        waypoints=w,
-        waypoint_times=waypoint_times,
-        start_time=float(breaks[0]),
-        end_time=float(breaks[-1]),
-        profile="bang_bang",
-    )
-
-
-def _snap_to_breaks(times: np.ndarray, breaks: np.ndarray) -> np.ndarray:
-    """Replace each time by the nearest break (they differ only by rounding)."""
-    idx = np.clip(np.searchsorted(breaks, times), 1, len(breaks) - 1)
-    lo, hi = breaks[idx - 1], breaks[idx]
-    return np.where(np.abs(times - lo) <= np.abs(hi - times), lo, hi)
+    if kind == "hold":
+        return _poly_piece(data[0], zero, zero)
+    if kind == "accel":  # from rest at p0: p0 + ½·a·e·τ²
+        p0, ea = data
+        return _poly_piece(p0, zero, 0.5 * ea)
+    if kind == "cruise":  # at exactly v_max from pa: pa + v·e·τ
+        # (not (p_brake_start − pa)/h: for a short cruise, h = diff(breaks) carries the
+        # rounding of the cumulative times, which would then show up in the speed)
+        pa, velocity = data
+        return _poly_piece(pa, velocity, zero)
+    p1, ea = data  # brake to rest at p1 at τ = h: p1 − ½·a·e·(h − τ)²
+    return _poly_piece(p1 - 0.5 * ea * h**2, ea * h, -0.5 * ea)
 
 
 def _spline_extrema(traj: PiecewisePolynomial) -> tuple[float, float]:
@@ -351,36 +219,6 @@ def _spline_extrema(traj: PiecewisePolynomial) -> tuple[float, float]:
     return v_best, a_best
 
 
-def _knot_speeds(points: np.ndarray, *, v_max: float, a_tangential: float, a_normal: float) -> np.ndarray:
-    """Planned speed at each waypoint (m/s) for ``smooth_profile``.
-
-    Zero at both ends; at interior waypoints at most v_max and at most
-    sqrt(a_normal/κ_i), with κ_i the Menger curvature of (w_{i−1}, w_i, w_{i+1})
-    (1/radius of the circle through them), so that the centripetal acceleration
-    v²κ stays within a_normal; then a forward and a backward pass bound the change
-    of v² along each chord by 2·a_tangential·Δs (the usual velocity planning of CNC
-    and driving: reachable from the start and able to stop by the end).
-    """
-    d = np.diff(points, axis=0)
-    ds = np.linalg.norm(d, axis=1)
-    cap = np.full(len(points), v_max)
-    cap[0] = cap[-1] = 0.0
-    if len(points) > 2:
-        a, b = d[:-1], d[1:]
-        chord = np.linalg.norm(points[2:] - points[:-2], axis=1)
-        # κ = 2·sin(turning angle)/|w_{i+1} − w_{i−1}| = 2|a×b| / (|a||b||a+b|)
-        cross = np.linalg.norm(np.cross(a, b), axis=1)
-        with np.errstate(divide="ignore", invalid="ignore"):
-            kappa = np.where(chord > 0.0, 2.0 * cross / (ds[:-1] * ds[1:] * chord), np.inf)
-            cap[1:-1] = np.minimum(v_max, np.sqrt(a_normal / kappa))
-    speed = cap.copy()
-    for i in range(len(points) - 1):  # forward: reachable from rest
-        speed[i + 1] = min(speed[i + 1], math.sqrt(speed[i] ** 2 + 2.0 * a_tangential * ds[i]))
-    for i in range(len(points) - 2, -1, -1):  # backward: can stop by the end
-        speed[i] = min(speed[i], math.sqrt(speed[i + 1] ** 2 + 2.0 * a_tangential * ds[i]))
-    return speed
-
-
 def smooth_profile(
     waypoints,
     *,
@@ -393,7 +231,7 @@ def smooth_profile(
 
     Method:
       1. Drop repeated consecutive waypoints (closer than 1e-9 m).
-      2. Plan a speed at each waypoint (``_knot_speeds``): zero at the two ends,
+      2. Plan a speed at each waypoint (``speed_plan.knot_speeds``): zero at the two ends,
          ≤ v_max, ≤ sqrt(a_n/κ) at a bend of curvature κ, and changing by at most
          a_t along each chord, with a_t = a_n = a_max/√2 (so that the tangential and
          centripetal parts together stay within a_max). Knot times follow from a
@@ -428,7 +266,7 @@ def smooth_profile(
         raise ValueError("waypoints: all waypoints coincide; use constant_reference for a fixed target")
     ds = np.linalg.norm(np.diff(distinct, axis=0), axis=1)
     a_part = a_max / math.sqrt(2.0)
-    speed = _knot_speeds(distinct, v_max=v_max, a_tangential=a_part, a_normal=a_part)
+    speed = knot_speeds(distinct, v_max=v_max, a_tangential=a_part, a_normal=a_part)
     mean_speed = 0.5 * (speed[:-1] + speed[1:])
     with np.errstate(divide="ignore"):
         # Two zero-speed ends with nothing in between (M = 2): a triangle at a_t.
@@ -457,7 +295,7 @@ def smooth_profile(
     # Passing time of each original waypoint: its knot, shared by repeated ones.
     knot_of = np.cumsum(keep) - 1
     waypoint_times = start_time + hold_start + knots[knot_of]
-    waypoint_times = _snap_to_breaks(waypoint_times, np.asarray(position.get_segment_times()))
+    waypoint_times = snap_to_breaks(waypoint_times, np.asarray(position.get_segment_times()))
     return ReferenceTrajectory(
         position_trajectory=position,
         velocity_trajectory=position.derivative(1),
@@ -503,9 +341,5 @@ def time_parametrize(
     (``profile`` in ``PROFILES``), with the constant ``yaw`` (rad) as the fourth flat output."""
     v.one_of("profile", profile, PROFILES)
     yaw = v.real_scalar("yaw", yaw)
-    if profile == "min_snap":
-        from drake_quad.reference.min_snap import min_snap_profile  # noqa: PLC0415  (min_snap imports this module)
-        fn = min_snap_profile
-    else:
-        fn = bang_bang_profile if profile == "bang_bang" else smooth_profile
+    fn = {"bang_bang": bang_bang_profile, "smooth": smooth_profile, "min_snap": min_snap_profile}[profile]
     return fn(waypoints, v_max=v_max, a_max=a_max, start_time=start_time, hold_start=hold_start).with_yaw(yaw)
