@@ -36,7 +36,6 @@ __all__ = [
     "FLIGHT_FAILED",
     "USAGE_ERROR",
     "build_parser",
-    "campaign_lines",
     "check_output_folder",
     "flag_message",
     "fly",
@@ -584,16 +583,23 @@ def _add_campaign(sub):
     p = sub.add_parser(
         "campaign", help="fly a Monte-Carlo campaign (many flights with drawn plant errors, wind, starts, ...)",
         description="Fly every flight of a campaign file (a base scenario, a count, a seed and the varied fields; "
-                    "see drake_quad/campaign/spec.py) on Dask, and write flights.csv, campaign.json, figures and "
-                    "worst.yaml to --out. A flight that fails is recorded with its error and verdict; the exit "
-                    "code is 0 whatever the verdicts (2: bad input, 1: the run itself failed, 130: interrupted, "
-                    "finished flights kept for --resume).")
+                    "see drake_quad/campaign/spec.py) on Dask, and write flights.csv, campaign.json, journal.jsonl, "
+                    "figures and worst.yaml to --out. Every flight ends as a row: one that raises, whose process "
+                    "dies or that runs past --time-limit is recorded with its error and the verdict 'failed'. The "
+                    "exit code is 0 whatever the verdicts (2: bad input, nothing flown; 1: the run itself failed, "
+                    "e.g. a full disk or a cluster without workers: the finished flights are kept for --resume; "
+                    "130: interrupted, likewise).")
     p.add_argument("--spec", metavar="FILE", required=True, help="campaign file (YAML)")
     p.add_argument("--out", metavar="DIR", required=True, help="output folder (replaced as a whole at the end)")
     _add_engine_flags(p, local="dask")
+    p.add_argument("--oversubscribe", action="store_true",
+                   help="allow --workers above this machine's cores (refused otherwise)")
+    p.add_argument("--time-limit", type=float, metavar="S", default=None,
+                   help="wall time of one flight, s, after which it is stopped and recorded as failed "
+                        "(default 600, or DRAKE_QUAD_MAX_FLIGHT_SECONDS)")
     p.add_argument("--resume", action="store_true",
                    help="carry on an interrupted campaign of the same spec into the same --out, without flying "
-                        "its finished flights again")
+                        "its finished flights again (a finished one: nothing is flown); another spec's is refused")
     p.add_argument("--no-figures", action="store_true", help="do not draw the PNG figures")
     p.add_argument("--quiet", action="store_true", help="no progress bar or summary")
     p.set_defaults(run=_campaign)
@@ -601,13 +607,17 @@ def _add_campaign(sub):
 
 def _campaign(args) -> int:
     from drake_quad.campaign.executors import ExecutorError, require_distributed
-    from drake_quad.campaign.run import run_campaign
+    from drake_quad.campaign.run import NoWorkersLeft, run_campaign
     from drake_quad.campaign.spec import CampaignSpec
+    from drake_quad.io.output_folder import OutputFolderError
 
+    if args.time_limit is not None and not (math.isfinite(args.time_limit) and args.time_limit > 0):
+        raise CliError(f"drake-quad campaign: --time-limit: must be a finite number of seconds > 0, "
+                       f"got {args.time_limit:g}")
     try:
         spec = CampaignSpec.load(args.spec)
     except ValueError as e:
-        raise CliError(f"drake-quad campaign: --spec {e}") from None
+        raise CliError(f"drake-quad campaign: --spec {' '.join(str(e).split())}") from None
     if args.scheduler is not None or (args.workers or os.cpu_count() or 1) > 1:
         try:  # say what to install before validating thousands of flights
             require_distributed("a scheduler address" if args.scheduler else "a local Dask cluster",
@@ -622,40 +632,30 @@ def _campaign(args) -> int:
 
     try:
         run = run_campaign(spec, args.out, workers=args.workers, scheduler=args.scheduler, resume=args.resume,
-                           progress=progress, flag="--out", figures=not args.no_figures)
+                           progress=progress, flag="--out", figures=not args.no_figures,
+                           time_limit=args.time_limit, oversubscribe=args.oversubscribe)
     except ExecutorError as e:
         raise CliError(_engine_message("campaign", e, args.workers, args.scheduler)) from None
+    except OutputFolderError as e:
+        raise CliError(f"drake-quad campaign: {' '.join(str(e).split())}") from None
+    except ValueError as e:  # an invalid flight (index and field named), a resume of another spec
+        raise CliError(f"drake-quad campaign: --spec {args.spec}: {' '.join(str(e).split())}"
+                       if not str(e).startswith(("--", str(args.spec))) else
+                       f"drake-quad campaign: {' '.join(str(e).split())}") from None
+    except NoWorkersLeft as e:
+        print(f"\ndrake-quad campaign: error: {e}; run the same command with --resume", file=sys.stderr)
+        return 1
+    except OSError as e:  # a full disk: the message names the folder and says to resume
+        print(f"\ndrake-quad campaign: error: {' '.join(str(e.strerror or e).split())}", file=sys.stderr)
+        return 1
     except KeyboardInterrupt:
         print("\ndrake-quad campaign: interrupted; the finished flights are kept: run the same command with "
               "--resume to carry on", file=sys.stderr)
         raise
     if not args.quiet:
-        print("\n".join(campaign_lines(run)))
+        from drake_quad.campaign.report import summary_lines as campaign_summary
+        print("\n".join(campaign_summary(run)))
     return 0
-
-
-def campaign_lines(run) -> list[str]:
-    """The summary ``drake-quad campaign`` prints."""
-    s, n = run.summary, len(run.records)
-    engine = run.executor.get("engine", "?")
-    where = {"serial": "in this process", "dask": f"on Dask ({run.executor.get('workers')} workers"
-             + (", local cluster)" if run.executor.get("local_cluster") else f" at {run.executor.get('scheduler')})")}
-    flown = n - run.resumed
-    lines = [f"drake-quad campaign: {n} flights ({flown} flown in {run.seconds:.1f} s "
-             f"{where.get(engine, engine)}" + (f", {run.resumed} from the interrupted run" if run.resumed else "")
-             + f") in {run.out}",
-             f"  ok {100 * s['success_rate']:.1f} %, degraded {100 * s['degraded_rate']:.1f} %, "
-             f"failed {100 * s['failure_rate']:.1f} % ({s['raised']} raised)"]
-    for metric in ("final_error", "rmse", "settling_time", "max_tilt"):
-        m = s["metrics"].get(metric, {})
-        if m.get("flights"):
-            lines.append(f"  {metric:<14} median {m['p50']:.3g}, p95 {m['p95']:.3g}, max {m['max']:.3g} {m['unit']}")
-    worst = s.get("worst")
-    if worst:
-        why = ", ".join(worst["reasons"]) or "no reasons"
-        lines.append(f"  worst: flight {worst['index']} ({worst['verdict']}: {why}), scenario in "
-                     f"{run.out / 'worst.yaml'}")
-    return lines
 
 
 def build_parser() -> argparse.ArgumentParser:

@@ -4,6 +4,7 @@
     executor = make_executor(workers=1)                   # in-process (no pickling, no workers)
     executor = make_executor(workers=4, local="dask")     # a Dask LocalCluster of 4 worker processes
     executor = make_executor(scheduler="tcp://host:8786") # an existing Dask cluster
+    executor = make_executor(workers=64, oversubscribe=True)  # more workers than cores, on purpose
     futures = [executor.submit(fn, arg) for arg in args]
     executor.shutdown()
 
@@ -17,14 +18,25 @@ asking for a Dask executor raises an ExecutorError that says exactly that; the
 serial executor and the process pool need nothing beyond the standard library.
 Workers of a remote cluster must have drake_quad installed (the same version: the
 tasks are pickled by reference to ``drake_quad`` functions).
+
+More local workers than the machine's cores (those this process may run on) is refused
+unless ``oversubscribe``: each worker flies one flight at a time on one core, so more
+only share the cores and load the machine. A scheduler that cannot be used is an
+ExecutorError within ``CONNECT_TIMEOUT`` (5 s) in all: nothing listening, an address
+that does not resolve, a server that is not a Dask scheduler (or says nothing), a
+scheduler without workers.
 """
 
 from __future__ import annotations
 
+import asyncio
 import concurrent.futures as cf
 import multiprocessing
 import os
 import re
+import socket
+import threading
+import time
 
 __all__ = [
     "CONNECT_TIMEOUT",
@@ -33,6 +45,7 @@ __all__ = [
     "ExecutorError",
     "LOCAL_ENGINES",
     "SerialExecutor",
+    "available_cores",
     "describe_executor",
     "make_executor",
     "require_distributed",
@@ -128,11 +141,24 @@ def require_distributed(what: str, field: str = "scheduler"):
     return distributed
 
 
-def _check_workers(workers) -> int | None:
+def available_cores() -> int:
+    """The cores this process may run on (its CPU affinity), else the CPU count."""
+    try:
+        return len(os.sched_getaffinity(0)) or 1
+    except (AttributeError, OSError):
+        return os.cpu_count() or 1
+
+
+def _check_workers(workers, oversubscribe: bool) -> int | None:
     if workers is None:
         return None
     if isinstance(workers, bool) or not isinstance(workers, int) or workers < 1:
         raise ExecutorError("workers", f"must be an integer >= 1, got {workers!r}")
+    cores = available_cores()
+    if workers > cores and not oversubscribe:
+        raise ExecutorError("workers", f"{workers} workers is more than the {cores} cores of this machine; each "
+                                       "worker flies on one core, so more only load the machine: give at most "
+                                       f"{cores}, or oversubscribe (--oversubscribe) to run them anyway")
     return workers
 
 
@@ -146,18 +172,74 @@ def _check_address(scheduler) -> str:
     return address if m.group(1) else f"tcp://{address}"
 
 
+def _reachable(address: str, deadline: float, timeout: float) -> None:
+    """For tcp:// addresses: the host resolves and something accepts a connection (a refused
+    connection is an error at once, not after the timeout)."""
+    scheme, _, rest = address.partition("://")
+    if scheme != "tcp":
+        return
+    host, _, port = rest.rstrip("/").rpartition(":")
+    host = host.strip("[]") or "localhost"
+    try:
+        with socket.create_connection((host, int(port or 8786)), timeout=max(0.1, deadline - time.monotonic())):
+            pass
+    except socket.gaierror as e:
+        raise ExecutorError("scheduler", f"no Dask scheduler at {address}: the host '{host}' does not resolve "
+                                         f"({e.strerror})") from None
+    except TimeoutError:
+        raise ExecutorError("scheduler", f"no Dask scheduler at {address}: nothing accepted a connection within "
+                                         f"{timeout:g} s") from None
+    except OSError as e:
+        raise ExecutorError("scheduler", f"no Dask scheduler at {address}: {(e.strerror or str(e)).lower()}") from None
+
+
+def _handshake(address: str, deadline: float, timeout: float) -> None:
+    """Dask's own handshake with the address, within the deadline: a server that is not a
+    Dask scheduler (an HTTP server that waits for a request, garbage that claims a 3 EiB
+    message) fails here, in a thread of its own, before any Client exists."""
+    from distributed.comm import connect
+
+    async def probe():
+        wait = max(0.1, deadline - time.monotonic() - 0.2)
+        comm = await asyncio.wait_for(connect(address, timeout=wait), wait)
+        await comm.close()
+
+    outcome: list[BaseException | None] = []
+
+    def target():
+        try:
+            asyncio.run(probe())
+            outcome.append(None)
+        except BaseException as e:  # noqa: BLE001  (MemoryError on garbage included)
+            outcome.append(e)
+
+    thread = threading.Thread(target=target, daemon=True, name="dask-handshake")
+    thread.start()
+    thread.join(max(0.1, deadline - time.monotonic()))
+    if not outcome or isinstance(outcome[0], (TimeoutError, asyncio.TimeoutError)):
+        raise ExecutorError("scheduler", f"no Dask scheduler at {address}: something accepted the connection but "
+                                         f"did not answer as a scheduler within {timeout:g} s")
+    if outcome[0] is not None:
+        e = outcome[0]
+        detail = " ".join(str(e).split())[:160] or type(e).__name__
+        raise ExecutorError("scheduler", f"no Dask scheduler at {address}: what answered does not speak Dask's "
+                                         f"protocol ({detail})")
+
+
 def _connect(address: str, timeout: float) -> DaskExecutor:
+    deadline = time.monotonic() + timeout
     distributed = require_distributed("a scheduler address")
+    _reachable(address, deadline, timeout)
+    _handshake(address, deadline, timeout)
     try:
-        client = distributed.Client(address, timeout=timeout, set_as_default=False)
-    except Exception as e:  # OSError/TimeoutError, or garbage from something that is not a scheduler
-        detail = str(e).splitlines()[0][:200] if str(e) else type(e).__name__
-        raise ExecutorError("scheduler", f"no Dask scheduler answered at {address} within {timeout:g} s "
-                                         f"({detail})") from None
+        client = distributed.Client(address, timeout=max(0.5, deadline - time.monotonic()), set_as_default=False)
+    except Exception as e:  # noqa: BLE001  (the handshake passed: a scheduler that failed in between)
+        detail = " ".join(str(e).split())[:160] or type(e).__name__
+        raise ExecutorError("scheduler", f"the Dask scheduler at {address} could not be used ({detail})") from None
     try:
-        client.wait_for_workers(1, timeout=timeout)
-    except Exception:
-        client.close()
+        client.wait_for_workers(1, timeout=max(0.5, deadline - time.monotonic()))
+    except Exception:  # noqa: BLE001
+        client.close(timeout=2)
         raise ExecutorError("scheduler", f"the Dask scheduler at {address} has no workers "
                                          f"(none joined within {timeout:g} s)") from None
     return DaskExecutor(client)
@@ -167,10 +249,15 @@ def _local_cluster(workers: int) -> DaskExecutor:
     distributed = require_distributed("a local Dask cluster", field="workers")
     import logging
 
-    # One thread per worker process: a flight holds the GIL (Drake's Python systems).
-    cluster = distributed.LocalCluster(n_workers=workers, threads_per_worker=1, processes=True,
-                                       dashboard_address=None, silence_logs=logging.ERROR,
-                                       env=dict(_ONE_THREAD))
+    import dask
+
+    # One thread per worker process: a flight holds the GIL (Drake's Python systems). A task
+    # whose worker died is retried once elsewhere (flights run in processes of their own, so
+    # a worker dies of something else), then fails as KilledWorker: a "lost" flight.
+    with dask.config.set({"distributed.scheduler.allowed-failures": 1}):
+        cluster = distributed.LocalCluster(n_workers=workers, threads_per_worker=1, processes=True,
+                                           dashboard_address=None, silence_logs=logging.ERROR,
+                                           env=dict(_ONE_THREAD))
     try:
         client = distributed.Client(cluster, set_as_default=False)
     except BaseException:
@@ -180,7 +267,7 @@ def _local_cluster(workers: int) -> DaskExecutor:
 
 
 def make_executor(workers: int | None = None, scheduler: str | None = None, *, local: str = "processes",
-                  connect_timeout: float | None = None) -> cf.Executor:
+                  connect_timeout: float | None = None, oversubscribe: bool = False) -> cf.Executor:
     """An executor for independent tasks.
 
     Args:
@@ -190,15 +277,16 @@ def make_executor(workers: int | None = None, scheduler: str | None = None, *, l
             ``host:8786`` means tcp). Exclusive with ``workers``.
         local: the engine for workers > 1: "processes" (a spawned
             ``ProcessPoolExecutor``) or "dask" (a Dask ``LocalCluster``).
-        connect_timeout: s to wait for the scheduler (and for its first worker);
+        connect_timeout: s to wait for the scheduler (and for its first worker), in all;
             default CONNECT_TIMEOUT.
+        oversubscribe: allow more workers than ``available_cores()``.
 
     Raises:
         ExecutorError (a ValueError) naming ``workers`` or ``scheduler``: a bad
-        value, Dask not installed (with what to install), or no scheduler (or no
-        worker) answering within ``connect_timeout``.
+        value, more workers than cores, Dask not installed (with what to install), or
+        no scheduler (or no worker) answering within ``connect_timeout``.
     """
-    workers = _check_workers(workers)
+    workers = _check_workers(workers, oversubscribe)
     if local not in LOCAL_ENGINES:
         raise ValueError(f"local: must be one of {', '.join(map(repr, LOCAL_ENGINES))}; got {local!r}")
     if scheduler is not None:
@@ -207,7 +295,7 @@ def make_executor(workers: int | None = None, scheduler: str | None = None, *, l
                                            "the address has its own workers)")
         return _connect(_check_address(scheduler), CONNECT_TIMEOUT if connect_timeout is None else connect_timeout)
     if workers is None:
-        workers = os.cpu_count() or 1
+        workers = available_cores()
     if workers == 1:
         return SerialExecutor()
     if local == "dask":

@@ -16,8 +16,13 @@ Files (in the campaign's output folder):
   ``vs_<field>.png`` — each main metric against each varied field (every
   component of a vector, and its norm); ``success_rate.png`` — the share of ok,
   degraded and failed flights against each varied field.
-* ``worst.yaml`` — the worst flight's Scenario (the most severe verdict, then the
-  largest final error), which ``drake-quad fly --scenario worst.yaml`` flies again.
+* ``worst.yaml`` — the worst flight's Scenario, which ``drake-quad fly --scenario
+  worst.yaml`` flies again: the most severe verdict (failed, then degraded, then ok), then
+  the largest value of the campaign's main metric (``main_metric``: the final error for a
+  fixed target, the RMSE for a path; a flight that did not end normally counts as
+  infinitely far), then the lowest index. Its header says so, and why it is the worst.
+* ``journal.jsonl`` — every flight's record, one JSON line each (drake_quad.campaign.run
+  writes it as the flights finish; ``--resume`` reads it).
 """
 
 from __future__ import annotations
@@ -27,13 +32,14 @@ import io
 import json
 import math
 import platform
+import textwrap
 import time
 from pathlib import Path
 
 import numpy as np
 from pydrake.common.yaml import yaml_dump
 
-from drake_quad.campaign.run import FLIGHT_METRICS, VERDICTS, CampaignRun
+from drake_quad.campaign.records import FLIGHT_METRICS, VERDICTS, CampaignRun
 from drake_quad.io.result_files import atomic_write_bytes, jsonable
 
 __all__ = [
@@ -41,7 +47,9 @@ __all__ = [
     "analysis_columns",
     "boundary",
     "flight_table",
+    "main_metric",
     "summarize",
+    "summary_lines",
     "versions",
     "worst_index",
     "write_outputs",
@@ -239,16 +247,29 @@ def _boundaries(run: CampaignRun, columns: dict, verdicts: list[str]) -> dict:
     return out
 
 
+def main_metric(spec) -> str:
+    """The metric a campaign's flights are ranked by after their verdicts: "rmse" (m, the
+    error along the whole reference) when the base scenario follows a path, else
+    "final_error" (m, how far from the target the flight ended: what the verdicts of a
+    point-to-point flight judge)."""
+    return "rmse" if spec.base.path is not None else "final_error"
+
+
+def worst_criterion(spec) -> str:
+    """The rule ``worst_index`` applies, in words."""
+    return (f"the most severe verdict (failed, then degraded, then ok), then the largest {main_metric(spec)} "
+            "(a flight that did not end normally counts as infinitely far), then the lowest index")
+
+
 def worst_index(run: CampaignRun) -> int | None:
-    """The position in ``run.records`` of the worst flight: the most severe verdict, then
-    the largest final error (a flight that raised counts as infinitely far), then the
-    lowest flight index."""
+    """The position in ``run.records`` of the worst flight (``worst_criterion``)."""
     if not run.records:
         return None
+    metric = main_metric(run.spec)
 
     def key(k):
         record = run.records[k]
-        e = record.get("final_error")
+        e = record.get(metric)
         e = math.inf if e is None or math.isnan(e) else e
         return (VERDICTS.index(record["verdict"]) if record["verdict"] in VERDICTS else len(VERDICTS), e,
                 -record["index"])
@@ -297,11 +318,43 @@ def summarize(run: CampaignRun) -> dict:
     }
     if worst is not None:
         record = run.records[worst]
+        metric = main_metric(run.spec)
         summary["worst"] = {"index": record["index"], "position": worst, "verdict": record["verdict"],
-                            "reasons": record.get("reasons", []),
+                            "reasons": record.get("reasons", []), "criterion": worst_criterion(run.spec),
+                            "metric": metric, metric: record[metric],
                             "final_error": record["final_error"], "error": record.get("error", ""),
                             "values": run.flights[worst].values}
+    summary["main_metric"] = main_metric(run.spec)
     return summary
+
+
+def summary_lines(run: CampaignRun) -> list[str]:
+    """The summary ``drake-quad campaign`` prints."""
+    s, n = run.summary, len(run.records)
+    engine = run.executor.get("engine", "?")
+    where = {"serial": "in one flight process, without Dask",
+             "dask": f"on Dask ({run.executor.get('workers')} workers"
+             + (", local cluster)" if run.executor.get("local_cluster") else f" at {run.executor.get('scheduler')})")}
+    flown = n - run.resumed
+    if engine == "none":
+        lines = [f"drake-quad campaign: {run.out} already holds this spec's complete campaign ({n} flights); "
+                 "nothing was flown"]
+    else:
+        lines = [f"drake-quad campaign: {n} flights ({flown} flown in {run.seconds:.1f} s "
+                 f"{where.get(engine, engine)}" + (f", {run.resumed} from the journal" if run.resumed else "")
+                 + f") in {run.out}"]
+    lines.append(f"  ok {100 * s['success_rate']:.1f} %, degraded {100 * s['degraded_rate']:.1f} %, "
+                 f"failed {100 * s['failure_rate']:.1f} % ({s['raised']} did not end normally)")
+    for metric in ("final_error", "rmse", "settling_time", "max_tilt"):
+        m = s["metrics"].get(metric, {})
+        if m.get("flights"):
+            lines.append(f"  {metric:<14} median {m['p50']:.3g}, p95 {m['p95']:.3g}, max {m['max']:.3g} {m['unit']}")
+    worst = s.get("worst")
+    if worst:
+        why = ", ".join(worst["reasons"]) or "no reasons"
+        lines.append(f"  worst: flight {worst['index']} ({worst['verdict']}: {why}; the most severe verdict, then "
+                     f"the largest {worst['metric']}), scenario in {run.out / 'worst.yaml'}")
+    return lines
 
 
 def versions() -> dict:
@@ -330,8 +383,37 @@ def _figure(nrows: int, ncols: int, *, width: float, height: float):
     return fig, fig.subplots(nrows, ncols, squeeze=False)
 
 
+def _suptitle(fig, text: str) -> None:
+    """A figure title wrapped to the figure's width (a long one was clipped at both sides)."""
+    chars = max(30, int(fig.get_figwidth() * 13))
+    fig.suptitle(textwrap.fill(text, chars), fontsize=9)
+
+
+def _few_ticks(ax, axis: str = "x") -> None:
+    """At most 5 major tick labels on a linear axis, 6 on a log one (no minor labels): the
+    labels of a busy axis overlapped."""
+    from matplotlib.ticker import LogLocator, MaxNLocator, NullFormatter
+
+    target = ax.xaxis if axis == "x" else ax.yaxis
+    if target.get_scale() == "log":
+        target.set_major_locator(LogLocator(numticks=6))
+        target.set_minor_formatter(NullFormatter())
+    else:
+        target.set_major_locator(MaxNLocator(nbins=5))
+
+
+# Metrics drawn in another unit than the records' (solve times in ms, not s).
+_SHOWN = {"solve_time_p99": (1e3, "ms"), "solve_time_median": (1e3, "ms")}
+
+
+def _shown(metric: str) -> tuple[float, str]:
+    return _SHOWN.get(metric, (1.0, _UNITS.get(metric, "")))
+
+
 def _metric_values(run: CampaignRun, metric: str) -> np.ndarray:
-    return np.array([r[metric] if r[metric] is not None else math.nan for r in run.records], float)
+    """The metric of every flight in the unit it is drawn in (``_shown``)."""
+    return _shown(metric)[0] * np.array([r[metric] if r[metric] is not None else math.nan for r in run.records],
+                                        float)
 
 
 def plot_histograms(run: CampaignRun):
@@ -353,12 +435,13 @@ def plot_histograms(run: CampaignRun):
         stacks = [np.maximum(x[finite & (verdicts == v)], 1e-12) if log else x[finite & (verdicts == v)]
                   for v in VERDICTS]
         ax.hist(stacks, bins=bins, stacked=True, color=[_COLORS[v] for v in VERDICTS], label=list(VERDICTS))
-        unit = _UNITS.get(metric, "")
+        unit = _shown(metric)[1]
         extra = f"; {never} never" if never else ""
         ax.set(title=f"{metric}{extra}", xlabel=f"{metric} ({unit})" if unit else metric, ylabel="flights")
         ax.grid(alpha=0.3)
+        _few_ticks(ax, "x")
     axes[0][0].legend(fontsize=8)
-    fig.suptitle(f"{len(run.records)} flights: {_rate_line(run)}", fontsize=10)
+    _suptitle(fig, f"{len(run.records)} flights: {_rate_line(run)}")
     return fig
 
 
@@ -397,15 +480,17 @@ def plot_against_field(run: CampaignRun, field: str, columns: dict):
             if metric == "final_error" and np.any(y[np.isfinite(y)] > 0):
                 ax.set_yscale("log")
             if column["categorical"]:
-                ax.set_xticks(range(len(labels)), labels, fontsize=7)
-            unit = _UNITS.get(metric, "")
+                ax.set_xticks(range(len(labels)), labels, fontsize=7, rotation=30 if len(labels) > 4 else 0)
+            else:
+                _few_ticks(ax, "x")
+            _few_ticks(ax, "y")
+            unit = _shown(metric)[1]
             ax.set(ylabel=f"{metric} ({unit})" if unit else metric)
             if i == len(_SCATTER_METRICS) - 1:
                 ax.set_xlabel(name)
             ax.grid(alpha=0.3)
     axes[0][0].legend(fontsize=7)
-    fig.suptitle(f"metrics against {field} ({len(run.records)} flights; 'never' settled drawn at the top)",
-                 fontsize=10)
+    _suptitle(fig, f"metrics against {field} ({len(run.records)} flights; 'never' settled drawn at the top)")
     return fig
 
 
@@ -424,7 +509,7 @@ def plot_success_rates(run: CampaignRun, columns: dict):
             share = np.nan_to_num(np.asarray(rates[f"{v}_rate"], float))
             ax.bar(pos, share, bottom=bottom, color=_COLORS[v], label=v, width=0.8)
             bottom += share
-        ax.set_xticks(pos, rates["bins"], rotation=35, ha="right", fontsize=6)
+        ax.set_xticks(pos, rates["bins"], rotation=90, fontsize=6)
         ax.set(title=name, ylim=(0, 1.05), ylabel="share of flights")
         for p, count in zip(pos, rates["flights"]):
             ax.text(p, 1.01, str(count), ha="center", fontsize=6)
@@ -432,8 +517,7 @@ def plot_success_rates(run: CampaignRun, columns: dict):
         ax.set_visible(False)
     if names:
         axes[0][0].legend(fontsize=7, loc="lower left")
-    fig.suptitle(f"verdicts against each varied field (numbers: flights per bin); overall {_rate_line(run)}",
-                 fontsize=10)
+    _suptitle(fig, f"verdicts against each varied field (numbers: flights per bin); overall {_rate_line(run)}")
     return fig
 
 
@@ -441,11 +525,13 @@ def plot_success_rates(run: CampaignRun, columns: dict):
 
 def _worst_yaml(run: CampaignRun, position: int) -> bytes:
     record, flight = run.records[position], run.flights[position]
-    index = record["index"]
+    index, metric = record["index"], main_metric(run.spec)
+    criterion = textwrap.wrap(f"Worst means {worst_criterion(run.spec)}.", 96)
     lines = [f"# The worst flight of the campaign {run.spec.source or ''} (fingerprint "
              f"{run.spec.fingerprint()[:12]}…): flight {index},",
              f"# verdict {record['verdict']} ({', '.join(record.get('reasons', ())) or 'no reasons'}), "
-             f"final error {record['final_error']!r} m.",
+             f"{metric} {record[metric]!r} m.",
+             *(f"# {line}" for line in criterion),
              f"# Varied: {', '.join(f'{k} = {v!r}' for k, v in flight.values.items()) or 'nothing'}",
              "# Fly it again: drake-quad fly --scenario worst.yaml --out DIR"]
     if record.get("error"):
@@ -482,7 +568,9 @@ def write_outputs(folder: Path, run: CampaignRun, *, figures: bool | str = True)
         "versions": versions(), "executor": run.executor, "wall_time": run.seconds,
         "flights_per_second": (len(run.records) - run.resumed) / run.seconds if run.seconds > 0 else None,
         "resumed_flights": run.resumed, "written_utc": time.strftime("%Y-%m-%dT%H:%M:%SZ", time.gmtime()),
-        "summary": run.summary, "files": sorted(p.name for p in written) + ["campaign.json"],
+        "summary": run.summary,
+        "files": sorted([p.name for p in written] + ["campaign.json"]
+                        + (["journal.jsonl"] if (folder / "journal.jsonl").exists() else [])),
     }
     written.append(atomic_write_bytes(folder / "campaign.json",
                                       json.dumps(jsonable(info), indent=2, sort_keys=True).encode()))

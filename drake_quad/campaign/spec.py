@@ -304,15 +304,39 @@ class CampaignSpec:
 
     @staticmethod
     def load(filename: str | os.PathLike) -> CampaignSpec:
-        """Read a campaign file; a relative ``base.path.file`` is relative to its folder."""
+        """Read a campaign file; a relative path file is relative to the file's folder, wherever
+        it appears (``base.path.file`` and the values of a varied ``path.file``)."""
         where = str(filename)
-        spec = CampaignSpec.from_dict(read_yaml_file(filename), source=where)
-        base = spec.base
-        if base.path is not None and base.path.shape == "file" and not os.path.isabs(base.path.file):
-            folder = os.path.dirname(os.path.abspath(filename))
-            base = base.replace(path=dataclasses.replace(base.path, file=os.path.join(folder, base.path.file)))
-            spec = dataclasses.replace(spec, base=base)
-        return spec
+        data = read_yaml_file(filename)
+        folder = os.path.dirname(os.path.abspath(filename))
+        if isinstance(data, dict):
+            data = _resolve_path_files(data, folder)
+        return CampaignSpec.from_dict(data, source=where)
+
+    def check_flights(self, flights: list[Flight] | None = None) -> list[Flight]:
+        """Every flight checked as ``drake-quad fly`` checks one before it flies
+        (``simulation.preflight.check_setup``: its path file read, its reference built,
+        the work limits, the controller set up), once per distinct set-up (flights that
+        differ only in plant errors, wind, start, noise or seed share one); the first that
+        fails raises a ConfigError naming the flight, the field and the drawn values.
+        Returns the flights."""
+        from drake_quad.simulation.preflight import check_setup
+
+        flights = self.flights() if flights is None else flights
+        checked = set()
+        for flight in flights:
+            key = _setup_key(flight.scenario)
+            if key in checked:
+                continue
+            try:
+                check_setup(flight.scenario)
+            except ValueError as e:
+                drawn = _describe(flight.values)
+                drawn = f" (drawn: {drawn if len(drawn) <= 200 else drawn[:200] + '…'})" if drawn else ""
+                raise ConfigError(f"{self.source or 'campaign'}: flight {flight.index}: "
+                                  f"{' '.join(str(e).split())}{drawn}") from None
+            checked.add(key)
+        return flights
 
     @staticmethod
     def loads(text: str, *, source: str = "<yaml string>") -> CampaignSpec:
@@ -341,6 +365,34 @@ class CampaignSpec:
                 raise ConfigError(f"{source}: count: required (the number of flights)")
             count = grid
         return CampaignSpec(base=base, count=count, seed=data.get("seed", 0), vary=vary, source=source)
+
+
+def _resolve_path_files(data: dict, folder: str) -> dict:
+    """``data`` with every relative path file (base.path.file, and the values of a varied
+    path.file) joined to ``folder``."""
+    def resolve(value):
+        return os.path.join(folder, value) if isinstance(value, str) and value and not os.path.isabs(value) else value
+
+    data = dict(data)
+    base = data.get("base")
+    if isinstance(base, dict) and isinstance(base.get("path"), dict) and "file" in base["path"]:
+        data["base"] = {**base, "path": {**base["path"], "file": resolve(base["path"]["file"])}}
+    vary = data.get("vary")
+    if isinstance(vary, dict) and isinstance(vary.get("path.file"), dict):
+        draw = vary["path.file"]
+        data["vary"] = {**vary, "path.file": {kind: [resolve(x) for x in values] if isinstance(values, list)
+                                              else values for kind, values in draw.items()}}
+    return data
+
+
+# Fields that a flight's set-up (path, reference, work limits, controller) depends on; flights
+# equal in all of them share one check_setup.
+_SETUP_FIELDS = ("plant", "dt", "duration", "discretization", "target", "target_yaw", "path", "controller")
+
+
+def _setup_key(scenario: Scenario) -> tuple:
+    d = scenario.disturbance
+    return tuple(getattr(scenario, name) for name in _SETUP_FIELDS) + (d.model, d.thrust_offset)
 
 
 def _integer(where: str, key: str, value, *, minimum: int, maximum: int | None = None) -> int:

@@ -72,6 +72,7 @@ __all__ = [
     "check_output_folder",
     "output_file",
     "output_transaction",
+    "staging_folders",
     "writing_into",
     "writable_folder",
 ]
@@ -334,6 +335,22 @@ def _remove_tree(path: Path) -> None:
     shutil.rmtree(path, ignore_errors=True)
     with contextlib.suppress(FileNotFoundError, IsADirectoryError, NotADirectoryError, PermissionError):
         os.unlink(path)  # a leftover that is a file or a link
+
+
+def staging_folders(folder: str | os.PathLike) -> list[Path]:
+    """The staging folders that interrupted transactions of ``folder`` left beside it, oldest
+    first: the last is the one ``output_transaction(..., resume=True)`` carries on in. (One
+    holding the marker file is a complete folder: a new one killed just before its swap, or
+    an old one killed before it was deleted.)"""
+    if os.fspath(folder) == "":
+        return []
+    target = Path(os.path.realpath(folder))
+    _, staging_prefix, _ = _names(target)
+    found = []
+    for path in _leftovers(target.parent, staging_prefix):
+        with contextlib.suppress(OSError):
+            found.append((path.stat().st_mtime, path))
+    return [p for _, p in sorted(found)]
 
 
 _RENAME_EXCHANGE = 2

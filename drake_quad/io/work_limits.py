@@ -30,6 +30,12 @@ Limits (name: default; environment variable):
 - ``MAX_YAML_NODES``, values in a scenario, aliases expanded: 100,000;
   DRAKE_QUAD_MAX_YAML_NODES.
 
+A campaign stops a flight that runs too long (``campaign.isolation``: its process is killed,
+the flight recorded as failed with the reason ``time_limit``):
+
+- ``MAX_FLIGHT_SECONDS``, wall time of one campaign flight, s: 600;
+  DRAKE_QUAD_MAX_FLIGHT_SECONDS (or ``drake-quad campaign --time-limit``).
+
 The integrator watchdog of ``closed_loop.run`` does not refuse a flight: it stops a
 running one (its verdict is then "failed") and returns the result up to that point:
 
@@ -57,6 +63,7 @@ __all__ = [
     "LimitError",
     "MAX_BODY_RATE",
     "MAX_COORDINATE",
+    "MAX_FLIGHT_SECONDS",
     "MAX_MEMORY_BYTES",
     "MAX_MIN_SNAP_WAYPOINTS",
     "MAX_PATH_FILE_BYTES",
@@ -131,6 +138,8 @@ MAX_YAML_DEPTH = Limit("MAX_YAML_DEPTH", 32, "levels", "DRAKE_QUAD_MAX_YAML_DEPT
                        "nesting of mappings and lists in a scenario; the schema needs 3")
 MAX_YAML_NODES = Limit("MAX_YAML_NODES", 100_000, "values", "DRAKE_QUAD_MAX_YAML_NODES",
                        "values in a scenario, aliases expanded (a 'billion laughs' document is refused)")
+MAX_FLIGHT_SECONDS = Limit("MAX_FLIGHT_SECONDS", 600.0, "s", "DRAKE_QUAD_MAX_FLIGHT_SECONDS",
+                            "wall time of one campaign flight; a campaign's flights take seconds", integer=False)
 MAX_STEPS_PER_TICK = Limit("MAX_STEPS_PER_TICK", 1000, "steps", "DRAKE_QUAD_MAX_STEPS_PER_TICK",
                            "integrator steps within one control tick (an ordinary tick takes 1-20)")
 MAX_BODY_RATE = Limit("MAX_BODY_RATE", 100.0, "rad/s", "DRAKE_QUAD_MAX_BODY_RATE",
@@ -141,8 +150,8 @@ RUNAWAY_MIN_DISTANCE = Limit("RUNAWAY_MIN_DISTANCE", 100.0, "m", "DRAKE_QUAD_RUN
                              "smallest runaway distance from the start", integer=False)
 
 LIMITS = (MAX_TICKS, MAX_MEMORY_BYTES, MAX_WAYPOINTS, MAX_MIN_SNAP_WAYPOINTS, MAX_COORDINATE, MAX_PATH_FILE_BYTES,
-          MAX_YAML_BYTES, MAX_YAML_DEPTH, MAX_YAML_NODES, MAX_STEPS_PER_TICK, MAX_BODY_RATE, RUNAWAY_FACTOR,
-          RUNAWAY_MIN_DISTANCE)
+          MAX_YAML_BYTES, MAX_YAML_DEPTH, MAX_YAML_NODES, MAX_FLIGHT_SECONDS, MAX_STEPS_PER_TICK, MAX_BODY_RATE,
+          RUNAWAY_FACTOR, RUNAWAY_MIN_DISTANCE)
 
 
 def value(limit: Limit) -> float:
