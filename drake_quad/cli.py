@@ -229,6 +229,7 @@ FLAG_OF_FIELD = {
     "solver": "solver", "output_offset": "output_offset", "wind_force": "wind", "model": "disturbance_model",
     "shape": "path", "file": "path_file", "profile": "profile", "v_max": "v_max", "a_max": "a_max",
     "path.v_max": "v_max", "path.a_max": "a_max", "target": "target",
+    "q_weight": "q_weight", "r_weight": "r_weight", "yaw": "yaw", "target_yaw": "yaw",
 }
 
 
@@ -242,7 +243,7 @@ def flag_message(message: str, args, *, command: str = "drake-quad fly") -> str:
     if message.startswith("path: ") and message[6:].split(":", 1)[0] in ("a_max", "v_max"):
         message = message[6:]  # a time-parametrisation error, prefixed by build_trajectory
     field = message.split(":", 1)[0].split(" (", 1)[0].strip()
-    dest = FLAG_OF_FIELD.get(field)
+    dest = FLAG_OF_FIELD.get(field.removeprefix("controller."))
     if field == "file" and "required when shape is 'file'" in message:
         return f"{command}: --path file needs --path-file FILE (the waypoints, .npy or .csv)"
     if dest is not None and getattr(args, dest, None) is not None:
@@ -289,6 +290,10 @@ def _apply_flags(scenario, args):
     if args.target is not None and args.path is not None:
         raise CliError("drake-quad fly: give --target or --path, not both")
     path_flags = ("path_file", "profile", "v_max", "a_max")
+    given = [_option(f) for f in path_flags if getattr(args, f) is not None]
+    if given and (args.target is not None or (args.path is None and scenario.path is None)):
+        raise CliError(f"drake-quad fly: {', '.join(given)} applies to a path, and the task is a fixed target: give "
+                       "--path SHAPE (or a --scenario with a path), or leave out " + ", ".join(given))
     on_path = args.target is None and (args.path is not None or any(getattr(args, f) is not None for f in path_flags)
                                        or (scenario.path is not None and args.yaw is not None))
     if on_path:
@@ -410,9 +415,9 @@ def _fly(args) -> int:
         raise CliError("drake-quad fly: --rate needs --live")
     if args.rate is not None and not (math.isfinite(args.rate) and args.rate > 0):
         raise CliError(f"drake-quad fly: --rate: must be a finite number > 0, got {args.rate:g}")
-    from drake_quad.simulation.closed_loop import check_scenario
-    try:  # before the output folder is made: a bad path, reference or limit leaves nothing behind
-        check_scenario(scenario)
+    from drake_quad.simulation.preflight import check_setup
+    try:  # before the output folder is made: a bad path, reference, limit or controller leaves nothing behind
+        check_setup(scenario)
     except ValueError as e:
         message = flag_message(str(e), args)
         if args.scenario and message.startswith("drake-quad: error: "):

@@ -1,17 +1,21 @@
-"""Campaigns and studies on a real 2-worker Dask LocalCluster: the same numbers as in-process.
+"""Campaigns and studies on a real 2-worker Dask LocalCluster: the same numbers as in-process, and
+every fault of a flight isolated (issue 20).
 
 One cluster for the module (starting one costs a few seconds)."""
 
 import csv
 import json
 import math
+import time
 
 import pytest
 
 pytest.importorskip("distributed")
 
+import campaign_faults  # noqa: E402
+
 from drake_quad.campaign.executors import DaskExecutor, describe_executor, make_executor  # noqa: E402
-from drake_quad.campaign.run import TIMING_FIELDS, run_campaign  # noqa: E402
+from drake_quad.campaign.run import TIMING_FIELDS, fly_flight, run_campaign  # noqa: E402
 from drake_quad.campaign.spec import CampaignSpec  # noqa: E402
 from drake_quad.cli import main  # noqa: E402
 
@@ -72,7 +76,7 @@ def test_a_campaign_gives_the_same_numbers_serially_on_the_cluster_and_via_its_a
     with get_task_stream(client=cluster.client) as stream:
         local = run_campaign(spec, tmp_path / "local", executor=cluster, figures=False)
     # The cluster's two workers flew them, not this process.
-    flown = [t for t in stream.data if t["key"].startswith("fly_flight")]
+    flown = [t for t in stream.data if t["key"].startswith("fly_isolated")]
     assert len(flown) == 8 and len({t["worker"] for t in flown}) == 2
     remote = run_campaign(spec, tmp_path / "remote", scheduler=cluster.address, figures=False)
     assert remote.executor["engine"] == "dask" and remote.executor["scheduler"] == cluster.address
@@ -125,3 +129,50 @@ def test_the_benchmark_runs_on_the_cluster_and_writes_its_json(cluster, tmp_path
     est = report["estimate_10k"]
     assert est["one_worker_hours"] == pytest.approx(10_000 / res["serial_flights_per_second"] / 3600)
     assert report["targets"]["efficiency"]["target"] == ">= 0.85"
+
+
+def _workers_back(cluster, n=2, timeout=120.0) -> int:
+    end = time.monotonic() + timeout
+    while time.monotonic() < end and cluster.num_workers < n:
+        time.sleep(0.5)
+    return cluster.num_workers
+
+
+def test_every_fault_of_a_flight_is_a_row_on_the_cluster_and_its_workers_live_on(cluster, tmp_path):
+    """Issue 20: each SystemExit (a Drake assertion) killed a worker and recorded KilledWorker, and
+    the campaign then stopped progressing. On a real 2-worker LocalCluster: exceptions of every
+    kind, a flight process killed by SIGKILL or exiting, one out of memory and one past the time
+    limit are failed rows with their reasons; the other flights' numbers are the serial run's;
+    no worker died."""
+    path = tmp_path / "spec.yaml"
+    path.write_text(SPEC.replace("count: 8", "count: 10"))
+    spec = CampaignSpec.load(path)
+    pids = set(cluster.client.run(lambda: __import__("os").getpid()).values())
+    run = run_campaign(spec, tmp_path / "out", executor=cluster, figures=False, time_limit=20.0,
+                       fly=campaign_faults.every_fault)
+    for index, (reason, error) in campaign_faults.EXPECTED.items():
+        record = run.records[index]
+        assert record["verdict"] == "failed" and record["reasons"] == [reason], (index, record)
+        assert record["error"].startswith(error), (index, record["error"])
+    for index in (0, 9):
+        assert _same(run.records[index], fly_flight(index, spec.scenario(index)))
+    assert set(cluster.client.run(lambda: __import__("os").getpid()).values()) == pids  # the same two workers
+
+
+def test_a_worker_killed_under_a_flight_is_replaced_and_the_campaign_goes_on(cluster, tmp_path):
+    """A flight that kills the Dask worker running it (as the out-of-memory killer would): the
+    nanny starts a new worker, the flight is retried once on another worker (which it kills
+    too), then recorded as lost (KilledWorker); every other flight flies, and the cluster has
+    its two workers again."""
+    path = tmp_path / "spec.yaml"
+    path.write_text(SPEC)
+    spec = CampaignSpec.load(path)
+    start = time.monotonic()
+    run = run_campaign(spec, tmp_path / "out", executor=cluster, figures=False, fly=campaign_faults.kills_its_worker)
+    assert time.monotonic() - start < 300
+    record = run.records[2]
+    assert record["verdict"] == "failed" and record["reasons"] == ["lost"], record
+    assert record["error"].startswith("KilledWorker"), record["error"]
+    assert all(not r["error"] for r in run.records if r["index"] != 2)  # flown to their own verdicts
+    assert len(run.records) == 8 and _workers_back(cluster) == 2
+    assert cluster.submit(pow, 2, 5).result() == 32

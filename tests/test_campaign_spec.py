@@ -218,3 +218,83 @@ def test_specs_built_in_python_are_checked_too():
         CampaignSpec(base={"duration": 2.0}, count=3)
     with pytest.raises(ValueError, match=r"index: must be an integer in \[0, 3\)"):
         CampaignSpec(base=Scenario(), count=3).values(3)
+
+
+# -- validation before any flight (issue 20, items 6 and 7) -------------------------------------------
+
+def test_a_relative_path_file_under_vary_is_relative_to_the_campaign_file_too(tmp_path, monkeypatch):
+    """It resolved against the current folder while the same string under base resolved
+    against the spec's folder."""
+    folder = tmp_path / "specs"
+    folder.mkdir()
+    for name, z in (("low.csv", 0.5), ("high.csv", 1.5)):
+        (folder / name).write_text(f"0,0,0\n1,0,{z}\n2,1,{z}\n")
+    path = _write(folder, """
+        base: {path: {shape: file, file: low.csv}, duration: 2.0, controller: {horizon: 5, terminal: cost}}
+        count: 2
+        vary:
+          path.file: {grid: [low.csv, high.csv]}
+    """)
+    elsewhere = tmp_path / "elsewhere"
+    elsewhere.mkdir()
+    monkeypatch.chdir(elsewhere)
+    spec = CampaignSpec.load(path)
+    files = [f.scenario.path.file for f in spec.check_flights()]
+    assert files == [str(folder / "low.csv"), str(folder / "high.csv")]
+    assert spec.base.path.file == str(folder / "low.csv")
+
+
+def test_every_path_file_a_spec_can_draw_is_read_before_any_flight(tmp_path, monkeypatch):
+    """A base path file that cannot be read (a device behind a .npy name) passed validation and
+    every flight raised; one bad file among a choice's values is named with the flight that draws it."""
+    from drake_quad.campaign import isolation
+    from drake_quad.campaign.run import run_campaign
+    from drake_quad.cli import main
+
+    (tmp_path / "good.csv").write_text("0,0,0\n1,0,0.5\n2,1,0.5\n")
+    (tmp_path / "broken.csv").write_text("0,0,0\nnot,a,number\n")
+    (tmp_path / "zero.npy").symlink_to("/dev/zero")
+    monkeypatch.setattr(isolation, "call_isolated", lambda *a, **k: pytest.fail("a flight was flown"))
+    base = "base: {path: {shape: file, file: %s}, duration: 2.0, controller: {horizon: 5, terminal: cost}}\n"
+    device = _write(tmp_path, base % "zero.npy" + "count: 3\n", name="device.yaml")
+    with pytest.raises(ConfigError, match=rf"^{device}: flight 0: path file '{tmp_path / 'zero.npy'}': is a "
+                                          r"(character )?device"):
+        run_campaign(CampaignSpec.load(device), tmp_path / "out", workers=1)
+    drawn = _write(tmp_path, base % "good.csv" + "count: 6\nseed: 3\nvary:\n  path.file: {choice: [good.csv, "
+                   "good.csv, broken.csv]}\n", name="drawn.yaml")
+    spec = CampaignSpec.load(drawn)
+    first_bad = next(f.index for f in spec.flights() if f.scenario.path.file.endswith("broken.csv"))
+    with pytest.raises(ConfigError, match=rf"^{drawn}: flight {first_bad}: path file '.*broken.csv'.*\(drawn: "
+                                          r"path.file = .*broken.csv\)"):
+        run_campaign(spec, tmp_path / "out", workers=1)
+    assert main(["campaign", "--spec", str(drawn), "--out", str(tmp_path / "out"), "--workers", "1"]) == 2
+    assert not (tmp_path / "out").exists()
+
+
+def test_set_up_failures_are_named_with_the_flight_before_any_flight(tmp_path, monkeypatch, capsys):
+    """A controller that cannot be set up (q_weight 0: Drake's DARE assertion, which killed Dask
+    workers) in the base or in one drawn value is a ConfigError naming the flight and the field."""
+    from drake_quad.campaign import isolation
+    from drake_quad.campaign.run import run_campaign
+    from drake_quad.cli import main
+    from drake_quad.simulation import preflight
+
+    monkeypatch.setattr(isolation, "call_isolated", lambda *a, **k: pytest.fail("a flight was flown"))
+    base = _write(tmp_path, "base: {duration: 2.0, controller: {horizon: 5, terminal: cost, q_weight: 0.0}}\n"
+                            "count: 4\n", name="base.yaml")
+    assert main(["campaign", "--spec", str(base), "--out", str(tmp_path / "out"), "--workers", "1"]) == 2
+    err = capsys.readouterr().err.strip()
+    assert err.startswith(f"drake-quad campaign: {base}: flight 0: controller.q_weight: leaves the "
+                          "Riccati equation (DARE)") and "\n" not in err, err
+    drawn = _write(tmp_path, "base: {duration: 2.0, controller: {horizon: 5, terminal: cost}}\ncount: 8\nseed: 2\n"
+                             "vary:\n  controller.q_weight: {choice: [0.1, 0.0]}\n  plant_errors.mass_scale: "
+                             "{uniform: [0.9, 1.1]}\n", name="drawn.yaml")
+    spec = CampaignSpec.load(drawn)
+    first_bad = next(f.index for f in spec.flights() if f.scenario.controller.q_weight == 0.0)
+    built = []
+    real = preflight.check_setup
+    monkeypatch.setattr(preflight, "check_setup", lambda s, **k: built.append(s) or real(s, **k))
+    with pytest.raises(ConfigError, match=rf"^{drawn}: flight {first_bad}: controller.q_weight: .*\(drawn: "
+                                          r"controller.q_weight = 0(\.0)?, plant_errors.mass_scale = "):
+        run_campaign(spec, tmp_path / "out", workers=1)
+    assert len(built) == 2  # one set-up per distinct controller, not one per flight

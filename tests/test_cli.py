@@ -114,3 +114,78 @@ def test_the_committed_diagrams_are_up_to_date(tmp_path):
     main(["diagrams", "--out", str(tmp_path)])
     for dot in tmp_path.glob("*.dot"):
         assert (repo / dot.name).read_text() == dot.read_text(), f"diagrams/{dot.name} is stale: drake-quad diagrams"
+
+
+# -- set-up failures are bad input (issue 20, item 6) ------------------------------------------------
+
+@pytest.mark.parametrize("args,needle", [
+    (["--q-weight", "0"], "drake-quad fly: --q-weight: leaves the Riccati equation (DARE) of the LQR without a "
+                          "solution: (A, Q) is not detectable"),
+    (["--q-weight", *["0"] * 3, *["1"] * 9], "drake-quad fly: --q-weight: leaves the Riccati equation (DARE)"),
+    (["--controller", "lqr", "--q-weight", "0"], "drake-quad fly: --q-weight: leaves the Riccati equation"),
+    (["--r-weight", "1e300"], "drake-quad fly: --r-weight: the controller cannot be set up with this value"),
+    (["--dt", "1e6"], "drake-quad fly: --dt: 1e+06 s is longer than the flight (10 s, the default duration)"),
+    (["--yaw", "1e20"], "drake-quad fly: --yaw: must be within ±2π rad (one turn), got 1e+20 rad"),
+    (["--yaw", "90"], "drake-quad fly: --yaw: must be within ±2π rad (one turn), got 90 rad (90° is 1.571 rad)"),
+    (["--path", "helix", "--yaw", "-7"], "drake-quad fly: --yaw: must be within ±2π rad"),
+    (["--target", "1", "1", "1", "--v-max", "2"], "drake-quad fly: --v-max applies to a path, and the task is a "
+                                                  "fixed target"),
+    (["--target", "1", "1", "1", "--profile", "min_snap", "--a-max", "3"], "drake-quad fly: --profile, --a-max "
+                                                                           "applies to a path"),
+    (["--profile", "smooth"], "drake-quad fly: --profile applies to a path"),
+])
+def test_set_up_failures_and_flags_that_do_not_apply_are_exit_2_naming_the_flag(args, needle, tmp_path, capsys):
+    """Issue 20: q_weight 0 (an undetectable DARE, a Drake assertion), an r_weight that breaks the
+    QP set-up, dt beyond the flight exited 1 with "internal error" or flew; --yaw 1e20 ended in a
+    body-rate runaway; path-only flags with a fixed target were dropped. Each is now one line,
+    exit 2, naming the flag, before anything is flown or written."""
+    assert main(["fly", "--out", str(tmp_path / "o"), "--quiet", "--no-replay", "--no-plots", *args]) == 2
+    err = capsys.readouterr().err.strip()
+    assert err.startswith(needle) and "\n" not in err, err
+    assert not (tmp_path / "o").exists()
+
+
+def test_a_set_up_failure_in_a_scenario_file_names_the_file_and_the_field(tmp_path, capsys):
+    f = tmp_path / "bad.yaml"
+    f.write_text("controller: {q_weight: 0.0}\n")
+    assert main(["fly", "--scenario", str(f), "--out", str(tmp_path / "o"), "--quiet"]) == 2
+    err = capsys.readouterr().err.strip()
+    assert err.startswith(f"drake-quad: error: {f}: controller.q_weight: leaves the Riccati equation"), err
+
+
+def test_the_controller_is_built_before_any_flight_and_a_sound_one_still_flies(tmp_path):
+    from drake_quad.simulation.preflight import check_setup
+    from drake_quad.simulation.scenario import ControllerSpec, Scenario
+    check_setup(Scenario(controller=ControllerSpec(horizon=5, terminal="cost")))  # no error
+    check_setup(Scenario(controller=ControllerSpec(kind="lqr"), target_yaw=6.2))
+    assert main(["fly", "--out", str(tmp_path / "o"), "--quiet", "--no-replay", "--no-plots", "--duration", "1",
+                 "--horizon", "3", "--terminal", "cost", "--yaw", "0.5"]) == 0
+
+
+@pytest.mark.parametrize("raised,message", [
+    # What the controller's own checks raise (ConfigError naming its field), however it names it.
+    (lambda: __import__("drake_quad.io.typed_yaml", fromlist=["ConfigError"]).ConfigError("Q: too large"),
+     "controller.q_weight: too large"),
+    (lambda: ValueError("dt: DAQP cannot set up the condensed QP"), "dt: DAQP cannot set up the condensed QP"),
+    (lambda: ValueError("controller.beta: too large"), "controller.beta: too large"),
+    # Failures that name nothing: the field is found by putting the suspects back to their defaults.
+    (lambda: SystemExit("Failure at external/drake+/math/x.cc:1 in F(): condition 'c' failed."),
+     "controller.q_weight: the controller cannot be set up with this value (Failure at"),
+    (lambda: RuntimeError("daqp: setup failed"), "controller.q_weight: the controller cannot be set up"),
+])
+def test_any_controller_set_up_failure_becomes_a_config_error_naming_the_field(monkeypatch, raised, message):
+    from drake_quad.io.typed_yaml import ConfigError
+    from drake_quad.simulation import preflight
+    from drake_quad.simulation.scenario import ControllerSpec, Scenario
+    real = preflight.make_controller
+    bad = Scenario(controller=ControllerSpec(q_weight=7.0))
+
+    def fails_with_this_weight(scenario, params=None):
+        if scenario.controller.q_weight == 7.0:
+            raise raised()
+        return real(scenario, params)
+
+    monkeypatch.setattr(preflight, "make_controller", fails_with_this_weight)
+    with pytest.raises(ConfigError) as e:
+        preflight.check_setup(bad)
+    assert str(e.value).startswith(message), str(e.value)

@@ -104,7 +104,8 @@ def test_a_zero_rotor_inertia_is_accepted_and_other_zeros_are_not():
 
 @pytest.mark.parametrize("args,needle", [
     (["--path", "file"], "drake-quad fly: --path file needs --path-file FILE"),
-    (["--path-file", "points.npy"], "drake-quad fly: --path-file: only used when shape is 'file'"),
+    (["--path-file", "points.npy"], "drake-quad fly: --path-file applies to a path, and the task is a fixed target"),
+    (["--path", "helix", "--path-file", "points.npy"], "drake-quad fly: --path-file: only used when shape is 'file'"),
     (["--duration", "1e9"], "drake-quad fly: --duration: 1e+09 s at dt = 0.1 s is 10,000,000,001 control ticks, "
                             "beyond the limit of 1,000,000 ticks"),
     (["--horizon", "0"], "drake-quad fly: --horizon: must be an integer >= 1, got 0"),

@@ -180,7 +180,7 @@ def test_fly_with_the_tracking_flags(tmp_path):
     (["--max-tilt", "2"], "max_tilt: must be in (0, π/2)"),
     (["--q-weight", "1", "2"], "--q-weight: give one number or 12, got 2"),
     (["--r-weight", "1", "2", "3"], "--r-weight: give one number or 4, got 3"),
-    (["--yaw", "nan"], "target_yaw: must be finite"),
+    (["--yaw", "nan"], "drake-quad fly: --yaw: must be finite"),
     (["--path", "circle", "--profile", "min_snap", "--tracking", "feedforward", "--v-max", "5", "--a-max", "9"],
      "path: the reference needs"),
 ])

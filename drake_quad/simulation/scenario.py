@@ -105,7 +105,7 @@ class PathSpec:
         if self.subsample is not None:
             object.__setattr__(self, "subsample", v.positive_int("subsample", self.subsample))
         object.__setattr__(self, "hold_start", v.nonnegative_finite("hold_start", self.hold_start))
-        object.__setattr__(self, "yaw", v.real_scalar("yaw", self.yaw))
+        object.__setattr__(self, "yaw", _yaw("yaw", self.yaw))
 
     @property
     def every(self) -> int:
@@ -113,6 +113,16 @@ class PathSpec:
         if self.subsample is not None:
             return self.subsample
         return 4 if self.shape in ("lissajous", "helix") else 1
+
+
+def _yaw(field_name: str, value) -> float:
+    """A reference yaw, rad, within one turn either way: a larger one is taken for a mistake
+    (degrees given as radians; 1e20 rad ended in a body-rate runaway)."""
+    yaw = v.real_scalar(field_name, value)
+    if abs(yaw) > 2 * math.pi:
+        hint = f" ({yaw:g}° is {math.radians(yaw):.4g} rad)" if abs(yaw) <= 360 else ""
+        raise ValueError(f"{field_name}: must be within ±2π rad (one turn), got {yaw:g} rad{hint}")
+    return yaw
 
 
 def _weight(field_name: str, value, n: int, *, positive: bool):
@@ -350,7 +360,7 @@ class Scenario:
         if self.target_yaw is not None:
             if self.path is not None:
                 raise ValueError("target_yaw: only for a fixed target; a path carries its yaw in path.yaw")
-            set_("target_yaw", v.real_scalar("target_yaw", self.target_yaw))
+            set_("target_yaw", _yaw("target_yaw", self.target_yaw))
         if self.path is not None and not isinstance(self.path, PathSpec):
             raise ValueError(f"path: must be a PathSpec, got {type(self.path).__name__}")
         for name, cls in (("controller", ControllerSpec), ("disturbance", DisturbanceSpec),
