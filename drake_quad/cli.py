@@ -508,7 +508,8 @@ def _diagrams(args) -> int:
         # keep_old_files: without Graphviz only the .dot files are redrawn; the .svg stay
         with output_transaction(out, what="diagrams", flag="--out", keep_old_files=True,
                                 legacy_patterns=("*.dot", "*.svg")) as staging:
-            written = write_diagrams(staging, max_depth=args.depth)
+            written = write_diagrams(staging, max_depth=args.depth,
+                                     on_skip=lambda message: print(f"drake-quad diagrams: {message}", file=sys.stderr))
     except OutputFolderError as e:
         raise CliError(f"drake-quad diagrams: {e}") from None
     except OSError as e:

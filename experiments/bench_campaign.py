@@ -6,14 +6,16 @@ The flights are the first ``--count`` (default 200) of experiments/campaigns/rob
 (the report's campaign: random mass, inertia, wind, start and noise seed, both
 disturbance models, 10 s flights; tumbling flights are stopped early by the watchdog,
 so flight times vary). Each repetition flies them once in this process
-(SerialExecutor) and once on the cluster, alternating which goes first; before the
-clock starts every process has flown one warm-up flight (imports, first builds), and
-the cluster's start-up is timed on its own. Wall time covers the whole
+(SerialExecutor: one flight process) and once on the cluster, alternating which goes
+first; every flight runs in a flight process of its worker (drake_quad.campaign.isolation),
+as a campaign runs it. Before the clock starts every worker has flown one warm-up flight
+(the flight process started, imports, first builds), and the cluster's start-up is timed
+on its own. Wall time covers the whole
 ``fly_campaign`` (submission, the flights, collecting the records), not the outputs.
 
 Scaling efficiency = (flights/s on W workers) / (W × flights/s serially), per repetition
 (its two runs are back to back), and the median over the repetitions; target ≥ 0.85.
-Memory: the resident set (RSS) of each worker after the warm-up, at each quarter of the
+Memory: the resident set (RSS) of each worker with its flight process after the warm-up, at each quarter of the
 campaign and at the end (and this process's for the serial run): it should stay flat.
 The 10,000-flight estimate: 10,000 × the measured serial seconds per flight (one
 worker), and divided by W × efficiency for W workers, plus building and validating the
@@ -52,9 +54,9 @@ def _log(msg: str) -> None:
 
 
 def _rss_self() -> int:
-    import psutil
+    from drake_quad.campaign.executors import process_memory
 
-    return psutil.Process().memory_info().rss
+    return process_memory()
 
 
 def _load() -> list[float]:
@@ -73,10 +75,12 @@ def _spec(count: int):
 
 
 def _warm_up(spec, executor, workers: int) -> None:
-    """One flight per worker process (imports, first builds) before the clock starts."""
-    from drake_quad.campaign.run import fly_flight
+    """One flight per worker (its flight process started, imports, first builds) before the clock starts."""
+    from drake_quad.campaign.run import fly_isolated
+    from drake_quad.io import work_limits
 
-    futures = [executor.submit(fly_flight, 0, spec.scenario(0)) for _ in range(workers)]
+    limit = work_limits.MAX_FLIGHT_SECONDS.value()
+    futures = [executor.submit(fly_isolated, 0, spec.scenario(0), limit) for _ in range(workers)]
     for f in futures:
         f.result()
 

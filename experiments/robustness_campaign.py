@@ -1,8 +1,8 @@
 """Beyond the paper: a Monte-Carlo robustness campaign, and where the controller breaks.
 
 The campaign is experiments/campaigns/robustness.yaml (240 flights, seed 2026), flown
-with the library's campaign engine (drake_quad.campaign.spec / campaign_run /
-campaign_report) on the study's executor: point-to-point from a random start to
+with the library's campaign engine (drake_quad.campaign.spec / run / report; every
+flight in a flight process of its worker) on the study's executor: point-to-point from a random start to
 [1, 1, 1] m in 10 s on the nonlinear plant, N = 10, terminal cost β = 4, noise
 σ = 1 cm, with random, unknown to the controller:
 
@@ -16,7 +16,7 @@ force model. Each flight gets the library's verdict (drake_quad.evaluation.verdi
 degraded (e.g. ended more than 5 cm from the target, left the ±20° tilt bound) or
 failed (e.g. tumbled, diverged).
 
-The failure boundary along a field is campaign_report.boundary's: walking outward
+The failure boundary along a field is drake_quad.campaign.report.boundary's: walking outward
 from the base's value, the first run of neighbouring flights (in that field) of
 which at least half are bad; it is computed per disturbance model.
 
@@ -33,6 +33,7 @@ from pathlib import Path
 
 import numpy as np
 
+from drake_quad.campaign import isolation
 from drake_quad.campaign.executors import SerialExecutor, describe_executor
 from drake_quad.campaign.report import summarize, write_outputs
 from drake_quad.campaign.run import CampaignRun, fly_campaign
@@ -108,7 +109,12 @@ def run(output: StudyOutput, *, smoke: bool = False, executor=None) -> StudyResu
     spec = load_spec(smoke=smoke)
     progress = Progress("robustness campaign", spec.count)
     executor = executor or SerialExecutor()
-    campaign = fly_campaign(spec, executor, progress=lambda done, total, failed: progress.step(done - progress.done))
+    flights = spec.check_flights(spec.flights())  # set up once before any flight, as drake-quad campaign does
+    try:
+        campaign = fly_campaign(spec, executor, flights=flights,
+                                progress=lambda done, total, failed: progress.step(done - progress.done))
+    finally:
+        isolation.shutdown_flight_processes()  # this process's, if the flights ran here
     files = write_outputs(output.folder, campaign, figures="summary" if smoke else "all")
     output.files += files
     by_model = {m: _model_numbers(_subset(campaign, m)) for m in MODELS}
@@ -176,7 +182,7 @@ def _tables(by_model: dict, count: int) -> list[dict]:
 
 
 def _replay_worst(output: StudyOutput, campaign: CampaignRun) -> None:
-    """The worst flight (campaign_report.worst_index), flown again here with its plan
+    """The worst flight (drake_quad.campaign.report.worst_index), flown again here with its plan
     logged, as a Meshcat replay."""
     from drake_quad.simulation.closed_loop import simulate
 

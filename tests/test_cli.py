@@ -108,6 +108,29 @@ def test_diagrams_command_writes_dot_files(tmp_path):
     assert "log_" not in text
 
 
+def test_diagrams_say_when_and_why_the_svgs_are_skipped(tmp_path, capsys, monkeypatch):
+    """Issue 20: without Graphviz, `diagrams` silently wrote only .dot files."""
+    import shutil
+    assert main(["diagrams", "--out", str(tmp_path / "with")]) == 0
+    has_dot = shutil.which("dot") is not None
+    assert capsys.readouterr().err == "" if has_dot else "SVGs skipped" in capsys.readouterr().err
+    monkeypatch.setenv("PATH", str(tmp_path / "empty"))  # no dot on it
+    assert main(["diagrams", "--out", str(tmp_path / "without")]) == 0
+    err = capsys.readouterr().err.strip()
+    assert err == ("drake-quad diagrams: SVGs skipped: Graphviz's 'dot' program is not on the PATH; only the .dot "
+                   "files were written (install Graphviz, e.g. apt-get install graphviz, to draw them)")
+    assert len(list((tmp_path / "without").glob("*.dot"))) == 6 and not list((tmp_path / "without").glob("*.svg"))
+    fake = tmp_path / "bin"
+    fake.mkdir()
+    (fake / "dot").write_text("#!/bin/sh\necho 'Error: syntax error in line 1' >&2\nexit 1\n")
+    (fake / "dot").chmod(0o755)
+    monkeypatch.setenv("PATH", str(fake))
+    assert main(["diagrams", "--out", str(tmp_path / "broken")]) == 0
+    err = capsys.readouterr().err.strip()
+    assert err.startswith("drake-quad diagrams: SVGs skipped: Graphviz's dot") and "syntax error in line 1" in err
+    assert "\n" not in err
+
+
 def test_the_committed_diagrams_are_up_to_date(tmp_path):
     from pathlib import Path
     repo = Path(__file__).resolve().parents[1] / "diagrams"

@@ -48,6 +48,7 @@ __all__ = [
     "available_cores",
     "describe_executor",
     "make_executor",
+    "process_memory",
     "require_distributed",
 ]
 
@@ -110,8 +111,8 @@ class DaskExecutor(cf.Executor):
         return len(self.client.scheduler_info(n_workers=-1).get("workers", {}))
 
     def worker_memory(self) -> dict[str, int]:
-        """Resident memory of each worker process, bytes, by worker address."""
-        return self.client.run(_rss)
+        """Resident memory of each worker process and its flight processes, bytes, by worker address."""
+        return self.client.run(process_memory)
 
     def shutdown(self, wait: bool = True, *, cancel_futures: bool = False):
         if self._closed:
@@ -125,10 +126,18 @@ class DaskExecutor(cf.Executor):
                 self.cluster.close()
 
 
-def _rss() -> int:
+def process_memory() -> int:
+    """Resident memory of this process and its children (its flight processes), bytes."""
     import psutil  # a dependency of distributed
 
-    return psutil.Process().memory_info().rss
+    me = psutil.Process()
+    total = me.memory_info().rss
+    for child in me.children(recursive=True):
+        try:
+            total += child.memory_info().rss
+        except psutil.Error:  # ended meanwhile
+            pass
+    return total
 
 
 def require_distributed(what: str, field: str = "scheduler"):

@@ -2,7 +2,9 @@
 
 ``write_diagrams(folder)`` builds each loop with ``build_closed_loop`` and writes
 Drake's ``GetGraphvizString`` as ``<name>.dot``, and ``<name>.svg`` when Graphviz's
-``dot`` program is on the PATH (Debian: ``apt-get install graphviz``).
+``dot`` program is on the PATH (Debian: ``apt-get install graphviz``). When the SVGs are
+skipped (no ``dot``, or ``dot`` failed) it says so, once, with the reason: to ``on_skip``
+if given (the CLI prints it), else as a warning.
 """
 
 from __future__ import annotations
@@ -11,6 +13,7 @@ import os
 import re
 import shutil
 import subprocess
+import warnings
 from pathlib import Path
 
 from drake_quad.io.result_files import atomic_write_bytes
@@ -75,15 +78,36 @@ def graphviz_string(scenario: Scenario, *, max_depth: int = 1) -> str:
     return _stable_ids(loop.diagram.GetGraphvizString(max_depth=max_depth))
 
 
-def write_diagrams(folder: str | os.PathLike, *, max_depth: int = 1) -> list[Path]:
-    """Write every standard loop as .dot (and .svg with Graphviz); returns the paths."""
+SVG_SKIPPED = ("SVGs skipped: {why}; only the .dot files were written (install Graphviz, e.g. apt-get install "
+               "graphviz, to draw them)")
+
+
+def _svg(dot: str, source: str) -> tuple[bytes | None, str]:
+    """(the SVG, "") or (None, why it could not be drawn)."""
+    try:
+        done = subprocess.run([dot, "-Tsvg"], input=source.encode(), capture_output=True, timeout=120)
+    except (OSError, subprocess.TimeoutExpired) as e:
+        return None, f"Graphviz's dot ({dot}) could not run ({e})"
+    if done.returncode != 0:
+        first = (done.stderr.decode(errors="replace").strip().splitlines() or [f"exit code {done.returncode}"])[0]
+        return None, f"Graphviz's dot ({dot}) failed: {first[:200]}"
+    return done.stdout, ""
+
+
+def write_diagrams(folder: str | os.PathLike, *, max_depth: int = 1, on_skip=None) -> list[Path]:
+    """Write every standard loop as .dot (and .svg with Graphviz); returns the paths written.
+    ``on_skip(message)`` is told, once, why the SVGs were not drawn (default: a warning)."""
     folder = Path(folder)
     dot = shutil.which("dot")
+    why = "" if dot else "Graphviz's 'dot' program is not on the PATH"
     written = []
     for name, scenario in STANDARD_LOOPS.items():
         source = graphviz_string(scenario, max_depth=max_depth)
         written.append(atomic_write_bytes(folder / f"{name}.dot", source.encode()))
-        if dot:
-            svg = subprocess.run([dot, "-Tsvg"], input=source.encode(), capture_output=True, check=True).stdout
-            written.append(atomic_write_bytes(folder / f"{name}.svg", svg))
+        if not why:
+            svg, why = _svg(dot, source)
+            if svg is not None:
+                written.append(atomic_write_bytes(folder / f"{name}.svg", svg))
+    if why:
+        (on_skip or (lambda message: warnings.warn(message, stacklevel=2)))(SVG_SKIPPED.format(why=why))
     return written
