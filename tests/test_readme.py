@@ -22,3 +22,26 @@ def test_readme_opens_with_the_two_commands():
     blocks = re.findall(r"```(?:bash|sh)?\n(.*?)```", README.read_text(), re.S)
     assert blocks[0].strip() == "python -m pip install -e . && drake-quad reproduce"
     assert blocks[1].strip() == 'python -m pip install -e ".[test]" && python -m pytest'
+
+
+def test_the_limit_example_runs_as_written(monkeypatch):
+    """Issue 20: the README's DRAKE_QUAD_MAX_TICKS example was refused by the memory limit. It
+    now passes every check a flight makes before it flies (and needs the raise it shows)."""
+    import shlex
+
+    import pytest
+
+    from drake_quad import cli
+    from drake_quad.io.work_limits import LimitError
+    from drake_quad.simulation.preflight import check_setup
+
+    match = re.search(r"`(DRAKE_QUAD_MAX_\w+)=(\d+) drake-quad fly ([^`]*)`", README.read_text())
+    assert match, "the README's limit example"
+    env, value, flags = match.groups()
+    args = cli.build_parser().parse_args(["fly", *shlex.split(flags)])
+    scenario = cli.scenario_from_args(args)
+    monkeypatch.setenv(env, value)
+    check_setup(scenario)
+    monkeypatch.delenv(env)
+    with pytest.raises(LimitError, match=env):
+        check_setup(scenario)
