@@ -580,6 +580,8 @@ def _engine_message(command: str, e, workers, scheduler) -> str:
     if workers is None:
         return (f"drake-quad {command}: running on this machine's cores: {e.reason}; or --workers 1 to fly in "
                 "this process")
+    if "cores" in e.reason:  # the count itself is the problem
+        return f"drake-quad {command}: --workers {workers}: {e.reason}"
     return f"drake-quad {command}: --workers {workers}: {e.reason}; or --workers 1 to fly in this process"
 
 
@@ -657,7 +659,7 @@ def _campaign(args) -> int:
     except KeyboardInterrupt:
         print("\ndrake-quad campaign: interrupted; the finished flights are kept: run the same command with "
               "--resume to carry on", file=sys.stderr)
-        raise
+        return 130
     if not args.quiet:
         from drake_quad.campaign.report import summary_lines as campaign_summary
         print("\n".join(campaign_summary(run)))

@@ -313,6 +313,13 @@ def test_resume_refuses_another_spec_interrupted_or_finished_journal_or_not(tmp_
         (bare / name).write_bytes((serial.out / name).read_bytes())
     with pytest.raises(ConfigError, match=f"resume: '{bare}' holds a campaign without its journal"):
         run_campaign(serial.spec, bare, workers=1, resume=True)
+    damaged = tmp_path / "damaged"
+    damaged.mkdir()
+    for entry in serial.out.iterdir():
+        (damaged / entry.name).write_bytes(entry.read_bytes())
+    (damaged / JOURNAL_NAME).write_text("not json\n")
+    with pytest.raises(ConfigError, match=f"resume: '{damaged}' holds a journal .* this version cannot read"):
+        run_campaign(serial.spec, damaged, workers=1, resume=True)
     before = (serial.out / "flights.csv").read_bytes()
     assert main(["campaign", "--spec", str(tmp_path / "other.yaml"), "--out", str(serial.out), "--resume",
                  "--workers", "1"]) == 2
@@ -372,6 +379,24 @@ def test_a_kill_at_any_moment_keeps_the_resume_record(tmp_path, serial):
     assert [float(r["final_error"]) for r in rows] == [r["final_error"] for r in serial.records]
     assert (out / "histograms.png").is_file() and not list(tmp_path.glob(".out.staging-*"))
     assert len(read_journal(out / JOURNAL_NAME, _spec(tmp_path))) == 6
+
+
+def test_ctrl_c_is_one_line_exit_130_and_resume_carries_on(tmp_path):
+    spec_file = tmp_path / "tiny.yaml"
+    spec_file.write_text(TINY)
+    out = tmp_path / "out"
+    common = ["campaign", "--spec", spec_file, "--out", out, "--workers", "1", "--quiet"]
+    p = _cli(*common)
+    assert _wait_for(lambda: any(len((st / JOURNAL_NAME).read_text().splitlines()) >= 2
+                                 for st in tmp_path.glob(".out.staging-*") if (st / JOURNAL_NAME).exists()))
+    p.send_signal(signal.SIGINT)
+    assert p.wait(timeout=60) == 130
+    err = p.stderr.read().strip()
+    assert err == ("drake-quad campaign: interrupted; the finished flights are kept: run the same command with "
+                   "--resume to carry on"), err
+    p = _cli(*common[:-1], "--resume", "--no-figures")
+    assert p.wait(timeout=300) == 0, p.communicate()
+    assert "from the journal" in p.stdout.read()
 
 
 def test_a_full_disk_names_the_folder_and_says_resume(tmp_path, monkeypatch, capsys):

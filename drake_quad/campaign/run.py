@@ -433,7 +433,11 @@ def _complete_campaign(out, spec: CampaignSpec, flights: list[Flight], label: st
             raise ConfigError(f"{label}: '{out}' holds a campaign without its journal ({JOURNAL_NAME}); run without "
                               "--resume to replace it, or choose another folder")
         return None
-    if _journal_header(journal) is None or _journal_header(journal).get("fingerprint") != spec.fingerprint():
+    header = _journal_header(journal)
+    if header is None:
+        raise ConfigError(f"{label}: '{out}' holds a journal ({JOURNAL_NAME}) this version cannot read (damaged, "
+                          "or not a campaign journal); run without --resume to replace the folder, or choose another")
+    if header.get("fingerprint") != spec.fingerprint():
         raise ConfigError(f"{label}: '{out}' holds a campaign of another spec (its journal's fingerprint is not "
                           f"this spec's {spec.fingerprint()[:12]}…); run without --resume to replace it, or "
                           "choose another folder")
