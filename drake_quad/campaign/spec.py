@@ -39,7 +39,10 @@ vary the noise with, e.g., ``seed: {uniform: [0, 1000000]}`` under ``vary``.
 
 Every flight's Scenario is built and validated before any flight starts; an
 invalid draw (a normal that left a field's range, say) names the flight index and
-the field.
+the field. ``check_flights`` then sets each distinct flight up as ``drake-quad fly``
+would (path files read, references built, work limits, the controller built), so a
+campaign that cannot fly fails before it starts, naming the flight. A relative path
+file is relative to the campaign file's folder, under ``base`` and under ``vary``.
 """
 
 from __future__ import annotations

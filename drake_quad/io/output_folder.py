@@ -407,8 +407,8 @@ def _commit(staging: Path, target: Path, old_prefix: str) -> None:
     _fsync_folder(target.parent)
 
 
-# Lock files, temporaries and staging folders of other writers: never carried over.
-_TRANSIENT = re.compile(r"\..+\.(lock|tmp|probe)|\..+\.(tmp|saving|staging|old)-[0-9a-f]{12}")
+# Lock files, probes, temporaries and staging folders of this module's writers: never carried over.
+_TRANSIENT = re.compile(r"\..+\.(lock|probe)|\..+\.(tmp|saving|staging|old)-[0-9a-f]{12}")
 
 
 def _copy_links(source: Path, destination: Path) -> None:
