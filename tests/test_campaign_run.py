@@ -305,7 +305,7 @@ def test_resume_refuses_another_spec_interrupted_or_finished_journal_or_not(tmp_
     with pytest.raises(ConfigError, match="resume: the journal .* is of another spec"):
         run_campaign(other, out, workers=1, resume=True)
     # A finished folder of another spec, with its journal and without.
-    with pytest.raises(ConfigError, match=f"resume: '{serial.out}' holds a campaign of another spec"):
+    with pytest.raises(ConfigError, match=f"resume: the journal of the campaign in '{serial.out}' is of another spec"):
         run_campaign(other, serial.out, workers=1, resume=True)
     bare = tmp_path / "bare"
     bare.mkdir()
@@ -318,13 +318,14 @@ def test_resume_refuses_another_spec_interrupted_or_finished_journal_or_not(tmp_
     for entry in serial.out.iterdir():
         (damaged / entry.name).write_bytes(entry.read_bytes())
     (damaged / JOURNAL_NAME).write_text("not json\n")
-    with pytest.raises(ConfigError, match=f"resume: '{damaged}' holds a journal .* this version cannot read"):
+    with pytest.raises(ConfigError, match=f"resume: the journal of the campaign in '{damaged}' is not a campaign "
+                                          "journal this version reads"):
         run_campaign(serial.spec, damaged, workers=1, resume=True)
     before = (serial.out / "flights.csv").read_bytes()
     assert main(["campaign", "--spec", str(tmp_path / "other.yaml"), "--out", str(serial.out), "--resume",
                  "--workers", "1"]) == 2
     err = capsys.readouterr().err.strip()
-    assert "holds a campaign of another spec" in err and "\n" not in err
+    assert f"the journal of the campaign in '{serial.out}' is of another spec" in err and "\n" not in err
     assert (serial.out / "flights.csv").read_bytes() == before
     # --resume with nothing to resume simply flies everything.
     run = run_campaign(spec, tmp_path / "fresh", workers=1, resume=True, figures=False)

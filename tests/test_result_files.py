@@ -261,8 +261,8 @@ def test_a_huge_json_or_a_decompression_bomb_is_refused_before_it_is_read(flight
     (tmp_path / "run.json").write_bytes(_signed(json.loads((tmp_path / "run.json").read_text()),
                                                 buffer.getvalue()))
     monkeypatch.setenv("DRAKE_QUAD_MAX_MEMORY_BYTES", str(16 * 1024**2))
-    with pytest.raises(ResultFileError, match=r"run\.npz: its arrays claim 24 MiB once decompressed, beyond the "
-                                              r"limit of 16 MiB"):
+    with pytest.raises(ResultFileError, match=r"run\.npz: its arrays claim 25,1\d\d,\d\d\d bytes \(24 MiB\) once "
+                                              r"decompressed, beyond the limit of 16 MiB"):
         SimulationResult.load(tmp_path / "run")
 
 

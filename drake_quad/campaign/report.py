@@ -361,12 +361,11 @@ def versions() -> dict:
     """The software that flew the campaign."""
     from importlib.metadata import PackageNotFoundError, version
 
-    from drake_quad import __version__
-
-    out = {"drake_quad": __version__, "python": platform.python_version(), "platform": platform.platform()}
-    for name in ("drake", "numpy", "scipy", "osqp", "clarabel", "daqp", "dask", "distributed"):
+    out = {"python": platform.python_version(), "platform": platform.platform()}
+    for key, name in (("drake_quad", "drake-quad"), *((n, n) for n in (
+            "drake", "numpy", "scipy", "osqp", "clarabel", "daqp", "dask", "distributed"))):
         try:
-            out[name] = version(name)
+            out[key] = version(name)
         except PackageNotFoundError:
             pass
     return out

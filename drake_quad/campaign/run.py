@@ -156,6 +156,17 @@ def _journal_header(path: Path) -> dict | None:
     return header if isinstance(header, dict) and header.get("journal_format") == JOURNAL_FORMAT else None
 
 
+def _check_journal(header: dict | None, spec: CampaignSpec, flag: str, what: str) -> None:
+    """ConfigError unless ``header`` is the first line of a journal of ``spec``."""
+    if header is None:
+        raise ConfigError(f"{flag}: {what} is not a campaign journal this version reads (damaged?); run without "
+                          "--resume to start over, or choose another folder")
+    if header.get("fingerprint") != spec.fingerprint():
+        raise ConfigError(f"{flag}: {what} is of another spec (fingerprint {str(header.get('fingerprint'))[:12]}…, "
+                          f"this spec's {spec.fingerprint()[:12]}…); run without --resume to start over, or choose "
+                          "another folder")
+
+
 def read_journal(path: Path, spec: CampaignSpec, *, flag: str = "resume") -> dict[int, dict]:
     """The finished flights of a journal, by index ({} if there is no journal).
     A torn last line (a killed writer) is ignored; a journal of another spec is an error."""
@@ -165,14 +176,7 @@ def read_journal(path: Path, spec: CampaignSpec, *, flag: str = "resume") -> dic
         return {}
     if not lines:
         return {}
-    header = _journal_header(path)
-    if header is None:
-        raise ConfigError(f"{flag}: {path} is not a campaign journal this version writes; "
-                          "run without --resume to start over")
-    if header.get("fingerprint") != spec.fingerprint():
-        raise ConfigError(f"{flag}: the journal {path} is of another spec (fingerprint "
-                          f"{str(header.get('fingerprint'))[:12]}…, this spec's {spec.fingerprint()[:12]}…); "
-                          "run without --resume to start over")
+    _check_journal(_journal_header(path), spec, flag, f"the journal {path}")
     done = {}
     for line in lines[1:]:
         try:
@@ -433,14 +437,7 @@ def _complete_campaign(out, spec: CampaignSpec, flights: list[Flight], label: st
             raise ConfigError(f"{label}: '{out}' holds a campaign without its journal ({JOURNAL_NAME}); run without "
                               "--resume to replace it, or choose another folder")
         return None
-    header = _journal_header(journal)
-    if header is None:
-        raise ConfigError(f"{label}: '{out}' holds a journal ({JOURNAL_NAME}) this version cannot read (damaged, "
-                          "or not a campaign journal); run without --resume to replace the folder, or choose another")
-    if header.get("fingerprint") != spec.fingerprint():
-        raise ConfigError(f"{label}: '{out}' holds a campaign of another spec (its journal's fingerprint is not "
-                          f"this spec's {spec.fingerprint()[:12]}…); run without --resume to replace it, or "
-                          "choose another folder")
+    _check_journal(_journal_header(journal), spec, label, f"the journal of the campaign in '{out}'")
     done = read_journal(journal, spec, flag=label)
     if len(done) < spec.count:
         return None

@@ -355,7 +355,7 @@ def _parse_arrays(npz_path: Path, data: bytes) -> dict:
         with zipfile.ZipFile(io.BytesIO(data)) as archive:
             claimed = sum(info.file_size for info in archive.infolist())
         limits.check(limits.MAX_MEMORY_BYTES, claimed, str(npz_path),
-                     what=f"its arrays claim {limits.format_bytes(claimed)} once decompressed")
+                     what=f"its arrays claim {claimed:,} bytes ({limits.format_bytes(claimed)}) once decompressed")
         with np.load(io.BytesIO(data), allow_pickle=False) as npz:
             missing = [name for name in ARRAY_FIELDS if name not in npz.files]
             if missing:
