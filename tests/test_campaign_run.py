@@ -152,6 +152,13 @@ def test_every_way_a_flight_can_fail_is_a_row_and_the_campaign_goes_on(tmp_path,
     assert {r["reasons"][0] for r in run.records if r["verdict"] == "failed"} == {"raised", "killed", "time_limit"}
 
 
+def test_a_flight_function_that_cannot_reach_a_flight_process_is_refused_before_any_flight(tmp_path):
+    with pytest.raises(ConfigError, match="^fly: must be a module-level function"):
+        campaign_run.fly_campaign(_spec(tmp_path), SerialExecutor(), fly=lambda index, scenario: {})
+    with pytest.raises(ValueError, match="^fn: cannot be sent to a flight process"):
+        isolation.call_isolated(lambda: 1, (), time_limit=1.0)
+
+
 def test_a_lost_task_is_recorded_as_failed(tmp_path):
     """A future that raises (a worker that died, a cancelled task) is a failed flight."""
 

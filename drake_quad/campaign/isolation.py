@@ -141,10 +141,9 @@ class _FlightProcess:
                                "stderr or in the worker's log)")
         self.ready = True
 
-    def call(self, fn, args, time_limit: float) -> tuple[str, object]:
+    def call(self, request: bytes, time_limit: float) -> tuple[str, object]:
         if not self.ready:
             self._wait_ready()
-        request = pickle.dumps((fn, args))
         try:
             _write_message(self.proc.stdin, request)
             reply = _read_message(self.proc.stdout.fileno(), time.monotonic() + time_limit)
@@ -196,14 +195,20 @@ _lock = threading.Lock()
 
 def call_isolated(fn, args: tuple, *, time_limit: float) -> tuple[str, object]:
     """Run ``fn(*args)`` in a flight process (see the module docstring); returns
-    (status, value or text). Raises RuntimeError only if no flight process can be started."""
+    (status, value or text). Raises ValueError if ``fn`` or ``args`` cannot be pickled (``fn``
+    must be a module-level function), RuntimeError if no flight process can be started."""
+    try:
+        request = pickle.dumps((fn, args))
+    except Exception as e:  # a lambda, a local function, an open file in the arguments
+        raise ValueError(f"fn: cannot be sent to a flight process ({type(e).__name__}: {e}); give a module-level "
+                         "function and picklable arguments") from None
     with _lock:
         process = next((p for p in _idle if p.alive()), None)
         if process is not None:
             _idle.remove(process)
     if process is None:
         process = _FlightProcess()
-    status, value = process.call(fn, args, time_limit)
+    status, value = process.call(request, time_limit)
     if process.alive():
         with _lock:
             _idle.append(process)

@@ -47,6 +47,7 @@ import gc
 import json
 import math
 import os
+import pickle
 import shutil
 import time
 from pathlib import Path
@@ -337,6 +338,11 @@ def fly_campaign(spec: CampaignSpec, executor, *, flights: list[Flight] | None =
     """
     flights = spec.flights() if flights is None else flights
     time_limit = _time_limit(time_limit)
+    try:
+        pickle.dumps(fly)
+    except Exception:  # a lambda or a local function: flight processes cannot import it
+        raise ConfigError(f"fly: must be a module-level function (flight processes import it by name), got {fly!r}") \
+            from None
     done = done or {}
     todo = [f for f in flights if f.index not in done]
     described = describe_executor(executor)
