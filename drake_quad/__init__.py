@@ -46,7 +46,7 @@ from drake_quad.evaluation.path_metrics import (
     tracking_max_error,
     tracking_rmse,
 )
-from drake_quad.io.result_files import ResultFileError, SimulationResult
+from drake_quad.io.result_files import ResultFileError
 from drake_quad.io.typed_yaml import ConfigError, load_config
 from drake_quad.model.dynamics import quadrotor_dynamics, rotation_matrix
 from drake_quad.model.input_delay import InputDelay, InputDelay_
@@ -92,6 +92,8 @@ from drake_quad.reference.trajectories import (
 from drake_quad.simulation.closed_loop import ClosedLoop, build_closed_loop, simulate, simulate_loop
 from drake_quad.simulation.flight import FlightRecord, fly
 from drake_quad.simulation.flight_setup import check_scenario
+from drake_quad.simulation.preflight import check_setup
+from drake_quad.simulation.result import SimulationResult
 from drake_quad.simulation.scenario import (
     TRACKING_MODES,
     ControllerSpec,
@@ -111,6 +113,7 @@ __all__ = [
     "build_closed_loop",
     "check_reference",
     "check_scenario",
+    "check_setup",
     "circle_path",
     "ClosedLoop",
     "ConfigError",

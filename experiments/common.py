@@ -22,8 +22,9 @@ import numpy as np
 
 from drake_quad.campaign.executors import SerialExecutor, make_executor
 from drake_quad.evaluation.metrics import position_errors
-from drake_quad.io.result_files import SimulationResult, atomic_write_bytes, jsonable
+from drake_quad.io.result_files import atomic_write_bytes, jsonable
 from drake_quad.simulation.closed_loop import simulate
+from drake_quad.simulation.result import SimulationResult
 from drake_quad.simulation.scenario import Scenario
 from drake_quad.viz.figures import save_figure
 from drake_quad.viz.progress import ProgressBar

@@ -7,8 +7,8 @@ import pytest
 
 import drake_quad as dq
 from drake_quad.control.mpc_config import MpcConfig
-from drake_quad.io.result_files import SimulationResult
 from drake_quad.simulation.flight_setup import build_trajectory
+from drake_quad.simulation.result import SimulationResult
 from drake_quad.simulation.scenario import ControllerSpec, DisturbanceSpec, PathSpec, Scenario
 from drake_quad.viz.plots import plot_disturbance, plot_path_3d
 

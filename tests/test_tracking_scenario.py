@@ -13,13 +13,13 @@ import pytest
 
 from drake_quad import cli
 from drake_quad.control.mpc_config import MpcConfig
-from drake_quad.io.result_files import SimulationResult
 from drake_quad.io.typed_yaml import ConfigError
 from drake_quad.model.dynamics import YAW
 from drake_quad.reference.paths import PATH_SHAPES
 from drake_quad.reference.trajectories import PROFILES
 from drake_quad.simulation.closed_loop import build_closed_loop, simulate, simulate_loop
 from drake_quad.simulation.flight_setup import check_scenario
+from drake_quad.simulation.result import SimulationResult
 from drake_quad.simulation.scenario import TRACKING_MODES, ControllerSpec, PathSpec, Scenario
 
 FIG8 = PathSpec(shape="figure_eight", profile="min_snap", v_max=1.0, a_max=1.0)
@@ -88,11 +88,11 @@ def test_bad_tracking_settings_name_the_key_and_file(tmp_path, text, needle):
 
 def test_waypoints_min_snap_cannot_fit_are_a_path_error(tmp_path):
     waypoints = tmp_path / "w.csv"
-    waypoints.write_text("0,0,0\n1,0,0\n1,0,0\n2,1,0\n")
+    waypoints.write_text("0,0,0\n1,0,0\n1,0,0\n1.001,0,0\n2,1,0\n")  # the repeat is flown, the 1 mm step not
     scenario = Scenario(path=PathSpec(shape="file", file=str(waypoints), profile="min_snap"))
-    with pytest.raises(ValueError, match="^path: waypoints: waypoints 1 and 2 coincide"):
+    with pytest.raises(ValueError, match="^path: waypoints: segment 2→3 is 0.001 m long"):
         check_scenario(scenario)
-    with pytest.raises(ValueError, match="^path: waypoints: waypoints 1 and 2 coincide"):
+    with pytest.raises(ValueError, match="^path: waypoints: segment 2→3 is 0.001 m long"):
         build_closed_loop(scenario)
 
 
@@ -195,7 +195,7 @@ def test_fly_with_the_tracking_flags(tmp_path):
     (["--max-tilt", "2"], "--max-tilt: must be in (0, π/2)"),
     (["--q-weight", "1", "2"], "--q-weight: give one number or 12, got 2"),
     (["--r-weight", "1", "2", "3"], "--r-weight: give one number or 4, got 3"),
-    (["--yaw", "nan"], "target_yaw: must be finite"),
+    (["--yaw", "nan"], "drake-quad fly: --yaw: must be finite"),
     (["--path", "circle", "--profile", "min_snap", "--tracking", "feedforward", "--v-max", "5", "--a-max", "9"],
      "path: the reference needs"),
 ])

@@ -15,9 +15,9 @@ from drake_quad.evaluation import path_metrics as pm
 from drake_quad.evaluation import verdict as vd
 from drake_quad.evaluation.flight_task import FlightTask, flight_task, force_with_output_model, output_model_hint
 from drake_quad.evaluation.metrics import flight_metrics, tracking_rmse_text
-from drake_quad.io.result_files import SimulationResult
 from drake_quad.model.linear_model import hover_linear_model
 from drake_quad.reference.trajectories import ReferenceTrajectory
+from drake_quad.simulation.result import SimulationResult
 
 DT = 0.1
 SPEED = 1.0  # m/s along x

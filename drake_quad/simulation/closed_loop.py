@@ -41,15 +41,13 @@ from pydrake.systems.framework import DiagramBuilder
 from pydrake.systems.primitives import ConstantVectorSource, LogVectorOutput, TrajectorySource
 from pydrake.trajectories import PiecewisePolynomial
 
-from drake_quad.control.lqr import LqrController
-from drake_quad.control.mpc import MpcController, MpcInfeasibleError
+from drake_quad.control.mpc import MpcInfeasibleError
 from drake_quad.control.target_selection import OptimalTargetSelection, TargetUnreachableError
 from drake_quad.estimation.observer import DisturbanceObserver, InputDisturbanceObserver
 from drake_quad.estimation.sensor import OutputSensor
 from drake_quad.evaluation.metrics import flight_metrics
 from drake_quad.io import validation as v
 from drake_quad.io.blas_threads import single_blas_thread
-from drake_quad.io.result_files import SimulationResult
 from drake_quad.model.linear_model import LinearModel, hover_linear_model
 from drake_quad.model.linear_plant import LinearQuadrotorPlant
 from drake_quad.model.params import QuadrotorParams
@@ -65,8 +63,10 @@ from drake_quad.simulation.flight_setup import (
     controller_model,
     flight_duration,
     initial_state,
+    make_controller,
     tracking_trajectory,
 )
+from drake_quad.simulation.result import SimulationResult
 from drake_quad.simulation.scenario import Scenario
 from drake_quad.simulation.watchdog import Watchdog
 
@@ -158,11 +158,7 @@ def _add_wind(builder, scenario: Scenario):
 
 
 def _add_controller(builder, scenario: Scenario, model: LinearModel):
-    spec = scenario.controller
-    if spec.kind == "mpc":
-        return builder.AddNamedSystem("controller", MpcController(model, spec.mpc_config()))
-    return builder.AddNamedSystem("controller", LqrController(model, Q=spec.mpc.Q, R=spec.mpc.R,
-                                                              horizon=spec.mpc.horizon))
+    return builder.AddNamedSystem("controller", make_controller(scenario, model))
 
 
 def _add_sensor(builder, scenario: Scenario, model: LinearModel):

@@ -32,6 +32,7 @@ __all__ = [
     "check_tracking_reference",
     "check_work",
     "controller_model",
+    "make_controller",
     "flight_duration",
     "initial_state",
     "tracking_trajectory",
@@ -109,6 +110,17 @@ def controller_model(scenario: Scenario, params: QuadrotorParams) -> LinearModel
     controller.max_tilt, linearized at the reference's yaw."""
     return hover_linear_model(params, dt=scenario.dt, discretization=scenario.resolved().discretization,
                               angle_limit=scenario.controller.max_tilt, yaw=scenario.reference_yaw)
+
+
+def make_controller(scenario: Scenario, model: LinearModel):
+    """The controller system of a resolved scenario (MpcController or LqrController) on ``model``."""
+    from drake_quad.control.lqr import LqrController
+    from drake_quad.control.mpc import MpcController
+
+    spec = scenario.controller
+    if spec.kind == "mpc":
+        return MpcController(model, spec.mpc_config())
+    return LqrController(model, Q=spec.mpc.Q, R=spec.mpc.R, horizon=spec.mpc.horizon)
 
 
 def check_scenario(scenario: Scenario, *, params: QuadrotorParams | None = None) -> None:

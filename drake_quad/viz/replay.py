@@ -1,6 +1,6 @@
 """Replays: a logged flight animated into one self-contained HTML file.
 
-:func:`save_replay` draws a :class:`~drake_quad.io.result_files.SimulationResult` with
+:func:`save_replay` draws a :class:`~drake_quad.io.result_files.FlightLog` with
 :class:`~drake_quad.viz.meshcat_scene.QuadrotorScene`, records it tick by tick in a
 Meshcat recording and writes the page (:mod:`drake_quad.viz.replay_page`). The page
 shows the flight's time on screen and opens paused at ``replay.html#t=12.5``.
@@ -17,7 +17,7 @@ from pathlib import Path
 import numpy as np
 from pydrake.geometry import Meshcat
 
-from drake_quad.io.result_files import SimulationResult
+from drake_quad.io.result_files import FlightLog
 from drake_quad.model.dynamics import NUM_STATES
 from drake_quad.model.params import QuadrotorParams
 from drake_quad.viz.meshcat_scene import DEFAULT_PREFIX, QuadrotorScene, make_meshcat
@@ -123,7 +123,7 @@ def _animated_ticks(num_ticks: int, max_frames: int) -> np.ndarray:
 
 
 def save_replay(
-    result: SimulationResult,
+    result: FlightLog,
     path: str | os.PathLike,
     *,
     reference_path=None,
@@ -215,7 +215,7 @@ def _check_budget(max_frames: int, max_horizon_points: int, path_chunk: float) -
         raise ValueError(f"path_chunk: must be finite and > 0 s, got {path_chunk}")
 
 
-def _checked_flight(result: SimulationResult, reference_path) -> _Flight:
+def _checked_flight(result: FlightLog, reference_path) -> _Flight:
     """The result's arrays as floats, each of the shape its tick count asks for."""
     t = np.asarray(result.t, dtype=float)
     state = np.asarray(result.state, dtype=float)
