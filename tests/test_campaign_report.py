@@ -14,7 +14,7 @@ from drake_quad.campaign.records import FLIGHT_METRICS, CampaignRun
 from drake_quad.campaign.spec import CampaignSpec
 
 SPEC = """
-base: {duration: 2.0, controller: {horizon: 5, terminal: cost}}
+base: {duration: 2.0, controller: {mpc: {horizon: 5, terminal: cost}}}
 count: 400
 seed: 3
 vary:
@@ -23,7 +23,7 @@ vary:
   disturbance.wind_force: {uniform: [[-1.0, -1.0, 0.0], [1.0, 1.0, 0.0]]}
   initial_position: {uniform: [[-1000.0, -1.0, 0.0], [3000.0, 3.0, 2.0]]}
   seed: {uniform: [0, 1000000]}
-  controller.horizon: {choice: [5, 10, 20, 40]}
+  controller.mpc.horizon: {choice: [5, 10, 20, 40]}
   disturbance.model: {grid: [output, input]}
 """
 

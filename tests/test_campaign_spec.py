@@ -231,7 +231,7 @@ def test_a_relative_path_file_under_vary_is_relative_to_the_campaign_file_too(tm
     for name, z in (("low.csv", 0.5), ("high.csv", 1.5)):
         (folder / name).write_text(f"0,0,0\n1,0,{z}\n2,1,{z}\n")
     path = _write(folder, """
-        base: {path: {shape: file, file: low.csv}, duration: 2.0, controller: {horizon: 5, terminal: cost}}
+        base: {path: {shape: file, file: low.csv}, duration: 2.0, controller: {mpc: {horizon: 5, terminal: cost}}}
         count: 2
         vary:
           path.file: {grid: [low.csv, high.csv]}
@@ -256,7 +256,7 @@ def test_every_path_file_a_spec_can_draw_is_read_before_any_flight(tmp_path, mon
     (tmp_path / "broken.csv").write_text("0,0,0\nnot,a,number\n")
     (tmp_path / "zero.npy").symlink_to("/dev/zero")
     monkeypatch.setattr(isolation, "call_isolated", lambda *a, **k: pytest.fail("a flight was flown"))
-    base = "base: {path: {shape: file, file: %s}, duration: 2.0, controller: {horizon: 5, terminal: cost}}\n"
+    base = "base: {path: {shape: file, file: %s}, duration: 2.0, controller: {mpc: {horizon: 5, terminal: cost}}}\n"
     device = _write(tmp_path, base % "zero.npy" + "count: 3\n", name="device.yaml")
     with pytest.raises(ConfigError, match=rf"^{device}: flight 0: path file '{tmp_path / 'zero.npy'}': is a "
                                           r"(character )?device"):
@@ -281,21 +281,21 @@ def test_set_up_failures_are_named_with_the_flight_before_any_flight(tmp_path, m
     from drake_quad.simulation import preflight
 
     monkeypatch.setattr(isolation, "call_isolated", lambda *a, **k: pytest.fail("a flight was flown"))
-    base = _write(tmp_path, "base: {duration: 2.0, controller: {horizon: 5, terminal: cost, q_weight: 0.0}}\n"
+    base = _write(tmp_path, "base: {duration: 2.0, controller: {mpc: {horizon: 5, terminal: cost, Q: 0.0}}}\n"
                             "count: 4\n", name="base.yaml")
     assert main(["campaign", "--spec", str(base), "--out", str(tmp_path / "out"), "--workers", "1"]) == 2
     err = capsys.readouterr().err.strip()
-    assert err.startswith(f"drake-quad campaign: {base}: flight 0: controller.q_weight: leaves the "
+    assert err.startswith(f"drake-quad campaign: {base}: flight 0: controller.mpc.Q: leaves the "
                           "Riccati equation (DARE)") and "\n" not in err, err
-    drawn = _write(tmp_path, "base: {duration: 2.0, controller: {horizon: 5, terminal: cost}}\ncount: 8\nseed: 2\n"
-                             "vary:\n  controller.q_weight: {choice: [0.1, 0.0]}\n  plant_errors.mass_scale: "
+    drawn = _write(tmp_path, "base: {duration: 2.0, controller: {mpc: {horizon: 5, terminal: cost}}}\ncount: 8\nseed: 0\n"
+                             "vary:\n  controller.mpc.Q: {choice: [0.1, 0.0]}\n  plant_errors.mass_scale: "
                              "{uniform: [0.9, 1.1]}\n", name="drawn.yaml")
     spec = CampaignSpec.load(drawn)
-    first_bad = next(f.index for f in spec.flights() if f.scenario.controller.q_weight == 0.0)
+    first_bad = next(f.index for f in spec.flights() if not np.any(f.scenario.controller.mpc.Q))
     built = []
     real = preflight.check_setup
     monkeypatch.setattr(preflight, "check_setup", lambda s, **k: built.append(s) or real(s, **k))
-    with pytest.raises(ConfigError, match=rf"^{drawn}: flight {first_bad}: controller.q_weight: .*\(drawn: "
-                                          r"controller.q_weight = 0(\.0)?, plant_errors.mass_scale = "):
+    with pytest.raises(ConfigError, match=rf"^{drawn}: flight {first_bad}: controller.mpc.Q: .*\(drawn: "
+                                          r"controller.mpc.Q = 0(\.0)?, plant_errors.mass_scale = "):
         run_campaign(spec, tmp_path / "out", workers=1)
     assert len(built) == 2  # one set-up per distinct controller, not one per flight

@@ -170,16 +170,17 @@ def test_set_up_failures_and_flags_that_do_not_apply_are_exit_2_naming_the_flag(
 
 def test_a_set_up_failure_in_a_scenario_file_names_the_file_and_the_field(tmp_path, capsys):
     f = tmp_path / "bad.yaml"
-    f.write_text("controller: {q_weight: 0.0}\n")
+    f.write_text("controller: {mpc: {Q: 0.0}}\n")
     assert main(["fly", "--scenario", str(f), "--out", str(tmp_path / "o"), "--quiet"]) == 2
     err = capsys.readouterr().err.strip()
-    assert err.startswith(f"drake-quad: error: {f}: controller.q_weight: leaves the Riccati equation"), err
+    assert err.startswith(f"drake-quad: error: {f}: controller.mpc.Q: leaves the Riccati equation"), err
 
 
 def test_the_controller_is_built_before_any_flight_and_a_sound_one_still_flies(tmp_path):
     from drake_quad.simulation.preflight import check_setup
+    from drake_quad.control.mpc_config import MpcConfig
     from drake_quad.simulation.scenario import ControllerSpec, Scenario
-    check_setup(Scenario(controller=ControllerSpec(horizon=5, terminal="cost")))  # no error
+    check_setup(Scenario(controller=ControllerSpec(mpc=MpcConfig(horizon=5, terminal="cost"))))  # no error
     check_setup(Scenario(controller=ControllerSpec(kind="lqr"), target_yaw=6.2))
     assert main(["fly", "--out", str(tmp_path / "o"), "--quiet", "--no-replay", "--no-plots", "--duration", "1",
                  "--horizon", "3", "--terminal", "cost", "--yaw", "0.5"]) == 0
@@ -188,23 +189,24 @@ def test_the_controller_is_built_before_any_flight_and_a_sound_one_still_flies(t
 @pytest.mark.parametrize("raised,message", [
     # What the controller's own checks raise (ConfigError naming its field), however it names it.
     (lambda: __import__("drake_quad.io.typed_yaml", fromlist=["ConfigError"]).ConfigError("Q: too large"),
-     "controller.q_weight: too large"),
+     "controller.mpc.Q: too large"),
     (lambda: ValueError("dt: DAQP cannot set up the condensed QP"), "dt: DAQP cannot set up the condensed QP"),
     (lambda: ValueError("controller.beta: too large"), "controller.beta: too large"),
     # Failures that name nothing: the field is found by putting the suspects back to their defaults.
     (lambda: SystemExit("Failure at external/drake+/math/x.cc:1 in F(): condition 'c' failed."),
-     "controller.q_weight: the controller cannot be set up with this value (Failure at"),
-    (lambda: RuntimeError("daqp: setup failed"), "controller.q_weight: the controller cannot be set up"),
+     "controller.mpc.Q: the controller cannot be set up with this value (Failure at"),
+    (lambda: RuntimeError("daqp: setup failed"), "controller.mpc.Q: the controller cannot be set up"),
 ])
 def test_any_controller_set_up_failure_becomes_a_config_error_naming_the_field(monkeypatch, raised, message):
     from drake_quad.io.typed_yaml import ConfigError
     from drake_quad.simulation import preflight
     from drake_quad.simulation.scenario import ControllerSpec, Scenario
     real = preflight.make_controller
-    bad = Scenario(controller=ControllerSpec(q_weight=7.0))
+    from drake_quad.control.mpc_config import MpcConfig
+    bad = Scenario(controller=ControllerSpec(mpc=MpcConfig(Q=7.0)))
 
     def fails_with_this_weight(scenario, params=None):
-        if scenario.controller.q_weight == 7.0:
+        if np.asarray(scenario.controller.mpc.Q).flat[0] == 7.0:
             raise raised()
         return real(scenario, params)
 
