@@ -61,7 +61,7 @@ ARRAY_FIELDS = (
     "status", "fallback", "solve_time", "cost", "plan",
 )
 # Arrays added later: saved with the others; missing from an older file, they load as NaN.
-OPTIONAL_ARRAY_FIELDS = ("wind",)
+OPTIONAL_ARRAY_FIELDS = ("wind", "measured_state")
 
 
 class ResultFileError(ValueError):
@@ -97,6 +97,9 @@ class SimulationResult:
         wind (T×3): true external (wind) force on the body at t_k, world frame, N,
             as the wind source gave it; NaN when unknown (a file saved before it was
             logged).
+        measured_state (T×12): the state the controller and the observers read at t_k
+            (``state_noise_std``: the true state plus the StateSensor's noise); the true
+            state when there is no state noise.
     """
 
     t: np.ndarray
@@ -116,6 +119,7 @@ class SimulationResult:
     metrics: dict = field(default_factory=dict)
     scenario: object = None  # Scenario | None
     wind: np.ndarray | None = None
+    measured_state: np.ndarray | None = None
 
     def __post_init__(self):
         if isinstance(self.scenario, dict):
@@ -124,6 +128,8 @@ class SimulationResult:
         n = len(self.t)
         if self.wind is None:
             self.wind = np.full((n, 3), np.nan)
+        if self.measured_state is None:  # no state noise (or a file saved before it was logged)
+            self.measured_state = np.array(self.state, dtype=float, copy=True)
         for name in ARRAY_FIELDS + OPTIONAL_ARRAY_FIELDS:
             arr = np.asarray(getattr(self, name))
             if arr.shape[:1] != (n,):

@@ -372,7 +372,11 @@ def _build_drake_struct(cls, data: dict, default, where: str, prefix: str):
 
 
 def _build(cls, data: dict, where: str, prefix: str):
-    """cls from checked data (missing keys keep their defaults), bottom-up."""
+    """cls from checked data (missing keys keep their defaults, or those that the class's
+    ``config_defaults(data)`` fills in from the rest of the data), bottom-up."""
+    fill = getattr(cls, "config_defaults", None)
+    if fill is not None:
+        data = fill(data)
     hints = config_fields(cls)
     kwargs = {}
     for f in dataclasses.fields(cls):

@@ -38,22 +38,27 @@ from dataclasses import dataclass, field
 import numpy as np
 from pydrake.systems.analysis import ApplySimulatorConfig, Simulator
 from pydrake.systems.framework import DiagramBuilder
-from pydrake.systems.primitives import ConstantVectorSource, LogVectorOutput, TrajectorySource
+from pydrake.systems.primitives import Adder, ConstantVectorSource, LogVectorOutput, TrajectorySource
 from pydrake.trajectories import PiecewisePolynomial
 
 from drake_quad.control.lqr import LqrController
 from drake_quad.control.mpc import MpcController, MpcInfeasibleError
 from drake_quad.control.target_selection import OptimalTargetSelection, TargetUnreachableError
 from drake_quad.estimation.observer import DisturbanceObserver, InputDisturbanceObserver
+from drake_quad.estimation.observer_design import design_observer_gain
 from drake_quad.estimation.sensor import OutputSensor
+from drake_quad.estimation.state_sensor import StateSensor
 from drake_quad.evaluation.metrics import flight_metrics
 from drake_quad.io import validation as v
 from drake_quad.io.blas_threads import single_blas_thread
 from drake_quad.io.result_files import SimulationResult
+from drake_quad.model.input_delay import InputDelay
 from drake_quad.model.linear_model import LinearModel, hover_linear_model
 from drake_quad.model.linear_plant import LinearQuadrotorPlant
+from drake_quad.model.motor_lag import MotorLag
 from drake_quad.model.params import QuadrotorParams
 from drake_quad.model.plant import QuadrotorPlant
+from drake_quad.model.rotor_drag import RotorDrag
 from drake_quad.reference.linearization import ReferenceLinearization
 from drake_quad.reference.sources import ReferencePreview, ReferenceSource
 from drake_quad.reference.tracking_reference import TrackingReference
@@ -94,6 +99,8 @@ class ClosedLoop:
         trajectory: the ReferenceTrajectory for a path, else None.
         duration: simulated time, s; initial_state: x_0 (12,).
         loggers: VectorLogSink per logged signal name.
+        vehicle: the systems of the realistic vehicle in the loop, by name ("rotor_drag",
+            "input_delay", "motor_lag", "state_sensor"; only those the scenario has).
     """
 
     scenario: Scenario
@@ -109,6 +116,7 @@ class ClosedLoop:
     duration: float
     initial_state: np.ndarray
     loggers: dict = field(default_factory=dict)
+    vehicle: dict = field(default_factory=dict)
 
     @property
     def num_ticks(self) -> int:
@@ -132,7 +140,8 @@ class _ReferenceChain:
 # -- one helper per subsystem -----------------------------------------------------------------
 
 def _add_plant(builder, scenario: Scenario, true_params: QuadrotorParams):
-    """The true plant (with plant_errors applied) and the wind on its external_force port."""
+    """The true plant (with plant_errors applied), and the wind (with the rotor drag, if
+    any) on its external_force port."""
     if scenario.plant == "nonlinear":
         plant = builder.AddNamedSystem("plant", QuadrotorPlant(true_params, saturate_rotors=scenario.saturate_rotors))
     else:
@@ -140,8 +149,57 @@ def _add_plant(builder, scenario: Scenario, true_params: QuadrotorParams):
                                         angle_limit=scenario.controller.max_tilt, yaw=scenario.reference_yaw)
         plant = builder.AddNamedSystem("plant", LinearQuadrotorPlant(true_model))
     wind = _add_wind(builder, scenario)
-    builder.Connect(wind.get_output_port(), plant.get_input_port_external_force())
-    return plant, wind
+    drag = _add_rotor_drag(builder, scenario, plant, wind, true_params)
+    return plant, wind, drag
+
+
+def _add_rotor_drag(builder, scenario: Scenario, plant, wind, true_params: QuadrotorParams):
+    """With plant_errors.rotor_drag: RotorDrag on the plant's state (the true mass scales
+    it), summed with the wind by an Adder into external_force; else the wind alone.
+    The plant's state output has no feedthrough: the loop is not algebraic."""
+    drag_coefficients = scenario.plant_errors.rotor_drag
+    if not any(drag_coefficients):
+        builder.Connect(wind.get_output_port(), plant.get_input_port_external_force())
+        return None
+    drag = builder.AddNamedSystem("rotor_drag", RotorDrag(drag_coefficients, params=true_params))
+    total = builder.AddNamedSystem("external_force", Adder(2, 3))
+    builder.Connect(plant.get_output_port_state(), drag.get_input_port_state())
+    builder.Connect(wind.get_output_port(), total.get_input_port(0))
+    builder.Connect(drag.get_output_port_drag_force(), total.get_input_port(1))
+    builder.Connect(total.get_output_port(), plant.get_input_port_external_force())
+    return drag
+
+
+def _add_actuators(builder, scenario: Scenario, controller, nominal: QuadrotorParams,
+                   true_params: QuadrotorParams) -> dict:
+    """The controller's u to the plant's u, through the input delay and the motor lag when
+    plant_errors has them (u → InputDelay → MotorLag → plant). Both start at the nominal
+    hover input, what the controller commanded before t = 0. Returns ({name: system}, the
+    port that drives the plant's u); the observers keep reading the commanded u."""
+    errors, systems = scenario.plant_errors, {}
+    u = controller.get_output_port_u()
+    if errors.input_delay > 0.0:
+        systems["input_delay"] = builder.AddNamedSystem("input_delay", InputDelay(
+            errors.input_delay, period=scenario.dt, params=nominal, require_multiple=scenario.plant == "linear"))
+        builder.Connect(u, systems["input_delay"].get_input_port_u())
+        u = systems["input_delay"].get_output_port_u_delayed()
+    if errors.motor_time_constant > 0.0:
+        systems["motor_lag"] = builder.AddNamedSystem("motor_lag", MotorLag(
+            errors.motor_time_constant, params=true_params, initial_input=nominal.hover_input))
+        builder.Connect(u, systems["motor_lag"].get_input_port_u())
+        u = systems["motor_lag"].get_output_port_u_applied()
+    return systems, u
+
+
+def _add_state_sensor(builder, scenario: Scenario, plant):
+    """(the StateSensor or None, the state port the controller and the observers read):
+    with state_noise_std the sensor's seeded measured_state, else the plant's state."""
+    if not any(scenario.state_noise_std):
+        return None, plant.get_output_port_state()
+    sensor = builder.AddNamedSystem("state_sensor", StateSensor(scenario.state_noise_std, period=scenario.dt,
+                                                                seed=scenario.seed))
+    builder.Connect(plant.get_output_port_state(), sensor.get_input_port_state())
+    return sensor, sensor.get_output_port_measured_state()
 
 
 def _add_wind(builder, scenario: Scenario):
@@ -232,20 +290,30 @@ def _add_reference_chain(builder, scenario: Scenario, model: LinearModel, nomina
     return chain
 
 
-def _add_observer(builder, scenario: Scenario, model: LinearModel, plant, sensor, controller,
+def observer_gain(scenario: Scenario, model: LinearModel):
+    """The observer's L: ``observer_gain``·I when given, else the force observer's
+    steady-state Kalman gain designed from ``estimator`` (``design_observer_gain``; its
+    measurement_std defaults to the scenario's state_noise_std). ``scenario`` resolved."""
+    if scenario.observer_gain is not None:
+        return scenario.observer_gain
+    spec = scenario.estimator.with_measurement_std(scenario.state_noise_std)
+    return design_observer_gain(model, spec, thrust_offset=scenario.disturbance.thrust_offset)
+
+
+def _add_observer(builder, scenario: Scenario, model: LinearModel, state, sensor, controller,
                   chain: _ReferenceChain):
-    """The observer of ``disturbance.model`` (None for "none"), feeding d̂ to the chain."""
+    """The observer of ``disturbance.model`` (None for "none") on the measured ``state``
+    port and the commanded u, feeding d̂ to the chain."""
     dist = scenario.disturbance
     if dist.model == "none":
         return None
-    state = plant.get_output_port_state()
     if dist.model == "output":
-        observer = builder.AddNamedSystem("observer", DisturbanceObserver(model, scenario.observer_gain))
+        observer = builder.AddNamedSystem("observer", DisturbanceObserver(model, observer_gain(scenario, model)))
         builder.Connect(sensor.get_output_port_y(), observer.get_input_port_y())
     else:
         along = chain.linearization is not None
         observer = builder.AddNamedSystem("observer", InputDisturbanceObserver(
-            model, scenario.observer_gain, along_reference=along, thrust_offset=dist.thrust_offset))
+            model, observer_gain(scenario, model), along_reference=along, thrust_offset=dist.thrust_offset))
         if along:  # the estimate and the prediction use one model
             builder.Connect(chain.linearization.get_output_port_first_stage_model(),
                             observer.get_input_port_stage_model())
@@ -260,9 +328,10 @@ def _add_observer(builder, scenario: Scenario, model: LinearModel, plant, sensor
     return observer
 
 
-def _add_loggers(builder, scenario: Scenario, *, plant, wind, sensor, controller, observer,
+def _add_loggers(builder, scenario: Scenario, *, plant, wind, sensor, state_sensor, controller, observer,
                  chain: _ReferenceChain, log_plan: bool) -> dict:
-    """One VectorLogSink per signal ``simulate_loop`` reads, sampled every dt."""
+    """One VectorLogSink per signal ``simulate_loop`` reads, sampled every dt (the true
+    state, and with a StateSensor the measured one too)."""
     ports = {
         "state": plant.get_output_port_state(), "y": sensor.get_output_port_y(), "d": sensor.get_output_port_d(),
         "y_ref": chain.y_ref, "x_ref": chain.x_ref, "u_ref": chain.u_ref,
@@ -272,6 +341,8 @@ def _add_loggers(builder, scenario: Scenario, *, plant, wind, sensor, controller
     }
     if observer is not None:
         ports["d_hat"] = observer.get_output_port_d_hat()
+    if state_sensor is not None:
+        ports["measured_state"] = state_sensor.get_output_port_measured_state()
     if log_plan and scenario.controller.kind == "mpc":
         ports["plan"] = controller.get_output_port_plan()
     sinks = {}
@@ -324,16 +395,20 @@ def build_closed_loop(scenario: Scenario, *, params: QuadrotorParams | None = No
         check_tracking_reference(scenario, flat_trajectory, model, nominal)
 
     builder = DiagramBuilder()
-    plant, wind = _add_plant(builder, scenario, true_params)
+    plant, wind, drag = _add_plant(builder, scenario, true_params)
+    state_sensor, measured = _add_state_sensor(builder, scenario, plant)
     controller = _add_controller(builder, scenario, model)
-    builder.Connect(plant.get_output_port_state(), controller.get_input_port_state())
-    builder.Connect(controller.get_output_port_u(), plant.get_input_port_u())
+    builder.Connect(measured, controller.get_input_port_state())
+    vehicle, applied = _add_actuators(builder, scenario, controller, nominal, true_params)
+    builder.Connect(applied, plant.get_input_port_u())
     sensor = _add_sensor(builder, scenario, model)
     builder.Connect(plant.get_output_port_state(), sensor.get_input_port_state())
     chain = _add_reference_chain(builder, scenario, model, nominal, trajectory, flat_trajectory, controller)
-    observer = _add_observer(builder, scenario, model, plant, sensor, controller, chain)
-    sinks = _add_loggers(builder, scenario, plant=plant, wind=wind, sensor=sensor, controller=controller,
-                         observer=observer, chain=chain, log_plan=log_plan) if loggers else {}
+    observer = _add_observer(builder, scenario, model, measured, sensor, controller, chain)
+    sinks = _add_loggers(builder, scenario, plant=plant, wind=wind, sensor=sensor, state_sensor=state_sensor,
+                         controller=controller, observer=observer, chain=chain, log_plan=log_plan) if loggers else {}
+    vehicle.update({name: system for name, system in (("rotor_drag", drag), ("state_sensor", state_sensor))
+                    if system is not None})
     if meshcat is not None:
         _add_visualizer(builder, meshcat, scenario, plant=plant, controller=controller, true_params=true_params,
                         trajectory=trajectory)
@@ -341,7 +416,7 @@ def build_closed_loop(scenario: Scenario, *, params: QuadrotorParams | None = No
     diagram.set_name("drake_quad_closed_loop")
     return ClosedLoop(scenario=scenario, diagram=diagram, model=model, plant=plant, controller=controller,
                       ots=chain.ots, sensor=sensor, observer=observer, reference=chain.reference,
-                      trajectory=trajectory, duration=duration, initial_state=x0, loggers=sinks)
+                      trajectory=trajectory, duration=duration, initial_state=x0, loggers=sinks, vehicle=vehicle)
 
 
 # -- flying it ----------------------------------------------------------------------------------
@@ -361,6 +436,9 @@ def make_simulator(loop: ClosedLoop) -> Simulator:
     ApplySimulatorConfig(loop.scenario.simulator_config, simulator)
     context = simulator.get_mutable_context()
     loop.sensor.set_seed(context, loop.scenario.seed)
+    if "state_sensor" in loop.vehicle:
+        state_sensor = loop.vehicle["state_sensor"]
+        state_sensor.set_seed(state_sensor.GetMyMutableContextFromRoot(context), loop.scenario.seed)
     _set_initial_state(loop, context)
     return simulator
 
@@ -424,6 +502,7 @@ def _collect(loop: ClosedLoop, context, stop: dict | None) -> SimulationResult:
         status=data["status"][held][:, 0], fallback=data["fallback"][held][:, 0],
         solve_time=data["solve_time"][held][:, 0], cost=data["cost"][held][:, 0], plan=plan,
         scenario=loop.scenario, wind=data["wind"][now],
+        measured_state=data["measured_state"][now] if "measured_state" in data else None,
     )
 
 

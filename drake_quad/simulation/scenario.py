@@ -42,12 +42,16 @@ from drake_quad.io import validation as v
 from drake_quad.io import work_limits as limits
 from drake_quad.io.typed_yaml import config_from_dict, config_key, dump_dict, load_config
 from drake_quad.model.disturbance_models import DISTURBANCE_MODELS
+from drake_quad.estimation.observer_design import EstimatorSpec
+from drake_quad.estimation.state_sensor import check_state_noise_std
+from drake_quad.model.input_delay import input_delay_steps
 from drake_quad.model.linear_model import DISCRETIZATIONS
 from drake_quad.model.params import QuadrotorParams
+from drake_quad.model.rotor_drag import check_rotor_drag
 from drake_quad.model.state import PITCH, ROLL
 from drake_quad.reference.paths import PATH_SHAPES
 from drake_quad.reference.trajectories import PROFILES
-from drake_quad.simulation.presets import resolve, unset_fields
+from drake_quad.simulation.presets import PRESETS, mpc_defaults, resolve, unset_fields
 
 __all__ = [
     "CONTROLLER_KINDS",
@@ -164,7 +168,7 @@ class ControllerSpec:
     tracking: Optional[str] = None
     model: Optional[str] = None
     max_tilt: float = DEFAULT_MAX_TILT
-    mpc: MpcConfig = field(default_factory=MpcConfig)
+    mpc: Optional[MpcConfig] = None
 
     def __post_init__(self):
         v.one_of("kind", self.kind, CONTROLLER_KINDS)
@@ -176,6 +180,21 @@ class ControllerSpec:
         if tilt >= math.pi / 2:
             raise ValueError(f"max_tilt: must be in (0, π/2) rad (the Euler angles are singular at π/2), got {tilt}")
         object.__setattr__(self, "max_tilt", tilt)
+        if self.mpc is not None:
+            self._check_mpc()
+        if self.kind == "lqr" and self.tracking == "preview":
+            raise ValueError("tracking: 'preview' needs kind 'mpc' (the LQR has no horizon to preview over)")
+        if self.model == "along_reference" and self.tracking is not None:  # else: checked once resolved
+            if self.kind != "mpc" or self.tracking != "feedforward":
+                raise ValueError("model: 'along_reference' needs kind 'mpc' and tracking 'feedforward' (the model "
+                                 "is linearized at the flat reference of every stage)")
+        if self.model == "along_reference" and self.mpc is not None and self.mpc.has_terminal_set:
+            raise ValueError(f"model: 'along_reference' cannot use terminal {self.mpc.terminal!r}: the terminal "
+                             f"set is admissible only for the hover model's LQR law (use 'cost' or 'none')")
+        if self.tracking is not None and self.model is not None and self.mpc is not None:
+            self.mpc_config()  # the checks of MpcConfig that depend on them (e.g. the solver's horizon)
+
+    def _check_mpc(self) -> None:
         if not isinstance(self.mpc, MpcConfig):
             raise ValueError(f"mpc: must be an MpcConfig, got {type(self.mpc).__name__}")
         if self.mpc.preview:
@@ -184,17 +203,6 @@ class ControllerSpec:
         if self.mpc.prediction_model != "hover":
             raise ValueError(f"mpc.prediction_model: set by model (model: {self.mpc.prediction_model}); leave it "
                              "out")
-        if self.kind == "lqr" and self.tracking == "preview":
-            raise ValueError("tracking: 'preview' needs kind 'mpc' (the LQR has no horizon to preview over)")
-        if self.model == "along_reference" and self.tracking is not None:  # else: checked once resolved
-            if self.kind != "mpc" or self.tracking != "feedforward":
-                raise ValueError("model: 'along_reference' needs kind 'mpc' and tracking 'feedforward' (the model "
-                                 "is linearized at the flat reference of every stage)")
-            if self.mpc.has_terminal_set:
-                raise ValueError(f"model: 'along_reference' cannot use terminal {self.mpc.terminal!r}: the terminal "
-                                 f"set is admissible only for the hover model's LQR law (use 'cost' or 'none')")
-        if self.tracking is not None and self.model is not None:
-            self.mpc_config()  # the checks of MpcConfig that depend on them (e.g. the solver's horizon)
 
     def __eq__(self, other):
         return type(other) is type(self) and config_key(self) == config_key(other)
@@ -217,9 +225,10 @@ class ControllerSpec:
         """The MpcConfig the controller is built with: ``mpc`` with a reference per stage
         (``preview``) for tracking "preview" and "feedforward", and the prediction model."""
         model = self._given("model")
+        mpc = self._given("mpc")
         if not self.per_stage and model == "hover":
-            return self.mpc
-        return dataclasses.replace(self.mpc, preview=self.per_stage, prediction_model=model)
+            return mpc
+        return dataclasses.replace(mpc, preview=self.per_stage, prediction_model=model)
 
 
 @dataclass(frozen=True)
@@ -262,17 +271,35 @@ class DisturbanceSpec:
 
 @dataclass(frozen=True)
 class PlantErrors:
-    """Errors of the simulated plant that the controller does not know.
+    """The true vehicle where it differs from the controller's model (the controller knows none
+    of it; each is off by default).
 
     mass_scale: true mass / nominal (> 0); inertia_scale: true inertia / nominal (> 0).
+    rotor_drag (3,): linear rotor drag [dx, dy, dz] along the body axes, 1/s, each ≥ 0:
+        a force −m·R·diag(d)·Rᵀ·v (``RotorDrag``, Faessler et al. 2018), summed with the wind.
+    motor_time_constant: τ of a first-order lag of every rotor's thrust, s (≥ 0; 0: none;
+        ``MotorLag``, nonlinear plant only).
+    input_delay: a transport delay of the applied input, s (≥ 0; 0: none; ``InputDelay``);
+        with the linear plant, which reads its input once per period, a multiple of dt.
     """
 
     mass_scale: float = 1.0
     inertia_scale: float = 1.0
+    rotor_drag: tuple[float, ...] = (0.0, 0.0, 0.0)
+    motor_time_constant: float = 0.0
+    input_delay: float = 0.0
 
     def __post_init__(self):
         object.__setattr__(self, "mass_scale", v.positive_finite("mass_scale", self.mass_scale))
         object.__setattr__(self, "inertia_scale", v.positive_finite("inertia_scale", self.inertia_scale))
+        object.__setattr__(self, "rotor_drag", check_rotor_drag(self.rotor_drag))
+        object.__setattr__(self, "motor_time_constant",
+                           v.nonnegative_finite("motor_time_constant", self.motor_time_constant))
+        object.__setattr__(self, "input_delay", v.nonnegative_finite("input_delay", self.input_delay))
+
+    @property
+    def has_rotor_drag(self) -> bool:
+        return any(self.rotor_drag)
 
     def apply(self, params: QuadrotorParams) -> QuadrotorParams:
         s = self.inertia_scale
@@ -336,6 +363,7 @@ class Scenario:
     Scenarios compare equal when their ``to_dict()`` is equal.
     """
 
+    preset: Optional[str] = None
     plant: str = "nonlinear"
     dt: float = 0.1
     duration: Optional[float] = None
@@ -348,7 +376,9 @@ class Scenario:
     controller: ControllerSpec = field(default_factory=ControllerSpec)
     disturbance: DisturbanceSpec = field(default_factory=DisturbanceSpec)
     noise_std: float = 0.0
+    state_noise_std: tuple[float, ...] = (0.0, 0.0, 0.0, 0.0)
     observer_gain: Optional[float] = None
+    estimator: Optional[EstimatorSpec] = None
     seed: int = 0
     plant_errors: PlantErrors = field(default_factory=PlantErrors)
     saturate_rotors: bool = False
@@ -356,6 +386,10 @@ class Scenario:
 
     def __post_init__(self):
         set_ = lambda name, value: object.__setattr__(self, name, value)  # noqa: E731
+        if self.preset is not None:
+            if not isinstance(self.preset, str) or self.preset not in PRESETS:
+                raise ValueError(f"preset: unknown preset {self.preset!r}; known: {', '.join(PRESETS)} (or leave it "
+                                 "out for the defaults that fly best)")
         v.one_of("plant", self.plant, PLANTS)
         set_("dt", v.positive_finite("dt", self.dt))
         if self.duration is not None:
@@ -387,7 +421,11 @@ class Scenario:
                           ("plant_errors", PlantErrors)):
             if not isinstance(getattr(self, name), cls):
                 raise ValueError(f"{name}: must be a {cls.__name__}, got {type(getattr(self, name)).__name__}")
+        if self.estimator is not None and not isinstance(self.estimator, EstimatorSpec):
+            raise ValueError(f"estimator: must be an EstimatorSpec, got {type(self.estimator).__name__}")
         set_("noise_std", v.nonnegative_finite("noise_std", self.noise_std))
+        set_("state_noise_std", check_state_noise_std(self.state_noise_std))
+        self._check_vehicle()
         if self.observer_gain is not None:
             gain = v.real_scalar("observer_gain", self.observer_gain)
             if not 0.0 < gain < 2.0:
@@ -402,11 +440,29 @@ class Scenario:
         else:
             self._check_combination()
 
+    def _check_vehicle(self) -> None:
+        """The vehicle's errors against the plant and the control period."""
+        errors = self.plant_errors
+        if errors.input_delay > 0.0:  # the message names the nearest multiples where one is needed
+            input_delay_steps(errors.input_delay, self.dt, require_multiple=self.plant == "linear",
+                              field="plant_errors.input_delay")
+        if errors.motor_time_constant > 0.0 and self.plant == "linear":
+            raise ValueError("plant_errors.motor_time_constant: needs plant 'nonlinear' (the linear plant reads its "
+                             "input once per control period; the motor lag is continuous)")
+
     def _check_combination(self) -> None:
         """The checks across parts, on a resolved scenario."""
         if self.disturbance.thrust_offset and self.controller.tracking != "feedforward":
             raise ValueError("disturbance.thrust_offset: needs controller.tracking 'feedforward' (the flat reference "
                              "compensates the offset; a hover target has no thrust to correct)")
+        if self.estimator is not None:
+            if self.observer_gain is not None:
+                raise ValueError("estimator: give observer_gain (a fixed L = observer_gain·I) or estimator (the "
+                                 "force observer's Kalman gain designed from noise intensities), not both")
+            if self.disturbance.model != "input":
+                raise ValueError(f"estimator: designs the force observer's gain (disturbance.model: input); with "
+                                 f"disturbance.model {self.disturbance.model!r} leave it out (the output model's "
+                                 f"gain is observer_gain)")
 
     def __eq__(self, other):
         return type(other) is type(self) and config_key(self) == config_key(other)
@@ -416,6 +472,19 @@ class Scenario:
 
     def __reduce__(self):  # SimulatorConfig cannot be pickled: go through the plain data
         return (_scenario_from_dict, (self.to_dict(),))
+
+    @staticmethod
+    def config_defaults(data: dict) -> dict:
+        """For YAML and plain data: the keys left out of a given ``controller.mpc`` take the
+        task's default MpcConfig's values (``presets.mpc_defaults``: with a path, terminal
+        "cost"), as the keys left out of ``simulator_config`` keep the project's."""
+        controller = data.get("controller")
+        if not isinstance(controller, dict) or not isinstance(controller.get("mpc"), dict):
+            return data
+        extra = mpc_defaults(follows_path=data.get("path") is not None, preset=data.get("preset"))
+        if not extra:
+            return data
+        return {**data, "controller": {**controller, "mpc": {**extra, **controller["mpc"]}}}
 
     def resolved(self) -> Scenario:
         """This scenario with every unset field filled (``presets.resolve``): what flies."""
