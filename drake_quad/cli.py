@@ -27,6 +27,17 @@ import sys
 import time
 from pathlib import Path
 
+from drake_quad.cli_fly import (  # noqa: F401  (re-exported: the fly command's flags)
+    FLAG_OF_FIELD,
+    PATH_CHOICES,
+    PROFILE_CHOICES,
+    TRACKING_CHOICES,
+    CliError,
+    add_fly_arguments,
+    flag_message,
+    scenario_from_args,
+    scenario_message,
+)
 from drake_quad.viz.progress import ProgressBar
 
 __all__ = [
@@ -45,11 +56,6 @@ __all__ = [
 ]
 
 USAGE_ERROR = 2
-# The choices of the fly flags, spelled out so that ``--help`` does not import the library
-# (tests/test_cli.py checks them against paths.PATH_SHAPES, trajectories.PROFILES, scenario.TRACKING_MODES).
-PATH_CHOICES = ("lissajous", "helix", "zigzag", "figure_eight", "circle", "file")
-PROFILE_CHOICES = ("bang_bang", "smooth", "min_snap")
-TRACKING_CHOICES = ("target", "preview", "feedforward")
 FLIGHT_FAILED = 3
 
 EXIT_CODES_HELP = (
@@ -59,10 +65,6 @@ EXIT_CODES_HELP = (
     "(with --live, Ctrl-C after the flight ends the live view and exits with the flight's code). "
     "Limits (drake_quad/io/work_limits.py) are raised with environment variables, e.g. DRAKE_QUAD_MAX_TICKS."
 )
-
-
-class CliError(Exception):
-    """A user error: printed as one line, exit code 2."""
 
 
 class _Parser(argparse.ArgumentParser):
@@ -98,60 +100,7 @@ def _add_fly(sub):
                     "replay.html, PNG plots, metrics.json and result.npz/json to --out. Every flight gets a "
                     "verdict (ok, degraded or failed, with its reasons), printed as one line.",
         epilog=EXIT_CODES_HELP)
-    p.add_argument("--scenario", metavar="FILE", help="YAML scenario file (see drake_quad/simulation/scenario.py); "
-                   "default: the paper's point-to-point run")
-    p.add_argument("--out", metavar="DIR", required=True,
-                   help="output folder (created if missing); written as a whole at the end of the run, so it "
-                        "holds exactly this run's files; refused while another run writes it (exit 2)")
-    g = p.add_argument_group("reference (one of)")
-    g.add_argument("--target", nargs=3, type=float, metavar=("X", "Y", "Z"), help="fixed target y_ref, m")
-    g.add_argument("--path", choices=PATH_CHOICES, help="path to follow")
-    g.add_argument("--path-file", metavar="FILE", help="waypoints (.npy/.csv, M×3 or 3×M, m) for --path file")
-    g.add_argument("--profile", choices=PROFILE_CHOICES, help="time-parametrisation of the path "
-                   "(default bang_bang; min_snap for --tracking feedforward)")
-    g.add_argument("--yaw", type=float, metavar="RAD", help="the reference's constant yaw, rad (path.yaw, or "
-                   "target_yaw with a fixed target; default 0)")
-    g.add_argument("--v-max", type=float, metavar="M_PER_S", help="path speed limit, m/s (default 1.0)")
-    g.add_argument("--a-max", type=float, metavar="M_PER_S2", help="path acceleration limit, m/s² (default 1.0)")
-    c = p.add_argument_group("controller")
-    c.add_argument("--controller", choices=["mpc", "lqr"], help="controller kind (default mpc)")
-    c.add_argument("--horizon", type=int, metavar="N", help="MPC horizon, steps (default 20)")
-    c.add_argument("--terminal", choices=["none", "cost", "set", "cost+set"],
-                   help="terminal ingredients (default cost+set)")
-    c.add_argument("--beta", type=float, help="terminal cost scale β ≥ 0 (default 1.0)")
-    c.add_argument("--tracking", choices=TRACKING_CHOICES,
-                   help="how the reference reaches the controller: target (one hover target, the paper's), "
-                        "preview (a hover target per stage) or feedforward (the flat full-state reference per "
-                        "stage) (default target)")
-    c.add_argument("--model", choices=("hover", "along_reference"),
-                   help="the MPC's prediction model: hover (the paper's) or along_reference (the plant "
-                        "linearized at every stage's flat reference; needs --tracking feedforward) (default hover)")
-    c.add_argument("--max-tilt", type=float, metavar="RAD", help="bound on |roll| and |pitch|, rad, in (0, π/2) "
-                   "(default π/9)")
-    c.add_argument("--q-weight", type=float, nargs="+", metavar="W", help="state weight: one number (Q = w·I) "
-                   "or 12 (the diagonal) (default 0.1)")
-    c.add_argument("--r-weight", type=float, nargs="+", metavar="W", help="input weight: one number (R = w·I) "
-                   "or 4 (the diagonal) (default 0.01)")
-    c.add_argument("--solver", help="auto, osqp, clarabel, scs, ... (default auto)")
-    d = p.add_argument_group("disturbance and noise")
-    d.add_argument("--output-offset", nargs=3, type=float, metavar=("DX", "DY", "DZ"),
-                   help="constant offset on the measured position, m (default 0 0 0)")
-    d.add_argument("--wind", nargs=3, type=float, metavar=("FX", "FY", "FZ"),
-                   help="constant world-frame force on the body, N (default 0 0 0)")
-    d.add_argument("--disturbance-model", choices=["output", "input", "none"],
-                   help="the controller's disturbance model (default output)")
-    d.add_argument("--thrust-offset", action="store_true", default=None,
-                   help="with --disturbance-model input and --tracking feedforward, also estimate and compensate a "
-                        "thrust offset (a mass error on an accelerating reference)")
-    d.add_argument("--noise", type=float, metavar="STD", help="measurement noise σ per axis, m (default 0)")
-    s = p.add_argument_group("simulation")
-    s.add_argument("--plant", choices=["nonlinear", "linear"], help="plant in the loop (default nonlinear)")
-    s.add_argument("--duration", type=float, metavar="S", help="simulated time, s (default 10 s, or a path's "
-                   "duration + 5 s)")
-    s.add_argument("--dt", type=float, metavar="S", help="control period, s (default 0.1)")
-    s.add_argument("--discretization", choices=("euler", "zoh"), help="the controller's model: euler (eq. (5), "
-                   "the paper's) or zoh (exact zero-order hold; better for fast references) (default euler)")
-    s.add_argument("--seed", type=int, help="noise seed, integer ≥ 0 (default 0)")
+    add_fly_arguments(p)
     o = p.add_argument_group("outputs")
     o.add_argument("--no-replay", action="store_true", help="do not write replay.html")
     o.add_argument("--no-plots", action="store_true", help="do not write the PNG plots")
@@ -164,107 +113,6 @@ def _add_fly(sub):
     p.set_defaults(run=_fly)
 
 
-# The flag of each scenario field that ``fly`` sets, so that an error about a value the
-# user typed names the flag (--path-file), not the YAML field (file).
-FLAG_OF_FIELD = {
-    "plant": "plant", "duration": "duration", "dt": "dt", "seed": "seed", "noise_std": "noise",
-    "kind": "controller", "horizon": "horizon", "terminal": "terminal", "beta": "beta",
-    "solver": "solver", "Q": "q_weight", "R": "r_weight", "tracking": "tracking", "max_tilt": "max_tilt",
-    "controller.model": "model", "output_offset": "output_offset", "wind_force": "wind",
-    "model": "disturbance_model", "disturbance.model": "disturbance_model",
-    "shape": "path", "file": "path_file", "profile": "profile", "v_max": "v_max", "a_max": "a_max",
-    "path.v_max": "v_max", "path.a_max": "a_max", "target": "target", "discretization": "discretization",
-}
-
-
-def _option(dest: str) -> str:
-    return "--" + dest.replace("_", "-")
-
-
-def flag_message(message: str, args, *, command: str = "drake-quad fly") -> str:
-    """``message`` ("field: ...") with the field replaced by the flag the user typed, if
-    the value came from a flag; else the message as it is, after "drake-quad: error:"."""
-    if message.startswith("path: ") and message[6:].split(":", 1)[0] in ("a_max", "v_max"):
-        message = message[6:]  # a time-parametrisation error, prefixed by build_trajectory
-    field = message.split(":", 1)[0].split(" (", 1)[0].strip()
-    dest = FLAG_OF_FIELD.get(field)
-    if field == "file" and "required when shape is 'file'" in message:
-        return f"{command}: --path file needs --path-file FILE (the waypoints, .npy or .csv)"
-    if dest is not None and getattr(args, dest, None) is not None:
-        rest = message.split(":", 1)[1].strip() if ":" in message else message
-        return f"{command}: {_option(dest)}: {rest}"
-    return f"drake-quad: error: {message}"
-
-
-def scenario_from_args(args):
-    """The scenario of ``fly``: the file (or defaults), then the flags on top. A bad
-    flag value is a CliError naming the flag."""
-    from drake_quad.simulation.scenario import Scenario
-    scenario = Scenario.load(args.scenario) if args.scenario else Scenario()
-    try:
-        return _apply_flags(scenario, args)
-    except ValueError as e:
-        raise CliError(flag_message(str(e), args)) from None
-
-
-def _apply_flags(scenario, args):
-    top, controller, mpc, disturbance, path = {}, {}, {}, {}, None
-    for flag, key in (("plant", "plant"), ("duration", "duration"), ("dt", "dt"), ("seed", "seed"),
-                      ("noise", "noise_std"), ("discretization", "discretization")):
-        if getattr(args, flag) is not None:
-            top[key] = getattr(args, flag)
-    for flag, key in (("controller", "kind"), ("tracking", "tracking"), ("model", "model"), ("max_tilt", "max_tilt")):
-        if getattr(args, flag) is not None:
-            controller[key] = getattr(args, flag)
-    for flag, key in (("horizon", "horizon"), ("terminal", "terminal"), ("beta", "beta"), ("solver", "solver")):
-        if getattr(args, flag) is not None:
-            mpc[key] = getattr(args, flag)
-    for flag, key, n in (("q_weight", "Q", 12), ("r_weight", "R", 4)):
-        value = getattr(args, flag)
-        if value is not None:
-            if len(value) not in (1, n):
-                raise CliError(f"drake-quad fly: --{flag.replace('_', '-')}: give one number or {n}, "
-                               f"got {len(value)}")
-            mpc[key] = value[0] if len(value) == 1 else tuple(value)
-    for flag, key in (("output_offset", "output_offset"), ("wind", "wind_force"),
-                      ("disturbance_model", "model"), ("thrust_offset", "thrust_offset")):
-        if getattr(args, flag) is not None:
-            value = getattr(args, flag)
-            disturbance[key] = tuple(value) if isinstance(value, list) else value
-    if args.target is not None and args.path is not None:
-        raise CliError("drake-quad fly: give --target or --path, not both")
-    path_flags = ("path_file", "profile", "v_max", "a_max")
-    on_path = args.target is None and (args.path is not None or any(getattr(args, f) is not None for f in path_flags)
-                                       or (scenario.path is not None and args.yaw is not None))
-    if on_path:
-        from drake_quad.simulation.scenario import PathSpec
-        base = scenario.path or PathSpec(shape=args.path if args.path and args.path != "file" else "lissajous")
-        changes = {k: getattr(args, f) for f, k in (("path", "shape"), ("path_file", "file"), ("profile", "profile"),
-                                                    ("v_max", "v_max"), ("a_max", "a_max"), ("yaw", "yaw"))
-                   if getattr(args, f) is not None}
-        path = dataclasses.replace(base, **changes)
-        top["path"], top["target"], top["target_yaw"] = path, None, None
-    if args.target is not None:
-        top["target"], top["path"] = tuple(args.target), None
-    if args.yaw is not None and not on_path:
-        top["target_yaw"] = args.yaw
-    if mpc:
-        controller["mpc"] = dataclasses.replace(scenario.controller.mpc, **mpc)
-    if controller:
-        top["controller"] = dataclasses.replace(scenario.controller, **controller)
-    if disturbance:
-        top["disturbance"] = dataclasses.replace(scenario.disturbance, **disturbance)
-    return scenario.replace(**top) if top else scenario
-
-
-def _scenario_message(message: str, args) -> str:
-    """A scenario error: the flag that set the value, else the scenario file, else the field."""
-    message = flag_message(message, args)
-    if args.scenario and message.startswith("drake-quad: error: "):
-        message = f"drake-quad: error: {args.scenario}: {message[len('drake-quad: error: '):]}"
-    return message
-
-
 def _fly(args) -> int:
     from drake_quad.control.mpc import MpcInfeasibleError
     from drake_quad.control.target_selection import TargetUnreachableError
@@ -274,13 +122,15 @@ def _fly(args) -> int:
         raise CliError("drake-quad fly: --rate needs --live")
     if args.rate is not None and not (math.isfinite(args.rate) and args.rate > 0):
         raise CliError(f"drake-quad fly: --rate: must be a finite number > 0, got {args.rate:g}")
+    from drake_quad.simulation.flight_setup import check_scenario
+    try:  # fly checks it too; first, so that nothing is printed or opened for a refused scenario
+        check_scenario(scenario)
+    except ValueError as e:
+        raise CliError(scenario_message(str(e), args)) from None
+    if not args.quiet:
+        _print_before_flight(scenario)
     meshcat = None
     if args.live:
-        from drake_quad.simulation.flight_setup import check_scenario
-        try:  # fly checks it too, but before the live page is opened
-            check_scenario(scenario)
-        except ValueError as e:
-            raise CliError(_scenario_message(str(e), args)) from None
         from drake_quad.viz.meshcat_scene import make_meshcat
         meshcat = make_meshcat(quiet=True)
         if not args.quiet:
@@ -299,7 +149,7 @@ def _fly(args) -> int:
     except OSError as e:  # a full disk, an I/O error: the transaction left the folder as it was
         return _write_failed("fly", args.out, e)
     except ValueError as e:  # found before the folder was touched: name the flag or the file that set it
-        raise CliError(_scenario_message(str(e), args)) from None
+        raise CliError(scenario_message(str(e), args)) from None
     metrics = flight.result.metrics
     if not args.quiet:
         print(f"drake-quad fly: {len(flight.files)} files in {args.out}")
@@ -317,6 +167,19 @@ def _fly(args) -> int:
     if meshcat is not None:
         _hold_live_view(meshcat, quiet=args.quiet)
     return code
+
+
+def _print_before_flight(scenario) -> None:
+    """The reference's peak speed and acceleration (a path), and the note that the force
+    model rejects what the output model cannot (a wind or a mass error)."""
+    from drake_quad.evaluation.flight_task import output_model_hint
+    from drake_quad.simulation.flight_setup import build_trajectory, reference_text
+    text = reference_text(scenario, build_trajectory(scenario))
+    if text is not None:
+        print(f"drake-quad fly: {text}", flush=True)
+    hint = output_model_hint(scenario)
+    if hint is not None:
+        print(f"drake-quad fly: note: {hint}", flush=True)
 
 
 def _hold_live_view(meshcat, *, quiet: bool) -> None:

@@ -16,7 +16,7 @@ from pathlib import Path
 from drake_quad.control.mpc_config import MpcConfig
 from drake_quad.io.result_files import atomic_write_bytes
 from drake_quad.simulation.closed_loop import build_closed_loop
-from drake_quad.simulation.scenario import ControllerSpec, DisturbanceSpec, PathSpec, Scenario
+from drake_quad.simulation.scenario import ControllerSpec, DisturbanceSpec, PathSpec, PlantErrors, Scenario
 
 __all__ = [
     "STANDARD_LOOPS",
@@ -25,25 +25,35 @@ __all__ = [
 ]
 
 STANDARD_LOOPS = {
-    # The paper's offset-free loop: output disturbance, noise, observer, OTS, MPC, nonlinear plant.
-    "offset_free_mpc": Scenario(controller=ControllerSpec(mpc=MpcConfig(horizon=5, terminal="cost+set")),
+    # The paper's offset-free loop (preset: paper): output disturbance, noise, observer, OTS, MPC, nonlinear plant.
+    "offset_free_mpc": Scenario(preset="paper", controller=ControllerSpec(mpc=MpcConfig(horizon=5,
+                                                                                        terminal="cost+set")),
                                 disturbance=DisturbanceSpec(output_offset=(0.0, 0.5, 0.0)), noise_std=0.01),
-    # Beyond the paper: the force (input-disturbance) model feeds the MPC's prediction too.
+    # Beyond the paper: the force (input-disturbance) model feeds the MPC's prediction too (a fixed
+    # target's defaults: ZOH, the designed observer gain).
     "force_model_mpc": Scenario(controller=ControllerSpec(mpc=MpcConfig(horizon=5, terminal="cost")),
                                 disturbance=DisturbanceSpec(wind_force=(0.5, 0.0, 0.0), model="input")),
     # The unconstrained LQR baseline in the same loop.
-    "lqr_baseline": Scenario(controller=ControllerSpec(kind="lqr"), disturbance=DisturbanceSpec(model="none")),
-    # Path following with a reference preview (one target per stage).
-    "path_preview_mpc": Scenario(path=PathSpec(shape="helix"), controller=ControllerSpec(
+    "lqr_baseline": Scenario(preset="paper", controller=ControllerSpec(kind="lqr"),
+                             disturbance=DisturbanceSpec(model="none")),
+    # Path following with a reference preview (one hover target per stage).
+    "path_preview_mpc": Scenario(preset="paper", path=PathSpec(shape="helix"), controller=ControllerSpec(
         tracking="preview", mpc=MpcConfig(horizon=5, terminal="cost")), disturbance=DisturbanceSpec(model="none")),
-    # Trajectory tracking: the flat full-state reference per stage (TrackingReference), force model.
-    "tracking_feedforward_mpc": Scenario(
-        path=PathSpec(shape="figure_eight", profile="min_snap", v_max=1.0, a_max=1.0), discretization="zoh",
-        controller=ControllerSpec(tracking="feedforward", mpc=MpcConfig(horizon=10, terminal="cost")),
-        disturbance=DisturbanceSpec(model="input")),
+    # Trajectory tracking with the defaults: the flat full-state reference per stage (TrackingReference), the
+    # plant linearized along it (ReferenceLinearization), the force observer with its thrust offset.
+    "tracking_feedforward_mpc": Scenario(path=PathSpec(shape="figure_eight", v_max=1.0, a_max=1.0),
+                                         controller=ControllerSpec(mpc=MpcConfig(horizon=10, terminal="cost"))),
+    # The same on a vehicle that behaves like a real one, unknown to the controller: rotor drag (summed
+    # with the wind), an input delay and a motor lag between the controller's u and the plant's, and
+    # noise on the state the controller and the observer read (StateSensor).
+    "realistic_vehicle_mpc": Scenario(
+        path=PathSpec(shape="figure_eight", v_max=1.0, a_max=1.0),
+        controller=ControllerSpec(mpc=MpcConfig(horizon=10, terminal="cost")),
+        plant_errors=PlantErrors(rotor_drag=(0.4, 0.4, 0.1), motor_time_constant=0.03, input_delay=0.02),
+        state_noise_std=(0.005, 0.02, 0.005, 0.01)),
     # The published code's loop: the linear model as the plant.
-    "linear_plant_mpc": Scenario(plant="linear", controller=ControllerSpec(mpc=MpcConfig(horizon=5,
-                                                                                         terminal="cost+set"))),
+    "linear_plant_mpc": Scenario(preset="paper", plant="linear",
+                                 controller=ControllerSpec(mpc=MpcConfig(horizon=5, terminal="cost+set"))),
 }
 
 

@@ -70,6 +70,7 @@ from drake_quad.simulation.flight_setup import (
     controller_model,
     flight_duration,
     initial_state,
+    reference_peaks,
     tracking_trajectory,
 )
 from drake_quad.simulation.scenario import Scenario
@@ -544,6 +545,9 @@ def simulate_loop(loop: ClosedLoop, *, progress=None, watchdog: bool = True,
                                     disturbance_model=loop.scenario.disturbance.model, stop=stop,
                                     trajectory=loop.trajectory)
     result.metrics["duration"] = loop.duration
+    if loop.trajectory is not None:
+        speed, acceleration = reference_peaks(loop.trajectory)
+        result.metrics.update(reference_peak_speed=speed, reference_peak_acceleration=acceleration)
     return result
 
 

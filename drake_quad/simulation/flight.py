@@ -11,6 +11,7 @@ import json
 from dataclasses import dataclass
 from pathlib import Path
 
+from drake_quad.evaluation.metrics import tracking_rmse_text
 from drake_quad.evaluation.path_metrics import path_metrics
 from drake_quad.io.output_folder import output_transaction
 from drake_quad.io.result_files import SimulationResult, atomic_write_bytes, jsonable
@@ -110,6 +111,11 @@ def _lyapunov_text(m: dict) -> str:
     return f"V*(x⁺) − V*(x) ≤ −ℓ at {holds} of {n} ticks checked ({where}); {margin}"
 
 
+def _length(x: float) -> str:
+    """A distance as "0.123 cm" below 1 m, else "1.23 m"."""
+    return f"{100.0 * x:.3g} cm" if abs(x) < 1.0 else f"{x:.3g} m"
+
+
 def reasons_text(metrics: dict) -> str:
     """The verdict's reasons as "code: text; code: text"."""
     return "; ".join(f"{r['code']}: {r['text']}" for r in metrics.get("reasons", []))
@@ -122,20 +128,33 @@ def verdict_line(metrics: dict) -> str:
 
 
 def summary_lines(result: SimulationResult) -> list[str]:
-    """The flight's main numbers, one "  name  value" line each (``drake-quad fly`` prints them)."""
+    """The flight's main numbers, one "  name  value" line each (``drake-quad fly`` prints them).
+    A path flight adds its reference's peaks, the time-aligned tracking RMSE with its window
+    (what the verdict judges) and the contour error over the same window."""
     m = result.metrics
     rows = [
         ("duration", f"{m['duration']:.1f} s"), ("ticks", f"{m['num_ticks']}"),
         ("final position error", f"{m['final_error']:.4f} m"),
         ("final output error", f"{m['final_output_error']:.4f} m"),
-        ("settling time (1 cm)", f"{m['settling_time']:.1f} s"), ("RMSE", f"{m['rmse']:.4f} m"),
+        ("settling time (1 cm)", f"{m['settling_time']:.1f} s"),
+        ("RMSE to y_ref(t), whole flight", f"{m['rmse']:.4f} m"),
+    ]
+    if "reference_peak_speed" in m:
+        rows.insert(2, ("reference peak speed / acceleration",
+                        f"{m['reference_peak_speed']:.2f} m/s / {m['reference_peak_acceleration']:.2f} m/s²"))
+    tracking = tracking_rmse_text(m)
+    if tracking is not None:
+        rows.append(("tracking RMSE (time-aligned)", tracking))
+    if "contour_rmse" in m:
+        to = "the reference curve" if m.get("contour_reference", "curve") == "curve" else "the waypoint polyline"
+        rows.append(("contour RMSE / max", f"{_length(m['contour_rmse'])} / {_length(m['contour_max_error'])} "
+                                           f"(distance to {to}, same window)"))
+    rows += [
         ("max angle violation", f"{m['max_angle_violation']:.2e} rad"),
         ("max input violation", f"{m['max_input_violation']:.2e}"),
         ("fallbacks", _fallback_text(m)),
         ("Lyapunov decrease", _lyapunov_text(m)),
         ("solve time median / max", f"{1e3 * m['solve_time_median']:.2f} / {1e3 * m['solve_time_max']:.2f} ms"),
     ]
-    if "contour_rmse" in m:
-        rows.append(("contour RMSE / max", f"{m['contour_rmse']:.4f} / {m['contour_max_error']:.4f} m"))
     width = max(len(k) for k, _ in rows)
     return [f"  {k:<{width}}  {v}" for k, v in rows]

@@ -10,6 +10,7 @@ output folder.
 
 from __future__ import annotations
 
+import dataclasses
 import functools
 import os
 
@@ -34,6 +35,8 @@ __all__ = [
     "controller_model",
     "flight_duration",
     "initial_state",
+    "reference_peaks",
+    "reference_text",
     "tracking_trajectory",
 ]
 
@@ -136,15 +139,51 @@ def tracking_trajectory(scenario: Scenario, trajectory: ReferenceTrajectory | No
     return constant_reference(scenario.fixed_target, duration, yaw=scenario.reference_yaw)
 
 
+def _rebuild(scenario: Scenario):
+    """``rebuild(v_max=..., a_max=...)``: the scenario's path re-timed with other limits (the
+    remedies of a refused reference search them; ``feasibility.check_reference``)."""
+    spec = scenario.resolved().path
+
+    def rebuild(*, v_max: float, a_max: float) -> ReferenceTrajectory:
+        return build_trajectory(scenario.replace(path=dataclasses.replace(spec, v_max=v_max, a_max=a_max)))
+    return rebuild
+
+
 def check_tracking_reference(scenario: Scenario, trajectory: ReferenceTrajectory, model: LinearModel,
                              params: QuadrotorParams):
     """Raise ValueError (prefixed "path:" or "target:") if the flat reference breaks the
-    tilt limit, the input box or the rotor limits; see ``feasibility.check_reference``."""
+    tilt limit, the input box or the rotor limits; see ``feasibility.check_reference``. For
+    a path the message names the path.a_max and path.v_max that pass (the path rebuilt
+    with other limits)."""
+    limits_of_path = {}
+    if scenario.path is not None:
+        limits_of_path = {"v_max": scenario.path.v_max, "a_max": scenario.path.a_max, "rebuild": _rebuild(scenario)}
     try:
         return check_reference(trajectory, params, max_tilt=scenario.controller.max_tilt,
-                               u_lower=model.u_lower, u_upper=model.u_upper)
+                               u_lower=model.u_lower, u_upper=model.u_upper, **limits_of_path)
     except ValueError as e:
         raise ValueError(f"{'path' if scenario.path is not None else 'target'}: {e}") from None
+
+
+def reference_peaks(trajectory: ReferenceTrajectory, *, spacing: float = 0.01) -> tuple[float, float]:
+    """(the largest speed ‖ṗ‖, m/s, the largest acceleration ‖p̈‖, m/s²) of a reference,
+    sampled at most ``spacing`` s apart and at every waypoint time."""
+    n = max(2, int(np.ceil(trajectory.duration / spacing)) + 1)
+    t = np.union1d(np.linspace(trajectory.start_time, trajectory.end_time, n), trajectory.waypoint_times)
+    derivatives, _ = trajectory.flat_outputs(t)
+    return float(np.linalg.norm(derivatives[1], axis=-1).max()), float(np.linalg.norm(derivatives[2], axis=-1).max())
+
+
+def reference_text(scenario: Scenario, trajectory: ReferenceTrajectory | None) -> str | None:
+    """One line on the path's reference before the flight, e.g. "reference: min_snap, 21.3 s,
+    peak speed 3.00 m/s (v_max 3), peak acceleration 4.00 m/s² (a_max 4)"; None for a
+    fixed target."""
+    if trajectory is None:
+        return None
+    speed, acceleration = reference_peaks(trajectory)
+    spec = scenario.resolved().path
+    return (f"reference: {spec.shape}, {spec.profile}, {trajectory.duration:.1f} s, peak speed {speed:.2f} m/s "
+            f"(v_max {spec.v_max:g}), peak acceleration {acceleration:.2f} m/s² (a_max {spec.a_max:g})")
 
 
 def initial_state(scenario: Scenario, trajectory: ReferenceTrajectory | None) -> np.ndarray:
