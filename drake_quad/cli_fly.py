@@ -234,8 +234,8 @@ def _apply_flags(scenario, args):
            **_weights(args)}
     disturbance = _given(args, (("output_offset", "output_offset"), ("wind", "wind_force"),
                                 ("disturbance_model", "model"), ("thrust_offset", "thrust_offset")))
-    errors = _given(args, (("mass_scale", "mass_scale"), ("inertia_scale", "inertia_scale"), ("rotor_drag", "rotor_drag"),
-                           ("motor_time_constant", "motor_time_constant"), ("input_delay", "input_delay")))
+    errors = _given(args, tuple((name, name) for name in ("mass_scale", "inertia_scale", "rotor_drag",
+                                                          "motor_time_constant", "input_delay")))
     estimator = _given(args, (("disturbance_rate_std", "disturbance_rate_std"), ("model_error_std", "model_error_std")))
     _reference(scenario, args, top)
     if estimator:

@@ -34,7 +34,8 @@ CLOSE = 1.25  # "comes close": integrated error within 25 % of the terminal-ingr
 def scenarios(*, smoke: bool) -> list[Scenario]:
     duration = 3.0 if smoke else 10.0
     horizons = SMOKE_HORIZONS if smoke else HORIZONS
-    return [Scenario(plant=plant, duration=duration, controller=ControllerSpec(mpc=MpcConfig(horizon=N, terminal=mode)))
+    return [Scenario(preset="paper", plant=plant, duration=duration,
+                     controller=ControllerSpec(mpc=MpcConfig(horizon=N, terminal=mode)))
             for plant in PLANTS for mode in MODES for N in horizons]
 
 

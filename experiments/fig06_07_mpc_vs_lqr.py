@@ -62,12 +62,12 @@ def scenarios(*, smoke: bool) -> list[Scenario]:
     eq_horizons = SMOKE_EQUALITY_HORIZONS if smoke else EQUALITY_HORIZONS
     out = []
     for plant in PLANTS:
-        out.append(Scenario(plant=plant, duration=duration, controller=ControllerSpec(kind="lqr")))
+        out.append(Scenario(preset="paper", plant=plant, duration=duration, controller=ControllerSpec(kind="lqr")))
         for mode in COMPARED:
-            out += [Scenario(plant=plant, duration=duration,
+            out += [Scenario(preset="paper", plant=plant, duration=duration,
                              controller=ControllerSpec(mpc=MpcConfig(horizon=N, terminal=mode)))
                     for N in horizons]
-        out += [Scenario(plant=plant, duration=duration,
+        out += [Scenario(preset="paper", plant=plant, duration=duration,
                          controller=ControllerSpec(mpc=MpcConfig(horizon=N, terminal=EQUALITY_MODE)))
                 for N in eq_horizons]
     return out

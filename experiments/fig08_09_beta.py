@@ -73,7 +73,7 @@ Q_WEIGHT, R_WEIGHT = 0.1, 0.01  # the scenario's defaults (ControllerSpec)
 def scenarios(*, smoke: bool) -> list[Scenario]:
     duration = SMOKE_DURATION if smoke else DURATION
     betas = SMOKE_BETAS if smoke else BETAS
-    return [Scenario(plant=plant, duration=duration, target=TARGET,
+    return [Scenario(preset="paper", plant=plant, duration=duration, target=TARGET,
                      controller=ControllerSpec(mpc=MpcConfig(horizon=HORIZON, terminal="cost", beta=beta)))
             for plant in PLANTS for beta in betas]
 

@@ -86,7 +86,7 @@ COLORS = {"cost": "tab:green", "cost_clarabel": "tab:olive", "set_exact": "tab:b
 def scenario(method: str, *, duration: float) -> Scenario:
     m = METHODS[method]
     return Scenario(
-        plant="nonlinear", duration=duration,
+        preset="paper", plant="nonlinear", duration=duration,
         controller=ControllerSpec(mpc=MpcConfig(horizon=HORIZON, terminal=m["terminal"], beta=BETA, solver=m["solver"],
                                                 level_method=m["level_method"])),
         disturbance=DisturbanceSpec(output_offset=OFFSET), noise_std=NOISE_STD, observer_gain=OBSERVER_GAIN,

@@ -67,7 +67,7 @@ HEADLINE = ("nonlinear", True, "cost")
 
 
 def scenario(plant: str, noisy: bool, terminal: str, *, duration: float) -> Scenario:
-    return Scenario(plant=plant, duration=duration,
+    return Scenario(preset="paper", plant=plant, duration=duration,
                     controller=ControllerSpec(mpc=MpcConfig(horizon=HORIZON, terminal=terminal, beta=BETA)),
                     disturbance=DisturbanceSpec(output_offset=OFFSET, model="output"),
                     noise_std=NOISE_STD if noisy else 0.0, observer_gain=OBSERVER_GAIN, seed=SEED)

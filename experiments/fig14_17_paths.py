@@ -87,7 +87,7 @@ def _path_spec(shape: str, profile: str, smoke: bool) -> PathSpec:
 
 def scenario_for(shape: str, setting: str, plant: str = "nonlinear", *, smoke: bool = False) -> Scenario:
     N, terminal, beta, preview, profile, _ = SETTINGS[setting]
-    return Scenario(plant=plant, path=_path_spec(shape, profile, smoke),
+    return Scenario(preset="paper", plant=plant, path=_path_spec(shape, profile, smoke),
                     controller=ControllerSpec(tracking="preview" if preview else "target",
                                               mpc=MpcConfig(horizon=N, terminal=terminal, beta=beta)))
 

@@ -69,7 +69,7 @@ FORCE_REL_TOL, FORCE_ABS_TOL = 0.03, 0.05  # ŵ vs its first-order expectation: 
 
 def scenario(condition: str, model: str, *, duration: float) -> Scenario:
     _, mass, inertia, wind = CONDITIONS[condition]
-    return Scenario(plant="nonlinear", duration=duration, target=(1.0, 1.0, 1.0),
+    return Scenario(preset="paper", plant="nonlinear", duration=duration, target=(1.0, 1.0, 1.0),
                     controller=ControllerSpec(mpc=MpcConfig(horizon=HORIZON, terminal=TERMINAL, beta=BETA)),
                     disturbance=DisturbanceSpec(wind_force=wind, model=model), noise_std=0.0,
                     observer_gain=OBSERVER_GAIN, plant_errors=PlantErrors(mass_scale=mass, inertia_scale=inertia))

@@ -21,6 +21,7 @@ from drake_quad.model.linear_model import LinearModel, hover_linear_model
 from drake_quad.model.params import QuadrotorParams
 from drake_quad.model.state import YAW
 from drake_quad.reference.feasibility import check_reference
+from drake_quad.reference.min_snap import peak_speed_and_acceleration
 from drake_quad.reference.paths import path_from_spec
 from drake_quad.reference.trajectories import ReferenceTrajectory, constant_reference, time_parametrize
 from drake_quad.simulation.scenario import PathSpec, Scenario
@@ -165,13 +166,10 @@ def check_tracking_reference(scenario: Scenario, trajectory: ReferenceTrajectory
         raise ValueError(f"{'path' if scenario.path is not None else 'target'}: {e}") from None
 
 
-def reference_peaks(trajectory: ReferenceTrajectory, *, spacing: float = 0.01) -> tuple[float, float]:
+def reference_peaks(trajectory: ReferenceTrajectory) -> tuple[float, float]:
     """(the largest speed ‖ṗ‖, m/s, the largest acceleration ‖p̈‖, m/s²) of a reference,
-    sampled at most ``spacing`` s apart and at every waypoint time."""
-    n = max(2, int(np.ceil(trajectory.duration / spacing)) + 1)
-    t = np.union1d(np.linspace(trajectory.start_time, trajectory.end_time, n), trajectory.waypoint_times)
-    derivatives, _ = trajectory.flat_outputs(t)
-    return float(np.linalg.norm(derivatives[1], axis=-1).max()), float(np.linalg.norm(derivatives[2], axis=-1).max())
+    exact (``min_snap.peak_speed_and_acceleration``: the extrema of every piece)."""
+    return peak_speed_and_acceleration(trajectory.position_trajectory)
 
 
 def reference_text(scenario: Scenario, trajectory: ReferenceTrajectory | None) -> str | None:

@@ -14,9 +14,12 @@ the task (docs/choices.md, "Defaults that fly best"):
   (``controller.tracking: feedforward``), predicted with the plant linearized along it
   (``controller.model: along_reference``) and the exact ZOH discretization, the force
   disturbance model with its thrust offset, and the force observer's Kalman gain designed
-  from ``estimator`` (``EstimatorSpec()``); ``controller.mpc`` is ``MpcConfig(terminal=
-  "cost")`` (the terminal set's admissibility holds for the hover model only);
-* a fixed target: ``TARGET_DEFAULTS`` (measured by ``experiments/defaults_study.py``).
+  from ``estimator`` (``EstimatorSpec()``);
+* a fixed target: ``TARGET_DEFAULTS`` (hover targets, ZOH, the force model with the
+  designed gain; measured by ``experiments/defaults_study.py``);
+* for both, ``controller.mpc`` is ``MpcConfig(terminal="cost")`` (``DEFAULT_MPC``): the
+  terminal cost without the terminal set, whose admissibility holds for the hover
+  model only and which changed no fixed-target flight of the study.
 
 ``preset: paper`` gives the paper's configuration instead (``PAPER``): Euler's model,
 hover targets, the output disturbance model with L = 0.1·I, bang-bang paths, and the
@@ -39,7 +42,7 @@ from drake_quad.estimation.observer_design import EstimatorSpec
 
 __all__ = [
     "PAPER",
-    "PATH_MPC",
+    "DEFAULT_MPC",
     "PRESETS",
     "RESOLVED_FIELDS",
     "TARGET_DEFAULTS",
@@ -62,9 +65,11 @@ PAPER = {
     "disturbance.thrust_offset": False,
     "observer_gain": 0.1,
 }
-# The MpcConfig fields a path's default changes (keys left out of a YAML ``controller.mpc``
-# take them too): the terminal cost without the set, which the model along the reference needs.
-PATH_MPC = {"terminal": "cost"}
+# The MpcConfig fields the defaults change (keys left out of a YAML ``controller.mpc`` take them
+# too): the terminal cost without the terminal set. The model along the reference needs it; for
+# a fixed target the set never changed a flight of the study and costs a conic solve (Clarabel,
+# 70x the DAQP step).
+DEFAULT_MPC = {"terminal": "cost"}
 # A fixed target without a preset (experiments/defaults_study.py; docs/choices.md).
 TARGET_DEFAULTS = {
     "controller.tracking": "target",
@@ -90,15 +95,15 @@ def _get(obj, dotted: str):
 _ABSENT = object()
 
 
-def mpc_defaults(*, follows_path: bool, preset: str | None) -> dict:
-    """The MpcConfig fields (over ``MpcConfig()``'s) of the task's default: ``PATH_MPC`` for
-    a path without a preset, else none."""
-    return dict(PATH_MPC) if follows_path and preset is None else {}
+def mpc_defaults(preset: str | None) -> dict:
+    """The MpcConfig fields (over ``MpcConfig()``'s) of the default ``controller.mpc``:
+    ``DEFAULT_MPC`` without a preset, none under ``paper``."""
+    return dict(DEFAULT_MPC) if preset is None else {}
 
 
 def default_mpc(scenario) -> MpcConfig:
     """The ``controller.mpc`` a scenario gets when it gives none (``mpc_defaults``)."""
-    return MpcConfig(**mpc_defaults(follows_path=scenario.path is not None, preset=scenario.preset))
+    return MpcConfig(**mpc_defaults(scenario.preset))
 
 
 def _choose(scenario, dotted: str, chosen: dict):

@@ -38,12 +38,12 @@ import numpy as np
 from pydrake.systems.analysis import GetIntegrationSchemes, SimulatorConfig
 
 from drake_quad.control.mpc_config import PREDICTION_MODELS, MpcConfig
+from drake_quad.estimation.observer_design import EstimatorSpec
+from drake_quad.estimation.state_sensor import check_state_noise_std
 from drake_quad.io import validation as v
 from drake_quad.io import work_limits as limits
 from drake_quad.io.typed_yaml import config_from_dict, config_key, dump_dict, load_config
 from drake_quad.model.disturbance_models import DISTURBANCE_MODELS
-from drake_quad.estimation.observer_design import EstimatorSpec
-from drake_quad.estimation.state_sensor import check_state_noise_std
 from drake_quad.model.input_delay import input_delay_steps
 from drake_quad.model.linear_model import DISCRETIZATIONS
 from drake_quad.model.params import QuadrotorParams
@@ -476,12 +476,12 @@ class Scenario:
     @staticmethod
     def config_defaults(data: dict) -> dict:
         """For YAML and plain data: the keys left out of a given ``controller.mpc`` take the
-        task's default MpcConfig's values (``presets.mpc_defaults``: with a path, terminal
-        "cost"), as the keys left out of ``simulator_config`` keep the project's."""
+        default MpcConfig's values (``presets.mpc_defaults``: terminal "cost" without a
+        preset), as the keys left out of ``simulator_config`` keep the project's."""
         controller = data.get("controller")
         if not isinstance(controller, dict) or not isinstance(controller.get("mpc"), dict):
             return data
-        extra = mpc_defaults(follows_path=data.get("path") is not None, preset=data.get("preset"))
+        extra = mpc_defaults(data.get("preset"))
         if not extra:
             return data
         return {**data, "controller": {**controller, "mpc": {**extra, **controller["mpc"]}}}
@@ -514,7 +514,8 @@ class Scenario:
         data = dump_dict(self)
         mpc = data["controller"]["mpc"]
         for key in ("Q", "R"):
-            mpc[key] = _short_weight(mpc[key])
+            if mpc is not None:
+                mpc[key] = _short_weight(mpc[key])
         return data
 
     @staticmethod

@@ -6,6 +6,7 @@
 #
 #   drake-quad campaign --spec experiments/campaigns/robustness.yaml --out out/robustness
 base:
+  preset: paper               # the paper's settings for whatever the base leaves out
   plant: nonlinear
   target: [1.0, 1.0, 1.0]
   duration: 10.0              # s: the farthest starts settle (to 1 cm) within 7 s
