@@ -69,13 +69,13 @@ MAX_JSON_BYTES = 16 * 1024**2  # a result's JSON holds metrics and a scenario: a
 
 ARRAY_FIELDS = (
     "t", "state", "u", "y", "y_ref", "d", "d_hat", "x_ref", "u_ref",
-    "status", "fallback", "solve_time", "cost", "plan", "wind",
+    "status", "fallback", "solve_time", "cost", "plan", "wind", "measured_state",
 )
 # The shape of each array after its first axis (one row per tick); None: any length.
 ARRAY_COLUMNS = {
     "t": (), "state": (12,), "u": (4,), "y": (3,), "y_ref": (3,), "d": (3,), "d_hat": (3,),
     "x_ref": (12,), "u_ref": (4,), "status": (), "fallback": (), "solve_time": (), "cost": (),
-    "plan": (None, 12), "wind": (3,),
+    "plan": (None, 12), "wind": (3,), "measured_state": (12,),
 }
 
 
@@ -131,6 +131,9 @@ class FlightLog:
             with ``to_dict()``, or None (``SimulationResult`` makes it a Scenario).
         wind (T×3): true external (wind) force on the body at t_k, world frame, N,
             as the wind source gave it; None when built means unknown (NaN).
+        measured_state (T×12): the state the controller and the observers read at t_k
+            (``state_noise_std``: the true state plus the StateSensor's noise); None when
+            built means the true state (no state noise).
 
     Every array's shape is checked (``check_arrays``): a ValueError names the array.
     """
@@ -152,10 +155,13 @@ class FlightLog:
     metrics: dict = field(default_factory=dict)
     scenario: object = None
     wind: np.ndarray | None = None
+    measured_state: np.ndarray | None = None
 
     def __post_init__(self):
         if self.wind is None:
             self.wind = np.full((len(np.asarray(self.t)), 3), np.nan)
+        if self.measured_state is None:  # no state noise: the controller read the true state
+            self.measured_state = np.array(self.state, dtype=float, copy=True)
         for name in ARRAY_FIELDS:
             setattr(self, name, np.asarray(getattr(self, name)))
         check_arrays({name: getattr(self, name) for name in ARRAY_FIELDS})
