@@ -109,8 +109,11 @@ def _add_fly(sub):
     g.add_argument("--path-file", metavar="FILE", help="waypoints (.npy/.csv, M×3 or 3×M, m) for --path file")
     g.add_argument("--profile", choices=PROFILE_CHOICES, help="time-parametrisation of the path "
                    "(default bang_bang; min_snap for --tracking feedforward)")
-    g.add_argument("--yaw", type=float, metavar="RAD", help="the reference's constant yaw, rad (path.yaw, or "
-                   "target_yaw with a fixed target; default 0)")
+    g.add_argument("--yaw", type=_yaw_flag, metavar="YAW",
+                   help="the reference's yaw (path.yaw, or target_yaw with a fixed target; default 0): a number (rad, "
+                        "within ±2π), 'tangent' (a path's horizontal direction of travel) or a comma list of one yaw "
+                        "per waypoint flown (rad, after subsample; e.g. --yaw=0,1.57,3.14: write '=' when it starts "
+                        "with '-'); a turning yaw needs --tracking feedforward --model along_reference")
     g.add_argument("--v-max", type=float, metavar="M_PER_S", help="path speed limit, m/s (default 1.0)")
     g.add_argument("--a-max", type=float, metavar="M_PER_S2", help="path acceleration limit, m/s² (default 1.0)")
     c = p.add_argument_group("controller")
@@ -164,6 +167,20 @@ def _add_fly(sub):
     p.set_defaults(run=_fly)
 
 
+def _yaw_flag(text: str):
+    """--yaw's value: a float, "tangent", or a tuple of floats (a comma list); the checks of
+    range and length are the scenario's (PathSpec.yaw, target_yaw)."""
+    text = text.strip()
+    if text.lower() == "tangent":
+        return "tangent"
+    try:
+        values = tuple(float(x) for x in text.split(","))
+    except ValueError:
+        raise argparse.ArgumentTypeError(f"expected a number (rad), 'tangent' or a comma list of numbers, got "
+                                         f"{text[:40]!r}") from None
+    return values[0] if len(values) == 1 and "," not in text else values
+
+
 # The flag of each scenario field that ``fly`` sets, so that an error about a value the
 # user typed names the flag (--path-file), not the YAML field (file).
 FLAG_OF_FIELD = {
@@ -174,6 +191,7 @@ FLAG_OF_FIELD = {
     "model": "disturbance_model", "disturbance.model": "disturbance_model",
     "shape": "path", "file": "path_file", "profile": "profile", "v_max": "v_max", "a_max": "a_max",
     "path.v_max": "v_max", "path.a_max": "a_max", "target": "target", "discretization": "discretization",
+    "yaw": "yaw", "path.yaw": "yaw", "target_yaw": "yaw",
 }
 
 
@@ -247,6 +265,9 @@ def _apply_flags(scenario, args):
     if args.target is not None:
         top["target"], top["path"] = tuple(args.target), None
     if args.yaw is not None and not on_path:
+        if not isinstance(args.yaw, float):
+            raise CliError(f"drake-quad fly: --yaw: {'tangent' if args.yaw == 'tangent' else 'a list of yaws'} needs a "
+                           "path (--path, or a --scenario with one); a fixed target has one yaw, a number")
         top["target_yaw"] = args.yaw
     if mpc:
         controller["mpc"] = dataclasses.replace(scenario.controller.mpc, **mpc)

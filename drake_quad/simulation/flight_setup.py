@@ -22,6 +22,7 @@ from drake_quad.model.state import YAW
 from drake_quad.reference.feasibility import check_reference
 from drake_quad.reference.paths import path_from_spec
 from drake_quad.reference.trajectories import ReferenceTrajectory, constant_reference, time_parametrize
+from drake_quad.reference.yaw import with_path_yaw
 from drake_quad.simulation.scenario import PathSpec, Scenario
 
 __all__ = [
@@ -34,6 +35,7 @@ __all__ = [
     "controller_model",
     "flight_duration",
     "initial_state",
+    "start_yaw",
     "tracking_trajectory",
 ]
 
@@ -75,10 +77,11 @@ def _cached_trajectory(spec: PathSpec, _file_stamp, dt: float) -> ReferenceTraje
                       f"{shortest / dt:.3g} control ticks at dt = {dt:g} s",
                  hint="a larger v_max or a shorter path")
     try:
-        return time_parametrize(waypoints, profile=spec.profile, v_max=spec.v_max, a_max=spec.a_max,
-                                hold_start=spec.hold_start, yaw=spec.yaw)
+        trajectory = time_parametrize(waypoints, profile=spec.profile, v_max=spec.v_max, a_max=spec.a_max,
+                                      hold_start=spec.hold_start)
     except ValueError as e:
         raise ValueError(f"path: {e}") from None
+    return with_path_yaw(trajectory, spec.yaw, field="path.yaw")  # its errors name path.yaw
 
 
 def flight_duration(scenario: Scenario, trajectory: ReferenceTrajectory | None) -> float:
@@ -106,9 +109,18 @@ def check_work(scenario: Scenario, trajectory: ReferenceTrajectory | None, durat
 
 def controller_model(scenario: Scenario, params: QuadrotorParams) -> LinearModel:
     """The controller's hover model: the scenario's dt and discretization, |φ|, |θ| ≤
-    controller.max_tilt, linearized at the reference's yaw."""
+    controller.max_tilt, linearized at the reference's yaw at its start."""
     return hover_linear_model(params, dt=scenario.dt, discretization=scenario.resolved().discretization,
-                              angle_limit=scenario.controller.max_tilt, yaw=scenario.reference_yaw)
+                              angle_limit=scenario.controller.max_tilt, yaw=start_yaw(scenario))
+
+
+def start_yaw(scenario: Scenario) -> float:
+    """The reference's yaw at its start, rad: a path's ψ(start_time) (path.yaw may turn), else
+    target_yaw."""
+    trajectory = build_trajectory(scenario)
+    if trajectory is None:
+        return scenario.reference_yaw
+    return float(trajectory.yaw(trajectory.start_time))
 
 
 def check_scenario(scenario: Scenario, *, params: QuadrotorParams | None = None) -> None:
@@ -158,5 +170,6 @@ def initial_state(scenario: Scenario, trajectory: ReferenceTrajectory | None) ->
     elif trajectory is not None:
         x0[:3] = trajectory.position(trajectory.start_time)
     if scenario.path is not None:
-        x0[YAW] = scenario.path.yaw  # the path's reference starts at its yaw; a target is turned to
+        x0[YAW] = float(trajectory.yaw(trajectory.start_time))  # the path's reference starts at its yaw; a
+        # target is turned to
     return x0

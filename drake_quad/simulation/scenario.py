@@ -32,7 +32,7 @@ import dataclasses
 import math
 import os
 from dataclasses import dataclass, field
-from typing import Optional
+from typing import Optional, Union
 
 import numpy as np
 from pydrake.systems.analysis import GetIntegrationSchemes, SimulatorConfig
@@ -45,8 +45,9 @@ from drake_quad.model.disturbance_models import DISTURBANCE_MODELS
 from drake_quad.model.linear_model import DISCRETIZATIONS
 from drake_quad.model.params import QuadrotorParams
 from drake_quad.model.state import PITCH, ROLL
-from drake_quad.reference.paths import PATH_SHAPES
+from drake_quad.reference.paths import PATH_SHAPES, path_from_spec
 from drake_quad.reference.trajectories import PROFILES
+from drake_quad.reference.yaw import check_yaw_count, check_yaw_value, is_constant_yaw, yaw_setting
 from drake_quad.simulation.presets import resolve, unset_fields
 
 __all__ = [
@@ -93,8 +94,11 @@ class PathSpec:
     subsample: keep every k-th waypoint (k ≥ 1; the last is always kept); default 4
         for the sampled curves (lissajous, helix), 1 for zigzag and files.
     hold_start: s (≥ 0) to wait at the first waypoint before moving.
-    yaw: rad (finite), the constant yaw of the reference (the fourth flat output);
-        not wrapped (the flight starts at it).
+    yaw: the reference's yaw ψ(t), the fourth flat output (``reference/yaw.py``): a number
+        (rad, constant; not wrapped), "tangent" (the horizontal direction of travel,
+        unwrapped and smooth), or a list of one yaw per waypoint flown, i.e. after
+        ``subsample`` (rad; consecutive ones joined by the shorter turn). Every yaw given
+        is within ±2π rad. The flight starts at the reference's yaw at its start.
     """
 
     shape: str = "lissajous"
@@ -104,7 +108,7 @@ class PathSpec:
     a_max: float = 1.0
     subsample: Optional[int] = None
     hold_start: float = 0.0
-    yaw: float = 0.0
+    yaw: Union[float, str, tuple[float, ...]] = 0.0
 
     def __post_init__(self):
         v.one_of("shape", self.shape, PATH_SHAPES)
@@ -122,7 +126,10 @@ class PathSpec:
         if self.subsample is not None:
             object.__setattr__(self, "subsample", v.positive_int("subsample", self.subsample))
         object.__setattr__(self, "hold_start", v.nonnegative_finite("hold_start", self.hold_start))
-        object.__setattr__(self, "yaw", v.real_scalar("yaw", self.yaw))
+        object.__setattr__(self, "yaw", yaw_setting("yaw", self.yaw))
+        if isinstance(self.yaw, tuple) and self.shape != "file":  # a file's waypoints are counted when read
+            check_yaw_count("yaw", self.yaw, len(path_from_spec(self.shape, every=self.every)),
+                            where=f"the {self.shape} path", every=self.every)
 
     @property
     def every(self) -> int:
@@ -316,7 +323,7 @@ class Scenario:
         origin for a target, the path's first point for a path), unless
         initial_state (12,) is given (it then wins).
     target (3,): a fixed output reference y_ref, m (default [1, 1, 1] when no path).
-    target_yaw: the fixed target's yaw, rad (finite; default 0). The flight starts at
+    target_yaw: the fixed target's yaw, rad (within ±2π; default 0). The flight starts at
         yaw 0 (unless initial_state says otherwise) and turns to it; for a path the
         yaw is path.yaw and the flight starts at it.
     path: a path to follow instead (PathSpec).
@@ -380,7 +387,7 @@ class Scenario:
         if self.target_yaw is not None:
             if self.path is not None:
                 raise ValueError("target_yaw: only for a fixed target; a path carries its yaw in path.yaw")
-            set_("target_yaw", v.real_scalar("target_yaw", self.target_yaw))
+            set_("target_yaw", check_yaw_value("target_yaw", self.target_yaw))
         if self.path is not None and not isinstance(self.path, PathSpec):
             raise ValueError(f"path: must be a PathSpec, got {type(self.path).__name__}")
         for name, cls in (("controller", ControllerSpec), ("disturbance", DisturbanceSpec),
@@ -407,6 +414,14 @@ class Scenario:
         if self.disturbance.thrust_offset and self.controller.tracking != "feedforward":
             raise ValueError("disturbance.thrust_offset: needs controller.tracking 'feedforward' (the flat reference "
                              "compensates the offset; a hover target has no thrust to correct)")
+        if self.path is not None and not is_constant_yaw(self.path.yaw):
+            spec = self.controller
+            if self.plant != "nonlinear" or spec.tracking != "feedforward" or spec.model != "along_reference":
+                raise ValueError(
+                    f"path.yaw: a yaw that turns ({'tangent' if self.path.yaw == 'tangent' else 'a list'}) needs "
+                    "controller.tracking 'feedforward' with controller.model 'along_reference' on the nonlinear plant "
+                    f"(got tracking {spec.tracking!r}, model {spec.model!r}, plant {self.plant!r}): the hover model is "
+                    "linearized at one yaw, and once the yaw has turned its prediction pushes the wrong way")
 
     def __eq__(self, other):
         return type(other) is type(self) and config_key(self) == config_key(other)
@@ -430,9 +445,11 @@ class Scenario:
 
     @property
     def reference_yaw(self) -> float:
-        """The reference's constant yaw, rad: path.yaw for a path, else target_yaw (default 0)."""
+        """The reference's constant yaw, rad: path.yaw for a path (its first entry for a list; for
+        "tangent" ``flight_setup.start_yaw`` gives the yaw at the start), else target_yaw (default 0)."""
         if self.path is not None:
-            return self.path.yaw
+            yaw = self.path.yaw
+            return yaw[0] if isinstance(yaw, tuple) else 0.0 if isinstance(yaw, str) else yaw
         return 0.0 if self.target_yaw is None else self.target_yaw
 
     def replace(self, **changes) -> Scenario:
