@@ -44,7 +44,7 @@ def turned_targets(x_ref, yaw) -> np.ndarray:
     new = np.broadcast_to(np.asarray(yaw, float), (len(x),))
     delta = x[:, YAW] - new
     c, s = np.cos(delta), np.sin(delta)
-    theta, minus_phi = x[:, PITCH], -x[:, ROLL]
+    theta, minus_phi = x[:, PITCH].copy(), -x[:, ROLL]
     x[:, PITCH] = c * theta - s * minus_phi
     x[:, ROLL] = -(s * theta + c * minus_phi)
     x[:, YAW] = new

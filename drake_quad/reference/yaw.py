@@ -19,26 +19,28 @@ of 1e20 rad has no representable rate).
 and ψ̈: the body rate r and the yaw torque), on the position's time range; before and after
 it the yaw is held like the position.
 
-**tangent**: the heading and its exact derivatives ψ̇ = (v × a)_z / |v_h|², ψ̈ from the jerk,
-are taken from the position trajectory on a grid of knots at most ``TANGENT_KNOT_SPACING``
-apart (the spacing grows for very long references, at most ``MAX_TANGENT_KNOTS`` knots) and
-joined by quintic Hermite pieces (value, ψ̇ and ψ̈ matched at every knot; a smooth heading
-is reproduced to ~1e-10 rad). Where the horizontal speed is below
-``TANGENT_MIN_SPEED`` (or a tenth of the path's peak horizontal speed, if smaller) there is
-no direction of travel: the last defined yaw is held (the first defined one before the
-motion starts; a path with no horizontal motion at all keeps yaw 0). Where the direction
-changes without the vehicle turning (a stop at a corner of the bang-bang profile, a vertical
-segment, a reversal), the new direction is reached by a smooth turn (a quintic
-"smoothstep", rest-to-rest in ψ̇ and ψ̈) of the shorter way, centred on the stop and as long
-as a peak yaw rate of ``TURN_RATE`` and a peak yaw acceleration of ``TURN_ACCELERATION``
-require (a quarter turn takes 1.9 s).
+**tangent**: the heading ψ = atan2(ẏ, ẋ) and its exact derivatives ψ̇ = (v × a)_z/|v_h|² and ψ̈
+(from the jerk) are taken from the position trajectory at knots at most
+``TANGENT_KNOT_SPACING`` apart (the spacing grows for very long references: at most
+``MAX_TANGENT_KNOTS`` knots) and joined by quintic Hermite pieces (value, ψ̇ and ψ̈ matched at
+every knot: C², and a smooth heading is reproduced to ~1e-9 rad). The heading is followed
+where the horizontal speed is above ``TANGENT_MIN_SPEED`` (or a tenth of the path's peak
+horizontal speed, if smaller) and it turns within ``TURN_RATE`` and ``TURN_ACCELERATION``.
+Across the other knots the yaw makes one smooth turn, a quintic from the heading (and its rate
+and acceleration) before to the one after, the shorter way where the vehicle stops (a corner
+of the bang-bang profile, a vertical segment, a reversal) and the way travelled otherwise,
+widened on both sides until it stays within those limits (a quarter turn at a stop takes
+1.2 s). Before the motion starts and after it ends the yaw comes to rest from the first and
+last heading within the limits and is held there, so the flight starts facing its initial
+direction of travel; a path with no horizontal motion at all keeps yaw 0.
 
 **per waypoint**: the yaws are placed at the waypoints' passing times
 (``ReferenceTrajectory.waypoint_times``). With the bang-bang profile, which rests at every
 waypoint, each segment turns rest-to-rest (a quintic smoothstep from one waypoint's yaw to
 the next); with the smooth and min-snap profiles, which fly through the waypoints, the yaw is
-the minimum-acceleration interpolant (a C² cubic spline at rest at both ends, the yaw part
-of Mellinger & Kumar's minimum-snap trajectories, ICRA 2011). A repeated waypoint is passed
+the minimum-acceleration interpolant (a C² cubic spline, the yaw part of Mellinger & Kumar's
+minimum-snap trajectories, ICRA 2011), its first and last pieces quintics that come to rest
+(zero ψ̇ and ψ̈) at the ends. A repeated waypoint is passed
 at the time of the one before it, so it must repeat that waypoint's yaw.
 """
 
@@ -53,7 +55,6 @@ from pydrake.polynomial import Polynomial
 from pydrake.trajectories import PiecewisePolynomial
 
 from drake_quad.io import validation as v
-from drake_quad.reference.piecewise_eval import DerivativeTable
 
 if TYPE_CHECKING:
     from drake_quad.reference.trajectories import ReferenceTrajectory
@@ -94,7 +95,7 @@ def check_yaw_value(field: str, value) -> float:
     """``value`` as a finite yaw within ±MAX_YAW rad, else ValueError naming ``field``."""
     yaw = v.real_scalar(field, value)
     if abs(yaw) > MAX_YAW:
-        hint = f" ({yaw:g}° is {math.radians(yaw):.4g} rad)" if abs(yaw) <= 360.0 else ""
+        hint = f" ({yaw:g}° is {math.radians(yaw):.4g} rad)" if 10.0 <= abs(yaw) <= 360.0 else ""
         raise ValueError(f"{field}: must be within ±2π rad (one turn), got {yaw:g} rad{hint}")
     return yaw
 
@@ -356,6 +357,7 @@ def waypoint_yaw(trajectory: ReferenceTrajectory, yaws, *, field: str = "path.ya
             knots.tolist(), psi[None, :], np.zeros((1, 1)), np.zeros((1, 1)))
         rate = np.array([spline.EvalDerivative(k, 1)[0, 0] for k in knots])
         accel = np.array([spline.EvalDerivative(k, 2)[0, 0] for k in knots])
+        accel[[0, -1]] = 0.0  # at rest at both ends (the first and last pieces: quintics to rest)
     # Held before the first waypoint's time (hold_start) and after the last.
     if knots[0] > t0 + _SAME_TIME:
         knots, psi = np.concatenate([[t0], knots]), np.concatenate([[psi[0]], psi])
