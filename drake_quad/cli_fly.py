@@ -9,6 +9,7 @@ scenario error is about. Nothing here imports the library at module level, so th
 
 from __future__ import annotations
 
+import argparse
 import dataclasses
 
 __all__ = [
@@ -37,6 +38,20 @@ class CliError(Exception):
     """A user error: printed as one line, exit code 2."""
 
 
+def _yaw_flag(text: str):
+    """--yaw's value: a float, "tangent", or a tuple of floats (a comma list); the checks of
+    range and length are the scenario's (PathSpec.yaw, target_yaw)."""
+    text = text.strip()
+    if text.lower() == "tangent":
+        return "tangent"
+    try:
+        values = tuple(float(x) for x in text.split(","))
+    except ValueError:
+        raise argparse.ArgumentTypeError(f"expected a number (rad), 'tangent' or a comma list of numbers, got "
+                                         f"{text[:40]!r}") from None
+    return values[0] if len(values) == 1 and "," not in text else values
+
+
 def add_fly_arguments(p) -> None:
     """The flags of ``fly`` on the sub-parser ``p``."""
     p.add_argument("--scenario", metavar="FILE", help="YAML scenario file (see drake_quad/simulation/scenario.py); "
@@ -53,8 +68,11 @@ def add_fly_arguments(p) -> None:
     g.add_argument("--path-file", metavar="FILE", help="waypoints (.npy/.csv, M×3 or 3×M, m) for --path file")
     g.add_argument("--profile", choices=PROFILE_CHOICES, help="time-parametrisation of the path (default min_snap; "
                    "bang_bang with --preset paper)")
-    g.add_argument("--yaw", type=float, metavar="RAD", help="the reference's constant yaw, rad (path.yaw, or "
-                   "target_yaw with a fixed target; default 0)")
+    g.add_argument("--yaw", type=_yaw_flag, metavar="YAW",
+                   help="the reference's yaw (path.yaw, or target_yaw with a fixed target; default 0): a number (rad, "
+                        "within ±2π), 'tangent' (a path's horizontal direction of travel) or a comma list of one yaw "
+                        "per waypoint flown (rad, after subsample; e.g. --yaw=0,1.57,3.14: write '=' when it starts "
+                        "with '-'); a turning yaw needs --tracking feedforward --model along_reference")
     g.add_argument("--v-max", type=float, metavar="M_PER_S", help="the path's speed, m/s: the reference reaches it "
                    "wherever the path's curvature and --a-max allow (min_snap); bang_bang and smooth never exceed "
                    "it (default 1.0)")
@@ -225,6 +243,9 @@ def _reference(scenario, args, top: dict) -> None:
     if args.target is not None:
         top["target"], top["path"] = tuple(args.target), None
     if args.yaw is not None and not on_path:
+        if not isinstance(args.yaw, float):
+            raise CliError(f"drake-quad fly: --yaw: {'tangent' if args.yaw == 'tangent' else 'a list of yaws'} needs a "
+                           "path (--path, or a --scenario with one); a fixed target has one yaw, a number")
         top["target_yaw"] = args.yaw
 
 
