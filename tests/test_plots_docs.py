@@ -39,7 +39,7 @@ def test_the_force_model_plots_the_true_force_beside_the_estimate_in_newtons(win
 
 
 def test_the_output_model_plot_is_in_metres():
-    r = dq.simulate(Scenario(duration=3.0, disturbance=DisturbanceSpec(output_offset=(0.0, 0.5, 0.0)),
+    r = dq.simulate(Scenario(duration=3.0, disturbance=DisturbanceSpec(output_offset=(0.0, 0.5, 0.0), model="output"),
                              controller=ControllerSpec(mpc=MpcConfig(horizon=5, terminal="cost"))))
     ax = plot_disturbance(r).axes[1]
     assert set(_lines(ax)) == {"true offset $d$ (m)", r"estimate $\hat d$ (m)"}
@@ -81,7 +81,8 @@ def test_cost_is_documented_as_it_is():
     lqr = dq.simulate(Scenario(duration=2.0, controller=ControllerSpec(kind="lqr")))
     assert np.all(np.isfinite(lqr.cost))  # the LQR's cost-to-go, not NaN
     assert "NaN for the LQR" not in SimulationResult.__doc__
-    mpc = dq.simulate(Scenario(controller=ControllerSpec(mpc=MpcConfig(horizon=5, terminal="cost+set"))))
+    mpc = dq.simulate(Scenario(preset="paper",
+                               controller=ControllerSpec(mpc=MpcConfig(horizon=5, terminal="cost+set"))))
     fell_back = mpc.fallback != 0
     assert fell_back.sum() == 10
     assert np.all(np.isnan(mpc.cost[fell_back])) and np.all(np.isfinite(mpc.cost[~fell_back]))

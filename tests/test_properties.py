@@ -42,6 +42,7 @@ from drake_quad.model.params import QuadrotorParams
 from drake_quad.reference.paths import PATH_SHAPES
 from drake_quad.reference.trajectories import PROFILES
 from drake_quad.simulation.closed_loop import simulate
+from drake_quad.simulation.presets import PRESETS
 from drake_quad.simulation.scenario import (
     INTEGRATION_SCHEMES,
     PLANTS,
@@ -366,7 +367,9 @@ INVALID = {
         "subsample": integer(1).filter(lambda x: x is not None), "hold_start": nonnegative(),
         "yaw": real(),
     },
-    PlantErrors: {"mass_scale": positive(), "inertia_scale": positive()},
+    PlantErrors: {"mass_scale": positive(), "inertia_scale": positive(),
+                  "rotor_drag": st.one_of(vector(3), st.just([-0.1, 0.0, 0.0])),
+                  "motor_time_constant": nonnegative(), "input_delay": nonnegative()},
     Scenario: {
         "plant": choice(PLANTS), "dt": positive(),
         "duration": st.one_of(positive(optional=True), st.floats(min_value=1e-6, max_value=0.0999)),
@@ -377,6 +380,8 @@ INVALID = {
         "observer_gain": st.one_of(_without_none(GARBAGE), NON_FINITE, st.floats(min_value=2.0, allow_nan=False),
                                    st.floats(max_value=0.0, allow_nan=False)),
         "seed": integer(0), "saturate_rotors": boolean(), "simulator_config": simulator_configs(),
+        "preset": choice(PRESETS, optional=True), "estimator": NOT_A_SPEC,
+        "state_noise_std": st.one_of(vector(4), st.just([-0.01, 0.0, 0.0, 0.0])),
     },
 }
 # Not covered above: PathSpec.file, of which only emptiness is checked (REGRESSIONS).
@@ -444,7 +449,8 @@ def _yaml_representable(value) -> bool:
 YAML_CASES = [(None, name) for name in INVALID[Scenario] if name not in SECTIONS] + [
     (section, name) for section, cls in SECTIONS.items() for name in INVALID[cls]]
 YAML_CASES = [(s, n) for s, n in YAML_CASES if (s, n) not in (("controller.mpc", "Q"), ("controller.mpc", "R"))]
-GROUPS = ("path", "controller", "disturbance", "plant_errors", "simulator_config", "mpc")  # mappings in YAML
+GROUPS = ("path", "controller", "disturbance", "plant_errors", "simulator_config", "mpc",
+          "estimator")  # mappings in YAML
 
 
 @pytest.mark.parametrize("section,field", YAML_CASES, ids=[f"{s}.{n}" if s else n for s, n in YAML_CASES])
@@ -542,8 +548,8 @@ def test_huge_seeds_stay_distinct():
 
 def test_a_thrust_offset_without_the_force_model_names_the_field():
     # DisturbanceSpec(thrust_offset=True) alone is valid (its model is not given yet); the
-    # scenario resolves the model to the default "output" and refuses the combination.
+    # scenario resolves the model (the paper's "output" under its preset) and refuses the combination.
     with pytest.raises(ValueError, match=r"^disturbance\.thrust_offset: needs model 'input'"):
-        Scenario(disturbance=DisturbanceSpec(thrust_offset=True))
+        Scenario(disturbance=DisturbanceSpec(thrust_offset=True), preset="paper")
     with pytest.raises(ValueError, match=r"^thrust_offset: needs model 'input'"):
         DisturbanceSpec(thrust_offset=True, model="output")

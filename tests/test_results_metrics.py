@@ -19,7 +19,9 @@ MODEL = hover_linear_model()
 
 @pytest.fixture(scope="module")
 def flight():
-    return simulate(Scenario(duration=2.0, controller=ControllerSpec(mpc=MpcConfig(horizon=5, terminal="cost"))))
+    # preset paper: the controller's model is MODEL (eq. (5)'s Euler step)
+    return simulate(Scenario(preset="paper", duration=2.0,
+                             controller=ControllerSpec(mpc=MpcConfig(horizon=5, terminal="cost"))))
 
 
 def test_rows_are_control_ticks(flight):

@@ -24,6 +24,11 @@ def _mpc(**kw):
     return MpcController(MODEL, MpcConfig(horizon=3, terminal="cost", **kw))
 
 
+def _target_yaw():
+    from drake_quad.reference.target_yaw import TargetYaw
+    return TargetYaw(TRAJECTORY, dt=0.1, stages=3)
+
+
 def _visualizer(**kw):
     from drake_quad.viz.meshcat_scene import make_meshcat
     from drake_quad.viz.meshcat_visualizer import QuadrotorVisualizer
@@ -51,6 +56,7 @@ FACTORIES = {
     "ReferencePreview": (lambda: drake_quad.ReferencePreview(TRAJECTORY, dt=0.1, horizon=3),) * 2,
     "QuadrotorVisualizer": (lambda: _visualizer(), lambda: _visualizer(horizon=3)),
     "TrackingReference": (lambda: drake_quad.TrackingReference(TRAJECTORY, MODEL, horizon=3),) * 2,
+    "TargetYaw": (lambda: _target_yaw(),) * 2,
     "ReferenceLinearization": (lambda: drake_quad.ReferenceLinearization(
         [0.0], np.zeros((1, 12)), [MODEL.u_op], dt=0.1, horizon=3),) * 2,
 }

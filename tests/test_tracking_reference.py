@@ -151,8 +151,9 @@ def windy_heavy_circle():
     3 m), tracked with the flat reference: with the force model, and without an estimate."""
     def scenario(model):
         return Scenario(path=CIRCLE, duration=45.0, discretization="zoh",
-                        controller=ControllerSpec(tracking="feedforward", mpc=MpcConfig(horizon=N, terminal="cost")),
-                        disturbance=DisturbanceSpec(wind_force=(0.5, -0.3, 0.0), model=model),
+                        controller=ControllerSpec(tracking="feedforward", model="hover",
+                                                  mpc=MpcConfig(horizon=N, terminal="cost")),
+                        disturbance=DisturbanceSpec(wind_force=(0.5, -0.3, 0.0), model=model, thrust_offset=False),
                         plant_errors=PlantErrors(mass_scale=1.1))
     return {model: _tracking_errors(scenario(model), steady_from=25.0) for model in ("input", "none")}
 

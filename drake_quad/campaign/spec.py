@@ -523,7 +523,9 @@ def _check_vary(v: Vary, base: Scenario, where: str) -> None:
 
 
 def apply_values(base: Scenario, values: dict) -> Scenario:
-    """``base`` with the dotted fields of ``values`` replaced (validated once, bottom-up)."""
+    """``base`` with the dotted fields of ``values`` replaced (validated once, bottom-up). A
+    field inside a group the base leaves unset (``controller.mpc`` without a preset's or the
+    user's) changes the group the base resolves to (``Scenario.resolved()``)."""
     nested: dict = {}
     for key, value in values.items():
         node = nested
@@ -531,18 +533,22 @@ def apply_values(base: Scenario, values: dict) -> Scenario:
         for g in groups:
             node = node.setdefault(g, {})
         node[name] = _plain(value)
-    return _replace(base, nested)
+    return _replace(base, nested, lambda: base.resolved())
 
 
-def _replace(obj, changes: dict):
+def _replace(obj, changes: dict, resolved):
+    """``obj`` with ``changes``; ``resolved()`` gives the same node of the resolved base."""
     kwargs = {}
     for name, change in changes.items():
         if isinstance(change, dict):
             child = getattr(obj, name)
+            child_resolved = lambda name=name: getattr(resolved(), name)  # noqa: E731
+            if child is None:
+                child = child_resolved()
             if child is None:
                 raise ValueError(f"{name}: not set in the base scenario")
             try:
-                kwargs[name] = _replace(child, change)
+                kwargs[name] = _replace(child, change, child_resolved)
             except ValueError as e:
                 raise ValueError(f"{name}.{e}") from None
         else:
