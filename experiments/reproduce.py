@@ -47,6 +47,7 @@ STUDIES = {
     "robustness": "robustness",
     "robustness_campaign": "robustness_campaign",
     "tracking": "tracking",
+    "robust_tracking": "robust_tracking",
 }
 
 CLAIMS = {
