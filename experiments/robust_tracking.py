@@ -2,12 +2,14 @@
 
 Modelled on the simulation protocol of Sun et al. 2022 (T-RO, Table V: ellipses flown
 nominal and under mass, drag and latency errors): ``REFERENCES`` are 12 references, an
-ellipse (semi-axes 1.25·b × b) and a Bernoulli lemniscate (half-length a), one lap each,
+ellipse (semi-axes 1.25·b × b) and a lemniscate of Bernoulli (half-length a), one lap each,
 at v_max = 2, 3, 4, 5, 6 and 8 m/s, as min-snap references with a_max = ``A_MAX``. Each is
-sized so that the lap reaches v_max within a_max (smallest radius of curvature v²/a_max;
-ellipse b = 1.25·v²/a_max, lemniscate a = 2.5·v²/a_max) but lasts at least a few seconds
-(b ≥ 0.8·v s, a ≥ 2·v s). The waypoints are committed beside the campaign spec
-(``experiments/campaigns/references/``; ``reference_waypoints`` writes them, a test
+sized for its speed but lasts at least a few seconds: the ellipse's b = max(1.25·v²/a_max,
+0.8·v s), so that its smallest radius of curvature b²/a is v²/a_max (it reaches v_max all
+round); Bernoulli's lemniscate's a = max(1.5·v²/a_max, 1.1·v s), whose smallest radius a/3
+(at the tips) is 0.5·v²/a_max, so that it slows there (the references' exact peaks are
+reported). The waypoints are committed beside the campaign spec
+(``experiments/campaigns/references/``; ``write_reference_files`` writes them, a test
 checks them). Every reference is checked with the project's feasibility check
 (``flight_setup.check_scenario``) against the vehicle's tilt limit ``MAX_TILT`` (0.7 rad,
 40°; the same in every column: the fastest laps need about 31° of tilt, beyond the paper's
@@ -50,6 +52,7 @@ from __future__ import annotations
 import dataclasses
 import math
 import sys
+import time
 from pathlib import Path
 
 import numpy as np
@@ -104,7 +107,7 @@ SMOKE_REFERENCES = (("ellipse", 2.0),)
 SMOKE_CONDITIONS = ("nominal", "delay_50")
 SMOKE_COLUMNS = ("defaults",)
 SMOKE_DURATION = 2.5  # s, every smoke flight (cut)
-SMOKE_CAMPAIGN = 2  # flights
+SMOKE_CAMPAIGN = 1  # flight
 
 
 # -- references ---------------------------------------------------------------------------------
@@ -117,10 +120,10 @@ def reference_waypoints(shape: str, speed: float) -> np.ndarray:
         s = np.linspace(0.0, 2.0 * math.pi, 49)
         return np.column_stack([a * np.cos(s) - a, b * np.sin(s), np.zeros_like(s)])
     if shape == "lemniscate":
-        a = max(2.5 * speed**2 / A_MAX, 2.0 * speed)
-        s = np.linspace(0.0, 2.0 * math.pi, 65)
+        a = max(1.5 * speed**2 / A_MAX, 1.1 * speed)
+        s = np.linspace(0.5 * math.pi, 2.5 * math.pi, 65)  # Bernoulli's, from its crossing at the origin
         d = 1.0 + np.sin(s) ** 2
-        return np.column_stack([a * np.sin(s) / d, a * np.sin(s) * np.cos(s) / d, np.zeros_like(s)])
+        return np.column_stack([a * np.cos(s) / d, a * np.sin(s) * np.cos(s) / d, np.zeros_like(s)])
     raise ValueError(f"shape: one of {SHAPES}, got {shape!r}")
 
 
@@ -347,9 +350,29 @@ def claims(table: dict, *, smoke: bool) -> list[Claim]:
     return out
 
 
+# the replayed flight (smoke: the first case's reference, the last condition)
+REPLAY = ("ellipse", 5.0, "defaults", "combined")
+
+
+def _replay(output: StudyOutput, table: dict, *, smoke: bool) -> None:
+    """One flight as a Meshcat replay: the defaults under every mismatch combined."""
+    from drake_quad.simulation.closed_loop import simulate
+
+    shape, speed, column, condition = (*SMOKE_REFERENCES[0], "defaults", SMOKE_CONDITIONS[-1]) if smoke else REPLAY
+    info = next(i for i in table["references"] if (i["shape"], i["v_max"]) == (shape, speed))
+    duration = SMOKE_DURATION if smoke else info["duration"] + SETTLE
+    result = simulate(scenario_for(shape, speed, column, condition, duration=duration))
+    output.replay(result, "robust_tracking_defaults_combined.html", reference_path=reference_waypoints(shape, speed))
+
+
 def run(output: StudyOutput, *, smoke: bool = False, executor=None) -> StudyResult:
+    t0 = time.perf_counter()
     table = run_table(smoke=smoke, executor=executor)
+    t1 = time.perf_counter()
     campaign = run_campaign(output, smoke=smoke, executor=executor)
+    t2 = time.perf_counter()
+    _replay(output, table, smoke=smoke)
+    table["seconds"] = {"table": t1 - t0, "campaign": t2 - t1, "replay": time.perf_counter() - t2}
     numbers = {"settings": {"a_max": A_MAX, "max_tilt": MAX_TILT, "settle": SETTLE, "state_noise": STATE_NOISE,
                             "force": FORCE, "smoke": smoke},
                **table, "campaign": campaign, "report_tables": tables(table, campaign)}
