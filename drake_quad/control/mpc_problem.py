@@ -28,72 +28,30 @@ any Drake solver gives the step's solution.
 from __future__ import annotations
 
 from dataclasses import dataclass
-from typing import NamedTuple
 
 import numpy as np
 from pydrake.solvers import MathematicalProgram
 
+from drake_quad.control.condensed_qp import CondensedQp
 from drake_quad.control.constraints import input_polytope, state_polytope
+from drake_quad.control.mpc_backends import make_backend
 from drake_quad.control.mpc_config import MpcConfig
+from drake_quad.control.mpc_step import QpOutcome, StepData
+from drake_quad.control.sparse_qp import SparseQp, compile_sparse_qp
 from drake_quad.control.terminal import exact_level, lqr, vertices_level
 from drake_quad.io import work_limits as limits
 from drake_quad.model.linear_model import LinearModel
 
-__all__ = ["MpcProblem", "QpData", "QpOutcome", "StepData"]
-
-
-@dataclass(eq=False, slots=True)
-class StepData:
-    """The numbers of one step, in absolute values.
-
-    x0 (12,): measured state. xs ((N+1)×12), us ((N+1)×4): references per stage (stage N's
-    pair is the centre of the terminal set; its input is not applied). w (3,): force
-    estimate ŵ, N; du (4,): input-disturbance estimate δû (N, N, N, N·m), added to the
-    applied input in the prediction. disturbance (7,) = [ŵ, δû]; has_disturbance: it is not
-    zero. level: the terminal level c (NaN without a terminal set). c_stages (N×12), B_force
-    (12×3), B_stages (N×12×4): for ``offsets``.
-    """
-
-    x0: np.ndarray
-    xs: np.ndarray
-    us: np.ndarray
-    w: np.ndarray
-    du: np.ndarray
-    disturbance: np.ndarray
-    has_disturbance: bool
-    level: float
-    c_stages: np.ndarray
-    B_force: np.ndarray
-    B_stages: np.ndarray
-
-    @property
-    def offsets(self) -> np.ndarray:
-        """c_k + B_force ŵ + B_k δû (N×12), the dynamics' right-hand sides (computed when asked:
-        the condensed back end does not need them)."""
-        if not self.has_disturbance:
-            return self.c_stages
-        return self.c_stages + self.B_force @ self.w + self.B_stages @ self.du
-
-
-class QpOutcome(NamedTuple):
-    """What a back end found: status (MpcStatus), the plan ((N+1)×12 states, N×4 inputs,
-    absolute, finite; None unless solved), cost V_N* (NaN unless solved), and the solver's
-    words. (A NamedTuple: it is made once per step on the hot path.)"""
-
-    status: int
-    plan: np.ndarray | None
-    input_plan: np.ndarray | None
-    cost: float
-    detail: str
+__all__ = ["MpcProblem", "QpData"]
 
 
 @dataclass(frozen=True, eq=False)
 class QpData:
     """The compiled problem of the last step (see ``MpcProblem.qp_data``).
 
-    sparse: ``mpc_backends.SparseQp`` over z = [x_0 … x_N, u_0 … u_{N−1}]:
+    sparse: ``sparse_qp.SparseQp`` over z = [x_0 … x_N, u_0 … u_{N−1}]:
         min ½zᵀPz + qᵀz + constant  s.t.  lower ≤ A z ≤ upper.
-    condensed: ``mpc_backends.CondensedQp`` over U = [u_0 … u_{N−1}] (states eliminated),
+    condensed: ``condensed_qp.CondensedStep`` over U = [u_0 … u_{N−1}] (states eliminated),
         with its vectors for this step (H, f, A, lower, upper, constant).
     """
 
@@ -113,8 +71,6 @@ class MpcProblem:
     """
 
     def __init__(self, model: LinearModel, config: MpcConfig):
-        from drake_quad.control.mpc_backends import make_backend  # the back ends compile from this class
-
         self.model, self.config = model, config
         n, m, N = model.num_states, model.num_inputs, config.horizon
         limits.check_mpc_memory(N, config.resolved_solver)  # before allocating anything
@@ -307,10 +263,23 @@ class MpcProblem:
         """Remember a step's data without solving it (an injected fault), for ``prog``."""
         self._step = self.step_data(x, xs, us, w, du)
 
-    def condensed_qp(self):
-        """The condensed form (``mpc_backends.CondensedQp``): the back end's own with DAQP,
+    def check_layout(self, qp: SparseQp) -> None:
+        """Check a compiled program against what the back ends read: z = [x_0 … x_N, u_0 … u_{N−1}]
+        and the bindings in the order ``_build_program`` adds them."""
+        prog = self._prog
+        order = np.concatenate([prog.FindDecisionVariableIndices(self.x_vars.ravel()),
+                                prog.FindDecisionVariableIndices(self.u_vars.ravel())])
+        if not np.array_equal(order, np.arange(qp.num_vars)):
+            raise AssertionError("MpcProblem: the program's variables are not stored stage-major")
+        first_box = prog.bounding_box_constraints()[0]
+        if list(prog.FindDecisionVariableIndices(first_box.variables())) != list(range(self.num_states)):
+            raise AssertionError("MpcProblem: the first bounding box must be initial_state")
+        if len(qp.rows["linear_equality"]) != self.horizon:
+            raise AssertionError("MpcProblem: the linear equalities must be the N dynamics stages")
+
+    def condensed_qp(self) -> CondensedQp:
+        """The condensed form (``condensed_qp.CondensedQp``): the back end's own with DAQP,
         else built now from the program (not available with a terminal set)."""
-        from drake_quad.control.mpc_backends import CondensedQp, compile_sparse_qp
         if self.config.has_terminal_set:
             raise ValueError("condensed_qp: the terminal set is a cone; the condensed form is a QP")
         condensed = getattr(self.backend, "condensed", None)
@@ -319,7 +288,6 @@ class MpcProblem:
     def qp_data(self) -> QpData:
         """The compiled QP of the last step (of a hover step at the origin before the first):
         the sparse form (always) and the condensed one (None with a terminal set)."""
-        from drake_quad.control.mpc_backends import compile_sparse_qp
         self.sync_program()
         sparse = compile_sparse_qp(self._prog)
         condensed = None
