@@ -85,6 +85,19 @@ TARGET_OVERHEAD_US = 15.0  # step median − bare DAQP median
 STAGE_MODEL_PERTURBATION = 0.02  # relative size of the per-tick change of A_k, B_k in the time-varying case
 
 
+CLOCKS = {"cpu": time.thread_time, "wall": time.perf_counter}
+CLOCK = time.thread_time  # every timing reads this (set_clock); CPU time of this thread by default
+
+
+def set_clock(name: str) -> None:
+    """Time with "cpu" (this thread's CPU time: what a loaded machine takes away does not count)
+    or "wall" (perf_counter)."""
+    global CLOCK
+    if name not in CLOCKS:
+        raise ValueError(f"clock: must be one of {tuple(CLOCKS)}; got {name!r}")
+    CLOCK = CLOCKS[name]
+
+
 def _log(msg: str) -> None:
     print(msg, file=sys.stderr, flush=True)
 
@@ -235,9 +248,9 @@ class DrakeQuad:
 
     def step(self, x):
         sc = self.sc
-        t0 = time.perf_counter()
+        t0 = CLOCK()
         sol = self.ctrl.solve(x, sc.x_ref, sc.u_ref, previous=self.prev)
-        dt = time.perf_counter() - t0
+        dt = CLOCK() - t0
         self.prev = sol
         ok = int(sol.fallback) == 0
         return (sol.u if ok else None), sol.status.name.lower(), dt
@@ -268,12 +281,12 @@ class OsqpFloor:
         self.solved = osqp.SolverStatus.OSQP_SOLVED
 
     def step(self, x):
-        t0 = time.perf_counter()
+        t0 = CLOCK()
         self.l[self.x0_rows] = x
         self.u[self.x0_rows] = x
         self.solver.update(l=self.l, u=self.u)
         res = self.solver.solve(raise_error=False)
-        dt = time.perf_counter() - t0
+        dt = CLOCK() - t0
         ok = res.info.status_val == self.solved
         return (res.x[self.u0_index:self.u0_index + 4].copy() if ok else None), res.info.status, dt
 
@@ -290,8 +303,9 @@ class DaqpFloor:
         c = problem.condensed_qp()
         N = config.horizon
         Xs, Us = np.tile(sc.x_ref, N), np.tile(sc.u_ref, N)
-        self.F = c.GammaT @ c.P_XX @ c.Phi
-        self.f0 = c.GammaT @ (c.P_XX @ (c.s_offset - Xs)) - c.P_UU @ Us
+        Gamma_T = np.ascontiguousarray(c.Gamma.T)
+        self.F = Gamma_T @ c.P_XX @ c.Phi
+        self.f0 = Gamma_T @ (c.P_XX @ (c.s_offset - Xs)) - c.P_UU @ Us
         self.rows_x, self.rows_0 = c.Phi[c.state_index], c.s_offset[c.state_index]
         self.state_lower, self.state_upper = c.state_lower, c.state_upper
         step = problem.qp_data().condensed
@@ -306,14 +320,14 @@ class DaqpFloor:
         self.lower, self.upper = self.lower0.copy(), self.upper0.copy()
 
     def step(self, x):
-        t0 = time.perf_counter()
+        t0 = CLOCK()
         f = self.F @ x + self.f0
         shift = self.rows_x @ x + self.rows_0
         self.lower[self.rows] = self.state_lower - shift
         self.upper[self.rows] = self.state_upper - shift
         self.model.update(f=f, bupper=self.upper, blower=self.lower)
         U, _, flag, _ = self.model.solve()
-        dt = time.perf_counter() - t0
+        dt = CLOCK() - t0
         return (U[:4].copy() if flag == 1 else None), f"daqp_{flag}", dt
 
 
@@ -356,11 +370,11 @@ class ClarabelFloor:
         self.b = self.b0.copy()
 
     def step(self, x):
-        t0 = time.perf_counter()
+        t0 = CLOCK()
         self.b[self.x0_b] = x
         self.solver.update(b=self.b)
         sol = self.solver.solve()
-        dt = time.perf_counter() - t0
+        dt = CLOCK() - t0
         status = str(sol.status)
         ok = status.endswith("Solved") and not status.endswith("AlmostSolved")
         return (np.asarray(sol.x[self.u0_index:self.u0_index + 4]) if ok else None), status, dt
@@ -379,9 +393,9 @@ class CvxpyPublished:
         self.mpc = CvxpyMpc(*self.args)
 
     def step(self, x):
-        t0 = time.perf_counter()
+        t0 = CLOCK()
         u0, status = self.mpc.compute_control(x)
-        return u0, status, time.perf_counter() - t0
+        return u0, status, CLOCK() - t0
 
 
 class CvxpyRebuild(CvxpyPublished):
@@ -390,10 +404,10 @@ class CvxpyRebuild(CvxpyPublished):
     name = "cvxpy_rebuild"
 
     def step(self, x):
-        t0 = time.perf_counter()
+        t0 = CLOCK()
         self.mpc.build()
         u0, status = self.mpc.compute_control(x)
-        return u0, status, time.perf_counter() - t0
+        return u0, status, CLOCK() - t0
 
 
 
@@ -576,9 +590,9 @@ def bench_time_varying(sc: Scenario, N: int, steps: int, solver: str) -> dict:
         dA = STAGE_MODEL_PERTURBATION * rng.standard_normal((N, 12, 12)) * np.abs(A - np.eye(12)).max()
         dB = STAGE_MODEL_PERTURBATION * rng.standard_normal((N, 12, 4)) * np.abs(B).max()
         packed = pack_stage_models(A + dA * (A != 0), B + dB * (B != 0), np.tile(c, (N, 1)))
-        t0 = time.perf_counter()
+        t0 = CLOCK()
         sol = ctrl.solve(x, xs, us, stage_model=packed, previous=prev)
-        step_times.append(time.perf_counter() - t0)
+        step_times.append(CLOCK() - t0)
         update_times.append(ctrl.problem.backend.last_update_time)
         prev, x = sol, model.step(x, sol.u)
     return {"N": N, "solver": solver, "steps": steps, "step": _stats_ms(step_times),
@@ -596,9 +610,9 @@ def bench_terminal_level(sc: Scenario, exact_calls: int, vertices_calls: int) ->
         c = terminal_level_set(sc.model, sc.x_ref, sc.u_ref, method=method, lqr_design=lq)  # warm-up
         times = []
         for _ in range(calls):
-            t0 = time.perf_counter()
+            t0 = CLOCK()
             terminal_level_set(sc.model, sc.x_ref, sc.u_ref, method=method, lqr_design=lq)
-            times.append(time.perf_counter() - t0)
+            times.append(CLOCK() - t0)
         out[method] = {"c": float(c), **_stats_ms(times)}
     return out
 

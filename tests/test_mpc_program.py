@@ -301,7 +301,7 @@ def test_the_daqp_step_map_equals_the_plain_condensing(preview):
         w = np.zeros(3) if k % 2 else RNG.normal(size=3)
         du = None if k < 2 else 0.1 * RNG.normal(size=4)
         sol = controller.solve(start(0.3), xs, us, disturbance_force=w, input_disturbance=du)
-        step = controller.problem.condensed_qp().for_step(controller.problem._step)
+        step = controller.problem.condensed_qp().for_step(controller.problem.last_step)
         np.testing.assert_allclose(backend._f, step.f, rtol=1e-12, atol=1e-10)
         np.testing.assert_allclose(backend._lower, step.lower, rtol=1e-12, atol=1e-12)
         np.testing.assert_allclose(backend._upper, step.upper, rtol=1e-12, atol=1e-12)

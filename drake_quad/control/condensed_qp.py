@@ -1,7 +1,20 @@
 """The MPC's program with the states eliminated through the dynamics: ``CondensedQp``.
 
-X = [x_1 … x_N] = Γ U + s over the inputs U = [u_0 … u_{N−1}], s = Φ x_0 + S_c + S_d·[ŵ, δû];
-the cost ½UᵀHU + fᵀU + constant and the state bounds as rows of Γ (DAQP's form).
+Over the inputs U = [u_0 … u_{N−1}] the predicted states are
+
+    X = [x_1 … x_N] = V θ + Γ U,   θ = [x_0, ŵ, δû, 1],   V = [Φ, S_d, s_c]
+
+(Φ the free response to x_0, S_d to the disturbance [ŵ, δû] through E_k = [B_force, B_k],
+s_c to the offsets c_k), and the program becomes the QP
+
+    min ½UᵀHU + fᵀU + constant   s.t.   lower ≤ [U; A_rows U] ≤ upper
+
+with H = ΓᵀP_XXΓ + P_UU, f = F θ − ΓᵀP_XX X_ref − P_UU U_ref, F = ΓᵀP_XX V (P_XX, P_UU the
+blocks of the sparse QP's Hessian), the state bounds as rows of Γ shifted by V θ, the input
+box as DAQP's simple bounds and the rotor rows as rows.
+
+The matrices are stored per stage: ``WT[k]`` = [Φ_k, S_d,k, s_c,k, Γ_k]ᵀ ((nv + N·m) × 12, with
+nv = 12 + 7 + 1), so that x_{k+1} = WT[k]ᵀ·[θ; U].
 """
 
 from __future__ import annotations
@@ -13,9 +26,10 @@ import numpy as np
 from drake_quad.control.mpc_step import StepData
 from drake_quad.control.sparse_qp import SparseQp
 
-__all__ = ["FEASIBILITY_TOL", "CondensedQp", "CondensedStep"]
+__all__ = ["FEASIBILITY_TOL", "CondensedQp", "CondensedStep", "Prediction"]
 
 FEASIBILITY_TOL = 1e-9  # on a state row that no input moves (rad for the angles)
+
 
 @dataclass(frozen=True, eq=False)
 class CondensedStep:
@@ -34,152 +48,244 @@ class CondensedStep:
     fixed_states_feasible: bool
 
 
-class CondensedQp:
-    """The program with the states eliminated: X = [x_1 … x_N] = Γ U + s, s = Φ x_0 + S_c + S_d·[ŵ, δû]
-    (S_c the offsets' and S_d the disturbances' contributions, E_k = [B_force, B_k] per stage).
+class Prediction:
+    """The states x_0 … x_N predicted from θ = [x_0, ŵ, δû, 1] and U: ``states(theta, U)``.
 
-    The cost is ½UᵀHU + fᵀU + constant with H = ΓᵀP_XXΓ + P_UU and f = ΓᵀP_XX(s − X_ref) −
-    P_UU U_ref, where P_XX, P_UU are the blocks of the sparse QP's Hessian (the costs are the
-    program's error costs, so q = −P·ref). The state bounds become rows of Γ with bounds
-    shifted by s; the input box stays a set of simple bounds (rotor rows stay rows).
+    Holds the per-stage matrices ``WT`` (N × (nv + N·m) × 12) it was given; x_{k+1} = WT[k]ᵀ[θ; U].
+    """
+
+    __slots__ = ("WT", "_nv")
+
+    def __init__(self, WT: np.ndarray, nv: int):
+        self.WT, self._nv = WT, nv
+
+    def states(self, theta: np.ndarray, U: np.ndarray) -> np.ndarray:
+        """(N+1)×12 absolute states for θ (nv,) and the inputs U (N·4, or N×4), a new array."""
+        N, _, n = self.WT.shape
+        z = np.concatenate((theta, np.ravel(U)))
+        out = np.empty((N + 1, n))
+        out[0] = theta[:n]
+        np.matmul(z, self.WT, out=out[1:])  # a stack of small products: one per stage
+        return out
+
+
+class CondensedQp:
+    """The condensed form of an MpcProblem (see the module docstring), rebuilt in place by
+    ``rebuild()`` when the problem's stage models change.
+
+    Attributes (views into the per-stage storage unless said otherwise):
+        WT (N × cols × 12): [Φ_k, S_d,k, s_c,k, Γ_k]ᵀ per stage. prediction: a ``Prediction`` on it.
+        H (N·m × N·m). F (N·m × nv): ΓᵀP_XX V. G (nv × nv): VᵀP_XX V + P00 on x_0 (θ's Gram).
+        Phi, s_dist, s_offset, Gamma: Φ (N·12 × 12), S_d (N·12 × 7), s_c (N·12,), Γ (N·12 × N·m)
+            (copies, made when read).
+        P00, P_XX, P_UU, P_blocks: the Hessian blocks (x_0; x_1 … x_N; U; the N blocks of P_XX).
+        state_index, state_lower, state_upper: the bounded entries of X that some input moves
+            (indices into X) and their bounds; free_index, free_lower, free_upper: those no input
+            moves. A_rows: [Γ[state_index]; input_rows]. num_simple_bounds: N·m with the input box.
+        version: incremented by every rebuild.
     """
 
     def __init__(self, problem, sparse: SparseQp):
         self.problem = problem
         N, n, m = problem.horizon, problem.num_states, problem.num_inputs
-        nx0, nX = n, N * n
-        P = sparse.P
-        self.P00 = P[:nx0, :nx0].toarray()
-        self.P_XX = P[nx0:nx0 + nX, nx0:nx0 + nX].toarray()
-        self.P_UU = P[nx0 + nX:, nx0 + nX:].toarray()
-        if P[nx0 + nX:, :nx0 + nX].count_nonzero() or P[:nx0, nx0:].count_nonzero():
+        self.N, self.n, self.m = N, n, m
+        self.nd = np.asarray(problem.model.B_force).shape[1] + m  # the disturbance [ŵ, δû]
+        self.nv = n + self.nd + 1
+        self._read_costs(sparse)
+        self._read_bounds(sparse)
+        self._allocate()
+        self.version = 0
+        self.rebuild()
+
+    # -- the static part, read once from the sparse QP -------------------------------------------
+
+    def _read_costs(self, sparse: SparseQp) -> None:
+        N, n, m = self.N, self.n, self.m
+        P, nX = sparse.P, N * n
+        self.P00 = P[:n, :n].toarray()
+        self.P_XX = P[n:n + nX, n:n + nX].toarray()
+        self.P_UU = P[n + nX:, n + nX:].toarray()
+        if P[n + nX:, :n + nX].count_nonzero() or P[:n, n:].count_nonzero():
             raise AssertionError("CondensedQp: the costs couple stages; condensing assumes stage-wise costs")
-        # P_XX is block-diagonal (one error cost per stage): products with it go block by block.
         self.P_blocks = np.array([self.P_XX[k * n:(k + 1) * n, k * n:(k + 1) * n] for k in range(N)])
-        if not np.array_equal(self.P_XX, _block_diag(self.P_blocks)):
-            raise AssertionError("CondensedQp: a state cost couples two stages")
-        # State bounds: the rows of the state_bounds box, as indices into X.
-        box_rows = sparse.rows["bounding_box"]
+        self.R_blocks = np.array([self.P_UU[k * m:(k + 1) * m, k * m:(k + 1) * m] for k in range(N)])
+        if not (np.array_equal(self.P_XX, _block_diag(self.P_blocks))
+                and np.array_equal(self.P_UU, _block_diag(self.R_blocks))):
+            raise AssertionError("CondensedQp: a cost couples two stages")
+
+    def _read_bounds(self, sparse: SparseQp) -> None:
+        N, n, m = self.N, self.n, self.m
+        nX = N * n
         self.all_state_index = np.zeros(0, dtype=int)
         self.all_state_lower = self.all_state_upper = np.zeros(0)
-        u_simple_lower = u_simple_upper = None
+        self.simple_lower = self.simple_upper = None
         A_csr = sparse.A.tocsr()
-        for rows in box_rows[1:]:  # [0] is initial_state
+        for rows in sparse.rows["bounding_box"][1:]:  # [0] is initial_state
             cols = A_csr[rows].indices
-            if cols.min() >= nx0 + nX:  # on the inputs: the box of 𝕌
-                u_simple_lower, u_simple_upper = sparse.lower[rows], sparse.upper[rows]
-                if not np.array_equal(cols - nx0 - nX, np.arange(N * m)):
+            if cols.min() >= n + nX:  # on the inputs: the box of 𝕌
+                self.simple_lower, self.simple_upper = sparse.lower[rows], sparse.upper[rows]
+                if not np.array_equal(cols - n - nX, np.arange(N * m)):
                     raise AssertionError("CondensedQp: the input box must cover every input in order")
             else:
-                self.all_state_index = cols - nx0
+                self.all_state_index = cols - n
                 self.all_state_lower, self.all_state_upper = sparse.lower[rows], sparse.upper[rows]
-        self.simple_lower, self.simple_upper = u_simple_lower, u_simple_upper
-        # Rows on the inputs alone (the rotor polytope): constant in U.
-        lin = sparse.rows["linear"]
+        lin = sparse.rows["linear"]  # rows on the inputs alone (the rotor polytope): constant in U
         if lin:
             sel = slice(lin[0].start, lin[-1].stop)
-            self.input_rows = A_csr[sel][:, nx0 + nX:].toarray()
+            self.input_rows = A_csr[sel][:, n + nX:].toarray()
             self.input_rows_lower, self.input_rows_upper = sparse.lower[sel], sparse.upper[sel]
         else:
             self.input_rows = np.zeros((0, N * m))
             self.input_rows_lower = self.input_rows_upper = np.zeros(0)
         self.num_simple_bounds = 0 if self.simple_lower is None else N * m
-        self.rebuild()
+
+    def _allocate(self) -> None:
+        """The per-stage storage and the views the recursions write through (made once)."""
+        N, n, m, nv, nd = self.N, self.n, self.m, self.nv, self.nd
+        p = self.problem
+        cols = nv + N * m
+        self.WT = np.zeros((N, cols, n))
+        self.prediction = Prediction(self.WT, nv)
+        # The increments of the forward recursion: WT[k] = WT[k−1]·A_kᵀ + inc[k], with
+        # inc[k] = [0, E_kᵀ, c_k, B_kᵀ in block k].
+        self._inc = np.zeros((N, cols, n))
+        self._inc[:, n:n + nd - m] = np.asarray(p.model.B_force).T
+        self._inc_B = self._inc[:, n + nd - m:n + nd]
+        self._inc_c = self._inc[:, n + nd]
+        self._inc_gamma = self._inc[:, nv:].reshape(N, N, m, n)
+        start = np.zeros((cols, n))
+        start[:n] = np.eye(n)
+        self._forward = []
+        for k in range(N):  # stage k writes the rows its inputs u_0 … u_k reach; the rest stay zero
+            rows = nv + (k + 1) * m
+            previous = start if k == 0 else self.WT[k - 1]
+            self._forward.append((previous[:rows], p.A_stages[k].T, self.WT[k, :rows], self._inc[k, :rows]))
+        # The backward recursion: LRT[i] = [L_i; R_iᵀ] with L_i = P_i + A_{i+1}ᵀL_{i+1}A_{i+1} and
+        # R_i = P_i V_i + A_{i+1}ᵀR_{i+1}; then H's block row i is B_iᵀL_iΓ_i and F's is B_iᵀR_i.
+        self._LRT = np.zeros((N, n + nv, n))
+        self._CT = np.zeros((N, n + nv, n))  # [P_i; V_iᵀP_i]
+        self._CT[:, :n] = self.P_blocks
+        self._top = np.empty((n, n))
+        self._backward = [(self._LRT[i + 1], p.A_stages[i + 1], p.A_stages[i + 1].T, self._LRT[i], self._LRT[i, :n],
+                           self._LRT[i, n:], self._CT[i, :n], self._CT[i, n:]) for i in range(N - 1)]
+        self._BT = p.B_stages.transpose(0, 2, 1)
+        self._H_low = np.empty((N, m, N * m))
+        self.H = np.empty((N * m, N * m))
+        self.F = np.empty((N * m, nv))
+        self.G = np.empty((nv, nv))
+        self._G_stages = np.empty((N, nv, nv))
+        self._stages = np.arange(N)
+
+    # -- condensing ------------------------------------------------------------------------------------
 
     def rebuild(self) -> None:
-        """Condense the problem's current stage models (A_k, B_k, c_k)."""
+        """Condense the problem's current stage models (A_k, B_k, c_k) into WT, H, F, G and the rows."""
         p = self.problem
-        N, n, m = p.horizon, p.num_states, p.num_inputs
-        A_st, B_st = p.A_stages, p.B_stages
-        Bf = np.asarray(p.model.B_force)
-        nd = Bf.shape[1] + m  # the disturbance [ŵ, δû]
-        Phi = np.zeros((N * n, n))
-        Gamma = np.zeros((N * n, N * m))
-        s_offset = np.zeros(N * n)
-        s_dist = np.zeros((N * n, nd))
-        prev = np.eye(n)
-        for k in range(N):  # block row k is x_{k+1} = A_k x_k + B_k u_k + c_k + E_k d
-            rk = slice(k * n, (k + 1) * n)
-            Phi[rk] = A_st[k] @ prev
-            prev = Phi[rk]
-            E_k = np.hstack([Bf, B_st[k]])
-            if k:
-                rp = slice((k - 1) * n, k * n)
-                Gamma[rk, : k * m] = A_st[k] @ Gamma[rp, : k * m]
-                s_offset[rk] = A_st[k] @ s_offset[rp] + p.c_stages[k]
-                s_dist[rk] = A_st[k] @ s_dist[rp] + E_k
-            else:
-                s_offset[rk], s_dist[rk] = p.c_stages[k], E_k
-            Gamma[rk, k * m:(k + 1) * m] = B_st[k]
-        self.Phi, self.Gamma = Phi, Gamma
-        self.GammaT = np.ascontiguousarray(Gamma.T)  # f = Γᵀ·P_XX(s − X_ref) − P_UU·U_ref
-        self.s_offset, self.s_dist = s_offset, s_dist
-        # For fixed references the gradient and the cost's constant are affine and quadratic in
-        # θ = [x_0, ŵ, δû]: f = F·θ + f_0, constant = θᵀ(½G)θ + gᵀθ + k_0 (f_0, g, k_0: per reference).
-        self.PhiW = np.hstack([Phi, self.s_dist])
-        self.PhiW_T = np.ascontiguousarray(self.PhiW.T)
-        # P_XX is block-diagonal: every product with it goes stage by stage, as a stack of small
-        # products (one large one is no cheaper, and a threaded BLAS shared with other work can
-        # make it a hundred times slower: 63 ms instead of 0.5 ms measured for N = 10 under load).
-        G_st, W_st = Gamma.reshape(N, n, N * m), self.PhiW.reshape(N, n, n + nd)
-        PG, PW = np.matmul(self.P_blocks, G_st), np.matmul(self.P_blocks, W_st)
-        G_stT = G_st.transpose(0, 2, 1)
-        H = np.matmul(G_stT, PG).sum(axis=0) + self.P_UU
-        self.H = 0.5 * (H + H.T)
-        F = np.matmul(G_stT, PW).sum(axis=0)
-        self.F_x, self.F_w = np.ascontiguousarray(F[:, :n]), np.ascontiguousarray(F[:, n:])
-        G = np.matmul(W_st.transpose(0, 2, 1), PW).sum(axis=0)
-        G[:n, :n] += self.P00
-        self.half_G = 0.25 * (G + G.T)  # ½G, symmetrized
-        self.version = getattr(self, "version", 0) + 1
+        self._inc_B[...] = self._BT
+        self._inc_c[...] = p.c_stages
+        self._inc_gamma[self._stages, self._stages] = self._BT
+        for previous, AT, out, inc in self._forward:
+            np.dot(previous, AT, out=out)
+            np.add(out, inc, out=out)
+        self._condense_costs()
+        self._select_rows()
+        self.version += 1
+
+    def _condense_costs(self) -> None:
+        N, n, m, nv = self.N, self.n, self.m, self.nv
+        VT = self.WT[:, :nv]
+        np.matmul(VT, self.P_blocks, out=self._CT[:, n:])  # V_iᵀP_i
+        self._LRT[N - 1] = self._CT[N - 1]
+        top = self._top
+        for nxt, A, AT, out, out_top, out_bottom, C_top, C_bottom in reversed(self._backward):
+            np.dot(nxt, A, out=out)  # [L_{i+1}A_{i+1}; R_{i+1}ᵀA_{i+1}]
+            np.dot(AT, out_top, out=top)
+            np.add(top, C_top, out=out_top)
+            np.add(out_bottom, C_bottom, out=out_bottom)
+        BL = np.matmul(self._BT, self._LRT[:, :n])  # B_iᵀL_i, N × m × 12
+        np.matmul(BL, self.WT[:, nv:].transpose(0, 2, 1), out=self._H_low)  # block row i: B_iᵀL_iΓ_i
+        low = self._H_low.reshape(N * m, N * m)
+        np.add(low, low.T, out=self.H)  # the diagonal blocks are counted twice: set them below
+        diag = self._H_low.reshape(N, m, N, m)[self._stages, :, self._stages]
+        self.H.reshape(N, m, N, m)[self._stages, :, self._stages] = 0.5 * (diag + diag.transpose(0, 2, 1)) \
+            + self.R_blocks
+        np.matmul(self._BT, self._LRT[:, n:].transpose(0, 2, 1), out=self.F.reshape(N, m, nv))
+        np.matmul(self._CT[:, n:], VT.transpose(0, 2, 1), out=self._G_stages)
+        np.sum(self._G_stages, axis=0, out=self.G)
+        self.G[:n, :n] += self.P00
+        self.G += self.G.T
+        self.G *= 0.5
+
+    def _select_rows(self) -> None:
+        """Split the bounded states into those some input moves (rows for DAQP) and the rest."""
+        n, nv = self.n, self.nv
+        idx = self.all_state_index
+        gamma_rows = self.WT[idx // n, nv:, idx % n]  # Γ[idx]
         # A bounded state that no input reaches (φ_1 does not depend on u_0 under Euler) has a
         # zero row, which DAQP is not given: the step checks those bounds itself.
-        reached = np.any(Gamma[self.all_state_index] != 0.0, axis=1)
-        self.state_index = self.all_state_index[reached]
+        reached = np.any(gamma_rows != 0.0, axis=1)
+        self.state_index = idx[reached]
         self.state_lower, self.state_upper = self.all_state_lower[reached], self.all_state_upper[reached]
-        self.free_index = self.all_state_index[~reached]
+        self.free_index = idx[~reached]
         self.free_lower, self.free_upper = self.all_state_lower[~reached], self.all_state_upper[~reached]
-        self.free_lower_list, self.free_upper_list = self.free_lower.tolist(), self.free_upper.tolist()
-        self.A_rows = np.vstack([Gamma[self.state_index], self.input_rows])
+        self.A_rows = np.vstack([gamma_rows[reached], self.input_rows])
 
-    def prediction_offset(self, step: StepData) -> np.ndarray:
-        """s = Φ x_0 + S_c + S_d·[ŵ, δû]: the states for U = 0, (N·12,)."""
-        s = self.Phi @ step.x0 + self.s_offset
-        if step.has_disturbance:
-            s = s + self.s_dist @ step.disturbance
-        return s
+    def state_rows(self, index: np.ndarray) -> np.ndarray:
+        """V's rows for the entries ``index`` of X: X[index] = V[index]·θ + Γ[index]·U, (len × nv)."""
+        n = self.n
+        return self.WT[index // n, :self.nv, index % n]
+
+    # -- plain forms (tests, qp_data) -----------------------------------------------------------------
+
+    @property
+    def Gamma(self) -> np.ndarray:
+        return self.WT[:, self.nv:].transpose(0, 2, 1).reshape(self.N * self.n, -1)
+
+    @property
+    def Phi(self) -> np.ndarray:
+        return self.WT[:, :self.n].transpose(0, 2, 1).reshape(self.N * self.n, -1)
+
+    @property
+    def s_dist(self) -> np.ndarray:
+        return self.WT[:, self.n:self.nv - 1].transpose(0, 2, 1).reshape(self.N * self.n, -1)
+
+    @property
+    def s_offset(self) -> np.ndarray:
+        return self.WT[:, self.nv - 1].ravel()
+
+    def theta(self, step: StepData) -> np.ndarray:
+        """θ = [x_0, ŵ, δû, 1] for a step."""
+        return np.concatenate([step.x0, step.w, step.du, [1.0]])
 
     def for_step(self, step: StepData) -> CondensedStep:
-        """The condensed QP's vectors for a step (a copy; the back end updates in place)."""
-        N = self.problem.horizon
-        s = self.prediction_offset(step)
+        """The condensed QP of a step, computed plainly from Γ, V and the dense Hessian blocks (new arrays)."""
+        N = self.N
+        Gamma, P_XX, P_UU = self.Gamma, self.P_XX, self.P_UU
+        V = np.hstack([self.Phi, self.s_dist, self.s_offset[:, None]])
+        s = V @ self.theta(step)  # the states for U = 0
         r = s - step.xs[1:].ravel()
         Us = step.us[:N].ravel()
-        f = self.GammaT @ (self.P_XX @ r) - self.P_UU @ Us
+        f = Gamma.T @ (P_XX @ r) - P_UU @ Us
+        H = Gamma.T @ P_XX @ Gamma + P_UU
         e0 = step.x0 - step.xs[0]
-        constant = 0.5 * (r @ self.P_XX @ r + Us @ self.P_UU @ Us + e0 @ self.P00 @ e0)
-        lower, upper = self.bounds(s)
+        constant = 0.5 * (r @ P_XX @ r + Us @ P_UU @ Us + e0 @ self.P00 @ e0)
+        shift = s[self.state_index]
+        simple_l = self.simple_lower if self.num_simple_bounds else np.zeros(0)
+        simple_u = self.simple_upper if self.num_simple_bounds else np.zeros(0)
+        lower = np.concatenate([simple_l, self.state_lower - shift, self.input_rows_lower])
+        upper = np.concatenate([simple_u, self.state_upper - shift, self.input_rows_upper])
         free = s[self.free_index]
         feasible = bool(np.all(free >= self.free_lower - FEASIBILITY_TOL)
                         and np.all(free <= self.free_upper + FEASIBILITY_TOL))
-        return CondensedStep(H=self.H.copy(), f=f, A=self.A_rows.copy(), lower=lower, upper=upper,
+        A = np.vstack([Gamma[self.state_index], self.input_rows])
+        return CondensedStep(H=0.5 * (H + H.T), f=f, A=A, lower=lower, upper=upper,
                              num_simple_bounds=self.num_simple_bounds, constant=float(constant),
                              fixed_states_feasible=feasible)
 
-    def bounds(self, s) -> tuple[np.ndarray, np.ndarray]:
-        """DAQP's [simple bounds on U, state rows, input rows] for the prediction offset s."""
-        parts_l, parts_u = [], []
-        if self.num_simple_bounds:
-            parts_l.append(self.simple_lower), parts_u.append(self.simple_upper)
-        shift = s[self.state_index]
-        parts_l += [self.state_lower - shift, self.input_rows_lower]
-        parts_u += [self.state_upper - shift, self.input_rows_upper]
-        return np.concatenate(parts_l), np.concatenate(parts_u)
-
 
 def _block_diag(blocks) -> np.ndarray:
-    N, n, _ = blocks.shape
-    out = np.zeros((N * n, N * n))
-    for k in range(N):
-        out[k * n:(k + 1) * n, k * n:(k + 1) * n] = blocks[k]
+    N, n, k = blocks.shape
+    out = np.zeros((N * n, N * k))
+    for i in range(N):
+        out[i * n:(i + 1) * n, i * k:(i + 1) * k] = blocks[i]
     return out

@@ -3,7 +3,8 @@
 A controller here is a discrete-time system: a periodic update every dt (first at
 t = 0) reads the input ports, computes one *step* (``ControllerStep``), and stores
 it in discrete state; the outputs are that state (zero-order hold), in the style
-of Drake's own controllers (``DeclareStateOutputPort``).
+of Drake's own controllers (``DeclareStateOutputPort``), except ``plan``, which is
+computed from that state when read.
 """
 
 from __future__ import annotations
@@ -14,6 +15,7 @@ from typing import Protocol
 import numpy as np
 from pydrake.systems.framework import LeafSystem
 
+from drake_quad._systems import weak_calc
 from drake_quad.io import validation as v
 from drake_quad.model.linear_model import LinearModel
 
@@ -44,7 +46,8 @@ class ControllerStep(Protocol):
     u (4,): absolute input to apply. plan ((N+1)×12), input_plan (N×4): the prediction.
     cost: the step's optimal value (NaN when a fallback was applied).
     status: MpcStatus; fallback: Fallback; solve_time: s; plan_age: steps the stored
-    input plan has been shifted (N: none stored).
+    input plan has been shifted (N: none stored). theta: None, or θ = [x_0, ŵ, δû, 1] when
+    the plan is ``_plan_prediction.states(theta, input_plan)`` (the controller's prediction).
     """
 
     u: np.ndarray
@@ -55,9 +58,9 @@ class ControllerStep(Protocol):
     fallback: Fallback
     solve_time: float
     plan_age: int
+    theta: np.ndarray | None  # set when ``plan`` is computed from it (see HeldController._calc_plan)
 
 
-INPUT_PORTS = ("state", "x_ref", "u_ref", "disturbance_force", "input_disturbance")
 OUTPUT_PORTS = ("u", "status", "fallback", "fallback_count", "solve_time", "cost", "plan", "input_plan")
 
 
@@ -95,7 +98,8 @@ class HeldController(LeafSystem):
             plant is predicted to act on u + δû (a thrust deficit from an unknown mass, say).
             Optional: zero when not connected.
 
-    Output ports (all held in discrete state, updated every dt from t = 0):
+    Output ports (held in discrete state, updated every dt from t = 0; ``plan`` is computed from
+    that state when read):
         u (4): absolute input [u1 (N), u2 (N), u3 (N), u4 (N·m)]; u_op before the first update.
         status (1): MpcStatus of the last step.
         fallback (1): Fallback used for the last input.
@@ -130,12 +134,19 @@ class HeldController(LeafSystem):
         self._cost_idx = self.DeclareDiscreteState(np.full(1, np.nan))
         self._plan_idx = self.DeclareDiscreteState(np.tile(np.asarray(model.x_op, float), N + 1))
         self._uplan_idx = self.DeclareDiscreteState(np.tile(u0, N))
-        # [age of the stored input plan (N = none), number of steps so far]
-        self._book_idx = self.DeclareDiscreteState(np.array([float(N), 0.0]))
+        # θ = [x_0, ŵ, δû, 1] of the last step when its plan is left to ``_plan_prediction``
+        self._theta_idx = self.DeclareDiscreteState(np.zeros(n + np.shape(model.B_force)[1] + m + 1))
+        # [age of the stored input plan (N = none), number of steps so far, 1 if the plan is in θ]
+        self._book_idx = self.DeclareDiscreteState(np.array([float(N), 0.0, 0.0]))
+        self._plan_prediction = None  # set by a subclass whose steps leave their plan to be computed
         indices = (self._u_idx, self._status_idx, self._fallback_idx, self._count_idx, self._time_idx,
-                   self._cost_idx, self._plan_idx, self._uplan_idx)
+                   self._cost_idx, None, self._uplan_idx)
         for name, idx in zip(OUTPUT_PORTS, indices, strict=True):
-            self.DeclareStateOutputPort(name, idx)
+            if idx is None:  # the plan: computed when read
+                self.DeclareVectorOutputPort(name, n * (N + 1), weak_calc(self._calc_plan),
+                                             prerequisites_of_calc={self.xd_ticket()})
+            else:
+                self.DeclareStateOutputPort(name, idx)
         self.DeclarePeriodicDiscreteUpdateEvent(model.dt, 0.0, self._update)
 
     # -- named port accessors (Drake style) ---------------------------------------
@@ -181,29 +192,46 @@ class HeldController(LeafSystem):
 
     # -- the update -----------------------------------------------------------------
 
+    def _calc_plan(self, context, output):
+        if context.get_discrete_state(self._book_idx).get_value()[2]:
+            theta = context.get_discrete_state(self._theta_idx).get_value()
+            inputs = context.get_discrete_state(self._uplan_idx).get_value()
+            output.SetFromVector(self._plan_prediction.states(theta, inputs).ravel())
+        else:
+            output.SetFromVector(context.get_discrete_state(self._plan_idx).get_value())
+
     def _step(self, context, x, x_ref, u_ref, w, du, prev_input_plan, age: int, index: int) -> ControllerStep:
         raise NotImplementedError
 
     def _update(self, context, discrete_state):
         name = type(self).__name__
         x = v.finite_port_value(name, "state", self._state_port.Eval(context))
-        x_ref = v.finite_port_value(name, "x_ref", self._xref_port.Eval(context))
-        u_ref = v.finite_port_value(name, "u_ref", self._uref_port.Eval(context))
-        w = self._force_port.Eval(context) if self._force_port.HasValue(context) else np.zeros(3)
+        x_ref = self._xref_port.Eval(context)  # checked by _step when they change
+        u_ref = self._uref_port.Eval(context)
+        w = self._force_port.Eval(context) if self._force_port.HasValue(context) else _NO_FORCE
         w = v.finite_port_value(name, "disturbance_force", w)
         du = None
         if self._input_disturbance_port.HasValue(context):
             du = v.finite_port_value(name, "input_disturbance", self._input_disturbance_port.Eval(context))
-        age, index = context.get_discrete_state(self._book_idx).get_value()
+        age, index, _ = context.get_discrete_state(self._book_idx).get_value()
         prev = context.get_discrete_state(self._uplan_idx).get_value()
         step = self._step(context, x, x_ref, u_ref, w, du, prev, int(age), int(index))
         count = context.get_discrete_state(self._count_idx).get_value()[0] + (step.fallback != Fallback.NONE)
-        values = (
-            (self._u_idx, step.u), (self._status_idx, [float(step.status)]),
-            (self._fallback_idx, [float(step.fallback)]), (self._count_idx, [count]),
-            (self._time_idx, [step.solve_time]), (self._cost_idx, [step.cost]),
-            (self._plan_idx, step.plan.ravel()), (self._uplan_idx, step.input_plan.ravel()),
-            (self._book_idx, [float(step.plan_age), index + 1.0]),
-        )
-        for idx, value in values:
-            discrete_state.get_mutable_vector(idx).SetFromVector(np.asarray(value, float))
+        theta = getattr(step, "theta", None)
+        book = discrete_state.get_mutable_vector(self._book_idx)
+        book.SetAtIndex(0, float(step.plan_age))
+        book.SetAtIndex(1, index + 1.0)
+        book.SetAtIndex(2, 0.0 if theta is None else 1.0)
+        if theta is None:
+            discrete_state.get_mutable_vector(self._plan_idx).SetFromVector(step.plan.ravel())
+        else:
+            discrete_state.get_mutable_vector(self._theta_idx).SetFromVector(theta)
+        discrete_state.get_mutable_vector(self._u_idx).SetFromVector(step.u)
+        discrete_state.get_mutable_vector(self._uplan_idx).SetFromVector(step.input_plan.ravel())
+        for idx, value in ((self._status_idx, float(step.status)), (self._fallback_idx, float(step.fallback)),
+                           (self._count_idx, count), (self._time_idx, step.solve_time), (self._cost_idx, step.cost)):
+            discrete_state.get_mutable_vector(idx).SetAtIndex(0, value)
+
+
+_NO_FORCE = np.zeros(3)
+_NO_FORCE.setflags(write=False)

@@ -1,8 +1,11 @@
 """DAQP on the MPC's condensed QP: ``DaqpBackend``, set up once and hot-started.
 
 DAQP (a dual active-set solver) works on the condensed QP over the inputs U = [u_0 … u_{N−1}]
-(``CondensedQp``); it starts each step from the previous step's active set. A step changes
-only the gradient and the bounds of the state rows; new stage models re-condense.
+(``CondensedQp``) and starts each step from the previous step's active set. A step writes
+every vector DAQP reads — the gradient f, the bounds of the state rows, the bounded states no
+input moves and the cost's constant — as one affine map of θ = [x_0, ŵ, δû, 1] into one
+preallocated buffer (``K θ``, K built when the models or the references change); new stage
+models re-condense. ``CondensedQp.for_step`` is the same computation written plainly.
 """
 
 from __future__ import annotations
@@ -14,25 +17,22 @@ import numpy as np
 
 from drake_quad.control.condensed_qp import FEASIBILITY_TOL, CondensedQp
 from drake_quad.control.controller_base import MpcStatus
-from drake_quad.control.mpc_step import QpOutcome, StepData
+from drake_quad.control.mpc_step import QpOutcome
 from drake_quad.control.sparse_qp import compile_sparse_qp
 
 __all__ = ["DaqpBackend"]
 
 # DAQP's exit flags (daqp/include/constants.h)
 _DAQP_OPTIMAL, _DAQP_SOFT_OPTIMAL, _DAQP_INFEASIBLE = 1, 2, -1
+# OpenBLAS runs a matrix-vector product of fewer than 2304·4 entries on one thread
+# (interface/gemv.c); the map is applied in row blocks below that (docs/performance.md).
+_SINGLE_THREAD_GEMV = 2304 * 4
 
 
 class DaqpBackend:
-    """DAQP on the condensed QP: set up once, then per step only f and the state rows'
-    bounds change, and DAQP starts from the previous step's active set (hot start).
-
-    The per-step work is one affine map of the measurement: for fixed references, the
-    gradient f, the prediction offset s, the state rows' bounds, the inputs-free rows and the
-    cost's x_0-dependent term are all K_x·x_0 (+ K_d·[ŵ, δû]) + k, with K_x, K_d built when the
-    models change and k when the references do (``CondensedQp.for_step`` is the same
-    computation written plainly; the tests hold the two together).
-    """
+    """DAQP on ``CondensedQp(problem)``: ``solve(x0, xs, us, disturbance) -> QpOutcome``,
+    ``update_models()`` after new stage models. With the hover model the outcome's plan is
+    left to be computed when read (``QpOutcome.theta``, ``prediction``)."""
 
     def __init__(self, problem):
         import daqp  # a runtime dependency, imported where used
@@ -42,89 +42,89 @@ class DaqpBackend:
         problem.check_layout(sparse)
         self._daqp = daqp
         self.condensed = CondensedQp(problem, sparse)
-        N, n, m = problem.horizon, problem.num_states, problem.num_inputs
-        self._n, self._N, self._nU = n, N, N * m
+        self._lazy_plans = not problem.time_varying  # the hover model's prediction never changes
+        self._theta = np.zeros(self.condensed.nv)
+        self._theta[-1] = 1.0
+        self._has_disturbance = False
         self._setup()
         self.last_update_time = 0.0
 
     # -- the affine map of a step -------------------------------------------------------------
 
     def _build_map(self) -> None:
-        """K_x, K_d and the views of the step buffer: [f | x_0 | s | h | lower | upper | free] (x_0 and s
-        side by side: together they are the plan for U = 0)."""
-        c, n = self.condensed, self._n
-        nU, nX = self._nU, self._N * n
-        ns, nb, ni = c.num_simple_bounds, len(c.state_index), len(c.input_rows_lower)
-        nf = len(c.free_index)
-        half_G = c.half_G
-
-        def rows(M):  # M: nX×k (the prediction's dependence on x_0 or ŵ) → every block of the buffer
-            k = M.shape[1]
-            bounds = np.vstack([np.zeros((ns, k)), -M[c.state_index], np.zeros((ni, k))])
-            return bounds, M[c.free_index]
-
-        bx, fx = rows(c.Phi)
-        bw, fw = rows(c.s_dist)
-        nd = c.s_dist.shape[1]
-        self._K_x = np.ascontiguousarray(np.vstack([c.F_x, np.eye(n), c.Phi, half_G[:n, :n], bx, bx, fx]))
-        self._K_d = np.ascontiguousarray(np.vstack([c.F_w, np.zeros((n, nd)), c.s_dist, 2.0 * half_G[:n, n:],
-                                                    bw, bw, fw]))
-        self._half_G_dd = np.ascontiguousarray(half_G[n:, n:])
+        """K (rows × nv) and the views of the buffer K θ: [f | h | free | lower | upper], where
+        h = M θ gives the cost's constant θ·h (M: θ's quadratic form)."""
+        c = self.condensed
+        nU, nv = c.N * c.m, c.nv
+        ns, nb, ni, nf = c.num_simple_bounds, len(c.state_index), len(c.input_rows_lower), len(c.free_index)
         nl = ns + nb + ni
-        edges = np.cumsum([0, nU, n, nX, n, nl, nl, nf])
-        self._buf = np.empty(edges[-1])
-        self._f, x0, self._s, self._h, self._lower, self._upper, self._free = (
+        edges = np.cumsum([0, nU, nv, nf, nl, nl])
+        K = np.zeros((edges[-1], nv))
+        self._K_f, self._M, K_free, K_lower, K_upper = (K[a:b] for a, b in zip(edges[:-1], edges[1:], strict=True))
+        self._K_f[...] = c.F
+        self._M[...] = 0.5 * c.G
+        K_free[...] = c.state_rows(c.free_index)
+        state_rows = c.state_rows(c.state_index)
+        for K_bound, state_bound, simple, rows in ((K_lower, c.state_lower, c.simple_lower, c.input_rows_lower),
+                                                   (K_upper, c.state_upper, c.simple_upper, c.input_rows_upper)):
+            K_bound[ns:ns + nb] = -state_rows
+            K_bound[ns:ns + nb, -1] += state_bound
+            K_bound[ns + nb:, -1] = rows
+            if ns:
+                K_bound[:ns, -1] = simple
+        self._F_offset = c.F[:, -1].copy()  # the model's part of the columns the references change
+        self._M_offset = self._M[:, -1].copy()
+        self._K = K
+        self._buf = np.empty(len(K))
+        step = max(1, _SINGLE_THREAD_GEMV // nv - 1)
+        self._blocks = [(K[a:a + step], self._buf[a:a + step]) for a in range(0, len(K), step)]
+        self._f, self._h, self._free, self._lower, self._upper = (
             self._buf[a:b] for a, b in zip(edges[:-1], edges[1:], strict=True))
-        self._free_plan = self._buf[edges[1]:edges[3]]  # [x_0, s]: the plan for U = 0
+        self._free_bounds = list(zip(c.free_lower.tolist(), c.free_upper.tolist(), strict=True))
         self._ref_key = (None, None, None)
 
-    def _references(self, step: StepData):
-        """k (the buffer's constant part), g_d and k_0 for the step's references, cached while the
-        references and the models stay (MpcProblem.stage_references returns the same arrays
-        while the references do)."""
+    def _set_references(self, xs, us) -> None:
+        """The references' part of K: f's and M's last columns (for θ's constant 1)."""
         c = self.condensed
-        key = (step.xs, step.us, c.version)
-        if key[0] is not self._ref_key[0] or key[1] is not self._ref_key[1] or key[2] != self._ref_key[2]:
-            n, N = self._n, self._N
-            Us, xs0 = step.us[:N].ravel(), step.xs[0]
-            d = c.s_offset - step.xs[1:].ravel()
-            Pd = np.matmul(c.P_blocks, d.reshape(N, n, 1)).ravel()
-            PU = c.P_UU @ Us
-            g = c.PhiW_T @ Pd
-            P0x = c.P00 @ xs0
-            g[:n] -= P0x
-            shift = c.s_offset[c.state_index]
-            simple_l = c.simple_lower if c.num_simple_bounds else np.zeros(0)
-            simple_u = c.simple_upper if c.num_simple_bounds else np.zeros(0)
-            k = np.concatenate([
-                c.GammaT @ Pd - PU, np.zeros(n), c.s_offset, g[:n],
-                simple_l, c.state_lower - shift, c.input_rows_lower,
-                simple_u, c.state_upper - shift, c.input_rows_upper,
-                c.s_offset[c.free_index]])
-            k0 = 0.5 * float(d @ Pd + xs0 @ P0x + Us @ PU)
-            self._refs = (k, np.ascontiguousarray(g[n:]), k0)
-            self._ref_key = key
-        return self._refs
+        N, n = c.N, c.n
+        xr = xs[1:]
+        Pxr = np.matmul(c.P_blocks, xr[:, :, None])
+        WPx = np.matmul(c.WT, Pxr).sum(axis=0)[:, 0]  # [VᵀP_XX X_ref; ΓᵀP_XX X_ref]
+        PU = np.matmul(c.R_blocks, us[:N, :, None])
+        self._K_f[:, -1] = self._F_offset - WPx[c.nv:] - PU.ravel()
+        r = -WPx[:c.nv]
+        P0x = c.P00 @ xs[0]
+        r[:n] -= P0x
+        k0 = 0.5 * float(np.einsum("ki,ki->", xr, Pxr[:, :, 0]) + np.einsum("ki,ki->", us[:N], PU[:, :, 0])
+                         + xs[0] @ P0x)
+        self._M[:, -1] = self._M_offset + 0.5 * r
+        self._M[-1, :] = self._M[:, -1]
+        self._M[-1, -1] = self._M_offset[-1] + r[-1] + k0
+        self._ref_key = (xs, us, c.version)
 
-    def _fill(self, step: StepData) -> float:
-        """Write the step's vectors into the buffer; return the cost's constant."""
-        k, g_d, k0 = self._references(step)
-        np.matmul(self._K_x, step.x0, out=self._buf)
-        self._buf += k
-        constant = k0
-        if step.has_disturbance:
-            d = step.disturbance
-            self._buf += self._K_d @ d
-            constant += d.dot(self._half_G_dd @ d + g_d)
-        return constant + step.x0.dot(self._h)
+    def _fill(self, x0, xs, us, disturbance) -> float:
+        """Write θ and the step's vectors K θ; return the cost's constant."""
+        key = self._ref_key
+        if xs is not key[0] or us is not key[1] or self.condensed.version != key[2]:
+            self._set_references(xs, us)
+        theta = self._theta
+        n = self.condensed.n
+        theta[:n] = x0
+        if disturbance is not None:
+            theta[n:-1] = disturbance
+            self._has_disturbance = True
+        elif self._has_disturbance:
+            theta[n:-1] = 0.0
+            self._has_disturbance = False
+        for K, out in self._blocks:
+            np.dot(K, theta, out=out)
+        return theta.dot(self._h)
 
     def _setup(self) -> None:
         """A new DAQP workspace for the current condensed matrices (at hover at x_op)."""
         c, p = self.condensed, self.problem
         self._build_map()
-        hover = p.step_data(np.asarray(p.model.x_op, float), *p.stage_references(p.model.x_op, p.model.u_op),
-                            np.zeros(3))
-        self._fill(hover)
+        self._fill(np.asarray(p.model.x_op, float), *p.stage_references(p.model.x_op, p.model.u_op), None)
         self._model = self._daqp.Model()
         flag, _ = self._model.setup(c.H, self._f, c.A_rows, self._upper, self._lower)
         if flag < 0:
@@ -145,26 +145,32 @@ class DaqpBackend:
 
     # -- the step ---------------------------------------------------------------------------------
 
-    def solve(self, step: StepData) -> QpOutcome:
-        c = self.condensed
-        constant = self._fill(step)
-        if len(self._free):  # a handful of rows: plain floats are cheaper than array reductions
-            for value, lo, hi in zip(self._free.tolist(), c.free_lower_list, c.free_upper_list, strict=True):
+    def solve(self, x0, xs, us, disturbance) -> QpOutcome:
+        """One step: x0 (12,), references xs ((N+1)×12), us ((N+1)×4) (the same arrays while they
+        do not change), disturbance (7,) = [ŵ, δû] or None (zero)."""
+        constant = self._fill(x0, xs, us, disturbance)
+        if self._free_bounds:  # a handful of rows: plain floats are cheaper than array reductions
+            for value, (lo, hi) in zip(self._free.tolist(), self._free_bounds, strict=True):
                 if value < lo - FEASIBILITY_TOL or value > hi + FEASIBILITY_TOL:
-                    return QpOutcome(MpcStatus.INFEASIBLE, None, None, np.nan,
+                    return QpOutcome(MpcStatus.INFEASIBLE, None, None, math.nan,
                                      "infeasible: a bounded state that no input moves is outside its bound")
+        model = self._model
         if self._structure_changed:
-            self._model.update(H=c.H, f=self._f, A=c.A_rows, bupper=self._upper, blower=self._lower)
+            c = self.condensed
+            model.update(H=c.H, f=self._f, A=c.A_rows, bupper=self._upper, blower=self._lower)
             self._structure_changed = False
         else:
-            self._model.update(f=self._f, bupper=self._upper, blower=self._lower)
-        U, fval, flag, info = self._model.solve()
+            model.update(f=self._f, bupper=self._upper, blower=self._lower)
+        U, fval, flag, _ = model.solve()
         if flag == _DAQP_INFEASIBLE:
-            return QpOutcome(MpcStatus.INFEASIBLE, None, None, np.nan, "DAQP: infeasible")
-        if flag not in (_DAQP_OPTIMAL, _DAQP_SOFT_OPTIMAL) or not math.isfinite(U.dot(U)):
-            return QpOutcome(MpcStatus.SOLVER_FAILED, None, None, np.nan, f"DAQP: exit flag {flag}")
-        plan = self._free_plan.copy()
-        plan[self._n:] += c.Gamma @ U
+            return QpOutcome(MpcStatus.INFEASIBLE, None, None, math.nan, "DAQP: infeasible")
+        if (flag != _DAQP_OPTIMAL and flag != _DAQP_SOFT_OPTIMAL) or not math.isfinite(U.dot(U)):
+            return QpOutcome(MpcStatus.SOLVER_FAILED, None, None, math.nan, f"DAQP: exit flag {flag}")
         cost = fval + constant
-        return QpOutcome(MpcStatus.OPTIMAL, plan.reshape(self._N + 1, self._n), U.reshape(self._N, -1),
+        input_plan = U.reshape(self.condensed.N, -1)
+        prediction = self.condensed.prediction
+        if self._lazy_plans:
+            return QpOutcome(MpcStatus.OPTIMAL, None, input_plan, cost if cost > 0.0 else 0.0, "DAQP: optimal",
+                             self._theta.copy(), prediction)
+        return QpOutcome(MpcStatus.OPTIMAL, prediction.states(self._theta, U), input_plan,
                          cost if cost > 0.0 else 0.0, "DAQP: optimal")

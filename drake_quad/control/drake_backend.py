@@ -8,7 +8,7 @@ from pydrake.solvers import CommonSolverOption, SolutionResult, SolverOptions
 
 from drake_quad.control.controller_base import MpcStatus
 from drake_quad.control.mpc_config import DRAKE_SOLVERS
-from drake_quad.control.mpc_step import QpOutcome, StepData
+from drake_quad.control.mpc_step import QpOutcome
 
 __all__ = ["DrakeBackend"]
 
@@ -33,9 +33,10 @@ class DrakeBackend:
     def update_models(self) -> None:
         pass  # written into the program's dynamics by sync_program
 
-    def solve(self, step: StepData) -> QpOutcome:
+    def solve(self, x0, xs, us, disturbance) -> QpOutcome:
+        """One step (the problem has recorded its data: ``prog`` writes it into the bindings)."""
         p = self.problem
-        prog = p.prog  # writes this step's data into the bindings
+        prog = p.prog
         result = self._solver.Solve(prog, None, self._options)
         r = result.get_solution_result()
         if r == SolutionResult.kSolutionFound:
@@ -50,5 +51,5 @@ class DrakeBackend:
             status = MpcStatus.SOLVER_FAILED
         if status != MpcStatus.OPTIMAL:
             return QpOutcome(status, None, None, np.nan, str(r))
-        plan[0] = step.x0
+        plan[0] = x0
         return QpOutcome(status, plan, input_plan, max(0.0, result.get_optimal_cost()), str(r))

@@ -32,6 +32,7 @@ class LqrStep:
     status: MpcStatus = MpcStatus.UNCONSTRAINED
     fallback: Fallback = Fallback.NONE
     plan_age: int = 0
+    theta: None = None  # the plan is computed at the step
 
 
 class LqrController(HeldController):
@@ -87,6 +88,8 @@ class LqrController(HeldController):
         return self._law(x, x_ref, u_ref, w, du)
 
     def _step(self, context, x, x_ref, u_ref, w, du, prev_input_plan, age, index) -> LqrStep:
+        x_ref = v.finite_port_value("LqrController", "x_ref", x_ref)
+        u_ref = v.finite_port_value("LqrController", "u_ref", u_ref)
         return self._law(x, x_ref, u_ref, w, du)
 
     def _law(self, x, x_ref, u_ref, w, du=None) -> LqrStep:

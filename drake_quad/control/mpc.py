@@ -10,8 +10,8 @@ held outputs, statuses and fallbacks) is ``held_controller.HeldController``.
 
 from __future__ import annotations
 
+import math
 import time
-from dataclasses import dataclass, field
 
 import numpy as np
 
@@ -51,34 +51,45 @@ __all__ = [
 ]
 
 
+_NO_FORCE = np.zeros(3)
+_NO_FORCE.setflags(write=False)
+
+
 class MpcInfeasibleError(RuntimeError):
     """Raised in strict mode when a step cannot be solved; says what was infeasible."""
 
 
-@dataclass(eq=False, slots=True)
 class MpcSolution:
-    """The outcome of one MPC step (read-only by convention: it is made once per step on the
-    hot path, and a frozen dataclass costs five times more to build).
+    """The outcome of one MPC step (read-only by convention).
 
     u (4,): absolute input to apply (always finite and inside 𝕌).
-    plan ((N+1)×12): predicted absolute states x_0 … x_N.
+    plan ((N+1)×12): predicted absolute states x_0 … x_N (computed when first read).
     input_plan (N×4): predicted absolute inputs u_0 … u_{N−1}.
     cost: optimal value V_N*(x) (NaN when a fallback was applied).
     status: MpcStatus; fallback: Fallback; solve_time: wall time of the step, s.
     level: the terminal level c used (NaN without a terminal set).
     plan_age: steps the stored input plan has been shifted (0: this step's own).
+    theta: None, or [x_0, ŵ, δû, 1] when the plan is still to be computed from it (``prediction``).
     """
 
-    u: np.ndarray
-    plan: np.ndarray
-    input_plan: np.ndarray
-    cost: float
-    status: MpcStatus
-    fallback: Fallback
-    solve_time: float
-    level: float = float("nan")
-    plan_age: int = 0
-    detail: str = field(default="", repr=False)
+    __slots__ = ("u", "_plan", "input_plan", "cost", "status", "fallback", "solve_time", "level", "plan_age",
+                 "detail", "theta", "prediction")
+
+    def __init__(self, u, plan, input_plan, cost, status, fallback, solve_time, level=math.nan, plan_age=0,
+                 detail="", theta=None, prediction=None):
+        self.u, self._plan, self.input_plan, self.cost = u, plan, input_plan, cost
+        self.status, self.fallback, self.solve_time, self.level = status, fallback, solve_time, level
+        self.plan_age, self.detail, self.theta, self.prediction = plan_age, detail, theta, prediction
+
+    @property
+    def plan(self) -> np.ndarray:
+        if self._plan is None:
+            self._plan = self.prediction.states(self.theta, self.input_plan)
+        return self._plan
+
+    def __repr__(self) -> str:
+        return (f"MpcSolution(u={self.u!r}, status={self.status!r}, fallback={self.fallback!r}, "
+                f"cost={self.cost!r}, plan_age={self.plan_age})")
 
 
 class MpcController(HeldController):
@@ -133,6 +144,9 @@ class MpcController(HeldController):
                          initial_status=MpcStatus.OPTIMAL)
         self.config = config
         self.problem = MpcProblem(model, config)
+        condensed = getattr(self.problem.backend, "condensed", None)
+        self._plan_prediction = None if condensed is None else condensed.prediction
+        self._box = (model.u_lower.tolist(), model.u_upper.tolist()) if config.input_constraints == "box" else None
         self._stage_model_port = None
         if config.prediction_model == "along_reference":
             self._stage_model_port = self.DeclareVectorInputPort(
@@ -162,9 +176,7 @@ class MpcController(HeldController):
                 counter of this controller's solves.
         """
         x = v.finite_port_value("MpcController", "state", x)
-        x_ref = v.finite_port_value("MpcController", "x_ref", x_ref)
-        u_ref = v.finite_port_value("MpcController", "u_ref", u_ref)
-        w = np.zeros(3) if disturbance_force is None else v.finite_port_value(
+        w = _NO_FORCE if disturbance_force is None else v.finite_port_value(
             "MpcController", "disturbance_force", disturbance_force)
         du = None if input_disturbance is None else v.finite_port_value(
             "MpcController", "input_disturbance", input_disturbance)
@@ -197,15 +209,14 @@ class MpcController(HeldController):
         if period and (index + 1) % period == 0:
             problem.num_solves += 1
             problem.record_step(x, xs, us, w, du)
-            status, detail, level = MpcStatus.SOLVER_FAILED, "injected fault", np.nan
+            status, detail, level = MpcStatus.SOLVER_FAILED, "injected fault", problem.last_level
         else:
             outcome = problem.solve(x, xs, us, w, du)
-            status, detail, level = outcome.status, outcome.detail, problem._step.level
-            if outcome.plan is not None and status in (MpcStatus.OPTIMAL, MpcStatus.INACCURATE):
-                u = project_input(self.model, outcome.input_plan[0], cfg.input_constraints)
-                return MpcSolution(u=u, plan=outcome.plan, input_plan=outcome.input_plan, cost=outcome.cost,
-                                   status=status, fallback=Fallback.NONE, solve_time=time.perf_counter() - start,
-                                   level=level, plan_age=0, detail=detail)
+            status, detail, level = outcome.status, outcome.detail, problem.last_level
+            if status <= MpcStatus.INACCURATE and outcome.input_plan is not None:
+                return MpcSolution(self._applied(outcome.input_plan[0]), outcome.plan, outcome.input_plan,
+                                   outcome.cost, status, Fallback.NONE, time.perf_counter() - start, level, 0, detail,
+                                   outcome.theta, outcome.prediction)
         if cfg.fallback == "strict":
             raise MpcInfeasibleError(self.diagnose(x, xs, us, status, detail))
         N = cfg.horizon
@@ -221,6 +232,16 @@ class MpcController(HeldController):
         return MpcSolution(u=input_plan[0], plan=plan, input_plan=stored, cost=np.nan, status=status,
                            fallback=fallback, solve_time=time.perf_counter() - start, level=level,
                            plan_age=age, detail=detail)
+
+    def _applied(self, u0: np.ndarray) -> np.ndarray:
+        """u_0 itself when it is inside the input box (the solver's own bounds), else its projection onto 𝕌."""
+        if self._box is not None:
+            for value, lo, hi in zip(u0.tolist(), *self._box):
+                if value < lo or value > hi:
+                    break
+            else:
+                return u0
+        return project_input(self.model, u0, self.config.input_constraints)
 
     def _rollout(self, x, inputs, xs, us, w, du):
         """Predict (with the hover model) the given inputs, then the clipped LQR law; all inputs in 𝕌."""

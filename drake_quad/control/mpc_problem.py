@@ -39,6 +39,7 @@ from drake_quad.control.mpc_config import MpcConfig
 from drake_quad.control.mpc_step import QpOutcome, StepData
 from drake_quad.control.sparse_qp import SparseQp, compile_sparse_qp
 from drake_quad.control.terminal import exact_level, lqr, vertices_level
+from drake_quad.io import validation as v
 from drake_quad.io import work_limits as limits
 from drake_quad.model.linear_model import LinearModel
 
@@ -92,7 +93,11 @@ class MpcProblem:
         self._has_terminal_set = config.has_terminal_set
 
         self._build_program()
-        self._step: StepData | None = None
+        self._step: StepData | None = None  # built from the buffers below when asked (last_step)
+        self._recorded = None
+        self._x0 = np.zeros(n)
+        self._disturbance = np.zeros(self._B_force.shape[1] + m)
+        self.last_level = np.nan
         self._synced = {}  # what sync_program last wrote into the bindings
         self._models_version = 0
         self._synced_models_version = 0
@@ -153,7 +158,7 @@ class MpcProblem:
 
     def sync_program(self) -> None:
         """Write the last step's data (and the current stage models) into the program's bindings."""
-        step = self._step
+        step = self.last_step
         offsets = self.c_stages if step is None else step.offsets
         if self._synced_models_version != self._models_version:
             for k, binding in enumerate(self.dynamics):
@@ -206,17 +211,20 @@ class MpcProblem:
     def stage_references(self, x_ref, u_ref) -> tuple[np.ndarray, np.ndarray]:
         """(N+1)×12 and (N+1)×4 absolute targets from one target or from per-stage ones,
         flat (as on the ports) or stacked (stage N's pair is the centre of the terminal
-        set; its input is not applied)."""
-        N = self.horizon
+        set; its input is not applied). The same (read-only) arrays are returned while the
+        values do not change; new values are checked to be finite (ValueError naming the port)."""
         x_ref = np.asarray(x_ref, float)
         u_ref = np.asarray(u_ref, float)
         key = (x_ref.shape, x_ref.tobytes(), u_ref.shape, u_ref.tobytes())
         if key == self._stage_key:
             return self._stage_refs
+        N = self.horizon
         # Own copies: the caller's buffers (e.g. a port's cache entry) may be reused.
-        x_ref, u_ref = x_ref.copy(), u_ref.copy()
+        x_ref = v.finite_port_value("MpcController", "x_ref", x_ref).copy()
+        u_ref = v.finite_port_value("MpcController", "u_ref", u_ref).copy()
         xs = np.broadcast_to(x_ref, (N + 1, 12)) if x_ref.size == 12 else x_ref.reshape(N + 1, 12)
         us = np.broadcast_to(u_ref, (N + 1, 4)) if u_ref.size == 4 else u_ref.reshape(N + 1, 4)
+        xs.flags.writeable = us.flags.writeable = False
         self._stage_key, self._stage_refs = key, (xs, us)
         return xs, us
 
@@ -240,28 +248,55 @@ class MpcProblem:
         return np.concatenate([[np.sqrt(step.level)], -self._cone_A[1:] @ step.xs[self.horizon]])
 
     def step_data(self, x, xs, us, w, du=None) -> StepData:
-        """The data of one step (see StepData); absolute x (12,), xs, us per stage, ŵ (3,), δû (4,)."""
+        """The data of one step (see StepData, new arrays); absolute x (12,), xs, us per stage,
+        ŵ (3,), δû (4,; None: zero)."""
         level = self.terminal_level(xs[self.horizon], us[self.horizon]) if self._has_terminal_set else np.nan
+        x, w = np.array(x, float), np.array(w, float)
+        du = np.zeros(self.num_inputs) if du is None else np.array(du, float)
+        disturbance = np.concatenate((w, du))
+        return StepData(x0=x, xs=xs, us=us, w=w, du=du, disturbance=disturbance,
+                        has_disturbance=bool(disturbance.dot(disturbance) != 0.0), level=level,
+                        c_stages=self.c_stages, B_force=self._B_force, B_stages=self.B_stages)
+
+    def _record(self, x, xs, us, w, du) -> np.ndarray | None:
+        """Keep the step's data in the problem's own buffers; return [ŵ, δû] (None when zero)."""
+        self._x0[...] = x
+        self._recorded, self._step = (xs, us), None
+        self.last_level = self.terminal_level(xs[self.horizon], us[self.horizon]) if self._has_terminal_set \
+            else np.nan
+        d = self._disturbance
         if du is None:
-            du, nonzero = _NO_INPUT_DISTURBANCE, w.dot(w)
-            disturbance = _NO_DISTURBANCE if nonzero == 0.0 else np.concatenate((w, du))
+            if not w.dot(w):
+                d[...] = 0.0
+                return None
+            d[3:] = 0.0
         else:
-            disturbance = np.concatenate((w, du))
-            nonzero = disturbance.dot(disturbance)
-        return StepData(x0=x, xs=xs, us=us, w=w, du=du, disturbance=disturbance, has_disturbance=nonzero != 0.0,
-                        level=level, c_stages=self.c_stages, B_force=self._B_force, B_stages=self.B_stages)
+            d[3:] = du
+        d[:3] = w
+        return d
 
     def solve(self, x, xs, us, w, du=None) -> QpOutcome:
         """One step from the measured x (12,) for the per-stage references xs, us (see
         ``stage_references``), the force estimate ŵ (3,), N, and the input-disturbance
         estimate δû (4,; None: zero)."""
-        self._step = step = self.step_data(x, xs, us, w, du)
+        disturbance = self._record(x, xs, us, w, du)
         self.num_solves += 1
-        return self.backend.solve(step)
+        return self.backend.solve(self._x0, xs, us, disturbance)
 
     def record_step(self, x, xs, us, w, du=None) -> None:
         """Remember a step's data without solving it (an injected fault), for ``prog``."""
-        self._step = self.step_data(x, xs, us, w, du)
+        self._record(x, xs, us, w, du)
+
+    @property
+    def last_step(self) -> StepData | None:
+        """The data of the last step solved or recorded (None before the first)."""
+        if self._step is None and self._recorded is not None:
+            xs, us = self._recorded
+            d = self._disturbance
+            self._step = StepData(x0=self._x0.copy(), xs=xs, us=us, w=d[:3].copy(), du=d[3:].copy(),
+                                  disturbance=d.copy(), has_disturbance=bool(d.dot(d) != 0.0), level=self.last_level,
+                                  c_stages=self.c_stages, B_force=self._B_force, B_stages=self.B_stages)
+        return self._step
 
     def check_layout(self, qp: SparseQp) -> None:
         """Check a compiled program against what the back ends read: z = [x_0 … x_N, u_0 … u_{N−1}]
@@ -292,16 +327,11 @@ class MpcProblem:
         sparse = compile_sparse_qp(self._prog)
         condensed = None
         if not self.config.has_terminal_set:
-            step = self._step or self.step_data(np.asarray(self.model.x_op, float), *self.stage_references(
+            step = self.last_step or self.step_data(np.asarray(self.model.x_op, float), *self.stage_references(
                 self.model.x_op, self.model.u_op), np.zeros(3))
             condensed = self.condensed_qp().for_step(step)
         return QpData(sparse=sparse, condensed=condensed)
 
-
-_NO_INPUT_DISTURBANCE = np.zeros(4)
-_NO_INPUT_DISTURBANCE.setflags(write=False)
-_NO_DISTURBANCE = np.zeros(7)
-_NO_DISTURBANCE.setflags(write=False)
 
 
 def _set_error_cost(binding, W, target) -> None:

@@ -43,11 +43,18 @@ class StepData:
 
 
 class QpOutcome(NamedTuple):
-    """What a back end found: status (MpcStatus), the plan ((N+1)×12 states, N×4 inputs,
-    absolute, finite; None unless solved), cost V_N* (NaN unless solved), and the solver's words."""
+    """What a back end found.
+
+    status (MpcStatus); plan ((N+1)×12 states) and input_plan (N×4 inputs): absolute, finite,
+    None unless solved; cost V_N* (NaN unless solved); detail: the solver's words. A back end may
+    leave the state plan to be computed when read: then plan is None, and ``prediction.states(theta,
+    input_plan)`` gives it (theta = [x_0, ŵ, δû, 1], a copy owned by the outcome).
+    """
 
     status: int
     plan: np.ndarray | None
     input_plan: np.ndarray | None
     cost: float
     detail: str
+    theta: np.ndarray | None = None
+    prediction: object | None = None

@@ -14,7 +14,7 @@ import numpy as np
 import scipy.sparse as sp
 
 from drake_quad.control.controller_base import MpcStatus
-from drake_quad.control.mpc_step import QpOutcome, StepData
+from drake_quad.control.mpc_step import QpOutcome
 from drake_quad.control.sparse_qp import SparseQp, compile_sparse_qp
 
 __all__ = ["OsqpBackend"]
@@ -44,6 +44,8 @@ class OsqpBackend:
                            eps_abs=cfg.eps_abs, eps_rel=cfg.eps_rel, max_iter=cfg.max_iterations,
                            polishing=False, warm_starting=True, verbose=False)
         self._ax_index = _dynamics_value_index(problem, qp) if problem.time_varying else None
+        self._q, self._constant, self._ref_key = qp.q.copy(), 0.0, (None, None)
+        self._offsets = np.empty((N, n))
         self.last_update_time = 0.0
 
     def update_models(self) -> None:
@@ -53,11 +55,24 @@ class OsqpBackend:
         self._solver.update(Ax=values, Ax_idx=self._ax_index)
         self.last_update_time = time.perf_counter() - start
 
-    def solve(self, step: StepData) -> QpOutcome:
-        q, constant = _gradient(self.problem, step)
-        self._l[self._x0_rows] = self._u[self._x0_rows] = step.x0
-        self._l[self._dyn_rows] = self._u[self._dyn_rows] = step.offsets.ravel()
-        self._solver.update(q=q, l=self._l, u=self._u)
+    def solve(self, x0, xs, us, disturbance) -> QpOutcome:
+        """One step: x0 (12,), references xs ((N+1)×12), us ((N+1)×4) (the same arrays while they
+        do not change), disturbance (7,) = [ŵ, δû] or None (zero)."""
+        if xs is not self._ref_key[0] or us is not self._ref_key[1]:
+            self._q[...], self._constant = _gradient(self.problem, xs, us)
+            self._ref_key = (xs, us)
+        p = self.problem
+        self._l[self._x0_rows] = x0
+        self._u[self._x0_rows] = x0
+        offsets = p.c_stages
+        if disturbance is not None:
+            offsets = self._offsets
+            np.matmul(p.B_stages, disturbance[3:], out=offsets)
+            offsets += p.c_stages
+            offsets += p._B_force @ disturbance[:3]
+        self._l[self._dyn_rows] = offsets.ravel()
+        self._u[self._dyn_rows] = self._l[self._dyn_rows]
+        self._solver.update(q=self._q, l=self._l, u=self._u)
         res = self._solver.solve(raise_error=False)
         s = self._status(res.info.status_val)
         if s == self._status.OSQP_SOLVED:
@@ -71,20 +86,19 @@ class OsqpBackend:
         if status > MpcStatus.INACCURATE or res.x is None or not np.isfinite(res.x).all():
             return QpOutcome(max(status, MpcStatus.SOLVER_FAILED) if status <= MpcStatus.INACCURATE else status,
                              None, None, np.nan, res.info.status)
-        p = self.problem
         plan = res.x[: self._nx].reshape(p.horizon + 1, p.num_states)
         input_plan = res.x[self._nx:].reshape(p.horizon, p.num_inputs)
         # obj_val is ½zᵀPz + qᵀz at the returned z; a sum of squares: clamp the round-off at zero.
-        return QpOutcome(status, plan, input_plan, max(0.0, res.info.obj_val + constant), res.info.status)
+        return QpOutcome(status, plan, input_plan, max(0.0, res.info.obj_val + self._constant), res.info.status)
 
 
-def _gradient(problem, step: StepData) -> tuple[np.ndarray, float]:
-    """q and the constant of the error costs for the step's references, over
-    z = [x_0 … x_N, u_0 … u_{N−1}] (the same numbers ``MpcProblem.sync_program``
-    writes into the cost bindings)."""
+def _gradient(problem, xs, us) -> tuple[np.ndarray, float]:
+    """q and the constant of the error costs for the references xs, us, over
+    z = [x_0 … x_N, u_0 … u_{N−1}] (the numbers ``MpcProblem.sync_program`` writes into the
+    cost bindings)."""
     N = problem.horizon
     Q, R, W = problem.config.Q, problem.config.R, problem.terminal_weight
-    xs, us = step.xs, step.us[:N]
+    us = us[:N]
     Qx, Ru, Wx = xs[:N] @ Q, us @ R, W @ xs[N]
     q = -2.0 * np.concatenate([Qx.ravel(), Wx, Ru.ravel()])
     constant = float(np.einsum("ij,ij->", Qx, xs[:N]) + np.einsum("ij,ij->", Ru, us) + Wx @ xs[N])
