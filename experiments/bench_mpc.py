@@ -45,14 +45,23 @@ u_upper − u_lower; "accurate" means ≤ 1e-4 (the reported number is the large
 Steps where the problem is infeasible (the terminal set out of reach at small N) are
 compared by status only.
 
-Also measured: the per-tick cost of a stage-model change (``prediction_model:
-along_reference``: DAQP re-condenses, OSQP updates its matrix values and refactorizes),
-and ``terminal_level_set`` (exact closed form and the paper's Algorithm 2).
+Clock: the CPU time of the thread by default (``--clock cpu``: what other work on a loaded
+machine takes away does not count; each reading costs ~1 µs here, the same for every contender),
+or ``--clock wall``. Also reported: each step's fastest repetition, its median and p95 over the
+steps (``robust_*``), which filter out the machine's other work further.
 
-Targets (issue 11): the step ≤ 0.25× the bare OSQP floor at every N (stretch 0.15×),
-its p95 ≤ 2× its median, and its overhead over the bare DAQP call ≤ 15 µs.
+Also measured: the per-tick cost of a stage-model change (``prediction_model:
+along_reference``: DAQP re-condenses, OSQP updates its matrix values and refactorizes), with
+DAQP the library's re-condensing against ``numpy_condense`` (the same condensing written plainly
+in numpy, dense products on one BLAS thread) on the same models, interleaved; and
+``terminal_level_set`` (exact closed form and the paper's Algorithm 2).
+
+Targets: the step ≤ 0.25× the bare OSQP floor at every N (stretch 0.15×), its p95 ≤ 2× its
+median, its overhead over the bare DAQP call ≤ 5 µs (issue 21), and the re-condensing no
+slower than ``numpy_condense``.
 
 Run:  python experiments/bench_mpc.py [--steps 400] [--horizons 5 10 20 40] [--repeats 3]
+                                        [--variants qp set] [--no-cvxpy] [--clock cpu|wall]
                                         [--cvxpy-repeats 1] [--mix-groups] [--smoke] [--out FILE]
 """
 
@@ -81,7 +90,7 @@ REFERENCE_CLARABEL = dict(tol_gap_abs=1e-10, tol_gap_rel=1e-10, tol_feas=1e-10, 
 VARIANTS = ("qp", "set")
 TARGET_RATIO, STRETCH_RATIO = 0.25, 0.15  # step median / bare OSQP floor median
 TARGET_P95_OVER_MEDIAN = 2.0
-TARGET_OVERHEAD_US = 15.0  # step median − bare DAQP median
+TARGET_OVERHEAD_US = 5.0  # step median − bare DAQP median (issue 21)
 STAGE_MODEL_PERTURBATION = 0.02  # relative size of the per-tick change of A_k, B_k in the time-varying case
 
 
@@ -417,6 +426,7 @@ class Record:
     rep_medians: list = field(default_factory=list)  # s, one per repetition
     u0: list = field(default_factory=list)  # first repetition's u_0 (None: not solved)
     statuses: dict = field(default_factory=dict)
+    by_repetition: list = field(default_factory=list)  # s, one list of steps per repetition
 
 
 def _stats_ms(times) -> dict:
@@ -485,7 +495,7 @@ FAST = ("drake_quad", "osqp_floor", "daqp_floor", "clarabel_floor", "drake_quad_
 GROUP_OF = {**{name: 0 for name in FAST}, "drake_osqp": 1, "cvxpy": 2, "cvxpy_rebuild": 2}
 
 
-def make_contenders(sc, variant, N, P, c_level, *, with_cvxpy_rebuild=True, with_drake_osqp=True):
+def make_contenders(sc, variant, N, P, c_level, *, with_cvxpy_rebuild=True, with_drake_osqp=True, with_cvxpy=True):
     config = mpc_config(variant, N)
     contenders = [DrakeQuad("drake_quad", sc, config)]
     if variant == "qp":
@@ -495,14 +505,16 @@ def make_contenders(sc, variant, N, P, c_level, *, with_cvxpy_rebuild=True, with
             contenders.append(DrakeQuad("drake_osqp", sc, mpc_config(variant, N, "drake_osqp")))
     else:
         contenders.append(ClarabelFloor(sc, config))
-    contenders.append(CvxpyPublished(sc, N, P, 1.0, c_level))
-    if with_cvxpy_rebuild:
+    if with_cvxpy:
+        contenders.append(CvxpyPublished(sc, N, P, 1.0, c_level))
+    if with_cvxpy and with_cvxpy_rebuild:
         contenders.append(CvxpyRebuild(sc, N, P, 1.0, c_level))
     return contenders
 
 
 def bench_case(sc: Scenario, variant: str, N: int, steps: int, repeats: int, *, with_cvxpy_rebuild: bool = True,
-               with_drake_osqp: bool = True, mix_groups: bool = False, cvxpy_repeats: int | None = None) -> dict:
+               with_drake_osqp: bool = True, mix_groups: bool = False, cvxpy_repeats: int | None = None,
+               with_cvxpy: bool = True) -> dict:
     from drake_quad.control.terminal import lqr
 
     config = mpc_config(variant, N)
@@ -512,7 +524,7 @@ def bench_case(sc: Scenario, variant: str, N: int, steps: int, repeats: int, *, 
     P = lqr(sc.model).P
     c_level = loop["level"] if variant == "set" else None
     contenders = make_contenders(sc, variant, N, P, c_level, with_cvxpy_rebuild=with_cvxpy_rebuild,
-                                 with_drake_osqp=with_drake_osqp)
+                                 with_drake_osqp=with_drake_osqp, with_cvxpy=with_cvxpy)
     records = {c.name: Record() for c in contenders}
     cvxpy_repeats = repeats if cvxpy_repeats is None else max(1, min(repeats, cvxpy_repeats))
     if mix_groups:
@@ -543,6 +555,7 @@ def bench_case(sc: Scenario, variant: str, N: int, steps: int, repeats: int, *, 
         for name, ts in rep_times.items():
             records[name].times.extend(ts)
             records[name].rep_medians.append(float(np.median(ts)))
+            records[name].by_repetition.append(ts)
 
     _log(f"[bench_mpc] N={N} {variant}: reference solves (cvxpy + Clarabel, tolerances 1e-10)")
     ref_u0, ref_used = reference_inputs(sc, states, N, P, 1.0, c_level)
@@ -556,6 +569,9 @@ def bench_case(sc: Scenario, variant: str, N: int, steps: int, repeats: int, *, 
     for name, rec in records.items():
         entry = _stats_ms(rec.times)
         entry["repetition_medians_ms"] = [m * 1e3 for m in rec.rep_medians]
+        # Each step's fastest repetition: what the step costs without the machine's other work.
+        fastest = 1e3 * np.min(rec.by_repetition, axis=0)
+        entry["robust_median_ms"], entry["robust_p95_ms"] = float(np.median(fastest)), float(np.percentile(fastest, 95))
         entry["statuses"] = rec.statuses
         entry.update(_accuracy(rec.u0, ref_u0, sc.u_range))
         out["contenders"][name] = entry
@@ -565,6 +581,8 @@ def bench_case(sc: Scenario, variant: str, N: int, steps: int, repeats: int, *, 
     if variant == "qp":
         out["ratio_to_osqp_floor"] = dq / cs["osqp_floor"]["median_ms"]
         out["overhead_over_daqp_floor_us"] = 1e3 * (dq - cs["daqp_floor"]["median_ms"])
+        out["robust_overhead_over_daqp_floor_us"] = 1e3 * (cs["drake_quad"]["robust_median_ms"]
+                                                           - cs["daqp_floor"]["robust_median_ms"])
         out["ratio_to_floor"] = out["ratio_to_osqp_floor"]
     else:
         out["ratio_to_floor"] = dq / cs["clarabel_floor"]["median_ms"]
@@ -572,9 +590,44 @@ def bench_case(sc: Scenario, variant: str, N: int, steps: int, repeats: int, *, 
     return out
 
 
+def numpy_condense(A, B, c, B_force, P_blocks, R_blocks) -> dict:
+    """The condensing of x_{k+1} = A_k x_k + B_k (u_k + δû) + c_k + B_force ŵ written plainly in
+    numpy (the reference the library's condensing is measured against): Γ, V = [Φ, S_d, s_c],
+    H = ΓᵀP̄Γ + R̄, F = ΓᵀP̄V and G = VᵀP̄V with the block-diagonal P̄, R̄ as dense matrices."""
+    import scipy.linalg
+
+    N, n, m = B.shape
+    Gamma, V = np.zeros((N * n, N * m)), np.zeros((N * n, n + B_force.shape[1] + m + 1))
+    previous = np.hstack([np.eye(n), np.zeros((n, V.shape[1] - n))])
+    for k in range(N):
+        rows = slice(k * n, (k + 1) * n)
+        V[rows] = A[k] @ previous + np.hstack([np.zeros((n, n)), B_force, B[k], c[k][:, None]])
+        if k:
+            Gamma[rows, :k * m] = A[k] @ Gamma[(k - 1) * n:k * n, :k * m]
+        Gamma[rows, k * m:(k + 1) * m] = B[k]
+        previous = V[rows]
+    P, R = scipy.linalg.block_diag(*P_blocks), scipy.linalg.block_diag(*R_blocks)
+    PG = P @ Gamma
+    return {"Gamma": Gamma, "V": V, "H": Gamma.T @ PG + R, "F": PG.T @ V, "G": V.T @ P @ V}
+
+
+def _perturbed_stage_models(model, N: int, rng):
+    A, B = np.asarray(model.A), np.asarray(model.B)
+    c = model.x_op - A @ model.x_op - B @ model.u_op
+    dA = STAGE_MODEL_PERTURBATION * rng.standard_normal((N, 12, 12)) * np.abs(A - np.eye(12)).max()
+    dB = STAGE_MODEL_PERTURBATION * rng.standard_normal((N, 12, 4)) * np.abs(B).max()
+    return A + dA * (A != 0), B + dB * (B != 0), np.tile(c, (N, 1))
+
+
 def bench_time_varying(sc: Scenario, N: int, steps: int, solver: str) -> dict:
     """Per-tick cost when every stage's model changes every tick (prediction_model: along_reference):
-    the hover model perturbed by a seeded relative STAGE_MODEL_PERTURBATION, a new draw each tick."""
+    the hover model perturbed by a seeded relative STAGE_MODEL_PERTURBATION, a new draw each tick.
+
+    With DAQP, each tick also times the library's re-condensing of that tick's models
+    (``update_models``, again) and ``numpy_condense`` on them, interleaved (order alternating),
+    on one BLAS thread for the reference's dense products."""
+    from threadpoolctl import threadpool_limits
+
     from drake_quad.control.mpc import MpcConfig, MpcController
     from drake_quad.model.stage_models import pack_stage_models
 
@@ -582,22 +635,33 @@ def bench_time_varying(sc: Scenario, N: int, steps: int, solver: str) -> dict:
     ctrl = MpcController(model, MpcConfig(horizon=N, terminal="cost", solver=solver, preview=True,
                                           prediction_model="along_reference"))
     rng = np.random.default_rng(11)
-    A, B = np.asarray(model.A), np.asarray(model.B)
-    c = model.x_op - A @ model.x_op - B @ model.u_op
     xs, us = np.tile(sc.x_ref, (N + 1, 1)), np.tile(sc.u_ref, (N + 1, 1))
-    x, prev, step_times, update_times = sc.x0.copy(), None, [], []
-    for _ in range(steps):
-        dA = STAGE_MODEL_PERTURBATION * rng.standard_normal((N, 12, 12)) * np.abs(A - np.eye(12)).max()
-        dB = STAGE_MODEL_PERTURBATION * rng.standard_normal((N, 12, 4)) * np.abs(B).max()
-        packed = pack_stage_models(A + dA * (A != 0), B + dB * (B != 0), np.tile(c, (N, 1)))
+    x, prev = sc.x0.copy(), None
+    times = {"step": [], "model_update": [], "library_condense": [], "numpy_condense": []}
+    condensed = getattr(ctrl.problem.backend, "condensed", None)
+    for t in range(steps):
+        A, B, c = _perturbed_stage_models(model, N, rng)
         t0 = CLOCK()
-        sol = ctrl.solve(x, xs, us, stage_model=packed, previous=prev)
-        step_times.append(CLOCK() - t0)
-        update_times.append(ctrl.problem.backend.last_update_time)
+        sol = ctrl.solve(x, xs, us, stage_model=pack_stage_models(A, B, c), previous=prev)
+        times["step"].append(CLOCK() - t0)
+        times["model_update"].append(ctrl.problem.backend.last_update_time)
+        if condensed is not None:
+            with threadpool_limits(limits=1, user_api="blas"):
+                for name in (("library_condense", "numpy_condense") if t % 2 else ("numpy_condense",
+                                                                                  "library_condense")):
+                    t0 = CLOCK()
+                    if name == "numpy_condense":
+                        numpy_condense(A, B, c, np.asarray(model.B_force), condensed.P_blocks, condensed.R_blocks)
+                    else:
+                        ctrl.problem.backend.update_models()
+                    times[name].append(CLOCK() - t0)
         prev, x = sol, model.step(x, sol.u)
-    return {"N": N, "solver": solver, "steps": steps, "step": _stats_ms(step_times),
-            "model_update": _stats_ms(update_times),
-            "final_position_error_m": float(np.linalg.norm(x[:3] - sc.x_ref[:3]))}
+    out = {"N": N, "solver": solver, "steps": steps,
+           "final_position_error_m": float(np.linalg.norm(x[:3] - sc.x_ref[:3]))}
+    out.update({name: _stats_ms(ts) for name, ts in times.items() if ts})
+    if condensed is not None:
+        out["condense_over_numpy"] = out["library_condense"]["median_ms"] / out["numpy_condense"]["median_ms"]
+    return out
 
 
 def bench_terminal_level(sc: Scenario, exact_calls: int, vertices_calls: int) -> dict:
@@ -666,8 +730,12 @@ def machine_info() -> dict:
     }
 
 
-def _targets(results: list, levels: dict) -> dict:
+def _targets(results: list, levels: dict, time_varying: list) -> dict:
     out = {}
+    for r in time_varying:
+        if "condense_over_numpy" in r:
+            ratio = r["condense_over_numpy"]
+            out[f"along_N{r['N']}_condense_over_numpy"] = {"value": ratio, "target": "<= 1", "met": ratio <= 1.0}
     for r in results:
         N = r["N"]
         if r["variant"] == "qp":
@@ -696,13 +764,15 @@ def _targets(results: list, levels: dict) -> dict:
 def run_benchmark(horizons=DEFAULT_HORIZONS, steps: int = DEFAULT_STEPS, repeats: int = DEFAULT_REPEATS,
                   variants=VARIANTS, level_calls: int = 1000, vertices_calls: int = 10,
                   with_cvxpy_rebuild: bool = True, with_drake_osqp: bool = True, mix_groups: bool = False,
-                  cvxpy_repeats: int | None = 1, time_varying_steps: int | None = None) -> dict:
+                  cvxpy_repeats: int | None = 1, time_varying_steps: int | None = None, with_cvxpy: bool = True,
+                  clock: str = "cpu") -> dict:
     """Run the whole benchmark; returns the JSON-able result (see the module docstring)."""
     for v_ in variants:
         if v_ not in VARIANTS:
             raise ValueError(f"variants: must be among {VARIANTS}; got {v_!r}")
     if steps < 1 or repeats < 1:
         raise ValueError("steps and repeats: must be >= 1")
+    set_clock(clock)
     sc = make_scenario()
     started = time.time()
     results = []
@@ -714,7 +784,7 @@ def run_benchmark(horizons=DEFAULT_HORIZONS, steps: int = DEFAULT_STEPS, repeats
             for variant in variants:
                 results.append(bench_case(sc, variant, int(N), steps, repeats, with_cvxpy_rebuild=with_cvxpy_rebuild,
                                           with_drake_osqp=with_drake_osqp, mix_groups=mix_groups,
-                                          cvxpy_repeats=cvxpy_repeats))
+                                          cvxpy_repeats=cvxpy_repeats, with_cvxpy=with_cvxpy))
         dpp = cvxpy_dpp(sc)
     tv_steps = time_varying_steps or steps
     time_varying = []
@@ -730,6 +800,8 @@ def run_benchmark(horizons=DEFAULT_HORIZONS, steps: int = DEFAULT_STEPS, repeats
         "machine": machine_info(),
         "settings": {
             "horizons": [int(N) for N in horizons], "variants": list(variants), "steps": steps, "repeats": repeats,
+            "clock": {"cpu": "CPU time of the thread (time.thread_time)", "wall": "time.perf_counter"}[clock],
+            "with_cvxpy": with_cvxpy,
             "cvxpy_repeats": repeats if cvxpy_repeats is None else max(1, min(repeats, cvxpy_repeats)),
             "osqp_floor": {"eps_abs": FLOOR_OSQP_EPS, "eps_rel": FLOOR_OSQP_EPS, "polishing": False,
                            "warm_starting": True},
@@ -747,7 +819,7 @@ def run_benchmark(horizons=DEFAULT_HORIZONS, steps: int = DEFAULT_STEPS, repeats
         "results": results,
         "time_varying": time_varying,
         "terminal_level": levels,
-        "targets": _targets(results, levels),
+        "targets": _targets(results, levels, time_varying),
     }
 
 
@@ -761,7 +833,8 @@ def format_table(report: dict) -> str:
     head = (f"{'N':>3} {'var':<3} | {'drake_quad µs':>15} | {'daqp_floor':>15} | {'osqp_floor':>15} | "
             f"{'step/osqp':>9} {'over µs':>8} {'p95/med':>7} | {'dq_osqp µs':>10} {'drake_osqp':>10} "
             f"{'cvxpy':>9} | max|Δu|/range")
-    lines = ["median and p95 per step (µs)", head, "-" * len(head)]
+    clock = report["settings"].get("clock", "")
+    lines = [f"median and p95 per step (µs; {clock})", head, "-" * len(head)]
     for r in report["results"]:
         c = r["contenders"]
         med = lambda n, c=c: f"{1e3 * c[n]['median_ms']:10.0f}" if n in c else f"{'-':>10}"  # noqa: E731
@@ -780,16 +853,31 @@ def format_table(report: dict) -> str:
     lines.append("step/osqp = drake_quad median / bare OSQP median; over = drake_quad median − bare DAQP median; "
                  "'!' = misses the 1e-4 accuracy or disagrees on feasibility.")
     for r in report["results"]:
+        if r["variant"] == "qp":
+            c = r["contenders"]
+            dq = c["drake_quad"]
+            lines.append(f"N={r['N']} qp, each step's fastest repetition: drake_quad "
+                         f"{1e3 * dq['robust_median_ms']:.1f} (p95 {1e3 * dq['robust_p95_ms']:.1f}), "
+                         f"daqp_floor {1e3 * c['daqp_floor']['robust_median_ms']:.1f} µs: over "
+                         f"{r['robust_overhead_over_daqp_floor_us']:.1f} µs")
+    for r in report["results"]:
         cl = r["closed_loop"]
         if cl["fallback_steps"] or cl["reference_infeasible_steps"]:
             lines.append(f"N={r['N']} {r['variant']}: {cl['fallback_steps']} drake_quad steps infeasible "
                          f"(fallback); reference infeasible on {cl['reference_infeasible_steps']}.")
     if report.get("time_varying"):
         lines += ["", "stage models changing every tick (along_reference): median per tick, µs",
-                  f"{'N':>3} {'solver':<6} | {'whole step':>10} {'model update':>12}"]
+                  f"{'N':>3} {'solver':<6} | {'whole step':>10} {'model update':>12} | {'re-condense':>11} "
+                  f"{'numpy':>8} {'ratio':>6}"]
         for r in report["time_varying"]:
-            lines.append(f"{r['N']:>3} {r['solver']:<6} | {1e3 * r['step']['median_ms']:10.0f} "
-                         f"{1e3 * r['model_update']['median_ms']:12.0f}")
+            line = (f"{r['N']:>3} {r['solver']:<6} | {1e3 * r['step']['median_ms']:10.0f} "
+                    f"{1e3 * r['model_update']['median_ms']:12.0f} |")
+            if "condense_over_numpy" in r:
+                line += (f" {1e3 * r['library_condense']['median_ms']:11.0f} "
+                         f"{1e3 * r['numpy_condense']['median_ms']:8.0f} {r['condense_over_numpy']:6.2f}")
+            lines.append(line)
+        lines.append("re-condense: the library's update_models; numpy: numpy_condense on the same models "
+                     "(model update: wall time)")
     lines.append("")
     for method, e in report["terminal_level"].items():
         lines.append(f"terminal_level_set {method:<8}: c = {e['c']:.6g}, median {e['median_ms']:.4f} ms, "
@@ -831,6 +919,9 @@ def main(argv=None) -> int:
     ap.add_argument("--smoke", action="store_true", help="tiny run: N=5, 20 steps, 1 repetition")
     ap.add_argument("--mix-groups", action="store_true",
                     help="interleave the cvxpy contenders with the fast ones (shows their cache pollution)")
+    ap.add_argument("--variants", nargs="+", choices=VARIANTS, default=None, help="qp and/or set (default both)")
+    ap.add_argument("--no-cvxpy", action="store_true", help="leave out the cvxpy contenders (the reference stays)")
+    ap.add_argument("--clock", choices=tuple(CLOCKS), default="cpu", help="cpu (default) or wall")
     ap.add_argument("--out", default=DEFAULT_OUT, help=f"JSON output (default {DEFAULT_OUT})")
     args = ap.parse_args(argv)
     if args.smoke:
@@ -844,7 +935,9 @@ def main(argv=None) -> int:
         # The file's lock is taken before the benchmark runs: a second benchmark writing the same
         # file is refused at once, not after minutes of timing.
         with output_file(args.out, what="benchmark", flag="--out") as tmp:
-            report = run_benchmark(mix_groups=args.mix_groups, cvxpy_repeats=args.cvxpy_repeats, **kw)
+            report = run_benchmark(mix_groups=args.mix_groups, cvxpy_repeats=args.cvxpy_repeats,
+                                   variants=tuple(args.variants or VARIANTS), with_cvxpy=not args.no_cvxpy,
+                                   clock=args.clock, **kw)
             report["settings"]["smoke"] = bool(args.smoke)
             print(format_table(report))
             _dump_json(report, tmp)

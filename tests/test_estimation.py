@@ -200,3 +200,36 @@ def test_ots_system_is_direct_feedthrough_with_stages():
     with pytest.raises(ValueError, match="input port 'y_ref'"):
         ots.GetInputPort("y_ref").FixValue(ctx, np.full(9, np.nan))
         ots.GetOutputPort("x_ref").Eval(ctx)
+
+
+@pytest.mark.parametrize("model", ["output", "input", "none"])
+def test_ots_system_selects_every_stage_at_once_as_the_selector_does_one_by_one(model, monkeypatch):
+    S = 11
+    ots = OptimalTargetSelection(MODEL, disturbance_model=model, stages=S)
+    ctx = ots.CreateDefaultContext()
+    rng = np.random.default_rng(4)
+    refs, d_hat = rng.uniform(-3, 3, (S, 3)), np.array([0.4, -0.3, 0.2])
+    ots.GetInputPort("y_ref").FixValue(ctx, refs.ravel())
+    ots.GetInputPort("d_hat").FixValue(ctx, d_hat)
+    calls = []
+    monkeypatch.setattr(ots.selector, "select", lambda *a: calls.append(a))
+    x_ref = ots.GetOutputPort("x_ref").Eval(ctx).reshape(S, 12)
+    u_ref = ots.GetOutputPort("u_ref").Eval(ctx).reshape(S, 4)
+    assert calls == [] and ots.GetOutputPort("status").Eval(ctx)[0] == OtsStatus.EXACT  # no stage needed the QP
+    monkeypatch.undo()
+    one_by_one = TargetSelector(MODEL, disturbance_model=model)
+    for k in range(S):
+        t = one_by_one.select(refs[k], d_hat)
+        np.testing.assert_allclose(x_ref[k], t.x_ref, rtol=1e-12, atol=1e-12)
+        np.testing.assert_allclose(u_ref[k], t.u_ref, rtol=1e-12, atol=1e-12)
+
+
+def test_ots_system_sends_only_the_stages_a_bound_excludes_to_the_qp():
+    ots = OptimalTargetSelection(MODEL, disturbance_model="input", stages=3)
+    ctx = ots.CreateDefaultContext()
+    ots.GetInputPort("y_ref").FixValue(ctx, np.tile([1.0, 1.0, 1.0], 3))
+    ots.GetInputPort("d_hat").FixValue(ctx, [3.0, 0.0, 0.0])  # needs θ = −0.47 rad: beyond 20°, every stage
+    x_ref = ots.GetOutputPort("x_ref").Eval(ctx).reshape(3, 12)
+    expected = TargetSelector(MODEL, disturbance_model="input").select([1.0, 1.0, 1.0], [3.0, 0.0, 0.0])
+    np.testing.assert_allclose(x_ref, np.tile(expected.x_ref, (3, 1)), atol=1e-9)
+    assert ots.GetOutputPort("status").Eval(ctx)[0] == OtsStatus.UNREACHABLE

@@ -345,3 +345,69 @@ def test_preview_with_moving_targets_matches_an_independent_solve():
     sol = controller.solve(x0, xs.ravel(), us.ravel())  # flat, as on the ports
     np.testing.assert_array_less(np.abs(sol.u - U.value[0]) / U_RANGE, 1e-4)
     assert sol.cost == pytest.approx(prob.value, rel=1e-4)
+
+
+def _rollout(x, inputs, w=np.zeros(3)):  # noqa: B008
+    plan = [np.asarray(x, float)]
+    for u in inputs:
+        plan.append(MODEL.step(plan[-1], u, w))
+    return np.array(plan)
+
+
+def test_the_plan_is_computed_when_read_and_stays_the_steps_own():
+    controller = MpcController(MODEL, MpcConfig(horizon=6, terminal="cost"))
+    x1, x2, w = start_near(TARGET, 0.2), start_near(TARGET, 0.3), np.array([0.3, -0.2, 0.1])
+    x1_value = x1.copy()
+    first = controller.solve(x1, TARGET, MODEL.u_op)
+    assert first._plan is None and first.theta is not None  # nothing built at the step
+    x1[:] = 0.0  # the caller's array is not what the plan is computed from
+    second = controller.solve(x2, TARGET, MODEL.u_op, disturbance_force=w)
+    np.testing.assert_array_equal(first.plan[0], x1_value)
+    np.testing.assert_allclose(first.plan, _rollout(first.plan[0], first.input_plan), rtol=1e-12, atol=1e-12)
+    np.testing.assert_allclose(second.plan, _rollout(x2, second.input_plan, w), rtol=1e-12, atol=1e-12)
+    assert first.plan is first.plan  # computed once
+
+
+def test_the_plan_port_is_computed_from_the_held_step():
+    controller = MpcController(MODEL, MpcConfig(horizon=5, terminal="cost", fault_injection_period=2))
+    context = controller.CreateDefaultContext()
+    x, w = start_near(TARGET, 0.2), np.array([0.2, 0.1, -0.1])
+    for name, value in (("state", x), ("x_ref", TARGET), ("u_ref", MODEL.u_op), ("disturbance_force", w)):
+        controller.GetInputPort(name).FixValue(context, value)
+    np.testing.assert_array_equal(controller.GetOutputPort("plan").Eval(context), np.tile(MODEL.x_op, 6))
+    simulator = Simulator(controller, context)
+    simulator.AdvanceTo(1e-9)  # an optimal step: its plan from the held θ and inputs
+    plan = controller.GetOutputPort("plan").Eval(simulator.get_context()).reshape(6, 12)
+    inputs = controller.GetOutputPort("input_plan").Eval(simulator.get_context()).reshape(5, 4)
+    np.testing.assert_allclose(plan, _rollout(x, inputs, w), rtol=1e-12, atol=1e-12)
+    simulator.AdvanceTo(MODEL.dt + 1e-9)  # an injected fault: the shifted plan's prediction, held as it is
+    ctx = simulator.get_context()
+    assert controller.GetOutputPort("fallback").Eval(ctx)[0] == Fallback.SHIFTED_PLAN
+    expected = controller._rollout(x, inputs[1:], TARGET[None].repeat(6, 0), MODEL.u_op[None].repeat(6, 0), w,
+                                   None)[0]
+    np.testing.assert_allclose(controller.GetOutputPort("plan").Eval(ctx).reshape(6, 12), expected, atol=1e-12)
+
+
+def test_a_step_keeps_no_array_but_what_its_solution_owns():
+    import tracemalloc
+
+    N = 8
+    controller = MpcController(MODEL, MpcConfig(horizon=N, terminal="cost"))
+    x = start_near(TARGET, 0.2)
+    kept = [controller.solve(x, TARGET, MODEL.u_op) for _ in range(5)]  # warm: every buffer exists
+    control = str(__import__("pathlib").Path(controller.problem.__module__.replace(".", "/")).parent)
+    numpy_domain = tracemalloc.DomainFilter(True, 389047)  # numpy reports its array data in this domain
+    tracemalloc.start()
+    try:
+        before = tracemalloc.take_snapshot().filter_traces([numpy_domain])
+        for _ in range(20):
+            x = MODEL.step(x, kept[-1].u)
+            kept.append(controller.solve(x, TARGET, MODEL.u_op))
+        after = tracemalloc.take_snapshot().filter_traces([numpy_domain])
+    finally:
+        tracemalloc.stop()
+    grown = sum(s.size_diff for s in after.compare_to(before, "filename") if control in s.traceback[0].filename)
+    # Per step: DAQP's solution vector (the input plan) and θ = [x_0, ŵ, δû, 1] (20 numbers), nothing else.
+    assert grown <= 20 * 8 * (N * 4 + 20)
+    backend = controller.problem.backend
+    assert backend._f.base is backend._buf and backend._lower.base is backend._buf

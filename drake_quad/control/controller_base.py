@@ -19,7 +19,7 @@ from drake_quad._systems import weak_calc
 from drake_quad.io import validation as v
 from drake_quad.model.linear_model import LinearModel
 
-__all__ = ["ControllerStep", "Fallback", "HeldController", "MpcStatus", "OUTPUT_PORTS"]
+__all__ = ["ControllerStep", "Fallback", "HeldController", "MpcStatus", "NO_FORCE", "OUTPUT_PORTS"]
 
 
 class MpcStatus(enum.IntEnum):
@@ -61,6 +61,8 @@ class ControllerStep(Protocol):
     theta: np.ndarray | None  # set when ``plan`` is computed from it (see HeldController._calc_plan)
 
 
+NO_FORCE = np.zeros(3)  # the disturbance_force of a step without one (read-only; the MPC tests for it by identity)
+NO_FORCE.setflags(write=False)
 OUTPUT_PORTS = ("u", "status", "fallback", "fallback_count", "solve_time", "cost", "plan", "input_plan")
 
 
@@ -208,8 +210,9 @@ class HeldController(LeafSystem):
         x = v.finite_port_value(name, "state", self._state_port.Eval(context))
         x_ref = self._xref_port.Eval(context)  # checked by _step when they change
         u_ref = self._uref_port.Eval(context)
-        w = self._force_port.Eval(context) if self._force_port.HasValue(context) else _NO_FORCE
-        w = v.finite_port_value(name, "disturbance_force", w)
+        w = NO_FORCE
+        if self._force_port.HasValue(context):
+            w = v.finite_port_value(name, "disturbance_force", self._force_port.Eval(context))
         du = None
         if self._input_disturbance_port.HasValue(context):
             du = v.finite_port_value(name, "input_disturbance", self._input_disturbance_port.Eval(context))
@@ -232,6 +235,3 @@ class HeldController(LeafSystem):
                            (self._count_idx, count), (self._time_idx, step.solve_time), (self._cost_idx, step.cost)):
             discrete_state.get_mutable_vector(idx).SetAtIndex(0, value)
 
-
-_NO_FORCE = np.zeros(3)
-_NO_FORCE.setflags(write=False)

@@ -19,14 +19,23 @@ from drake_quad.control.condensed_qp import FEASIBILITY_TOL, CondensedQp
 from drake_quad.control.controller_base import MpcStatus
 from drake_quad.control.mpc_step import QpOutcome
 from drake_quad.control.sparse_qp import compile_sparse_qp
+from drake_quad.control.well_posed import check_numbers, culprit
+from drake_quad.io.validation import ConfigError
 
 __all__ = ["DaqpBackend"]
 
 # DAQP's exit flags (daqp/include/constants.h)
 _DAQP_OPTIMAL, _DAQP_SOFT_OPTIMAL, _DAQP_INFEASIBLE = 1, 2, -1
+_DAQP_FLAGS = {-1: "infeasible", -2: "cycling", -3: "unbounded", -4: "iteration limit",
+               -5: "the Hessian is not positive definite to working precision", -6: "overdetermined start"}
 # OpenBLAS runs a matrix-vector product of fewer than 2304·4 entries on one thread
 # (interface/gemv.c); the map is applied in row blocks below that (docs/performance.md).
 _SINGLE_THREAD_GEMV = 2304 * 4
+
+
+def _outcome(fields: tuple) -> QpOutcome:
+    """QpOutcome(*fields) without NamedTuple's Python-level __new__ (once per step on the hot path)."""
+    return tuple.__new__(QpOutcome, fields)
 
 
 class DaqpBackend:
@@ -42,10 +51,11 @@ class DaqpBackend:
         problem.check_layout(sparse)
         self._daqp = daqp
         self.condensed = CondensedQp(problem, sparse)
+        c = self.condensed
+        check_numbers("the condensed QP (H, F, G)", (c.H, c.F, c.G), **problem.scales)
+        self._input_shape = (c.N, c.m)
         self._lazy_plans = not problem.time_varying  # the hover model's prediction never changes
-        self._theta = np.zeros(self.condensed.nv)
-        self._theta[-1] = 1.0
-        self._has_disturbance = False
+        self._theta = problem.theta  # the step's θ, written by the problem
         self._setup()
         self.last_update_time = 0.0
 
@@ -102,33 +112,31 @@ class DaqpBackend:
         self._M[-1, -1] = self._M_offset[-1] + r[-1] + k0
         self._ref_key = (xs, us, c.version)
 
-    def _fill(self, x0, xs, us, disturbance) -> float:
-        """Write θ and the step's vectors K θ; return the cost's constant."""
+    def _fill(self, xs, us) -> float:
+        """Write the step's vectors K θ into the buffer; return the cost's constant."""
         key = self._ref_key
         if xs is not key[0] or us is not key[1] or self.condensed.version != key[2]:
             self._set_references(xs, us)
         theta = self._theta
-        n = self.condensed.n
-        theta[:n] = x0
-        if disturbance is not None:
-            theta[n:-1] = disturbance
-            self._has_disturbance = True
-        elif self._has_disturbance:
-            theta[n:-1] = 0.0
-            self._has_disturbance = False
         for K, out in self._blocks:
-            np.dot(K, theta, out=out)
+            K.dot(theta, out=out)
         return theta.dot(self._h)
 
     def _setup(self) -> None:
         """A new DAQP workspace for the current condensed matrices (at hover at x_op)."""
         c, p = self.condensed, self.problem
         self._build_map()
-        self._fill(np.asarray(p.model.x_op, float), *p.stage_references(p.model.x_op, p.model.u_op), None)
+        theta = self._theta.copy()
+        self._theta[:-1] = 0.0  # the hover step at x_op: x_0 = x_op, no disturbance
+        self._theta[:c.n] = p.model.x_op
+        self._fill(*p.stage_references(p.model.x_op, p.model.u_op))
+        self._theta[...] = theta
         self._model = self._daqp.Model()
         flag, _ = self._model.setup(c.H, self._f, c.A_rows, self._upper, self._lower)
         if flag < 0:
-            raise RuntimeError(f"DaqpBackend: DAQP could not set up the condensed QP (exit flag {flag})")
+            field, phrase = culprit(**p.scales)
+            raise ConfigError(f"{field}: DAQP cannot set up the condensed QP with {phrase} (exit flag {flag}: "
+                              f"{_DAQP_FLAGS.get(flag, 'failed')}); bring {field} nearer its usual scale")
         self._model.settings = {"iter_limit": p.config.max_iterations}
         self._structure_changed = False
 
@@ -146,9 +154,10 @@ class DaqpBackend:
     # -- the step ---------------------------------------------------------------------------------
 
     def solve(self, x0, xs, us, disturbance) -> QpOutcome:
-        """One step: x0 (12,), references xs ((N+1)×12), us ((N+1)×4) (the same arrays while they
-        do not change), disturbance (7,) = [ŵ, δû] or None (zero)."""
-        constant = self._fill(x0, xs, us, disturbance)
+        """One step for the data the problem wrote into θ (x0 and disturbance are views of it, the
+        latter None when zero) and the references xs ((N+1)×12), us ((N+1)×4) (the same arrays
+        while they do not change)."""
+        constant = self._fill(xs, us)
         if self._free_bounds:  # a handful of rows: plain floats are cheaper than array reductions
             for value, (lo, hi) in zip(self._free.tolist(), self._free_bounds, strict=True):
                 if value < lo - FEASIBILITY_TOL or value > hi + FEASIBILITY_TOL:
@@ -164,13 +173,13 @@ class DaqpBackend:
         U, fval, flag, _ = model.solve()
         if flag == _DAQP_INFEASIBLE:
             return QpOutcome(MpcStatus.INFEASIBLE, None, None, math.nan, "DAQP: infeasible")
-        if (flag != _DAQP_OPTIMAL and flag != _DAQP_SOFT_OPTIMAL) or not math.isfinite(U.dot(U)):
-            return QpOutcome(MpcStatus.SOLVER_FAILED, None, None, math.nan, f"DAQP: exit flag {flag}")
         cost = fval + constant
-        input_plan = U.reshape(self.condensed.N, -1)
-        prediction = self.condensed.prediction
+        # ½UᵀHU + fᵀU with H positive definite is finite only when U is: one test for both.
+        if (flag != _DAQP_OPTIMAL and flag != _DAQP_SOFT_OPTIMAL) or not math.isfinite(cost):
+            return QpOutcome(MpcStatus.SOLVER_FAILED, None, None, math.nan, f"DAQP: exit flag {flag}")
+        input_plan = U.reshape(self._input_shape)
         if self._lazy_plans:
-            return QpOutcome(MpcStatus.OPTIMAL, None, input_plan, cost if cost > 0.0 else 0.0, "DAQP: optimal",
-                             self._theta.copy(), prediction)
-        return QpOutcome(MpcStatus.OPTIMAL, prediction.states(self._theta, U), input_plan,
+            return _outcome((MpcStatus.OPTIMAL, None, input_plan, cost if cost > 0.0 else 0.0, "DAQP: optimal",
+                             self._theta.copy(), self.condensed.prediction))
+        return QpOutcome(MpcStatus.OPTIMAL, self.condensed.prediction.states(self._theta, U), input_plan,
                          cost if cost > 0.0 else 0.0, "DAQP: optimal")

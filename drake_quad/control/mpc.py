@@ -16,7 +16,7 @@ import time
 import numpy as np
 
 from drake_quad.control.constraints import project_input
-from drake_quad.control.controller_base import Fallback, HeldController, MpcStatus
+from drake_quad.control.controller_base import NO_FORCE, Fallback, HeldController, MpcStatus
 from drake_quad.control.mpc_config import (
     CONIC_CAPABLE,
     DRAKE_SOLVERS,
@@ -49,10 +49,6 @@ __all__ = [
     "MpcSolution",
     "MpcStatus",
 ]
-
-
-_NO_FORCE = np.zeros(3)
-_NO_FORCE.setflags(write=False)
 
 
 class MpcInfeasibleError(RuntimeError):
@@ -146,7 +142,9 @@ class MpcController(HeldController):
         self.problem = MpcProblem(model, config)
         condensed = getattr(self.problem.backend, "condensed", None)
         self._plan_prediction = None if condensed is None else condensed.prediction
-        self._box = (model.u_lower.tolist(), model.u_upper.tolist()) if config.input_constraints == "box" else None
+        self._box = None  # (lower, upper) of each input, interleaved, for the box of four inputs
+        if config.input_constraints == "box" and model.num_inputs == 4:
+            self._box = tuple(b for pair in zip(model.u_lower.tolist(), model.u_upper.tolist()) for b in pair)
         self._stage_model_port = None
         if config.prediction_model == "along_reference":
             self._stage_model_port = self.DeclareVectorInputPort(
@@ -176,7 +174,7 @@ class MpcController(HeldController):
                 counter of this controller's solves.
         """
         x = v.finite_port_value("MpcController", "state", x)
-        w = _NO_FORCE if disturbance_force is None else v.finite_port_value(
+        w = NO_FORCE if disturbance_force is None else v.finite_port_value(
             "MpcController", "disturbance_force", disturbance_force)
         du = None if input_disturbance is None else v.finite_port_value(
             "MpcController", "input_disturbance", input_disturbance)
@@ -235,11 +233,10 @@ class MpcController(HeldController):
 
     def _applied(self, u0: np.ndarray) -> np.ndarray:
         """u_0 itself when it is inside the input box (the solver's own bounds), else its projection onto 𝕌."""
-        if self._box is not None:
-            for value, lo, hi in zip(u0.tolist(), *self._box):
-                if value < lo or value > hi:
-                    break
-            else:
+        box = self._box
+        if box is not None:  # four floats compared in Python: cheaper than any array test
+            a, b, c, d = u0.tolist()
+            if box[0] <= a <= box[1] and box[2] <= b <= box[3] and box[4] <= c <= box[5] and box[6] <= d <= box[7]:
                 return u0
         return project_input(self.model, u0, self.config.input_constraints)
 

@@ -34,13 +34,16 @@ from pydrake.solvers import MathematicalProgram
 
 from drake_quad.control.condensed_qp import CondensedQp
 from drake_quad.control.constraints import input_polytope, state_polytope
+from drake_quad.control.controller_base import NO_FORCE
 from drake_quad.control.mpc_backends import make_backend
 from drake_quad.control.mpc_config import MpcConfig
 from drake_quad.control.mpc_step import QpOutcome, StepData
 from drake_quad.control.sparse_qp import SparseQp, compile_sparse_qp
 from drake_quad.control.terminal import exact_level, lqr, vertices_level
+from drake_quad.control.well_posed import check_numbers
 from drake_quad.io import validation as v
 from drake_quad.io import work_limits as limits
+from drake_quad.io.validation import ConfigError
 from drake_quad.model.linear_model import LinearModel
 
 __all__ = ["MpcProblem", "QpData"]
@@ -93,18 +96,29 @@ class MpcProblem:
         self._has_terminal_set = config.has_terminal_set
 
         self._build_program()
+        qp = compile_sparse_qp(self._prog)
+        check_numbers("the MPC's QP (its costs and dynamics)", (qp.P.data, qp.q, qp.A.data), **self.scales)
         self._step: StepData | None = None  # built from the buffers below when asked (last_step)
         self._recorded = None
-        self._x0 = np.zeros(n)
-        self._disturbance = np.zeros(self._B_force.shape[1] + m)
+        # θ = [x_0, ŵ, δû, 1]: the step's data in one buffer (the condensed back end's affine map reads it)
+        self.theta = np.zeros(n + self._B_force.shape[1] + m + 1)
+        self.theta[-1] = 1.0
+        self._x0, self._disturbance = self.theta[:n], self.theta[n:-1]
+        self._disturbed = False
         self.last_level = np.nan
         self._synced = {}  # what sync_program last wrote into the bindings
         self._models_version = 0
         self._synced_models_version = 0
         self._level_key, self._level = None, np.nan
-        self._stage_key, self._stage_refs = None, None
+        self._stage_key, self._stage_refs = (None, None), None
         self.num_solves = 0
         self.backend = make_backend(config.resolved_solver, self)
+
+    @property
+    def scales(self) -> dict:
+        """The weights, β and the model's dt, for ``well_posed``'s messages."""
+        cfg = self.config
+        return dict(Q=cfg.Q, R=cfg.R, beta=cfg.beta if cfg.has_terminal_cost else None, dt=self.model.dt)
 
     # -- the program ------------------------------------------------------------------
 
@@ -143,7 +157,12 @@ class MpcProblem:
                 self.x_vars[1:, bounded].ravel())
         self.terminal_set = None
         if config.has_terminal_set:
-            self._cone_A = np.vstack([np.zeros((1, n)), self.lqr.P_cholesky.T])
+            try:
+                L = self.lqr.P_cholesky
+            except np.linalg.LinAlgError:
+                raise ConfigError("Q: the terminal set needs the DARE's P positive definite; with this state weight "
+                                  "it is not (weight every state, or use terminal 'cost')") from None
+            self._cone_A = np.vstack([np.zeros((1, n)), L.T])
             self.terminal_set = prog.AddLorentzConeConstraint(self._cone_A, np.zeros(n + 1), self.x_vars[N])
 
     def _dynamics_matrix(self, k: int) -> np.ndarray:
@@ -213,9 +232,15 @@ class MpcProblem:
         flat (as on the ports) or stacked (stage N's pair is the centre of the terminal
         set; its input is not applied). The same (read-only) arrays are returned while the
         values do not change; new values are checked to be finite (ValueError naming the port)."""
+        # Equal bytes are equal values (a float array of another length or type differs): the cheap test
+        # on the hot path, where the references are float arrays that seldom change.
+        if type(x_ref) is np.ndarray and type(u_ref) is np.ndarray:
+            key = self._stage_key
+            if x_ref.tobytes() == key[0] and u_ref.tobytes() == key[1]:
+                return self._stage_refs
         x_ref = np.asarray(x_ref, float)
         u_ref = np.asarray(u_ref, float)
-        key = (x_ref.shape, x_ref.tobytes(), u_ref.shape, u_ref.tobytes())
+        key = (x_ref.tobytes(), u_ref.tobytes())
         if key == self._stage_key:
             return self._stage_refs
         N = self.horizon
@@ -259,26 +284,29 @@ class MpcProblem:
                         c_stages=self.c_stages, B_force=self._B_force, B_stages=self.B_stages)
 
     def _record(self, x, xs, us, w, du) -> np.ndarray | None:
-        """Keep the step's data in the problem's own buffers; return [ŵ, δû] (None when zero)."""
+        """Write the step's data into θ; return [ŵ, δû] (a view of θ), or None when both are zero."""
         self._x0[...] = x
         self._recorded, self._step = (xs, us), None
-        self.last_level = self.terminal_level(xs[self.horizon], us[self.horizon]) if self._has_terminal_set \
-            else np.nan
+        if self._has_terminal_set:
+            self.last_level = self.terminal_level(xs[self.horizon], us[self.horizon])
         d = self._disturbance
-        if du is None:
-            if not w.dot(w):
+        if du is None and w is NO_FORCE:
+            if self._disturbed:
                 d[...] = 0.0
-                return None
+                self._disturbed = False
+            return None
+        d[:3] = w
+        if du is None:
             d[3:] = 0.0
         else:
             d[3:] = du
-        d[:3] = w
+        self._disturbed = True
         return d
 
     def solve(self, x, xs, us, w, du=None) -> QpOutcome:
         """One step from the measured x (12,) for the per-stage references xs, us (see
-        ``stage_references``), the force estimate ŵ (3,), N, and the input-disturbance
-        estimate δû (4,; None: zero)."""
+        ``stage_references``), the force estimate ŵ (3,), N (``NO_FORCE``: none), and the
+        input-disturbance estimate δû (4,; None: zero)."""
         disturbance = self._record(x, xs, us, w, du)
         self.num_solves += 1
         return self.backend.solve(self._x0, xs, us, disturbance)

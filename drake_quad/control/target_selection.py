@@ -87,7 +87,24 @@ class TargetSelector:
         self._G = np.block([[xs.G, np.zeros((xs.G.shape[0], m))], [np.zeros((us.G.shape[0], n)), us.G]])
         self._h = np.concatenate([xs.h - xs.G @ model.x_op, us.h - us.G @ model.u_op])
         self._build_programs(n, m)
+        self._build_affine_map()
         self._memo_key, self._memo = None, None
+
+    def _build_affine_map(self) -> None:
+        """The least-norm steady state as an affine map: z = y·Kyᵀ + d̂·Kdᵀ + z0 (rows of stages)."""
+        n = self.model.num_states
+        C, x_op = np.asarray(self.model.C), np.asarray(self.model.x_op)
+        Ky = self._M_pinv[:, n:]  # z = M⁺b with b = [B_d d̂; y − C x_op − d_y]
+        if self.disturbance_model == "output":
+            Kd = -Ky
+        elif self.disturbance_model == "input":
+            Kd = self._M_pinv[:, :n] @ np.asarray(self.model.B_force)
+        else:
+            Kd = np.zeros_like(Ky)
+        self.Ky_T, self.Kd_T = np.ascontiguousarray(Ky.T), np.ascontiguousarray(Kd.T)
+        self.z0 = -Ky @ (C @ x_op)
+        self.G_T = np.ascontiguousarray(self._G.T)
+        self.h_tolerance = self._h + 1e-12  # a least-norm z with G z ≤ this is the QP's optimum
 
     def _build_programs(self, n, m):
         nz = n + m
@@ -206,7 +223,12 @@ class OptimalTargetSelection(LeafSystem):
         self.selector = TargetSelector(model, disturbance_model=disturbance_model,
                                        input_constraints=input_constraints, strict=strict)
         n, m = model.num_states, model.num_inputs
-        self._key = None
+        self._key = (None, None)
+        S = self.stages
+        self._Z, self._z_offset = np.zeros((S, n + m)), np.zeros(n + m)  # the targets as deviations from hover
+        self._rows = np.zeros((S, len(self.selector.h_tolerance)))
+        self._violated = np.zeros(self._rows.shape, dtype=bool)
+        self._x_ref, self._u_ref = np.zeros((S, n)), np.zeros((S, m))
         self._yref = self.DeclareVectorInputPort("y_ref", 3 * self.stages)
         self._dhat = self.DeclareVectorInputPort("d_hat", 3)
         self.DeclareVectorOutputPort("x_ref", n * self.stages, weak_calc(self._calc_x_ref))
@@ -239,11 +261,37 @@ class OptimalTargetSelection(LeafSystem):
 
     def _targets(self, context):
         y_ref = self._yref.Eval(context)
-        d_hat = self._dhat.Eval(context) if self._dhat.HasValue(context) else np.zeros(3)
-        key = (y_ref.tobytes(), d_hat.tobytes())
-        if key != self._key:  # the three outputs share one selection per tick
-            targets = [self.selector.select(y, d_hat) for y in y_ref.reshape(self.stages, 3)]
-            self._value = (np.concatenate([t.x_ref for t in targets]), np.concatenate([t.u_ref for t in targets]),
-                           float(max(t.status for t in targets)))
-            self._key = key
+        d_hat = self._dhat.Eval(context) if self._dhat.HasValue(context) else _NO_ESTIMATE
+        key = self._key
+        if y_ref.tobytes() == key[0] and d_hat.tobytes() == key[1]:  # the three outputs share one selection
+            return self._value
+        y_ref = v.finite_port_value("OptimalTargetSelection", "y_ref", y_ref)
+        d_hat = v.finite_port_value("OptimalTargetSelection", "d_hat", d_hat)
+        self._select(y_ref, d_hat)
+        self._key = (y_ref.tobytes(), d_hat.tobytes())
         return self._value
+
+    def _select(self, y_ref, d_hat) -> None:
+        """Every stage's target into the buffers: the least-norm steady states of all stages in three
+        products; the few a bound excludes through ``TargetSelector.select``."""
+        sel, Z, n = self.selector, self._Z, self.selector.model.num_states
+        np.dot(d_hat, sel.Kd_T, out=self._z_offset)
+        self._z_offset += sel.z0
+        np.dot(y_ref.reshape(self.stages, 3), sel.Ky_T, out=Z)
+        Z += self._z_offset
+        np.dot(Z, sel.G_T, out=self._rows)
+        np.greater(self._rows, sel.h_tolerance, out=self._violated)
+        status = OtsStatus.EXACT
+        if not sel.fast_path or self._violated.any():
+            stages = range(self.stages) if not sel.fast_path else np.flatnonzero(self._violated.any(axis=1))
+            for k in stages:
+                t = sel.select(y_ref[3 * k:3 * k + 3], d_hat)
+                Z[k, :n], Z[k, n:] = t.x_ref - sel.model.x_op, t.u_ref - sel.model.u_op
+                status = max(status, t.status)
+        np.add(Z[:, :n], sel.model.x_op, out=self._x_ref)
+        np.add(Z[:, n:], sel.model.u_op, out=self._u_ref)
+        self._value = (self._x_ref.ravel(), self._u_ref.ravel(), float(status))
+
+
+_NO_ESTIMATE = np.zeros(3)
+_NO_ESTIMATE.setflags(write=False)

@@ -26,6 +26,8 @@ from pydrake.math import DiscreteAlgebraicRiccatiEquation
 
 from drake_quad.control.constraints import INPUT_CONSTRAINTS, Polytope, input_polytope, state_polytope
 from drake_quad.control.weights import DEFAULT_Q_WEIGHT, DEFAULT_R_WEIGHT, weight_matrix
+from drake_quad.control.well_posed import check_dare, check_numbers, culprit
+from drake_quad.io.validation import ConfigError
 from drake_quad.model.linear_model import LinearModel
 
 __all__ = [
@@ -64,13 +66,26 @@ class Lqr:
 
 
 def lqr(model: LinearModel, Q=None, R=None) -> Lqr:
-    """Solve the DARE of (A, B, Q, R) with Drake; Q, R default to the paper's."""
+    """Solve the DARE of (A, B, Q, R) with Drake; Q, R default to the paper's.
+
+    Raises:
+        ConfigError: naming Q, R, the model or its dt when the DARE has no stabilizing solution
+            ((A, Q) not detectable, (A, B) not stabilizable) or its solution cannot be used (not
+            finite, or beyond ``well_posed.MAX_MAGNITUDE``).
+    """
     Q = weight_matrix("Q", Q, model.num_states, default=DEFAULT_Q_WEIGHT, definite=False)
     R = weight_matrix("R", R, model.num_inputs, default=DEFAULT_R_WEIGHT, definite=True)
     A, B = np.asarray(model.A), np.asarray(model.B)
-    P = DiscreteAlgebraicRiccatiEquation(A, B, Q, R)
+    check_dare(A, B, Q, R, dt=model.dt)
+    try:
+        P = DiscreteAlgebraicRiccatiEquation(A, B, Q, R)
+    except (SystemExit, RuntimeError) as e:  # a Drake assertion arrives as SystemExit
+        field, phrase = culprit(Q=Q, R=R, dt=model.dt)
+        raise ConfigError(f"{field}: Drake's DARE could not be solved with {phrase} ({e})") from None
     P = 0.5 * (P + P.T)
-    K = -np.linalg.solve(R + B.T @ P @ B, B.T @ P @ A)
+    with np.errstate(all="ignore"):
+        K = -np.linalg.solve(R + B.T @ P @ B, B.T @ P @ A)
+    check_numbers("the DARE's solution (the terminal cost P and the LQR gain K)", (P, K), Q=Q, R=R, dt=model.dt)
     return Lqr(P=P, K=K, A_K=A + B @ K)
 
 
