@@ -411,3 +411,21 @@ def test_a_step_keeps_no_array_but_what_its_solution_owns():
     assert grown <= 20 * 8 * (N * 4 + 20)
     backend = controller.problem.backend
     assert backend._f.base is backend._buf and backend._lower.base is backend._buf
+
+
+def test_a_non_finite_state_is_named_and_leaves_the_workspace_intact():
+    controller = MpcController(MODEL, MpcConfig(horizon=6, terminal="cost"))
+    fresh = MpcController(MODEL, MpcConfig(horizon=6, terminal="cost"))
+    x = start_near(TARGET, 0.2)
+    controller.solve(x, TARGET, MODEL.u_op)
+    for bad in (np.inf, -np.inf, np.nan):
+        state = x.copy()
+        state[4] = bad
+        with pytest.raises(ValueError, match="MpcController: input port 'state' has a non-finite value"):
+            controller.solve(state, TARGET, MODEL.u_op)
+    huge = x.copy()
+    huge[0] = 1e200  # finite, but every product with it overflows: a failed step, not an error
+    sol = controller.solve(huge, TARGET, MODEL.u_op)
+    assert sol.status == MpcStatus.SOLVER_FAILED and np.all(np.isfinite(sol.u))
+    np.testing.assert_allclose(controller.solve(x, TARGET, MODEL.u_op).u, fresh.solve(x, TARGET, MODEL.u_op).u,
+                               rtol=1e-12, atol=1e-12)

@@ -134,13 +134,21 @@ class HeldController(LeafSystem):
         self._count_idx = self.DeclareDiscreteState(np.zeros(1))
         self._time_idx = self.DeclareDiscreteState(np.zeros(1))
         self._cost_idx = self.DeclareDiscreteState(np.full(1, np.nan))
-        self._plan_idx = self.DeclareDiscreteState(np.tile(np.asarray(model.x_op, float), N + 1))
         self._uplan_idx = self.DeclareDiscreteState(np.tile(u0, N))
-        # θ = [x_0, ŵ, δû, 1] of the last step when its plan is left to ``_plan_prediction``
-        self._theta_idx = self.DeclareDiscreteState(np.zeros(n + np.shape(model.B_force)[1] + m + 1))
-        # [age of the stored input plan (N = none), number of steps so far, 1 if the plan is in θ]
-        self._book_idx = self.DeclareDiscreteState(np.array([float(N), 0.0, 0.0]))
+        # One group for what only this system reads, written once per update (each write through
+        # pydrake costs as much as a small numpy operation): HELD_FIELDS, then θ = [x_0, ŵ, δû, 1] of
+        # a step whose plan is left to ``_plan_prediction``, then the plan of a step that made its own.
+        nv = n + np.shape(model.B_force)[1] + m + 1
+        self._theta_part = slice(len(HELD_FIELDS), len(HELD_FIELDS) + nv)
+        self._plan_part = slice(self._theta_part.stop, self._theta_part.stop + n * (N + 1))
+        held = np.zeros(self._plan_part.stop)
+        held[:len(HELD_FIELDS)] = (N, 0.0, 0.0, initial_status, Fallback.NONE, 0.0)
+        held[self._plan_part] = np.tile(np.asarray(model.x_op, float), N + 1)
+        self._held_idx = self.DeclareDiscreteState(held)
+        self._held_scratch = held.copy()  # assembled here, then copied into the context's group
+        self._scalar = np.zeros(1)
         self._plan_prediction = None  # set by a subclass whose steps leave their plan to be computed
+        self.checks_state = False  # True in a subclass whose _step checks the state itself
         indices = (self._u_idx, self._status_idx, self._fallback_idx, self._count_idx, self._time_idx,
                    self._cost_idx, None, self._uplan_idx)
         for name, idx in zip(OUTPUT_PORTS, indices, strict=True):
@@ -195,19 +203,28 @@ class HeldController(LeafSystem):
     # -- the update -----------------------------------------------------------------
 
     def _calc_plan(self, context, output):
-        if context.get_discrete_state(self._book_idx).get_value()[2]:
-            theta = context.get_discrete_state(self._theta_idx).get_value()
+        held = context.get_discrete_state(self._held_idx).get_value()
+        if held[_LAZY]:
             inputs = context.get_discrete_state(self._uplan_idx).get_value()
-            output.SetFromVector(self._plan_prediction.states(theta, inputs).ravel())
+            output.SetFromVector(self._plan_prediction.states(held[self._theta_part], inputs).ravel())
         else:
-            output.SetFromVector(context.get_discrete_state(self._plan_idx).get_value())
+            output.SetFromVector(held[self._plan_part])
 
-    def _step(self, context, x, x_ref, u_ref, w, du, prev_input_plan, age: int, index: int) -> ControllerStep:
+    def _held_input_plan(self, context) -> np.ndarray:
+        """The input plan held in ``context`` (the previous step's), flat."""
+        return context.get_discrete_state(self._uplan_idx).get_value()
+
+    def _step(self, context, x, x_ref, u_ref, w, du, age: int, index: int) -> ControllerStep:
+        """One step from the (checked) state x, disturbance estimates w (``NO_FORCE``: none) and du
+        (None: none), and the references as read from their ports (unchecked); ``age``: of the held
+        input plan (``_held_input_plan``), ``index``: of this step."""
         raise NotImplementedError
 
     def _update(self, context, discrete_state):
         name = type(self).__name__
-        x = v.finite_port_value(name, "state", self._state_port.Eval(context))
+        x = self._state_port.Eval(context)
+        if not self.checks_state:
+            x = v.finite_port_value(name, "state", x)
         x_ref = self._xref_port.Eval(context)  # checked by _step when they change
         u_ref = self._uref_port.Eval(context)
         w = NO_FORCE
@@ -216,22 +233,32 @@ class HeldController(LeafSystem):
         du = None
         if self._input_disturbance_port.HasValue(context):
             du = v.finite_port_value(name, "input_disturbance", self._input_disturbance_port.Eval(context))
-        age, index, _ = context.get_discrete_state(self._book_idx).get_value()
-        prev = context.get_discrete_state(self._uplan_idx).get_value()
-        step = self._step(context, x, x_ref, u_ref, w, du, prev, int(age), int(index))
-        count = context.get_discrete_state(self._count_idx).get_value()[0] + (step.fallback != Fallback.NONE)
-        theta = getattr(step, "theta", None)
-        book = discrete_state.get_mutable_vector(self._book_idx)
-        book.SetAtIndex(0, float(step.plan_age))
-        book.SetAtIndex(1, index + 1.0)
-        book.SetAtIndex(2, 0.0 if theta is None else 1.0)
+        age, index, _, status, fallback, count = context.get_discrete_state(self._held_idx).get_value()[
+            :len(HELD_FIELDS)].tolist()
+        step = self._step(context, x, x_ref, u_ref, w, du, int(age), int(index))
+        theta = step.theta
+        held = self._held_scratch
+        if step.fallback:
+            count += 1.0
+        held[:len(HELD_FIELDS)] = (step.plan_age, index + 1.0, theta is not None, step.status, step.fallback, count)
         if theta is None:
-            discrete_state.get_mutable_vector(self._plan_idx).SetFromVector(step.plan.ravel())
+            held[self._plan_part] = step.plan.ravel()
         else:
-            discrete_state.get_mutable_vector(self._theta_idx).SetFromVector(theta)
-        discrete_state.get_mutable_vector(self._u_idx).SetFromVector(step.u)
-        discrete_state.get_mutable_vector(self._uplan_idx).SetFromVector(step.input_plan.ravel())
-        for idx, value in ((self._status_idx, float(step.status)), (self._fallback_idx, float(step.fallback)),
-                           (self._count_idx, count), (self._time_idx, step.solve_time), (self._cost_idx, step.cost)):
-            discrete_state.get_mutable_vector(idx).SetAtIndex(0, value)
+            held[self._theta_part] = theta
+        # The discrete state arrives holding the current values: write only what changed.
+        discrete_state.set_value(self._held_idx, held)
+        discrete_state.set_value(self._u_idx, step.u)
+        discrete_state.set_value(self._uplan_idx, step.input_plan.ravel())
+        scalar = self._scalar
+        for idx, value, changed in ((self._status_idx, step.status, step.status != status),
+                                    (self._fallback_idx, step.fallback, step.fallback != fallback),
+                                    (self._count_idx, count, step.fallback != Fallback.NONE),
+                                    (self._time_idx, step.solve_time, True), (self._cost_idx, step.cost, True)):
+            if changed:
+                scalar[0] = value
+                discrete_state.set_value(idx, scalar)
 
+
+# The first entries of the held group (HeldController._held_idx).
+HELD_FIELDS = ("age", "index", "lazy", "status", "fallback", "count")
+_LAZY = HELD_FIELDS.index("lazy")

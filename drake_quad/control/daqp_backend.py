@@ -17,7 +17,7 @@ import numpy as np
 
 from drake_quad.control.condensed_qp import FEASIBILITY_TOL, CondensedQp
 from drake_quad.control.controller_base import MpcStatus
-from drake_quad.control.mpc_step import QpOutcome
+from drake_quad.control.mpc_step import NON_FINITE_DATA, QpOutcome
 from drake_quad.control.sparse_qp import compile_sparse_qp
 from drake_quad.control.well_posed import check_numbers, culprit
 from drake_quad.io.validation import ConfigError
@@ -158,6 +158,8 @@ class DaqpBackend:
         latter None when zero) and the references xs ((N+1)×12), us ((N+1)×4) (the same arrays
         while they do not change)."""
         constant = self._fill(xs, us)
+        if not math.isfinite(constant):  # θ is not finite (θᵀMθ is, for every finite θ short of overflow)
+            return QpOutcome(MpcStatus.SOLVER_FAILED, None, None, math.nan, NON_FINITE_DATA)
         if self._free_bounds:  # a handful of rows: plain floats are cheaper than array reductions
             for value, (lo, hi) in zip(self._free.tolist(), self._free_bounds, strict=True):
                 if value < lo - FEASIBILITY_TOL or value > hi + FEASIBILITY_TOL:

@@ -87,7 +87,7 @@ class LqrController(HeldController):
             "LqrController", "input_disturbance", input_disturbance)
         return self._law(x, x_ref, u_ref, w, du)
 
-    def _step(self, context, x, x_ref, u_ref, w, du, prev_input_plan, age, index) -> LqrStep:
+    def _step(self, context, x, x_ref, u_ref, w, du, age, index) -> LqrStep:
         x_ref = v.finite_port_value("LqrController", "x_ref", x_ref)
         u_ref = v.finite_port_value("LqrController", "u_ref", u_ref)
         return self._law(x, x_ref, u_ref, w, du)

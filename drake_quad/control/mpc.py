@@ -28,10 +28,13 @@ from drake_quad.control.mpc_config import (
     MpcConfig,
 )
 from drake_quad.control.mpc_problem import MpcProblem
+from drake_quad.control.mpc_step import NON_FINITE_DATA
 from drake_quad.io import validation as v
 from drake_quad.model.dynamics import STATE_LABELS
 from drake_quad.model.linear_model import LinearModel
 from drake_quad.model.stage_models import stage_model_size, unpack_stage_models
+
+_ndarray = np.ndarray
 
 __all__ = [
     "CONIC_CAPABLE",
@@ -142,6 +145,9 @@ class MpcController(HeldController):
         self.problem = MpcProblem(model, config)
         condensed = getattr(self.problem.backend, "condensed", None)
         self._plan_prediction = None if condensed is None else condensed.prediction
+        # DAQP's step tests θ = [x, ŵ, δû, 1] for finiteness itself (its cost's constant is a quadratic form
+        # of θ): the state port is then checked only when that test fails.
+        self.checks_state = condensed is not None
         self._box = None  # (lower, upper) of each input, interleaved, for the box of four inputs
         if config.input_constraints == "box" and model.num_inputs == 4:
             self._box = tuple(b for pair in zip(model.u_lower.tolist(), model.u_upper.tolist()) for b in pair)
@@ -173,7 +179,6 @@ class MpcController(HeldController):
             solve_index: index of this solve (for fault injection); default: a
                 counter of this controller's solves.
         """
-        x = v.finite_port_value("MpcController", "state", x)
         w = NO_FORCE if disturbance_force is None else v.finite_port_value(
             "MpcController", "disturbance_force", disturbance_force)
         du = None if input_disturbance is None else v.finite_port_value(
@@ -193,24 +198,31 @@ class MpcController(HeldController):
         A, B, c = unpack_stage_models(packed, self.config.horizon, self.model.num_states, self.model.num_inputs)
         self.problem.set_stage_models(A, B, c)
 
-    def _step(self, context, x, x_ref, u_ref, w, du, prev_input_plan, age: int, index: int) -> MpcSolution:
+    def _step(self, context, x, x_ref, u_ref, w, du, age: int, index: int) -> MpcSolution:
         if self._stage_model_port is not None:
             self._set_stage_model(v.finite_port_value(
                 "MpcController", "stage_model", self._stage_model_port.Eval(context)))
-        return self._solve(x, x_ref, u_ref, w, du, prev_input_plan, age, index)
+        return self._solve(x, x_ref, u_ref, w, du, lambda: self._held_input_plan(context), age, index)
 
-    def _solve(self, x, x_ref, u_ref, w, du, prev_input_plan, age: int, index: int) -> MpcSolution:
+    def _solve(self, x, x_ref, u_ref, w, du, previous, age: int, index: int) -> MpcSolution:
+        """The step; ``previous``: the last input plan, None, or a function returning it (read only on a
+        fallback)."""
         start = time.perf_counter()
         cfg, problem = self.config, self.problem
         xs, us = problem.stage_references(x_ref, u_ref)
+        if type(x) is not _ndarray or not self.checks_state:
+            x = v.finite_port_value("MpcController", "state", x)
         period = cfg.fault_injection_period
         if period and (index + 1) % period == 0:
+            v.finite_port_value("MpcController", "state", x)
             problem.num_solves += 1
             problem.record_step(x, xs, us, w, du)
             status, detail, level = MpcStatus.SOLVER_FAILED, "injected fault", problem.last_level
         else:
             outcome = problem.solve(x, xs, us, w, du)
             status, detail, level = outcome.status, outcome.detail, problem.last_level
+            if detail is NON_FINITE_DATA:  # the back end found θ non-finite: x, or values that overflow
+                v.finite_port_value("MpcController", "state", x)
             if status <= MpcStatus.INACCURATE and outcome.input_plan is not None:
                 return MpcSolution(self._applied(outcome.input_plan[0]), outcome.plan, outcome.input_plan,
                                    outcome.cost, status, Fallback.NONE, time.perf_counter() - start, level, 0, detail,
@@ -218,6 +230,7 @@ class MpcController(HeldController):
         if cfg.fallback == "strict":
             raise MpcInfeasibleError(self.diagnose(x, xs, us, status, detail))
         N = cfg.horizon
+        prev_input_plan = previous() if callable(previous) else previous
         if cfg.fallback == "shift_then_lqr" and prev_input_plan is not None and age + 1 < N:
             age += 1
             inputs = np.asarray(prev_input_plan, float).reshape(N, 4)[age:]

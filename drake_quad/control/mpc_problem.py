@@ -48,6 +48,8 @@ from drake_quad.model.linear_model import LinearModel
 
 __all__ = ["MpcProblem", "QpData"]
 
+_ndarray = np.ndarray
+
 
 @dataclass(frozen=True, eq=False)
 class QpData:
@@ -234,7 +236,7 @@ class MpcProblem:
         values do not change; new values are checked to be finite (ValueError naming the port)."""
         # Equal bytes are equal values (a float array of another length or type differs): the cheap test
         # on the hot path, where the references are float arrays that seldom change.
-        if type(x_ref) is np.ndarray and type(u_ref) is np.ndarray:
+        if type(x_ref) is _ndarray and type(u_ref) is _ndarray:
             key = self._stage_key
             if x_ref.tobytes() == key[0] and u_ref.tobytes() == key[1]:
                 return self._stage_refs

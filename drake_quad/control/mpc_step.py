@@ -7,7 +7,9 @@ from typing import NamedTuple
 
 import numpy as np
 
-__all__ = ["QpOutcome", "StepData"]
+__all__ = ["NON_FINITE_DATA", "QpOutcome", "StepData"]
+
+NON_FINITE_DATA = "the step's data is not finite"  # QpOutcome.detail of a back end that found it so
 
 
 @dataclass(eq=False, slots=True)
