@@ -15,7 +15,10 @@ that sequence is replayed to every contender, so that all of them solve identica
 problems. Contenders (all set up before the clock starts):
 
 * ``drake_quad``: ``MpcController.solve``, the whole step as the diagram calls it
-  (validation, the solve, the plan, the cost, the projection onto 𝕌);
+  (validation, the solve, the cost, the projection onto 𝕌; the predicted state plan is
+  computed when read, which this contender does not do);
+* ``drake_quad_plan`` (``qp``): the same, reading ``MpcSolution.plan`` too (what a step costs
+  when its plan is logged or drawn);
 * ``drake_quad_osqp`` (``qp``): the same with ``solver: osqp`` (the persistent OSQP
   workspace compiled from the program);
 * ``osqp_floor`` (``qp``): a bare ``osqp`` workspace on ``MpcProblem.qp_data().sparse``,
@@ -245,10 +248,10 @@ class CvxpyMpc:
 
 
 class DrakeQuad:
-    """``MpcController.solve``: the whole step."""
+    """``MpcController.solve``: the whole step (and, with ``read_plan``, its state plan)."""
 
-    def __init__(self, name, sc, config):
-        self.name, self.sc, self.config = name, sc, config
+    def __init__(self, name, sc, config, read_plan=False):
+        self.name, self.sc, self.config, self.read_plan = name, sc, config, read_plan
 
     def reset(self):
         from drake_quad.control.mpc import MpcController
@@ -259,6 +262,8 @@ class DrakeQuad:
         sc = self.sc
         t0 = CLOCK()
         sol = self.ctrl.solve(x, sc.x_ref, sc.u_ref, previous=self.prev)
+        if self.read_plan:
+            sol.plan  # noqa: B018 (read: computed now)
         dt = CLOCK() - t0
         self.prev = sol
         ok = int(sol.fallback) == 0
@@ -491,7 +496,7 @@ def reference_inputs(sc, states, N, P, beta, c_level) -> tuple[list, dict]:
 # The benchmark
 # ----------------------------------------------------------------------------
 
-FAST = ("drake_quad", "osqp_floor", "daqp_floor", "clarabel_floor", "drake_quad_osqp")
+FAST = ("drake_quad", "drake_quad_plan", "osqp_floor", "daqp_floor", "clarabel_floor", "drake_quad_osqp")
 GROUP_OF = {**{name: 0 for name in FAST}, "drake_osqp": 1, "cvxpy": 2, "cvxpy_rebuild": 2}
 
 
@@ -499,7 +504,8 @@ def make_contenders(sc, variant, N, P, c_level, *, with_cvxpy_rebuild=True, with
     config = mpc_config(variant, N)
     contenders = [DrakeQuad("drake_quad", sc, config)]
     if variant == "qp":
-        contenders += [OsqpFloor(sc, config), DaqpFloor(sc, config),
+        contenders += [DrakeQuad("drake_quad_plan", sc, config, read_plan=True), OsqpFloor(sc, config),
+                       DaqpFloor(sc, config),
                        DrakeQuad("drake_quad_osqp", sc, mpc_config(variant, N, "osqp"))]
         if with_drake_osqp:
             contenders.append(DrakeQuad("drake_osqp", sc, mpc_config(variant, N, "drake_osqp")))
@@ -855,8 +861,9 @@ def format_table(report: dict) -> str:
     for r in report["results"]:
         if r["variant"] == "qp":
             c = r["contenders"]
-            dq = c["drake_quad"]
-            lines.append(f"N={r['N']} qp, each step's fastest repetition: drake_quad "
+            dq, plan = c["drake_quad"], c["drake_quad_plan"]
+            lines.append(f"N={r['N']} qp: with the plan read {1e3 * plan['median_ms']:.1f} µs (p95 "
+                         f"{1e3 * plan['p95_ms']:.1f}); each step's fastest repetition: drake_quad "
                          f"{1e3 * dq['robust_median_ms']:.1f} (p95 {1e3 * dq['robust_p95_ms']:.1f}), "
                          f"daqp_floor {1e3 * c['daqp_floor']['robust_median_ms']:.1f} µs: over "
                          f"{r['robust_overhead_over_daqp_floor_us']:.1f} µs")

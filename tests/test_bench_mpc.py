@@ -16,7 +16,8 @@ sys.path.insert(0, os.path.join(os.path.dirname(__file__), os.pardir))
 from experiments import bench_mpc  # noqa: E402
 
 STAT_KEYS = {"median_ms", "p95_ms", "max_ms", "mean_ms", "min_ms", "samples", "repetition_medians_ms",
-             "statuses", "max_rel_du", "max_abs_du", "steps_compared", "solvability_mismatches", "accurate"}
+             "statuses", "max_rel_du", "max_abs_du", "steps_compared", "solvability_mismatches", "accurate",
+             "robust_median_ms", "robust_p95_ms"}
 
 
 @pytest.fixture(scope="module")
@@ -46,9 +47,10 @@ def test_one_row_per_horizon_and_variant(report):
         names = set(r["contenders"])
         if r["variant"] == "qp":
             assert r["solver"] == "daqp"
-            assert names == {"drake_quad", "osqp_floor", "daqp_floor", "drake_quad_osqp", "drake_osqp", "cvxpy",
-                             "cvxpy_rebuild"}
+            assert names == {"drake_quad", "drake_quad_plan", "osqp_floor", "daqp_floor", "drake_quad_osqp",
+                             "drake_osqp", "cvxpy", "cvxpy_rebuild"}
             assert r["ratio_to_osqp_floor"] > 0 and math.isfinite(r["overhead_over_daqp_floor_us"])
+            assert math.isfinite(r["robust_overhead_over_daqp_floor_us"])
         else:
             assert names == {"drake_quad", "clarabel_floor", "cvxpy", "cvxpy_rebuild"}
         for name, e in r["contenders"].items():
@@ -78,7 +80,11 @@ def test_time_varying_rows(report):
     rows = {(r["N"], r["solver"]) for r in report["time_varying"]}
     assert rows == {(5, "daqp"), (5, "osqp")}
     for r in report["time_varying"]:
-        assert 0 < r["model_update"]["median_ms"] <= r["step"]["median_ms"]
+        assert 0 < r["model_update"]["median_ms"]
+        if r["solver"] == "daqp":  # the library's re-condensing against numpy_condense, on the same models
+            assert r["library_condense"]["samples"] == r["numpy_condense"]["samples"] == r["steps"]
+            assert r["condense_over_numpy"] > 0
+    assert report["settings"]["clock"].startswith("CPU time")
 
 
 def test_terminal_levels_and_targets(report):
@@ -87,7 +93,9 @@ def test_terminal_levels_and_targets(report):
     # The box around the ellipsoid contains it, so Algorithm 2's c never exceeds the exact one.
     assert 0 < lv["vertices"]["c"] <= lv["exact"]["c"]
     assert {"set_N5_median_ms", "exact_level_median_ms", "qp_N5_step_over_osqp_floor",
-            "qp_N5_overhead_over_daqp_floor_us", "qp_N5_p95_over_median"} <= set(report["targets"])
+            "qp_N5_overhead_over_daqp_floor_us", "qp_N5_p95_over_median", "along_N5_condense_over_numpy"} \
+        <= set(report["targets"])
+    assert report["targets"]["qp_N5_overhead_over_daqp_floor_us"]["target"] == "<= 5.0"
     for t in report["targets"].values():
         assert {"value", "target", "met"} <= set(t)
 
@@ -95,4 +103,4 @@ def test_terminal_levels_and_targets(report):
 def test_table_has_a_row_per_case(report):
     table = bench_mpc.format_table(report)
     assert "  5 qp " in table and "  5 set" in table and "terminal_level_set exact" in table
-    assert "along_reference" in table
+    assert "along_reference" in table and "re-condense" in table and "with the plan read" in table

@@ -77,6 +77,6 @@ def project_input(model: LinearModel, u, kind: str = "box") -> np.ndarray:
     and mix back for the rotor polytope (exact projection in rotor space)."""
     u = np.asarray(u, dtype=float)
     if kind == "box":
-        return np.minimum(np.maximum(u, model.u_lower), model.u_upper)  # np.clip, 2.5× cheaper
+        return np.minimum(np.maximum(u, model.u_lower), model.u_upper)  # cheaper than np.clip
     w2 = np.clip(model.params.mixer_inverse @ u, 0.0, model.params.max_rotor_speed**2)
     return model.params.mixer @ w2

@@ -5,7 +5,7 @@ The optimal control problem is written once as a MathematicalProgram
 (``mpc_backends``): DAQP on the condensed QP by default, a persistent OSQP workspace
 on the sparse QP, or any Drake solver on the program (Clarabel when the terminal set
 makes it conic). The settings are ``mpc_config.MpcConfig``; the Drake shell (ports,
-held outputs, statuses and fallbacks) is ``held_controller.HeldController``.
+held outputs, statuses) is ``controller_base.HeldController``.
 """
 
 from __future__ import annotations

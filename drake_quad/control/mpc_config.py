@@ -38,9 +38,8 @@ MAX_HORIZON = 1000  # steps; beyond this the program is too large to be a real-t
 # The condensed QP is dense: (N·4)² Hessian entries and (N·12)×(N·4) prediction matrices.
 # Beyond this horizon "auto" takes the sparse OSQP workspace instead of DAQP.
 DAQP_MAX_HORIZON = 100
-# With stage models that change every tick DAQP re-condenses (O(N²) products) where OSQP only
-# refactorizes its sparse KKT matrix: measured per tick (bench_mpc), DAQP is faster up to N = 20
-# (0.85 ms against 1.38 ms) and slower at N = 40 (3.7 ms against 2.7 ms). "auto" switches between.
+# With stage models that change every tick DAQP re-condenses where OSQP refactorizes its sparse
+# KKT matrix; "auto" takes DAQP up to this horizon (the measured crossing: docs/performance.md).
 DAQP_ALONG_REFERENCE_MAX_HORIZON = 30
 FALLBACKS = ("shift_then_lqr", "lqr", "strict")
 PREDICTION_MODELS = ("hover", "along_reference")
@@ -63,19 +62,19 @@ CONIC_CAPABLE = ("clarabel", "scs", "mosek", "gurobi", "ipopt", "snopt")
 @dataclass(frozen=True, eq=False)
 class MpcConfig:
     """Settings of the MPC (validated on construction; bad values raise ValueError
-    naming the field).
+    naming the field; what also depends on the model is checked when MpcController is built).
 
     Fields:
         horizon: N prediction steps of the model's dt each, 1 ≤ N ≤ 1000.
         Q: state weight, 12×12 symmetric PSD; also a scalar s (s·I) or a diagonal
-            (12,). Default 0.1·I (the paper's; ``weights.DEFAULT_Q_WEIGHT``).
+            (12,). Default 0.1·I (the paper's; ``weights.DEFAULT_Q_WEIGHT``). With the
+            model, (A, Q) must be detectable (checked by MpcController: ``well_posed``).
         R: input weight, 4×4 symmetric positive definite (same forms). Default 0.01·I.
         terminal: "none", "cost" (β·V_f), "set" (x_N ∈ X_f) or "cost+set".
         beta: β ≥ 0, the scale of the terminal cost βP (eq. (11)).
         level_method: how c of X_f is found: "exact" (closed form, the largest
-            admissible c; microseconds) or "vertices" (the paper's Algorithm 2,
-            corrected, run as written: tens of milliseconds each time the target
-            moves; for reproducing the paper).
+            admissible c) or "vertices" (the paper's Algorithm 2, corrected, run as
+            written each time the target moves; for reproducing the paper).
         input_constraints: "box" (the paper's bounds) or "rotor" (0 ≤ Ω² ≤ Ω_max²).
         solver: "auto" — DAQP on the condensed QP (N ≤ 100, or N ≤ 30 along a reference; the
             sparse OSQP workspace beyond), Clarabel when the terminal set makes the problem conic — or

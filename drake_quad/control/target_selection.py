@@ -8,16 +8,12 @@ smallest steady state (in deviations z = (x_r − x_op, u_r − u_op) from hover
 with, for the output-disturbance model (the paper's), B_d d̂ = 0 and d_y = d̂,
 and for the input (force) model, B_d = B_force and d_y = 0.
 
-The least-norm solution z* = M⁺b is the QP's optimum whenever it satisfies the
-bounds (the KKT conditions hold with zero multipliers), so that is checked first;
-only when a bound binds is the QP (built once in a MathematicalProgram) solved.
-For the hover model the steady state is unique up to the yaw angle (which no
-bound touches), so in practice the bounds decide only whether y_ref is reachable;
-the QP matters for models with redundant inputs. If no admissible steady state
-gives y_ref, the nearest admissible target is
-returned instead: the admissible (x_r, u_r) that minimizes 10⁶·‖steady-state
+The least-norm solution z* = M⁺b (an affine map of y_ref and d̂) is taken when it
+satisfies the bounds; otherwise the QP (built once in a MathematicalProgram) is
+solved. If no admissible steady state gives y_ref, the nearest admissible target
+is returned instead: the admissible (x_r, u_r) that minimizes 10⁶·‖steady-state
 residual‖² + ‖C x_r − y_target‖² + 10⁻⁶·‖z‖² (status UNREACHABLE), or, in strict
-mode, an error.
+mode, an error (docs/choices.md says why).
 """
 
 from __future__ import annotations
