@@ -78,3 +78,27 @@ def test_a_step_along_the_reference_is_the_qp_of_its_own_stage_models():
         for k in range(N):
             np.testing.assert_allclose(sol.plan[k + 1], A[k] @ sol.plan[k] + B[k] @ sol.input_plan[k] + c[k],
                                        rtol=1e-10, atol=1e-10)
+
+
+def test_a_model_change_that_moves_a_bounded_state_sets_daqp_up_again():
+    """Under Euler no input moves φ_1, θ_1 (checked by the step itself); a stage model whose B_0 does moves
+    them into DAQP's rows: the rows change shape, the workspace is set up again, the step is still the QP's."""
+    import daqp
+
+    N = 4
+    controller = along_reference_controller(N)
+    condensed = controller.problem.backend.condensed
+    xs = np.tile(np.r_[1.0, 1.0, 1.0, np.zeros(9)], (N + 1, 1))
+    us = np.tile(MODEL.u_op, (N + 1, 1))
+    A, B = np.repeat(np.asarray(MODEL.A)[None], N, 0), np.repeat(np.asarray(MODEL.B)[None], N, 0)
+    c = np.repeat((MODEL.x_op - MODEL.A @ MODEL.x_op - MODEL.B @ MODEL.u_op)[None], N, 0)
+    controller.solve(np.zeros(12), xs, us, stage_model=pack_stage_models(A, B, c))
+    rows_before, free_before = condensed.A_rows.shape[0], len(condensed.free_index)
+    B = B.copy()
+    B[0, 6, 1] = 1e-3  # u2 now tilts φ within the first step
+    sol = controller.solve(np.zeros(12), xs, us, stage_model=pack_stage_models(A, B, c))
+    assert len(condensed.free_index) == free_before - 1 and condensed.A_rows.shape[0] == rows_before + 1
+    step = controller.problem.qp_data().condensed
+    U, _, flag, _ = daqp.solve(step.H, step.f, step.A, step.upper, step.lower)
+    assert flag == 1
+    np.testing.assert_allclose(sol.input_plan.ravel(), U, atol=1e-9)

@@ -152,7 +152,9 @@ class CondensedQp:
         self._inc[:, n:n + nd - m] = np.asarray(p.model.B_force).T
         self._inc_B = self._inc[:, n + nd - m:n + nd]
         self._inc_c = self._inc[:, n + nd]
-        self._inc_gamma = self._inc[:, nv:].reshape(N, N, m, n)
+        stages = _view(self._inc[:, nv:].reshape(N, N, m, n))  # stage k, block j
+        s0, s1, s2, s3 = stages.strides
+        self._inc_gamma = np.lib.stride_tricks.as_strided(stages, shape=(N, m, n), strides=(s0 + s1, s2, s3))
         start = np.zeros((cols, n))
         start[:n] = np.eye(n)
         self._forward = []
@@ -169,12 +171,23 @@ class CondensedQp:
         self._backward = [(self._LRT[i + 1], p.A_stages[i + 1], p.A_stages[i + 1].T, self._LRT[i], self._LRT[i, :n],
                            self._LRT[i, n:], self._CT[i, :n], self._CT[i, n:]) for i in range(N - 1)]
         self._BT = p.B_stages.transpose(0, 2, 1)
+        self._BL = np.empty((N, m, n))
         self._H_low = np.empty((N, m, N * m))
+        self._H_low_diagonal = _block_diagonal(self._H_low.reshape(N, m, N, m))
         self.H = np.empty((N * m, N * m))
+        self._H_diagonal = _block_diagonal(self.H.reshape(N, m, N, m))
+        self._H_block = np.empty((N, m, m))
         self.F = np.empty((N * m, nv))
         self.G = np.empty((nv, nv))
+        self._G_sum = np.empty((nv, nv))
         self._G_stages = np.empty((N, nv, nv))
-        self._stages = np.arange(N)
+        # The bounded entries of X as flat indices into WT: Γ's row of entry i is WT[k_i, nv:, r_i].
+        idx = self.all_state_index
+        self._gamma_index = (idx // n * cols * n + idx % n)[:, None] + n * np.arange(nv, cols)[None, :]
+        self._gamma_rows = np.zeros(self._gamma_index.shape)
+        self._nonzero = np.zeros(self._gamma_index.shape, dtype=bool)
+        self._reached = np.zeros(len(idx), dtype=bool)
+        self.A_rows = None
 
     # -- condensing ------------------------------------------------------------------------------------
 
@@ -183,7 +196,7 @@ class CondensedQp:
         p = self.problem
         self._inc_B[...] = self._BT
         self._inc_c[...] = p.c_stages
-        self._inc_gamma[self._stages, self._stages] = self._BT
+        self._inc_gamma[...] = self._BT
         for previous, AT, out, inc in self._forward:
             np.dot(previous, AT, out=out)
             np.add(out, inc, out=out)
@@ -202,33 +215,40 @@ class CondensedQp:
             np.dot(AT, out_top, out=top)
             np.add(top, C_top, out=out_top)
             np.add(out_bottom, C_bottom, out=out_bottom)
-        BL = np.matmul(self._BT, self._LRT[:, :n])  # B_iᵀL_i, N × m × 12
-        np.matmul(BL, self.WT[:, nv:].transpose(0, 2, 1), out=self._H_low)  # block row i: B_iᵀL_iΓ_i
+        np.matmul(self._BT, self._LRT[:, :n], out=self._BL)  # B_iᵀL_i
+        np.matmul(self._BL, self.WT[:, nv:].transpose(0, 2, 1), out=self._H_low)  # block row i: B_iᵀL_iΓ_i
         low = self._H_low.reshape(N * m, N * m)
-        np.add(low, low.T, out=self.H)  # the diagonal blocks are counted twice: set them below
-        diag = self._H_low.reshape(N, m, N, m)[self._stages, :, self._stages]
-        self.H.reshape(N, m, N, m)[self._stages, :, self._stages] = 0.5 * (diag + diag.transpose(0, 2, 1)) \
-            + self.R_blocks
+        np.add(low, low.T, out=self.H)  # the diagonal blocks are counted twice: set them (symmetric) below
+        block, diagonal = self._H_block, self._H_low_diagonal
+        np.add(diagonal, diagonal.transpose(0, 2, 1), out=block)
+        block *= 0.5
+        np.add(block, self.R_blocks, out=self._H_diagonal)
         np.matmul(self._BT, self._LRT[:, n:].transpose(0, 2, 1), out=self.F.reshape(N, m, nv))
         np.matmul(self._CT[:, n:], VT.transpose(0, 2, 1), out=self._G_stages)
-        np.sum(self._G_stages, axis=0, out=self.G)
-        self.G[:n, :n] += self.P00
-        self.G += self.G.T
+        np.sum(self._G_stages, axis=0, out=self._G_sum)
+        self._G_sum[:n, :n] += self.P00
+        np.add(self._G_sum, self._G_sum.T, out=self.G)
         self.G *= 0.5
 
     def _select_rows(self) -> None:
-        """Split the bounded states into those some input moves (rows for DAQP) and the rest."""
-        n, nv = self.n, self.nv
-        idx = self.all_state_index
-        gamma_rows = self.WT[idx // n, nv:, idx % n]  # Γ[idx]
+        """Split the bounded states into those some input moves (rows for DAQP) and the rest;
+        A_rows is a new array only when that split changes."""
+        np.take(self.WT.reshape(-1), self._gamma_index, out=self._gamma_rows)  # Γ[idx]
         # A bounded state that no input reaches (φ_1 does not depend on u_0 under Euler) has a
         # zero row, which DAQP is not given: the step checks those bounds itself.
-        reached = np.any(gamma_rows != 0.0, axis=1)
-        self.state_index = idx[reached]
-        self.state_lower, self.state_upper = self.all_state_lower[reached], self.all_state_upper[reached]
-        self.free_index = idx[~reached]
-        self.free_lower, self.free_upper = self.all_state_lower[~reached], self.all_state_upper[~reached]
-        self.A_rows = np.vstack([gamma_rows[reached], self.input_rows])
+        np.not_equal(self._gamma_rows, 0.0, out=self._nonzero)
+        reached = self._reached
+        if self.A_rows is None or not np.array_equal(np.any(self._nonzero, axis=1), reached):
+            np.any(self._nonzero, axis=1, out=reached)
+            idx = self.all_state_index
+            self.state_index = idx[reached]
+            self.state_lower, self.state_upper = self.all_state_lower[reached], self.all_state_upper[reached]
+            self.free_index = idx[~reached]
+            self.free_lower, self.free_upper = self.all_state_lower[~reached], self.all_state_upper[~reached]
+            self._reached_rows = np.flatnonzero(reached)
+            self.A_rows = np.vstack([self._gamma_rows[reached], self.input_rows])
+        else:
+            np.take(self._gamma_rows, self._reached_rows, axis=0, out=self.A_rows[:len(self._reached_rows)])
 
     def state_rows(self, index: np.ndarray) -> np.ndarray:
         """V's rows for the entries ``index`` of X: X[index] = V[index]·θ + Γ[index]·U, (len × nv)."""
@@ -281,6 +301,19 @@ class CondensedQp:
         return CondensedStep(H=0.5 * (H + H.T), f=f, A=A, lower=lower, upper=upper,
                              num_simple_bounds=self.num_simple_bounds, constant=float(constant),
                              fixed_states_feasible=feasible)
+
+
+def _view(a: np.ndarray) -> np.ndarray:
+    """``a`` itself, checked to be a view (a reshape that silently copied would be written in vain)."""
+    if a.base is None:
+        raise AssertionError("CondensedQp: a reshaped storage is a copy, not a view")
+    return a
+
+
+def _block_diagonal(a: np.ndarray) -> np.ndarray:
+    """The writable view of the blocks a[k, :, k, :] of an (N, p, N, q) view, as (N, p, q)."""
+    s0, s1, s2, s3 = _view(a).strides
+    return np.lib.stride_tricks.as_strided(a, shape=(a.shape[0], a.shape[1], a.shape[3]), strides=(s0 + s2, s1, s3))
 
 
 def _block_diag(blocks) -> np.ndarray:

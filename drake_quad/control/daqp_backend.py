@@ -61,29 +61,28 @@ class DaqpBackend:
 
     # -- the affine map of a step -------------------------------------------------------------
 
-    def _build_map(self) -> None:
-        """K (rows × nv) and the views of the buffer K θ: [f | h | free | lower | upper], where
-        h = M θ gives the cost's constant θ·h (M: θ's quadratic form)."""
+    def _allocate_map(self) -> None:
+        """K (rows × nv), its constant rows, and the views of the buffer K θ: [f | h | free | lower | upper],
+        where h = M θ gives the cost's constant θ·h (M: θ's quadratic form); for the current split of the
+        bounded states into rows and free ones (``CondensedQp.A_rows``)."""
         c = self.condensed
         nU, nv = c.N * c.m, c.nv
         ns, nb, ni, nf = c.num_simple_bounds, len(c.state_index), len(c.input_rows_lower), len(c.free_index)
-        nl = ns + nb + ni
-        edges = np.cumsum([0, nU, nv, nf, nl, nl])
+        edges = np.cumsum([0, nU, nv, nf, ns + nb + ni, ns + nb + ni])
         K = np.zeros((edges[-1], nv))
-        self._K_f, self._M, K_free, K_lower, K_upper = (K[a:b] for a, b in zip(edges[:-1], edges[1:], strict=True))
-        self._K_f[...] = c.F
-        self._M[...] = 0.5 * c.G
-        K_free[...] = c.state_rows(c.free_index)
-        state_rows = c.state_rows(c.state_index)
-        for K_bound, state_bound, simple, rows in ((K_lower, c.state_lower, c.simple_lower, c.input_rows_lower),
-                                                   (K_upper, c.state_upper, c.simple_upper, c.input_rows_upper)):
-            K_bound[ns:ns + nb] = -state_rows
-            K_bound[ns:ns + nb, -1] += state_bound
-            K_bound[ns + nb:, -1] = rows
+        self._K_f, self._M, self._K_free, K_lower, K_upper = (K[a:b] for a, b in zip(edges[:-1], edges[1:],
+                                                                                     strict=True))
+        self._K_state = (K_lower[ns:ns + nb], K_upper[ns:ns + nb])
+        for K_bound, simple, rows in ((K_lower, c.simple_lower, c.input_rows_lower),
+                                      (K_upper, c.simple_upper, c.input_rows_upper)):
+            K_bound[ns + nb:, -1] = rows  # the rotor rows and the simple bounds do not move with θ
             if ns:
                 K_bound[:ns, -1] = simple
-        self._F_offset = c.F[:, -1].copy()  # the model's part of the columns the references change
-        self._M_offset = self._M[:, -1].copy()
+        # θ's entries as flat indices into WT, for the rows of the bounded states (free ones, then the rest)
+        n, cols = c.n, c.WT.shape[1]
+        self._free_index, self._state_index = ((i // n * cols * n + i % n)[:, None] + n * np.arange(nv)[None, :]
+                                               for i in (c.free_index, c.state_index))
+        self._F_offset, self._M_offset = np.zeros(nU), np.zeros(nv)
         self._K = K
         self._buf = np.empty(len(K))
         step = max(1, _SINGLE_THREAD_GEMV // nv - 1)
@@ -91,6 +90,26 @@ class DaqpBackend:
         self._f, self._h, self._free, self._lower, self._upper = (
             self._buf[a:b] for a, b in zip(edges[:-1], edges[1:], strict=True))
         self._free_bounds = list(zip(c.free_lower.tolist(), c.free_upper.tolist(), strict=True))
+        self._Pxr = np.zeros((c.N, n, 1))
+        self._WPx = np.zeros((c.N, cols, 1))
+        self._WPx_sum = np.zeros((cols, 1))
+        self._PU = np.zeros((c.N, c.m, 1))
+
+    def _fill_map(self) -> None:
+        """K's values for the current condensed matrices (its references' part: ``_set_references``)."""
+        c = self.condensed
+        np.copyto(self._K_f, c.F)
+        np.multiply(c.G, 0.5, out=self._M)
+        WT = c.WT.reshape(-1)
+        np.take(WT, self._free_index, out=self._K_free)
+        lower, upper = self._K_state
+        np.take(WT, self._state_index, out=lower)
+        np.negative(lower, out=lower)  # lower − (V θ)[idx]: the constant 1 carries the bound
+        np.copyto(upper, lower)
+        lower[:, -1] += c.state_lower
+        upper[:, -1] += c.state_upper
+        np.copyto(self._F_offset, c.F[:, -1])  # the model's part of the columns the references change
+        np.copyto(self._M_offset, self._M[:, -1])
         self._ref_key = (None, None, None)
 
     def _set_references(self, xs, us) -> None:
@@ -98,18 +117,24 @@ class DaqpBackend:
         c = self.condensed
         N, n = c.N, c.n
         xr = xs[1:]
-        Pxr = np.matmul(c.P_blocks, xr[:, :, None])
-        WPx = np.matmul(c.WT, Pxr).sum(axis=0)[:, 0]  # [VᵀP_XX X_ref; ΓᵀP_XX X_ref]
-        PU = np.matmul(c.R_blocks, us[:N, :, None])
-        self._K_f[:, -1] = self._F_offset - WPx[c.nv:] - PU.ravel()
-        r = -WPx[:c.nv]
+        Pxr, WPx, PU = self._Pxr, self._WPx_sum[:, 0], self._PU
+        np.matmul(c.P_blocks, xr[:, :, None], out=Pxr)
+        np.matmul(c.WT, Pxr, out=self._WPx)
+        np.sum(self._WPx, axis=0, out=self._WPx_sum)  # [VᵀP_XX X_ref; ΓᵀP_XX X_ref]
+        np.matmul(c.R_blocks, us[:N, :, None], out=PU)
+        K_f = self._K_f[:, -1]
+        np.subtract(self._F_offset, WPx[c.nv:], out=K_f)
+        K_f -= PU.reshape(-1)
         P0x = c.P00 @ xs[0]
-        r[:n] -= P0x
         k0 = 0.5 * float(np.einsum("ki,ki->", xr, Pxr[:, :, 0]) + np.einsum("ki,ki->", us[:N], PU[:, :, 0])
                          + xs[0] @ P0x)
-        self._M[:, -1] = self._M_offset + 0.5 * r
-        self._M[-1, :] = self._M[:, -1]
-        self._M[-1, -1] = self._M_offset[-1] + r[-1] + k0
+        r = self._M[:, -1]  # M's last column: ½G's + ½r, with r = −VᵀP_XX X_ref − [P00 x_ref,0; 0]
+        np.multiply(WPx[:c.nv], -0.5, out=r)
+        r[:n] -= 0.5 * P0x
+        last = 2.0 * r[-1]
+        r += self._M_offset
+        self._M[-1, :] = r
+        self._M[-1, -1] = self._M_offset[-1] + last + k0
         self._ref_key = (xs, us, c.version)
 
     def _fill(self, xs, us) -> float:
@@ -125,7 +150,8 @@ class DaqpBackend:
     def _setup(self) -> None:
         """A new DAQP workspace for the current condensed matrices (at hover at x_op)."""
         c, p = self.condensed, self.problem
-        self._build_map()
+        self._allocate_map()
+        self._fill_map()
         theta = self._theta.copy()
         self._theta[:-1] = 0.0  # the hover step at x_op: x_0 = x_op, no disturbance
         self._theta[:c.n] = p.model.x_op
@@ -147,7 +173,7 @@ class DaqpBackend:
         if self.condensed.A_rows.shape != rows_before:  # another set of states became reachable
             self._setup()
         else:
-            self._build_map()
+            self._fill_map()
             self._structure_changed = True
         self.last_update_time = time.perf_counter() - start
 

@@ -113,6 +113,7 @@ class MpcProblem:
         self._synced_models_version = 0
         self._level_key, self._level = None, np.nan
         self._stage_key, self._stage_refs = (None, None), None
+        self._same = None  # the masks of _same_models
         self.num_solves = 0
         self.backend = make_backend(config.resolved_solver, self)
 
@@ -221,13 +222,25 @@ class MpcProblem:
         if A.shape != (N, n, n) or B.shape != (N, n, m) or c.shape != (N, n):
             raise ValueError(f"stage_model: expected A {(N, n, n)}, B {(N, n, m)}, c {(N, n)}; "
                              f"got {A.shape}, {B.shape}, {c.shape}")
-        if np.array_equal(A, self.A_stages) and np.array_equal(B, self.B_stages) and np.array_equal(c, self.c_stages):
+        if self._same_models(A, B, c):
             return
         self.A_stages[...] = A
         self.B_stages[...] = B
         self.c_stages[...] = c
         self._models_version += 1
         self.backend.update_models()
+
+    def _same_models(self, A, B, c) -> bool:
+        """Whether A, B, c equal the current stage models (compared into preallocated masks)."""
+        same = self._same
+        if same is None:
+            same = self._same = tuple(np.zeros(a.shape, dtype=bool) for a in (self.A_stages, self.B_stages,
+                                                                            self.c_stages))
+        for new, old, mask in ((c, self.c_stages, same[2]), (B, self.B_stages, same[1]), (A, self.A_stages, same[0])):
+            np.equal(new, old, out=mask)
+            if not mask.all():
+                return False
+        return True
 
     def stage_references(self, x_ref, u_ref) -> tuple[np.ndarray, np.ndarray]:
         """(N+1)×12 and (N+1)×4 absolute targets from one target or from per-stage ones,
