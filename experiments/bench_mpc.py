@@ -645,6 +645,9 @@ def bench_time_varying(sc: Scenario, N: int, steps: int, solver: str) -> dict:
     x, prev = sc.x0.copy(), None
     times = {"step": [], "model_update": [], "library_condense": [], "numpy_condense": []}
     condensed = getattr(ctrl.problem.backend, "condensed", None)
+    if condensed is not None:
+        m = model.num_inputs
+        R_blocks = np.array([condensed.P_UU[k * m:(k + 1) * m, k * m:(k + 1) * m] for k in range(N)])
     for t in range(steps):
         A, B, c = _perturbed_stage_models(model, N, rng)
         t0 = CLOCK()
@@ -657,7 +660,7 @@ def bench_time_varying(sc: Scenario, N: int, steps: int, solver: str) -> dict:
                                                                                   "library_condense")):
                     t0 = CLOCK()
                     if name == "numpy_condense":
-                        numpy_condense(A, B, c, np.asarray(model.B_force), condensed.P_blocks, condensed.R_blocks)
+                        numpy_condense(A, B, c, np.asarray(model.B_force), condensed.P_blocks, R_blocks)
                     else:
                         ctrl.problem.backend.update_models()
                     times[name].append(CLOCK() - t0)

@@ -238,8 +238,8 @@ def test_auto_picks_daqp_for_qps_and_clarabel_for_the_cone():
     assert MpcConfig(terminal="none", horizon=101).resolved_solver == "osqp"  # the condensed form is dense
     assert MpcConfig(terminal="cost+set").resolved_solver == "clarabel"
     along = dict(terminal="cost", preview=True, prediction_model="along_reference")
-    assert MpcConfig(horizon=30, **along).resolved_solver == "daqp"  # re-condensing is cheaper here
-    assert MpcConfig(horizon=31, **along).resolved_solver == "osqp"  # refactorizing is, beyond
+    assert MpcConfig(horizon=40, **along).resolved_solver == "daqp"  # re-condensing is cheaper here
+    assert MpcConfig(horizon=41, **along).resolved_solver == "osqp"  # refactorizing is, beyond
     assert type(MpcController(MODEL, MpcConfig(horizon=3, terminal="cost")).problem.backend).__name__ == "DaqpBackend"
 
 

@@ -40,7 +40,7 @@ MAX_HORIZON = 1000  # steps; beyond this the program is too large to be a real-t
 DAQP_MAX_HORIZON = 100
 # With stage models that change every tick DAQP re-condenses where OSQP refactorizes its sparse
 # KKT matrix; "auto" takes DAQP up to this horizon (the measured crossing: docs/performance.md).
-DAQP_ALONG_REFERENCE_MAX_HORIZON = 30
+DAQP_ALONG_REFERENCE_MAX_HORIZON = 40
 FALLBACKS = ("shift_then_lqr", "lqr", "strict")
 PREDICTION_MODELS = ("hover", "along_reference")
 # Solved through MathematicalProgram by Drake's own solver classes.
@@ -76,7 +76,7 @@ class MpcConfig:
             admissible c) or "vertices" (the paper's Algorithm 2, corrected, run as
             written each time the target moves; for reproducing the paper).
         input_constraints: "box" (the paper's bounds) or "rotor" (0 ≤ Ω² ≤ Ω_max²).
-        solver: "auto" — DAQP on the condensed QP (N ≤ 100, or N ≤ 30 along a reference; the
+        solver: "auto" — DAQP on the condensed QP (N ≤ 100, or N ≤ 40 along a reference; the
             sparse OSQP workspace beyond), Clarabel when the terminal set makes the problem conic — or
             "daqp", "osqp" (QPs only), or a Drake solver on the MathematicalProgram:
             "clarabel", "scs", "drake_osqp", "mosek", "gurobi", "ipopt", "snopt"
