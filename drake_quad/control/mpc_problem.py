@@ -48,7 +48,7 @@ from drake_quad.model.linear_model import LinearModel
 
 __all__ = ["MpcProblem", "QpData"]
 
-_ndarray = np.ndarray
+_F64 = np.dtype(float)
 
 
 @dataclass(frozen=True, eq=False)
@@ -247,12 +247,15 @@ class MpcProblem:
         flat (as on the ports) or stacked (stage N's pair is the centre of the terminal
         set; its input is not applied). The same (read-only) arrays are returned while the
         values do not change; new values are checked to be finite (ValueError naming the port)."""
-        # Equal bytes are equal values (a float array of another length or type differs): the cheap test
-        # on the hot path, where the references are float arrays that seldom change.
-        if type(x_ref) is _ndarray and type(u_ref) is _ndarray:
-            key = self._stage_key
-            if x_ref.tobytes() == key[0] and u_ref.tobytes() == key[1]:
+        # Equal bytes of float arrays are equal values: the cheap test on the hot path, where the
+        # references are float arrays that seldom change (anything else takes the slow path).
+        key = self._stage_key
+        try:
+            if x_ref.tobytes() == key[0] and u_ref.tobytes() == key[1] and x_ref.dtype is _F64 \
+                    and u_ref.dtype is _F64:
                 return self._stage_refs
+        except AttributeError:  # not arrays
+            pass
         x_ref = np.asarray(x_ref, float)
         u_ref = np.asarray(u_ref, float)
         key = (x_ref.tobytes(), u_ref.tobytes())
