@@ -56,7 +56,7 @@ steps (``robust_*``), which filter out the machine's other work further.
 Also measured: the per-tick cost of a stage-model change (``prediction_model:
 along_reference``: DAQP re-condenses, OSQP updates its matrix values and refactorizes), with
 DAQP the library's re-condensing against ``numpy_condense`` (the same condensing written plainly
-in numpy, dense products on one BLAS thread) on the same models, interleaved; and
+in numpy, on one BLAS thread) on the same models, interleaved; and
 ``terminal_level_set`` (exact closed form and the paper's Algorithm 2).
 
 Targets: the step ≤ 0.25× the bare OSQP floor at every N (stretch 0.15×), its p95 ≤ 2× its
@@ -598,23 +598,28 @@ def bench_case(sc: Scenario, variant: str, N: int, steps: int, repeats: int, *, 
 
 def numpy_condense(A, B, c, B_force, P_blocks, R_blocks) -> dict:
     """The condensing of x_{k+1} = A_k x_k + B_k (u_k + δû) + c_k + B_force ŵ written plainly in
-    numpy (the reference the library's condensing is measured against): Γ, V = [Φ, S_d, s_c],
-    H = ΓᵀP̄Γ + R̄, F = ΓᵀP̄V and G = VᵀP̄V with the block-diagonal P̄, R̄ as dense matrices."""
-    import scipy.linalg
-
+    numpy (the reference the library's condensing is measured against): Γ and V = [Φ, S_d, s_c]
+    stage by stage, then H = ΓᵀP̄Γ + R̄, F = ΓᵀP̄V and G = VᵀP̄V with P̄Γ and P̄V taken block by block
+    (P̄, R̄ block-diagonal) and the rest as dense products."""
     N, n, m = B.shape
-    Gamma, V = np.zeros((N * n, N * m)), np.zeros((N * n, n + B_force.shape[1] + m + 1))
-    previous = np.hstack([np.eye(n), np.zeros((n, V.shape[1] - n))])
+    nd = B_force.shape[1] + m
+    Gamma, V = np.zeros((N * n, N * m)), np.zeros((N * n, n + nd + 1))
+    previous = np.hstack([np.eye(n), np.zeros((n, nd + 1))])
     for k in range(N):
         rows = slice(k * n, (k + 1) * n)
-        V[rows] = A[k] @ previous + np.hstack([np.zeros((n, n)), B_force, B[k], c[k][:, None]])
+        V[rows] = A[k] @ previous
+        V[rows, n:n + nd] += np.hstack([B_force, B[k]])
+        V[rows, -1] += c[k]
         if k:
             Gamma[rows, :k * m] = A[k] @ Gamma[(k - 1) * n:k * n, :k * m]
         Gamma[rows, k * m:(k + 1) * m] = B[k]
         previous = V[rows]
-    P, R = scipy.linalg.block_diag(*P_blocks), scipy.linalg.block_diag(*R_blocks)
-    PG = P @ Gamma
-    return {"Gamma": Gamma, "V": V, "H": Gamma.T @ PG + R, "F": PG.T @ V, "G": V.T @ P @ V}
+    PG = (P_blocks @ Gamma.reshape(N, n, N * m)).reshape(N * n, N * m)
+    PV = (P_blocks @ V.reshape(N, n, -1)).reshape(N * n, -1)
+    H = Gamma.T @ PG
+    for k in range(N):
+        H[k * m:(k + 1) * m, k * m:(k + 1) * m] += R_blocks[k]
+    return {"Gamma": Gamma, "V": V, "H": H, "F": PG.T @ V, "G": V.T @ PV}
 
 
 def _perturbed_stage_models(model, N: int, rng):

@@ -413,6 +413,7 @@ def test_a_step_keeps_no_array_but_what_its_solution_owns():
     assert backend._f.base is backend._buf and backend._lower.base is backend._buf
 
 
+@pytest.mark.filterwarnings("ignore:invalid value:RuntimeWarning", "ignore:overflow:RuntimeWarning")
 def test_a_non_finite_state_is_named_and_leaves_the_workspace_intact():
     controller = MpcController(MODEL, MpcConfig(horizon=6, terminal="cost"))
     fresh = MpcController(MODEL, MpcConfig(horizon=6, terminal="cost"))

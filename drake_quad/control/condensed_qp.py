@@ -162,25 +162,23 @@ class CondensedQp:
             rows = nv + (k + 1) * m
             previous = start if k == 0 else self.WT[k - 1]
             self._forward.append((previous[:rows], p.A_stages[k].T, self.WT[k, :rows], self._inc[k, :rows]))
-        # The backward recursion: LRT[i] = [L_i; R_iᵀ] with L_i = P_i + A_{i+1}ᵀL_{i+1}A_{i+1} and
-        # R_i = P_i V_i + A_{i+1}ᵀR_{i+1}; then H's block row i is B_iᵀL_iΓ_i and F's is B_iᵀR_i.
-        self._LRT = np.zeros((N, n + nv, n))
-        self._CT = np.zeros((N, n + nv, n))  # [P_i; V_iᵀP_i]
-        self._CT[:, :n] = self.P_blocks
-        self._top = np.empty((n, n))
-        self._backward = [(self._LRT[i + 1], p.A_stages[i + 1], p.A_stages[i + 1].T, self._LRT[i], self._LRT[i, :n],
-                           self._LRT[i, n:], self._CT[i, :n], self._CT[i, n:]) for i in range(N - 1)]
+        # The backward recursion: RT[i] = R_iᵀ with R_i = P_i W_i + A_{i+1}ᵀ R_{i+1}, W_i = [V_i, Γ_i]
+        # (x_{i+1}'s rows); then [F, H] has block row i B_iᵀR_i (H: the Γ part, up to symmetry).
+        self._CT = np.zeros((N, cols, n))  # W_iᵀP_i
+        self._RT = np.zeros((N, cols, n))
+        self._backward = [(self._RT[i + 1], p.A_stages[i + 1], self._RT[i], self._CT[i]) for i in range(N - 1)]
         self._BT = p.B_stages.transpose(0, 2, 1)
-        self._BL = np.empty((N, m, n))
-        self._H_low = np.empty((N, m, N * m))
-        self._H_low_diagonal = _block_diagonal(self._H_low.reshape(N, m, N, m))
+        self._FH = np.empty((N, m, cols))  # block row i of [F, ΓᵀP_XXΓ]: B_iᵀR_i
+        FH = self._FH.reshape(N * m, cols)
+        self.F, self._H_raw = FH[:, :nv], FH[:, nv:]
         self.H = np.empty((N * m, N * m))
         self._H_diagonal = _block_diagonal(self.H.reshape(N, m, N, m))
-        self._H_block = np.empty((N, m, m))
-        self.F = np.empty((N * m, nv))
         self.G = np.empty((nv, nv))
         self._G_sum = np.empty((nv, nv))
         self._G_stages = np.empty((N, nv, nv))
+        # The views the condensing reads and writes through, made once.
+        self._views = (self._RT.transpose(0, 2, 1), self._H_raw.T, self._CT[:, :nv],
+                       self.WT[:, :nv].transpose(0, 2, 1), self._G_sum.T, self._G_sum[:n, :n])
         # The bounded entries of X as flat indices into WT: Γ's row of entry i is WT[k_i, nv:, r_i].
         idx = self.all_state_index
         self._gamma_index = (idx // n * cols * n + idx % n)[:, None] + n * np.arange(nv, cols)[None, :]
@@ -205,29 +203,20 @@ class CondensedQp:
         self.version += 1
 
     def _condense_costs(self) -> None:
-        N, n, m, nv = self.N, self.n, self.m, self.nv
-        VT = self.WT[:, :nv]
-        np.matmul(VT, self.P_blocks, out=self._CT[:, n:])  # V_iᵀP_i
-        self._LRT[N - 1] = self._CT[N - 1]
-        top = self._top
-        for nxt, A, AT, out, out_top, out_bottom, C_top, C_bottom in reversed(self._backward):
-            np.dot(nxt, A, out=out)  # [L_{i+1}A_{i+1}; R_{i+1}ᵀA_{i+1}]
-            np.dot(AT, out_top, out=top)
-            np.add(top, C_top, out=out_top)
-            np.add(out_bottom, C_bottom, out=out_bottom)
-        np.matmul(self._BT, self._LRT[:, :n], out=self._BL)  # B_iᵀL_i
-        np.matmul(self._BL, self.WT[:, nv:].transpose(0, 2, 1), out=self._H_low)  # block row i: B_iᵀL_iΓ_i
-        low = self._H_low.reshape(N * m, N * m)
-        np.add(low, low.T, out=self.H)  # the diagonal blocks are counted twice: set them (symmetric) below
-        block, diagonal = self._H_block, self._H_low_diagonal
-        np.add(diagonal, diagonal.transpose(0, 2, 1), out=block)
-        block *= 0.5
-        np.add(block, self.R_blocks, out=self._H_diagonal)
-        np.matmul(self._BT, self._LRT[:, n:].transpose(0, 2, 1), out=self.F.reshape(N, m, nv))
-        np.matmul(self._CT[:, n:], VT.transpose(0, 2, 1), out=self._G_stages)
+        R_T, H_raw_T, CT_V, V, G_sum_T, G_sum_x0 = self._views
+        np.matmul(self.WT, self.P_blocks, out=self._CT)  # W_iᵀP_i
+        np.copyto(self._RT[-1], self._CT[-1])
+        for nxt, A, out, C in reversed(self._backward):
+            np.dot(nxt, A, out=out)  # R_{i+1}ᵀA_{i+1}
+            np.add(out, C, out=out)
+        np.matmul(self._BT, R_T, out=self._FH)
+        np.add(self._H_raw, H_raw_T, out=self.H)
+        self.H *= 0.5
+        self._H_diagonal += self.R_blocks
+        np.matmul(CT_V, V, out=self._G_stages)  # V_kᵀP_kV_k
         np.sum(self._G_stages, axis=0, out=self._G_sum)
-        self._G_sum[:n, :n] += self.P00
-        np.add(self._G_sum, self._G_sum.T, out=self.G)
+        G_sum_x0 += self.P00
+        np.add(self._G_sum, G_sum_T, out=self.G)
         self.G *= 0.5
 
     def _select_rows(self) -> None:

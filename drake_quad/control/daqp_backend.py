@@ -73,6 +73,10 @@ class DaqpBackend:
         self._K_f, self._M, self._K_free, K_lower, K_upper = (K[a:b] for a, b in zip(edges[:-1], edges[1:],
                                                                                      strict=True))
         self._K_state = (K_lower[ns:ns + nb], K_upper[ns:ns + nb])
+        # The state rows' constant parts: the bounds, carried by θ's constant 1.
+        self._state_bound = tuple(np.zeros((nb, nv)) for _ in range(2))
+        self._state_bound[0][:, -1], self._state_bound[1][:, -1] = c.state_lower, c.state_upper
+        self._state_V = np.zeros((nb, nv))
         for K_bound, simple, rows in ((K_lower, c.simple_lower, c.input_rows_lower),
                                       (K_upper, c.simple_upper, c.input_rows_upper)):
             K_bound[ns + nb:, -1] = rows  # the rotor rows and the simple bounds do not move with θ
@@ -82,7 +86,6 @@ class DaqpBackend:
         n, cols = c.n, c.WT.shape[1]
         self._free_index, self._state_index = ((i // n * cols * n + i % n)[:, None] + n * np.arange(nv)[None, :]
                                                for i in (c.free_index, c.state_index))
-        self._F_offset, self._M_offset = np.zeros(nU), np.zeros(nv)
         self._K = K
         self._buf = np.empty(len(K))
         step = max(1, _SINGLE_THREAD_GEMV // nv - 1)
@@ -102,14 +105,9 @@ class DaqpBackend:
         np.multiply(c.G, 0.5, out=self._M)
         WT = c.WT.reshape(-1)
         np.take(WT, self._free_index, out=self._K_free)
-        lower, upper = self._K_state
-        np.take(WT, self._state_index, out=lower)
-        np.negative(lower, out=lower)  # lower − (V θ)[idx]: the constant 1 carries the bound
-        np.copyto(upper, lower)
-        lower[:, -1] += c.state_lower
-        upper[:, -1] += c.state_upper
-        np.copyto(self._F_offset, c.F[:, -1])  # the model's part of the columns the references change
-        np.copyto(self._M_offset, self._M[:, -1])
+        np.take(WT, self._state_index, out=self._state_V)  # (V θ)[idx]
+        for K_state, bound in zip(self._K_state, self._state_bound, strict=True):
+            np.subtract(bound, self._state_V, out=K_state)  # bound − (V θ)[idx]
         self._ref_key = (None, None, None)
 
     def _set_references(self, xs, us) -> None:
@@ -123,7 +121,7 @@ class DaqpBackend:
         np.sum(self._WPx, axis=0, out=self._WPx_sum)  # [VᵀP_XX X_ref; ΓᵀP_XX X_ref]
         np.matmul(c.R_blocks, us[:N, :, None], out=PU)
         K_f = self._K_f[:, -1]
-        np.subtract(self._F_offset, WPx[c.nv:], out=K_f)
+        np.subtract(c.F[:, -1], WPx[c.nv:], out=K_f)  # the model's part (F's last column) minus the references
         K_f -= PU.reshape(-1)
         P0x = c.P00 @ xs[0]
         k0 = 0.5 * float(np.einsum("ki,ki->", xr, Pxr[:, :, 0]) + np.einsum("ki,ki->", us[:N], PU[:, :, 0])
@@ -132,9 +130,10 @@ class DaqpBackend:
         np.multiply(WPx[:c.nv], -0.5, out=r)
         r[:n] -= 0.5 * P0x
         last = 2.0 * r[-1]
-        r += self._M_offset
+        M_offset = c.G[:, -1]  # ½G's last column is the model's part
+        r += 0.5 * M_offset
         self._M[-1, :] = r
-        self._M[-1, -1] = self._M_offset[-1] + last + k0
+        self._M[-1, -1] = 0.5 * M_offset[-1] + last + k0
         self._ref_key = (xs, us, c.version)
 
     def _fill(self, xs, us) -> float:
