@@ -52,21 +52,39 @@ class Prediction:
     """The states x_0 … x_N predicted from θ = [x_0, ŵ, δû, 1] and U: ``states(theta, U)``.
 
     Holds the per-stage matrices ``WT`` (N × (nv + N·m) × 12) it was given; x_{k+1} = WT[k]ᵀ[θ; U].
+    ``frozen``: WT does not change after the first prediction (the hover model), so the prediction
+    keeps [V, Γ] as one matrix (built when first needed) and predicts with one product per row block.
     """
 
-    __slots__ = ("WT", "_nv")
+    __slots__ = ("WT", "_nv", "_frozen", "_W", "_z", "_chunks")
 
-    def __init__(self, WT: np.ndarray, nv: int):
-        self.WT, self._nv = WT, nv
+    def __init__(self, WT: np.ndarray, nv: int, *, frozen: bool):
+        self.WT, self._nv, self._frozen, self._W = WT, nv, frozen, None
 
     def states(self, theta: np.ndarray, U: np.ndarray) -> np.ndarray:
         """(N+1)×12 absolute states for θ (nv,) and the inputs U (N·4, or N×4), a new array."""
-        N, _, n = self.WT.shape
-        z = np.concatenate((theta, np.ravel(U)))
+        N, cols, n = self.WT.shape
         out = np.empty((N + 1, n))
         out[0] = theta[:n]
-        np.matmul(z, self.WT, out=out[1:])  # a stack of small products: one per stage
+        if not self._frozen:
+            np.matmul(np.concatenate((theta, np.ravel(U))), self.WT, out=out[1:])  # one small product per stage
+            return out
+        if self._W is None:
+            self._W = np.ascontiguousarray(self.WT.transpose(0, 2, 1).reshape(N * n, cols))  # rows x_1 … x_N
+            self._z = np.empty(cols)
+            step = max(1, 2304 * 4 // cols - 1)  # row blocks OpenBLAS runs on one thread (daqp_backend)
+            self._chunks = [(self._W[a:a + step], slice(a, a + step)) for a in range(0, N * n, step)]
+        z = self._z
+        z[:self._nv] = theta
+        z[self._nv:] = U.reshape(-1)
+        flat = out[1:].reshape(-1)
+        for W, rows in self._chunks:
+            W.dot(z, out=flat[rows])
         return out
+
+    def invalidate(self) -> None:
+        """Forget the kept matrix (WT changed)."""
+        self._W = None
 
 
 class CondensedQp:
@@ -145,7 +163,7 @@ class CondensedQp:
         p = self.problem
         cols = nv + N * m
         self.WT = np.zeros((N, cols, n))
-        self.prediction = Prediction(self.WT, nv)
+        self.prediction = Prediction(self.WT, nv, frozen=not p.time_varying)
         # The increments of the forward recursion: WT[k] = WT[k−1]·A_kᵀ + inc[k], with
         # inc[k] = [0, E_kᵀ, c_k, B_kᵀ in block k].
         self._inc = np.zeros((N, cols, n))
@@ -200,6 +218,7 @@ class CondensedQp:
             np.add(out, inc, out=out)
         self._condense_costs()
         self._select_rows()
+        self.prediction.invalidate()
         self.version += 1
 
     def _condense_costs(self) -> None:

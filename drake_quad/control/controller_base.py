@@ -203,9 +203,10 @@ class HeldController(LeafSystem):
     # -- the update -----------------------------------------------------------------
 
     def _calc_plan(self, context, output):
-        held = context.get_discrete_state(self._held_idx).get_value()
+        state = context.get_discrete_state()
+        held = state.get_value(self._held_idx)
         if held[_LAZY]:
-            inputs = context.get_discrete_state(self._uplan_idx).get_value()
+            inputs = state.get_value(self._uplan_idx)
             output.SetFromVector(self._plan_prediction.states(held[self._theta_part], inputs).ravel())
         else:
             output.SetFromVector(held[self._plan_part])

@@ -217,6 +217,8 @@ class MpcProblem:
         """Replace the per-stage model x_{k+1} = A_k x_k + B_k u_k + c_k (absolute values):
         A (N×12×12), B (N×12×4), c (N×12). The back ends update in place (OSQP: the
         constraint matrix's values; DAQP: the condensed matrices are rebuilt)."""
+        if not self.time_varying:
+            raise ValueError("stage_model: the problem predicts with the hover model (prediction_model: 'hover')")
         N, n, m = self.horizon, self.num_states, self.num_inputs
         A, B, c = (np.asarray(a, float) for a in (A, B, c))
         if A.shape != (N, n, n) or B.shape != (N, n, m) or c.shape != (N, n):
