@@ -18,7 +18,6 @@ import numpy as np
 from drake_quad.control.constraints import project_input
 from drake_quad.control.controller_base import NO_FORCE, Fallback, HeldController, MpcStatus
 from drake_quad.control.mpc_config import (
-    CONIC_CAPABLE,
     DRAKE_SOLVERS,
     FALLBACKS,
     MAX_HORIZON,
@@ -37,7 +36,6 @@ from drake_quad.model.stage_models import stage_model_size, unpack_stage_models
 _ndarray = np.ndarray
 
 __all__ = [
-    "CONIC_CAPABLE",
     "DRAKE_SOLVERS",
     "FALLBACKS",
     "MAX_HORIZON",

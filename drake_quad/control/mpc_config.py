@@ -20,7 +20,6 @@ from drake_quad.control.weights import DEFAULT_Q_WEIGHT, DEFAULT_R_WEIGHT, weigh
 from drake_quad.io import validation as v
 
 __all__ = [
-    "CONIC_CAPABLE",
     "DAQP_ALONG_REFERENCE_MAX_HORIZON",
     "DAQP_MAX_HORIZON",
     "DRAKE_SOLVERS",
@@ -56,7 +55,6 @@ DRAKE_SOLVERS = {
 # Compiled once into a persistent workspace of the solver's own Python package.
 QP_SOLVERS = ("daqp", "osqp")
 SOLVERS = ("auto", *QP_SOLVERS, *DRAKE_SOLVERS)
-CONIC_CAPABLE = ("clarabel", "scs", "mosek", "gurobi", "ipopt", "snopt")
 
 
 @dataclass(frozen=True, eq=False)
