@@ -430,3 +430,19 @@ def test_a_non_finite_state_is_named_and_leaves_the_workspace_intact():
     assert sol.status == MpcStatus.SOLVER_FAILED and np.all(np.isfinite(sol.u))
     np.testing.assert_allclose(controller.solve(x, TARGET, MODEL.u_op).u, fresh.solve(x, TARGET, MODEL.u_op).u,
                                rtol=1e-12, atol=1e-12)
+
+
+def test_held_outputs_that_a_tick_leaves_unchanged_keep_their_values():
+    """The update writes only the scalars that changed: every tick fails here (injected), so the status
+    and fallback groups are written once and must still read SOLVER_FAILED and CLIPPED_LQR afterwards."""
+    controller = MpcController(MODEL, MpcConfig(horizon=5, terminal="cost", fault_injection_period=1,
+                                                fallback="lqr"))
+    context = controller.CreateDefaultContext()
+    for name, value in (("state", np.zeros(12)), ("x_ref", TARGET), ("u_ref", MODEL.u_op)):
+        controller.GetInputPort(name).FixValue(context, value)
+    simulator = Simulator(controller, context)
+    for k in range(4):
+        simulator.AdvanceTo(k * MODEL.dt + 1e-9)
+        ctx = simulator.get_context()
+        held = [controller.GetOutputPort(p).Eval(ctx)[0] for p in ("status", "fallback", "fallback_count")]
+        assert held == [MpcStatus.SOLVER_FAILED, Fallback.CLIPPED_LQR, k + 1]
