@@ -10,6 +10,7 @@ The public API (see README.md)::
     sol = mpc.solve(x, x_ref, u_ref)
     c = dq.terminal_level_set(model, x_ref, u_ref)
     result = dq.simulate(dq.Scenario(...))
+    flight = dq.fly(dq.Scenario(...), "out/flight")     # the flight and its files (drake-quad fly)
 """
 
 from drake_quad.control.constraints import Polytope, input_polytope, project_input, state_polytope
@@ -33,8 +34,10 @@ from drake_quad.control.target_selection import (
 from drake_quad.control.terminal import Lqr, SetCheck, TerminalSet, terminal_level_set, terminal_set
 from drake_quad.control.weights import DEFAULT_Q_WEIGHT, DEFAULT_R_WEIGHT
 from drake_quad.estimation.observer import DisturbanceObserver, InputDisturbanceObserver
+from drake_quad.estimation.observer_design import EstimatorSpec, design_observer_gain
 from drake_quad.estimation.sensor import GaussianNoise, OutputSensor
-from drake_quad.evaluation.metrics import summarize
+from drake_quad.estimation.state_sensor import StateSensor
+from drake_quad.evaluation.metrics import flight_metrics
 from drake_quad.evaluation.path_metrics import (
     contour_error,
     contour_max_error,
@@ -43,15 +46,18 @@ from drake_quad.evaluation.path_metrics import (
     tracking_max_error,
     tracking_rmse,
 )
-from drake_quad.io.result_files import ResultFileError, SimulationResult
+from drake_quad.io.result_files import ResultFileError
 from drake_quad.io.typed_yaml import ConfigError, load_config
-from drake_quad.model.dynamics import INPUT_NAMES, STATE_NAMES, quadrotor_dynamics, rotation_matrix
+from drake_quad.model.dynamics import quadrotor_dynamics, rotation_matrix
+from drake_quad.model.input_delay import InputDelay, InputDelay_
 from drake_quad.model.linear_model import LinearModel, hover_linear_model
 from drake_quad.model.linear_plant import LinearQuadrotorPlant
+from drake_quad.model.motor_lag import MotorLag, MotorLag_
 from drake_quad.model.params import QuadrotorParams
 from drake_quad.model.plant import QuadrotorPlant, QuadrotorPlant_, hover_state
+from drake_quad.model.rotor_drag import RotorDrag, RotorDrag_
 from drake_quad.model.stage_models import pack_stage_models, unpack_stage_models
-from drake_quad.model.state import QuadrotorInput, QuadrotorState
+from drake_quad.model.state import INPUT_NAMES, STATE_NAMES, QuadrotorInput, QuadrotorState
 from drake_quad.reference.feasibility import (
     ReferenceExtremes,
     ReferenceInfeasibleError,
@@ -83,7 +89,11 @@ from drake_quad.reference.trajectories import (
     smooth_profile,
     time_parametrize,
 )
-from drake_quad.simulation.closed_loop import ClosedLoop, build_closed_loop, run, simulate
+from drake_quad.simulation.closed_loop import ClosedLoop, build_closed_loop, simulate, simulate_loop
+from drake_quad.simulation.flight import FlightRecord, fly
+from drake_quad.simulation.flight_setup import check_scenario
+from drake_quad.simulation.preflight import check_setup
+from drake_quad.simulation.result import SimulationResult
 from drake_quad.simulation.scenario import (
     TRACKING_MODES,
     ControllerSpec,
@@ -91,14 +101,19 @@ from drake_quad.simulation.scenario import (
     PathSpec,
     PlantErrors,
     Scenario,
+    default_simulator_config,
 )
+from drake_quad.viz.meshcat_scene import QuadrotorScene, make_meshcat
+from drake_quad.viz.meshcat_visualizer import QuadrotorVisualizer
 from drake_quad.viz.plots import save_standard_plots
-from drake_quad.viz.visualization import QuadrotorScene, QuadrotorVisualizer, ReplayInfo, make_meshcat, save_replay
+from drake_quad.viz.replay import ReplayInfo, save_replay
 
 __all__ = [
     "bang_bang_profile",
     "build_closed_loop",
     "check_reference",
+    "check_scenario",
+    "check_setup",
     "circle_path",
     "ClosedLoop",
     "ConfigError",
@@ -109,14 +124,20 @@ __all__ = [
     "ControllerSpec",
     "DEFAULT_Q_WEIGHT",
     "DEFAULT_R_WEIGHT",
+    "default_simulator_config",
     "DerivativeTable",
+    "design_observer_gain",
     "DisturbanceObserver",
     "DisturbanceSpec",
+    "EstimatorSpec",
     "Fallback",
     "figure_eight_path",
     "flat_state_input",
+    "flight_metrics",
     "FlatnessError",
     "FlatReference",
+    "FlightRecord",
+    "fly",
     "GaussianNoise",
     "helix_path",
     "hover_linear_model",
@@ -124,6 +145,8 @@ __all__ = [
     "hover_state",
     "INPUT_NAMES",
     "input_polytope",
+    "InputDelay",
+    "InputDelay_",
     "InputDisturbanceObserver",
     "linearize_along",
     "LinearModel",
@@ -137,6 +160,8 @@ __all__ = [
     "make_meshcat",
     "min_snap_polynomial",
     "min_snap_profile",
+    "MotorLag",
+    "MotorLag_",
     "MpcConfig",
     "MpcController",
     "MpcInfeasibleError",
@@ -173,18 +198,20 @@ __all__ = [
     "ReplayInfo",
     "ResultFileError",
     "rotation_matrix",
-    "run",
+    "RotorDrag",
+    "RotorDrag_",
     "save_replay",
     "save_standard_plots",
     "Scenario",
     "SetCheck",
     "simulate",
+    "simulate_loop",
     "SimulationResult",
     "smooth_profile",
     "STATE_NAMES",
     "state_polytope",
+    "StateSensor",
     "subsample",
-    "summarize",
     "Target",
     "TargetSelector",
     "TargetUnreachableError",

@@ -21,12 +21,13 @@ from __future__ import annotations
 
 import argparse
 import dataclasses
-import json
 import math
 import os
 import sys
 import time
 from pathlib import Path
+
+from drake_quad.viz.progress import ProgressBar
 
 __all__ = [
     "CliError",
@@ -36,14 +37,10 @@ __all__ = [
     "FLIGHT_FAILED",
     "USAGE_ERROR",
     "build_parser",
-    "campaign_lines",
     "check_output_folder",
     "flag_message",
-    "fly",
     "main",
     "scenario_from_args",
-    "summary_lines",
-    "verdict_line",
 ]
 
 USAGE_ERROR = 2
@@ -70,61 +67,6 @@ class CliError(Exception):
 class _Parser(argparse.ArgumentParser):
     def error(self, message):  # one clear line instead of usage + error
         raise CliError(f"{self.prog}: {message} (see {self.prog} --help)")
-
-
-class ProgressBar:
-    """A text progress line on stderr, callable with the fraction done.
-
-    On a terminal: a bar with the percentage (one decimal, so that a long flight
-    visibly moves), the elapsed time and an estimate of the time left, redrawn at most
-    ``refresh`` times a second. Elsewhere (a log file, a pipe) it is silent unless the
-    flight takes long: then one plain line every ``log_period`` seconds of wall time.
-    ``force`` draws the bar on any stream; ``clock`` is for tests.
-    """
-
-    def __init__(self, label: str, *, stream=None, force: bool = False, width: int = 30,
-                 refresh: float = 4.0, log_period: float = 30.0, clock=time.perf_counter):
-        self.label, self.width = label, width
-        self.stream = stream or sys.stderr
-        self.tty = force or self.stream.isatty()
-        self.enabled = True
-        self._clock = clock
-        self._start = self._last_draw = clock()
-        self._min_interval = 1.0 / refresh
-        self._log_period = log_period
-        self._last_text = None
-
-    def __call__(self, fraction: float, detail: str = "") -> None:
-        """Draw ``fraction`` done (0…1), with an optional ``detail`` after the times."""
-        fraction = max(0.0, min(1.0, float(fraction)))
-        now = self._clock()
-        elapsed = now - self._start
-        left = f", ~{_duration_text(elapsed * (1 - fraction) / fraction)} left" if 0.0 < fraction < 1.0 else ""
-        tail = f" {detail}" if detail else ""
-        if self.tty:
-            if fraction < 1.0 and now - self._last_draw < self._min_interval:
-                return
-            filled = int(round(self.width * fraction))
-            text = (f"\r{self.label} [{'#' * filled}{'.' * (self.width - filled)}] {100 * fraction:5.1f}% "
-                    f"{_duration_text(elapsed)}{left}{tail}\x1b[K")
-            if text == self._last_text:
-                return
-            self._last_text, self._last_draw = text, now
-            self.stream.write(text + ("\n" if fraction >= 1.0 else ""))
-        else:
-            if fraction >= 1.0 or now - self._last_draw < self._log_period:
-                return
-            self._last_draw = now
-            self.stream.write(f"{self.label}: {100 * fraction:.1f}% after {_duration_text(elapsed)}{left}{tail}\n")
-        self.stream.flush()
-
-
-def _duration_text(seconds: float) -> str:
-    if seconds < 60:
-        return f"{seconds:.1f} s"
-    if seconds < 3600:
-        return f"{seconds / 60:.1f} min"
-    return f"{seconds / 3600:.1f} h"
 
 
 def check_output_folder(path: str | os.PathLike, flag: str = "--out", *, legacy_patterns=()) -> Path:
@@ -183,7 +125,6 @@ def _add_fly(sub):
     c.add_argument("--model", choices=("hover", "along_reference"),
                    help="the MPC's prediction model: hover (the paper's) or along_reference (the plant "
                         "linearized at every stage's flat reference; needs --tracking feedforward) (default hover)")
-    c.add_argument("--preview", action="store_true", default=None, help=argparse.SUPPRESS)  # replaced: an error
     c.add_argument("--max-tilt", type=float, metavar="RAD", help="bound on |roll| and |pitch|, rad, in (0, π/2) "
                    "(default π/9)")
     c.add_argument("--q-weight", type=float, nargs="+", metavar="W", help="state weight: one number (Q = w·I) "
@@ -226,10 +167,13 @@ def _add_fly(sub):
 # user typed names the flag (--path-file), not the YAML field (file).
 FLAG_OF_FIELD = {
     "plant": "plant", "duration": "duration", "dt": "dt", "seed": "seed", "noise_std": "noise",
-    "kind": "controller", "horizon": "horizon", "terminal": "terminal", "beta": "beta", "preview": "preview",
-    "solver": "solver", "output_offset": "output_offset", "wind_force": "wind", "model": "disturbance_model",
+    "kind": "controller", "horizon": "horizon", "terminal": "terminal", "beta": "beta",
+    "solver": "solver", "Q": "q_weight", "R": "r_weight", "tracking": "tracking", "max_tilt": "max_tilt",
+    "controller.model": "model", "output_offset": "output_offset", "wind_force": "wind",
+    "model": "disturbance_model", "disturbance.model": "disturbance_model",
     "shape": "path", "file": "path_file", "profile": "profile", "v_max": "v_max", "a_max": "a_max",
-    "path.v_max": "v_max", "path.a_max": "a_max", "target": "target",
+    "path.v_max": "v_max", "path.a_max": "a_max", "target": "target", "discretization": "discretization",
+    "yaw": "yaw", "path.yaw": "yaw", "target_yaw": "yaw",
 }
 
 
@@ -243,7 +187,7 @@ def flag_message(message: str, args, *, command: str = "drake-quad fly") -> str:
     if message.startswith("path: ") and message[6:].split(":", 1)[0] in ("a_max", "v_max"):
         message = message[6:]  # a time-parametrisation error, prefixed by build_trajectory
     field = message.split(":", 1)[0].split(" (", 1)[0].strip()
-    dest = FLAG_OF_FIELD.get(field)
+    dest = FLAG_OF_FIELD.get(field.removeprefix("controller.").removeprefix("mpc."))
     if field == "file" and "required when shape is 'file'" in message:
         return f"{command}: --path file needs --path-file FILE (the waypoints, .npy or .csv)"
     if dest is not None and getattr(args, dest, None) is not None:
@@ -264,24 +208,24 @@ def scenario_from_args(args):
 
 
 def _apply_flags(scenario, args):
-    top, controller, disturbance, path = {}, {}, {}, None
-    if args.preview:
-        raise CliError("drake-quad fly: --preview was replaced by --tracking preview")
+    top, controller, mpc, disturbance, path = {}, {}, {}, {}, None
     for flag, key in (("plant", "plant"), ("duration", "duration"), ("dt", "dt"), ("seed", "seed"),
                       ("noise", "noise_std"), ("discretization", "discretization")):
         if getattr(args, flag) is not None:
             top[key] = getattr(args, flag)
-    for flag, key in (("controller", "kind"), ("horizon", "horizon"), ("terminal", "terminal"), ("beta", "beta"),
-                      ("tracking", "tracking"), ("model", "model"), ("max_tilt", "max_tilt"), ("solver", "solver")):
+    for flag, key in (("controller", "kind"), ("tracking", "tracking"), ("model", "model"), ("max_tilt", "max_tilt")):
         if getattr(args, flag) is not None:
             controller[key] = getattr(args, flag)
-    for flag, key, n in (("q_weight", "q_weight", 12), ("r_weight", "r_weight", 4)):
+    for flag, key in (("horizon", "horizon"), ("terminal", "terminal"), ("beta", "beta"), ("solver", "solver")):
+        if getattr(args, flag) is not None:
+            mpc[key] = getattr(args, flag)
+    for flag, key, n in (("q_weight", "Q", 12), ("r_weight", "R", 4)):
         value = getattr(args, flag)
         if value is not None:
             if len(value) not in (1, n):
                 raise CliError(f"drake-quad fly: --{flag.replace('_', '-')}: give one number or {n}, "
                                f"got {len(value)}")
-            controller[key] = value[0] if len(value) == 1 else tuple(value)
+            mpc[key] = value[0] if len(value) == 1 else tuple(value)
     for flag, key in (("output_offset", "output_offset"), ("wind", "wind_force"),
                       ("disturbance_model", "model"), ("thrust_offset", "thrust_offset")):
         if getattr(args, flag) is not None:
@@ -290,6 +234,10 @@ def _apply_flags(scenario, args):
     if args.target is not None and args.path is not None:
         raise CliError("drake-quad fly: give --target or --path, not both")
     path_flags = ("path_file", "profile", "v_max", "a_max")
+    given = [_option(f) for f in path_flags if getattr(args, f) is not None]
+    if given and (args.target is not None or (args.path is None and scenario.path is None)):
+        raise CliError(f"drake-quad fly: {', '.join(given)} applies to a path, and the task is a fixed target: give "
+                       "--path SHAPE (or a --scenario with a path), or leave out " + ", ".join(given))
     on_path = args.target is None and (args.path is not None or any(getattr(args, f) is not None for f in path_flags)
                                        or (scenario.path is not None and args.yaw is not None))
     if on_path:
@@ -304,6 +252,8 @@ def _apply_flags(scenario, args):
         top["target"], top["path"] = tuple(args.target), None
     if args.yaw is not None and not on_path:
         top["target_yaw"] = args.yaw
+    if mpc:
+        controller["mpc"] = dataclasses.replace(scenario.controller.mpc, **mpc)
     if controller:
         top["controller"] = dataclasses.replace(scenario.controller, **controller)
     if disturbance:
@@ -311,95 +261,12 @@ def _apply_flags(scenario, args):
     return scenario.replace(**top) if top else scenario
 
 
-def _fallback_text(m: dict) -> str:
-    notes = [n["text"] for n in m.get("notes", []) if n.get("code") in ("terminal_set_out_of_reach", "fallback_ticks")]
-    return "; ".join(notes) if notes else f"{m.get('fallback_count', 0)} ticks"
-
-
-def _lyapunov_text(m: dict) -> str:
-    lyap = m.get("lyapunov") or {}
-    if "checked" not in lyap:
-        return f"not checked: {lyap.get('skipped') or 'not meaningful for this flight'}"
-    n, holds = lyap["checked"], lyap["checked"] - lyap["violations"]
-    where = f"from t = {lyap['from_time']:.1f} s, fixed target, nominal"
-    if holds == n:
-        return f"V*(x⁺) − V*(x) ≤ −ℓ at all {n} ticks checked ({where})"
-    ratio = lyap["min_decrease_ratio"]
-    margin = (f"V* falls by at least {100 * ratio:.0f} % of ℓ everywhere" if ratio > 0
-              else f"V* rises by up to {lyap['max_excess']:.3g} more than −ℓ allows")
-    return f"V*(x⁺) − V*(x) ≤ −ℓ at {holds} of {n} ticks checked ({where}); {margin}"
-
-
-def _reasons_text(metrics: dict) -> str:
-    return "; ".join(f"{r['code']}: {r['text']}" for r in metrics.get("reasons", []))
-
-
-def verdict_line(metrics: dict) -> str:
-    """"verdict: ok" or "verdict: failed (diverged: ...; ...)" from a flight's metrics."""
-    verdict = metrics.get("verdict", "unknown")
-    return f"verdict: {verdict} ({_reasons_text(metrics)})" if metrics.get("reasons") else f"verdict: {verdict}"
-
-
-def summary_lines(result) -> list[str]:
-    m = result.metrics
-    rows = [
-        ("duration", f"{m['duration']:.1f} s"), ("ticks", f"{m['num_ticks']}"),
-        ("final position error", f"{m['final_error']:.4f} m"),
-        ("final output error", f"{m['final_output_error']:.4f} m"),
-        ("settling time (1 cm)", f"{m['settling_time']:.1f} s"), ("RMSE", f"{m['rmse']:.4f} m"),
-        ("max angle violation", f"{m['max_angle_violation']:.2e} rad"),
-        ("max input violation", f"{m['max_input_violation']:.2e}"),
-        ("fallbacks", _fallback_text(m)),
-        ("Lyapunov decrease", _lyapunov_text(m)),
-        ("solve time median / max", f"{1e3 * m['solve_time_median']:.2f} / {1e3 * m['solve_time_max']:.2f} ms"),
-    ]
-    if "contour_rmse" in m:
-        rows.append(("contour RMSE / max", f"{m['contour_rmse']:.4f} / {m['contour_max_error']:.4f} m"))
-    width = max(len(k) for k, _ in rows)
-    return [f"  {k:<{width}}  {v}" for k, v in rows]
-
-
-FLY_OUTPUTS = ("result.npz", "result.json", "metrics.json", "replay.html", "*.png")
-
-
-def fly(scenario, out_dir, *, replay: bool = True, plots: bool = True, progress=None, flag: str | None = None,
-        meshcat=None, realtime_rate: float | None = None) -> dict:
-    """Fly ``scenario`` and write its outputs into ``out_dir`` as one transaction.
-
-    The folder's lock is taken before the flight (another writer: ``OutputFolderBusy``);
-    everything is written into a staging folder beside it, which replaces ``out_dir`` only
-    when every file is complete: ``out_dir`` then holds exactly this run's files (no stale
-    replay after ``replay=False``). On any error or interrupt ``out_dir`` is left as it was.
-    ``flag`` names the folder in error messages (the CLI's "--out"). ``meshcat``: draw
-    the flight live there; ``realtime_rate``: simulated seconds per wall second (None: as
-    fast as possible).
-    Returns {"result": SimulationResult, "files": [final paths], "loop": ClosedLoop}.
-    """
-    from drake_quad.evaluation.path_metrics import path_metrics
-    from drake_quad.io.output_folder import output_transaction
-    from drake_quad.io.result_files import atomic_write_bytes, jsonable
-    from drake_quad.simulation.closed_loop import build_closed_loop, run
-
-    with output_transaction(out_dir, what="output", flag=flag, legacy_patterns=FLY_OUTPUTS) as staging:
-        loop = build_closed_loop(scenario, meshcat=meshcat)
-        result = run(loop, progress=progress, realtime_rate=realtime_rate)
-        if loop.trajectory is not None:
-            ref = loop.trajectory
-            result.metrics.update({k: v for k, v in path_metrics(result.t, result.position, result.y_ref,
-                                                                 ref.waypoints).items()
-                                   if k not in result.metrics})
-        files = list(result.save(staging / "result"))
-        files.append(atomic_write_bytes(staging / "metrics.json", json.dumps(
-            jsonable(result.metrics, nan_as_string=True), indent=2, sort_keys=True).encode()))
-        reference_path = loop.trajectory.waypoints if loop.trajectory is not None else None
-        if plots:
-            from drake_quad.viz.plots import save_standard_plots
-            files += save_standard_plots(result, loop.model, staging, reference_path=reference_path)
-        if replay:
-            from drake_quad.viz.visualization import save_replay
-            files.append(save_replay(result, staging / "replay.html", reference_path=reference_path).path)
-    out = Path(out_dir)
-    return {"result": result, "files": [out / Path(f).relative_to(staging) for f in files], "loop": loop}
+def _scenario_message(message: str, args) -> str:
+    """A scenario error: the flag that set the value, else the scenario file, else the field."""
+    message = flag_message(message, args)
+    if args.scenario and message.startswith("drake-quad: error: "):
+        message = f"drake-quad: error: {args.scenario}: {message[len('drake-quad: error: '):]}"
+    return message
 
 
 def _fly(args) -> int:
@@ -411,24 +278,22 @@ def _fly(args) -> int:
         raise CliError("drake-quad fly: --rate needs --live")
     if args.rate is not None and not (math.isfinite(args.rate) and args.rate > 0):
         raise CliError(f"drake-quad fly: --rate: must be a finite number > 0, got {args.rate:g}")
-    from drake_quad.simulation.closed_loop import check_scenario
-    try:  # before the output folder is made: a bad path, reference or limit leaves nothing behind
-        check_scenario(scenario)
-    except ValueError as e:
-        message = flag_message(str(e), args)
-        if args.scenario and message.startswith("drake-quad: error: "):
-            message = f"drake-quad: error: {args.scenario}: {message[len('drake-quad: error: '):]}"
-        raise CliError(message) from None
     meshcat = None
     if args.live:
-        from drake_quad.viz.visualization import make_meshcat
+        from drake_quad.simulation.preflight import check_setup
+        try:  # fly checks it too, but before the live page is opened
+            check_setup(scenario)
+        except ValueError as e:
+            raise CliError(_scenario_message(str(e), args)) from None
+        from drake_quad.viz.meshcat_scene import make_meshcat
         meshcat = make_meshcat(quiet=True)
         if not args.quiet:
             print(f"drake-quad fly: live view at {meshcat.web_url()}", flush=True)
     bar = None if args.quiet else ProgressBar("flying")
+    from drake_quad.simulation.flight import fly, reasons_text
     try:
-        outcome = fly(scenario, args.out, replay=not args.no_replay, plots=not args.no_plots, progress=bar,
-                      flag="--out", meshcat=meshcat, realtime_rate=(args.rate or 1.0) if args.live else None)
+        flight = fly(scenario, args.out, replay=not args.no_replay, plots=not args.no_plots, progress=bar,
+                     flag="--out", meshcat=meshcat, realtime_rate=(args.rate or 1.0) if args.live else None)
     except OutputFolderError as e:
         raise CliError(f"drake-quad fly: {e}") from None
     except (MpcInfeasibleError, TargetUnreachableError) as e:  # fallback: strict, as the user asked
@@ -437,22 +302,22 @@ def _fly(args) -> int:
         return FLIGHT_FAILED
     except OSError as e:  # a full disk, an I/O error: the transaction left the folder as it was
         return _write_failed("fly", args.out, e)
-    except ValueError as e:  # a limit or a value found while building: name the flag if one set it
-        raise CliError(flag_message(str(e), args)) from None
-    metrics = outcome["result"].metrics
+    except ValueError as e:  # found before the folder was touched: name the flag or the file that set it
+        raise CliError(_scenario_message(str(e), args)) from None
+    metrics = flight.result.metrics
     if not args.quiet:
-        print(f"drake-quad fly: {len(outcome['files'])} files in {args.out}")
-        print("\n".join(summary_lines(outcome["result"])))
-        if metrics["verdict"] == "ok":
-            print(verdict_line(metrics))
+        print(f"drake-quad fly: {len(flight.files)} files in {args.out}")
+        print("\n".join(flight.summary_lines()))
+        if flight.verdict == "ok":
+            print(flight.verdict_line())
     # A degraded or failed verdict goes to stderr as one line (also under --quiet).
     code = 0
-    if metrics["verdict"] == "failed":
-        print(f"drake-quad fly: error: the flight failed ({_reasons_text(metrics)}); its outputs are in {args.out}",
+    if flight.verdict == "failed":
+        print(f"drake-quad fly: error: the flight failed ({reasons_text(metrics)}); its outputs are in {args.out}",
               file=sys.stderr)
         code = FLIGHT_FAILED
-    elif metrics["verdict"] == "degraded":
-        print(f"drake-quad fly: warning: the flight is degraded ({_reasons_text(metrics)})", file=sys.stderr)
+    elif flight.verdict == "degraded":
+        print(f"drake-quad fly: warning: the flight is degraded ({reasons_text(metrics)})", file=sys.stderr)
     if meshcat is not None:
         _hold_live_view(meshcat, quiet=args.quiet)
     return code
@@ -504,7 +369,8 @@ def _diagrams(args) -> int:
         # keep_old_files: without Graphviz only the .dot files are redrawn; the .svg stay
         with output_transaction(out, what="diagrams", flag="--out", keep_old_files=True,
                                 legacy_patterns=("*.dot", "*.svg")) as staging:
-            written = write_diagrams(staging, max_depth=args.depth)
+            written = write_diagrams(staging, max_depth=args.depth,
+                                     on_skip=lambda message: print(f"drake-quad diagrams: {message}", file=sys.stderr))
     except OutputFolderError as e:
         raise CliError(f"drake-quad diagrams: {e}") from None
     except OSError as e:
@@ -575,6 +441,8 @@ def _engine_message(command: str, e, workers, scheduler) -> str:
     if workers is None:
         return (f"drake-quad {command}: running on this machine's cores: {e.reason}; or --workers 1 to fly in "
                 "this process")
+    if "cores" in e.reason:  # the count itself is the problem
+        return f"drake-quad {command}: --workers {workers}: {e.reason}"
     return f"drake-quad {command}: --workers {workers}: {e.reason}; or --workers 1 to fly in this process"
 
 
@@ -584,16 +452,23 @@ def _add_campaign(sub):
     p = sub.add_parser(
         "campaign", help="fly a Monte-Carlo campaign (many flights with drawn plant errors, wind, starts, ...)",
         description="Fly every flight of a campaign file (a base scenario, a count, a seed and the varied fields; "
-                    "see drake_quad/campaign/spec.py) on Dask, and write flights.csv, campaign.json, figures and "
-                    "worst.yaml to --out. A flight that fails is recorded with its error and verdict; the exit "
-                    "code is 0 whatever the verdicts (2: bad input, 1: the run itself failed, 130: interrupted, "
-                    "finished flights kept for --resume).")
+                    "see drake_quad/campaign/spec.py) on Dask, and write flights.csv, campaign.json, journal.jsonl, "
+                    "figures and worst.yaml to --out. Every flight ends as a row: one that raises, whose process "
+                    "dies or that runs past --time-limit is recorded with its error and the verdict 'failed'. The "
+                    "exit code is 0 whatever the verdicts (2: bad input, nothing flown; 1: the run itself failed, "
+                    "e.g. a full disk or a cluster without workers: the finished flights are kept for --resume; "
+                    "130: interrupted, likewise).")
     p.add_argument("--spec", metavar="FILE", required=True, help="campaign file (YAML)")
     p.add_argument("--out", metavar="DIR", required=True, help="output folder (replaced as a whole at the end)")
     _add_engine_flags(p, local="dask")
+    p.add_argument("--oversubscribe", action="store_true",
+                   help="allow --workers above this machine's cores (refused otherwise)")
+    p.add_argument("--time-limit", type=float, metavar="S", default=None,
+                   help="wall time of one flight, s, after which it is stopped and recorded as failed "
+                        "(default 600, or DRAKE_QUAD_MAX_FLIGHT_SECONDS)")
     p.add_argument("--resume", action="store_true",
                    help="carry on an interrupted campaign of the same spec into the same --out, without flying "
-                        "its finished flights again")
+                        "its finished flights again (a finished one: nothing is flown); another spec's is refused")
     p.add_argument("--no-figures", action="store_true", help="do not draw the PNG figures")
     p.add_argument("--quiet", action="store_true", help="no progress bar or summary")
     p.set_defaults(run=_campaign)
@@ -601,13 +476,17 @@ def _add_campaign(sub):
 
 def _campaign(args) -> int:
     from drake_quad.campaign.executors import ExecutorError, require_distributed
-    from drake_quad.campaign.run import run_campaign
+    from drake_quad.campaign.run import NoWorkersLeft, run_campaign
     from drake_quad.campaign.spec import CampaignSpec
+    from drake_quad.io.output_folder import OutputFolderError
 
+    if args.time_limit is not None and not (math.isfinite(args.time_limit) and args.time_limit > 0):
+        raise CliError(f"drake-quad campaign: --time-limit: must be a finite number of seconds > 0, "
+                       f"got {args.time_limit:g}")
     try:
         spec = CampaignSpec.load(args.spec)
     except ValueError as e:
-        raise CliError(f"drake-quad campaign: --spec {e}") from None
+        raise CliError(f"drake-quad campaign: --spec {' '.join(str(e).split())}") from None
     if args.scheduler is not None or (args.workers or os.cpu_count() or 1) > 1:
         try:  # say what to install before validating thousands of flights
             require_distributed("a scheduler address" if args.scheduler else "a local Dask cluster",
@@ -622,40 +501,30 @@ def _campaign(args) -> int:
 
     try:
         run = run_campaign(spec, args.out, workers=args.workers, scheduler=args.scheduler, resume=args.resume,
-                           progress=progress, flag="--out", figures=not args.no_figures)
+                           progress=progress, flag="--out", figures=not args.no_figures,
+                           time_limit=args.time_limit, oversubscribe=args.oversubscribe)
     except ExecutorError as e:
         raise CliError(_engine_message("campaign", e, args.workers, args.scheduler)) from None
+    except OutputFolderError as e:
+        raise CliError(f"drake-quad campaign: {' '.join(str(e).split())}") from None
+    except ValueError as e:  # an invalid flight (index and field named), a resume of another spec
+        raise CliError(f"drake-quad campaign: --spec {args.spec}: {' '.join(str(e).split())}"
+                       if not str(e).startswith(("--", str(args.spec))) else
+                       f"drake-quad campaign: {' '.join(str(e).split())}") from None
+    except NoWorkersLeft as e:
+        print(f"\ndrake-quad campaign: error: {e}; run the same command with --resume", file=sys.stderr)
+        return 1
+    except OSError as e:  # a full disk: the message names the folder and says to resume
+        print(f"\ndrake-quad campaign: error: {' '.join(str(e.strerror or e).split())}", file=sys.stderr)
+        return 1
     except KeyboardInterrupt:
         print("\ndrake-quad campaign: interrupted; the finished flights are kept: run the same command with "
               "--resume to carry on", file=sys.stderr)
-        raise
+        return 130
     if not args.quiet:
-        print("\n".join(campaign_lines(run)))
+        from drake_quad.campaign.report import summary_lines as campaign_summary
+        print("\n".join(campaign_summary(run)))
     return 0
-
-
-def campaign_lines(run) -> list[str]:
-    """The summary ``drake-quad campaign`` prints."""
-    s, n = run.summary, len(run.records)
-    engine = run.executor.get("engine", "?")
-    where = {"serial": "in this process", "dask": f"on Dask ({run.executor.get('workers')} workers"
-             + (", local cluster)" if run.executor.get("local_cluster") else f" at {run.executor.get('scheduler')})")}
-    flown = n - run.resumed
-    lines = [f"drake-quad campaign: {n} flights ({flown} flown in {run.seconds:.1f} s "
-             f"{where.get(engine, engine)}" + (f", {run.resumed} from the interrupted run" if run.resumed else "")
-             + f") in {run.out}",
-             f"  ok {100 * s['success_rate']:.1f} %, degraded {100 * s['degraded_rate']:.1f} %, "
-             f"failed {100 * s['failure_rate']:.1f} % ({s['raised']} raised)"]
-    for metric in ("final_error", "rmse", "settling_time", "max_tilt"):
-        m = s["metrics"].get(metric, {})
-        if m.get("flights"):
-            lines.append(f"  {metric:<14} median {m['p50']:.3g}, p95 {m['p95']:.3g}, max {m['max']:.3g} {m['unit']}")
-    worst = s.get("worst")
-    if worst:
-        why = ", ".join(worst["reasons"]) or "no reasons"
-        lines.append(f"  worst: flight {worst['index']} ({worst['verdict']}: {why}), scenario in "
-                     f"{run.out / 'worst.yaml'}")
-    return lines
 
 
 def build_parser() -> argparse.ArgumentParser:

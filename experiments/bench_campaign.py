@@ -6,14 +6,16 @@ The flights are the first ``--count`` (default 200) of experiments/campaigns/rob
 (the report's campaign: random mass, inertia, wind, start and noise seed, both
 disturbance models, 10 s flights; tumbling flights are stopped early by the watchdog,
 so flight times vary). Each repetition flies them once in this process
-(SerialExecutor) and once on the cluster, alternating which goes first; before the
-clock starts every process has flown one warm-up flight (imports, first builds), and
-the cluster's start-up is timed on its own. Wall time covers the whole
+(SerialExecutor: one flight process) and once on the cluster, alternating which goes
+first; every flight runs in a flight process of its worker (drake_quad.campaign.isolation),
+as a campaign runs it. Before the clock starts every worker has flown one warm-up flight
+(the flight process started, imports, first builds), and the cluster's start-up is timed
+on its own. Wall time covers the whole
 ``fly_campaign`` (submission, the flights, collecting the records), not the outputs.
 
 Scaling efficiency = (flights/s on W workers) / (W × flights/s serially), per repetition
 (its two runs are back to back), and the median over the repetitions; target ≥ 0.85.
-Memory: the resident set (RSS) of each worker after the warm-up, at each quarter of the
+Memory: the resident set (RSS) of each worker with its flight process after the warm-up, at each quarter of the
 campaign and at the end (and this process's for the serial run): it should stay flat.
 The 10,000-flight estimate: 10,000 × the measured serial seconds per flight (one
 worker), and divided by W × efficiency for W workers, plus building and validating the
@@ -22,7 +24,7 @@ worker), and divided by W × efficiency for W workers, plus building and validat
 The per-flight numbers are checked to be identical between the two runs (except the
 wall-clock measurements).
 
-Run:  python -m experiments.bench_campaign [--count 200] [--workers 2] [--repeats 1]
+Run:  python -m drake_quad_experiments.bench_campaign [--count 200] [--workers 2] [--repeats 1]
                                            [--scheduler ADDRESS] [--validate 10000] [--smoke] [--out FILE]
 The machine is shared: the JSON records the load average before and after.
 """
@@ -31,13 +33,14 @@ from __future__ import annotations
 
 import argparse
 import dataclasses
-import json
 import math
 import os
 import sys
 import time
 
 import numpy as np
+
+from drake_quad_experiments.common import write_benchmark_json
 
 DEFAULT_COUNT = 200
 DEFAULT_WORKERS = 2
@@ -52,9 +55,9 @@ def _log(msg: str) -> None:
 
 
 def _rss_self() -> int:
-    import psutil
+    from drake_quad.campaign.executors import process_memory
 
-    return psutil.Process().memory_info().rss
+    return process_memory()
 
 
 def _load() -> list[float]:
@@ -73,10 +76,12 @@ def _spec(count: int):
 
 
 def _warm_up(spec, executor, workers: int) -> None:
-    """One flight per worker process (imports, first builds) before the clock starts."""
-    from drake_quad.campaign.run import fly_flight
+    """One flight per worker (its flight process started, imports, first builds) before the clock starts."""
+    from drake_quad.campaign.run import fly_isolated
+    from drake_quad.io import work_limits
 
-    futures = [executor.submit(fly_flight, 0, spec.scenario(0)) for _ in range(workers)]
+    limit = work_limits.MAX_FLIGHT_SECONDS.value()
+    futures = [executor.submit(fly_isolated, 0, spec.scenario(0), limit) for _ in range(workers)]
     for f in futures:
         f.result()
 
@@ -128,8 +133,7 @@ def _memory_summary(samples: list[dict]) -> dict:
 def run_benchmark(*, count: int, workers: int, repeats: int, scheduler: str | None = None,
                   validate: int = ESTIMATE_FLIGHTS) -> dict:
     from drake_quad.campaign.executors import SerialExecutor, describe_executor, make_executor
-    from drake_quad.campaign.report import versions
-    from drake_quad_experiments.reproduce import machine_info
+    from drake_quad.evaluation.machine import machine_info
 
     spec = _spec(count)
     load_before = _load()
@@ -182,7 +186,7 @@ def run_benchmark(*, count: int, workers: int, repeats: int, scheduler: str | No
     report = {
         "benchmark": "bench_campaign",
         "created_utc": time.strftime("%Y-%m-%dT%H:%M:%SZ", time.gmtime()),
-        "machine": machine_info(), "versions": versions(),
+        "machine": machine_info(),
         "load_average": {"before": load_before, "after": load_after},
         "settings": {"count": count, "workers": n_workers, "repeats": repeats, "spec": "experiments/campaigns/"
                      "robustness.yaml (first count flights)", "fingerprint": spec.fingerprint(),
@@ -242,17 +246,6 @@ def format_table(report: dict) -> str:
     return "\n".join(lines)
 
 
-def write_json(report: dict, path: str) -> None:
-    """Write whole or not at all, refusing a concurrent writer (drake_quad.io.output_folder.output_file)."""
-    from drake_quad.io.output_folder import output_file
-    from drake_quad.io.result_files import jsonable
-
-    with output_file(path, what="benchmark", flag="--out") as tmp:
-        with open(tmp, "w") as f:
-            json.dump(jsonable(report), f, indent=2)
-            f.write("\n")
-
-
 def main(argv=None) -> int:
     ap = argparse.ArgumentParser(description=__doc__.split("\n")[0])
     ap.add_argument("--count", type=int, default=None, help=f"flights (default {DEFAULT_COUNT}; even)")
@@ -269,7 +262,7 @@ def main(argv=None) -> int:
                            scheduler=args.scheduler, validate=min(args.validate, 1000) if args.smoke else args.validate)
     report["settings"]["smoke"] = bool(args.smoke)
     print(format_table(report))
-    write_json(report, args.out)
+    write_benchmark_json(report, args.out)
     _log(f"[bench_campaign] wrote {args.out}")
     return 0
 

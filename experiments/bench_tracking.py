@@ -26,20 +26,22 @@ Times are wall-clock on a shared machine: compare rows of one run, not runs.
 from __future__ import annotations
 
 import argparse
-import json
 import sys
 import time
 
 import numpy as np
 
+from drake_quad.control.mpc_config import MpcConfig
 from drake_quad.evaluation.path_metrics import contour_rmse
+from drake_quad.evaluation.timing import timing_stats
 from drake_quad.model.linear_model import hover_linear_model
 from drake_quad.reference.min_snap import min_snap_profile, peak_speed_and_acceleration
 from drake_quad.reference.paths import path_from_spec
 from drake_quad.reference.tracking_reference import TrackingReference
 from drake_quad.reference.trajectories import smooth_profile
-from drake_quad.simulation.closed_loop import build_closed_loop, run
+from drake_quad.simulation.closed_loop import build_closed_loop, simulate_loop
 from drake_quad.simulation.scenario import ControllerSpec, DisturbanceSpec, PathSpec, Scenario
+from drake_quad_experiments.common import write_benchmark_json
 
 DEFAULT_OUT = "results/bench_tracking.json"
 SHAPES = (("lissajous", 4, 1.0, 1.0), ("helix", 4, 1.0, 1.0), ("zigzag", 1, 1.0, 1.0),
@@ -58,11 +60,6 @@ FLIGHT_VARIANTS = {
     "target, zoh": ("target", "zoh", "none", 0.1),
 }
 TARGETS_CM = {1.0: 1.0, 2.0: 2.0}
-
-
-def _stats_us(samples) -> dict:
-    a = np.asarray(samples) * 1e6
-    return {"median_us": float(np.median(a)), "p95_us": float(np.percentile(a, 95)), "samples": int(a.size)}
 
 
 # case → (times on the control grid?, disturbance model, force law, d̂)
@@ -105,8 +102,8 @@ def bench_per_tick(horizons=(10, 20), ticks: int = 500) -> list[dict]:
                 system.get_output_port_x_ref().Eval(context)
                 system.get_output_port_u_ref().Eval(context)
                 through_port.append(time.perf_counter() - start)
-            rows.append({"horizon": N, "case": case, "build_s": build, "reference": _stats_us(direct),
-                         "ports": _stats_us(through_port)})
+            rows.append({"horizon": N, "case": case, "build_s": build, "reference": timing_stats(direct, unit="us"),
+                         "ports": timing_stats(through_port, unit="us")})
     return rows
 
 
@@ -129,10 +126,10 @@ def fly(v_max: float, a_max: float, variant: str, *, duration: float | None = No
     tracking, discretization, model, q = FLIGHT_VARIANTS[variant]
     scenario = Scenario(path=PathSpec(shape="figure_eight", profile="min_snap", v_max=v_max, a_max=a_max),
                         discretization=discretization, duration=duration,
-                        controller=ControllerSpec(horizon=10, terminal="cost", tracking=tracking, q_weight=q),
+                        controller=ControllerSpec(tracking=tracking, mpc=MpcConfig(horizon=10, terminal="cost", Q=q)),
                         disturbance=DisturbanceSpec(model=model))
     loop = build_closed_loop(scenario, log_plan=False)
-    result = run(loop)
+    result = simulate_loop(loop)
     moving = (result.t >= 2.0) & (result.t <= loop.trajectory.end_time)
     e = np.linalg.norm(result.position - result.y_ref, axis=1)[moving]
     return {"v_max": v_max, "a_max": a_max, "variant": variant, "tracking": tracking,
@@ -175,16 +172,6 @@ def format_tables(report: dict) -> str:
     return "\n".join(lines)
 
 
-def write_json(report: dict, path: str) -> None:
-    """Write whole or not at all (drake_quad.io.output_folder.output_file)."""
-    from drake_quad.io.output_folder import output_file
-
-    with output_file(path, what="benchmark", flag="--out") as tmp:
-        with open(tmp, "w") as f:
-            json.dump(report, f, indent=2)
-            f.write("\n")
-
-
 def main(argv=None) -> int:
     ap = argparse.ArgumentParser(description=__doc__.split("\n")[0])
     ap.add_argument("--out", default=DEFAULT_OUT, help=f"JSON output (default {DEFAULT_OUT})")
@@ -199,7 +186,7 @@ def main(argv=None) -> int:
                   "flights": bench_flights()}
     report["settings"] = {"smoke": bool(args.smoke), "ticks": args.ticks, "dt": 0.1, "horizon": 10}
     print(format_tables(report))
-    write_json(report, args.out)
+    write_benchmark_json(report, args.out)
     print(f"[bench_tracking] wrote {args.out}", file=sys.stderr)
     return 0
 

@@ -7,7 +7,7 @@ on the linear plant. Claim 1 (ERRATA.md): with the terminal ingredients N = 5
 already converges; without them the error at small N stays large and only N ≈ 20
 comes close.
 
-    python -m experiments.fig04_05_horizon [--out results] [--smoke]
+    python -m drake_quad_experiments.fig04_05_horizon [--out results] [--smoke]
 """
 
 from __future__ import annotations
@@ -16,9 +16,11 @@ import sys
 
 import numpy as np
 
+from drake_quad.control.mpc_config import MpcConfig
 from drake_quad.simulation.scenario import ControllerSpec, Scenario
+from drake_quad.viz.figures import new_figure
 
-from .common import Claim, StudyOutput, StudyResult, new_figure, run_many, study_main, tracking_error
+from .common import Claim, StudyOutput, StudyResult, run_many, study_main, tracking_error
 
 HORIZONS = (5, 8, 10, 15, 20)
 SMOKE_HORIZONS = (5, 20)
@@ -32,27 +34,27 @@ CLOSE = 1.25  # "comes close": integrated error within 25 % of the terminal-ingr
 def scenarios(*, smoke: bool) -> list[Scenario]:
     duration = 3.0 if smoke else 10.0
     horizons = SMOKE_HORIZONS if smoke else HORIZONS
-    return [Scenario(plant=plant, duration=duration, controller=ControllerSpec(horizon=N, terminal=mode))
+    return [Scenario(plant=plant, duration=duration, controller=ControllerSpec(mpc=MpcConfig(horizon=N, terminal=mode)))
             for plant in PLANTS for mode in MODES for N in horizons]
 
 
 def run(output: StudyOutput, *, smoke: bool = False, executor=None) -> StudyResult:
     runs = scenarios(smoke=smoke)
     results = run_many(runs, executor=executor, label="horizon sweep")
-    numbers = {"horizons": sorted({s.controller.horizon for s in runs}), "runs": []}
+    numbers = {"horizons": sorted({s.controller.mpc.horizon for s in runs}), "runs": []}
     by_key = {}
     for s, r in zip(runs, results):
         e = tracking_error(r)
-        key = (s.plant, s.controller.terminal, s.controller.horizon)
+        key = (s.plant, s.controller.mpc.terminal, s.controller.mpc.horizon)
         by_key[key] = (r, e)
         numbers["runs"].append({
-            "plant": s.plant, "terminal": s.controller.terminal, "horizon": s.controller.horizon,
+            "plant": s.plant, "terminal": s.controller.mpc.terminal, "horizon": s.controller.mpc.horizon,
             "final_error": float(e[-1]), "iae": float(np.sum(e) * s.dt), "error_at_2s": float(np.interp(2.0, r.t, e)),
             "fallback_count": r.metrics["fallback_count"], "first_feasible_tick": int(np.argmax(r.status == 0)),
             "max_angle_violation": r.metrics["max_angle_violation"],
         })
     for mode, title in MODES.items():
-        fig, axes = new_figure(1, 2, width=10.0, height=3.4)
+        fig, axes = new_figure(1, 2, width=10.0, row_height=3.4)
         for ax, plant in zip(axes[0], PLANTS):
             for N in numbers["horizons"]:
                 r, e = by_key[(plant, mode, N)]

@@ -23,7 +23,7 @@ A diverging flight must not take the study down: each flight runs through ``fly`
 which retries with half the duration when the simulation raises, and the analysis
 stops at the first diverged tick.
 
-    python -m experiments.fig08_09_beta [--out results] [--smoke] [--workers N]
+    python -m drake_quad_experiments.fig08_09_beta [--out results] [--smoke] [--workers N]
 """
 
 from __future__ import annotations
@@ -33,16 +33,18 @@ import sys
 
 import numpy as np
 
+from drake_quad.control.mpc_config import MpcConfig
 from drake_quad.control.target_selection import TargetSelector
 from drake_quad.control.terminal import terminal_set
-from drake_quad.evaluation.metrics import lyapunov_decrease, stage_costs
+from drake_quad.evaluation.lyapunov import lyapunov_decrease, stage_costs
 from drake_quad.model.linear_model import hover_linear_model
 from drake_quad.model.params import QuadrotorParams
 from drake_quad.model.state import PITCH, ROLL
 from drake_quad.simulation.closed_loop import simulate
 from drake_quad.simulation.scenario import ControllerSpec, Scenario
+from drake_quad.viz.figures import new_figure
 
-from .common import Claim, StudyOutput, StudyResult, new_figure, run_tasks, study_main, tracking_error
+from .common import Claim, StudyOutput, StudyResult, run_tasks, study_main, tracking_error
 
 TILT_ANGLES = [ROLL, PITCH]
 
@@ -72,7 +74,7 @@ def scenarios(*, smoke: bool) -> list[Scenario]:
     duration = SMOKE_DURATION if smoke else DURATION
     betas = SMOKE_BETAS if smoke else BETAS
     return [Scenario(plant=plant, duration=duration, target=TARGET,
-                     controller=ControllerSpec(horizon=HORIZON, terminal="cost", beta=beta))
+                     controller=ControllerSpec(mpc=MpcConfig(horizon=HORIZON, terminal="cost", beta=beta)))
             for plant in PLANTS for beta in betas]
 
 
@@ -102,7 +104,7 @@ def diverged_tick(result) -> int | None:
 
 def analyse(scenario: Scenario, result, errors, ts, late_window: float) -> dict:
     """Numbers of one flight (see the module docstring); arrays prefixed '_' are for the figures."""
-    row = {"plant": scenario.plant, "beta": scenario.controller.beta, "errors": errors,
+    row = {"plant": scenario.plant, "beta": scenario.controller.mpc.beta, "errors": errors,
            "flown_duration": None if result is None else float(result.t[-1] + scenario.dt)}
     if result is None:
         return {**row, "verdict": "unstable", "diverged_at": 0.0, "final_error": math.inf,
@@ -130,7 +132,7 @@ def analyse(scenario: Scenario, result, errors, ts, late_window: float) -> dict:
         verdict = "converges"
     else:
         verdict = "slow"  # decreasing but not within CONVERGED by the end
-    law_excess_N = scenario.controller.beta * (np.einsum("ij,jk,ik->i", eN @ A_K.T, P, eN @ A_K.T) - vN) \
+    law_excess_N = scenario.controller.mpc.beta * (np.einsum("ij,jk,ik->i", eN @ A_K.T, P, eN @ A_K.T) - vN) \
         + np.einsum("ij,jk,ik->i", eN, Q, eN) + np.einsum("ij,jk,ik->i", eN @ K.T, R, eN @ K.T)
     return {
         **row, "verdict": verdict, "diverged_at": None if k_div is None else float(result.t[k_div]),
@@ -187,7 +189,7 @@ def run(output: StudyOutput, *, smoke: bool = False, executor=None) -> StudyResu
                "converged": CONVERGED, "lyapunov_tolerance": {"rel": LYAP_REL_TOL, "abs": LYAP_ABS_TOL},
                "runs": [strip(r) for r in rows], "terminal_law": strip(law)}
     output.json(numbers)
-    by = {(s.plant, s.controller.beta): r for s, (r, _) in zip(runs, flights)}
+    by = {(s.plant, s.controller.mpc.beta): r for s, (r, _) in zip(runs, flights)}
     headline = by.get(("nonlinear", betas[0])) or by.get(("nonlinear", 1.0))
     if headline is not None:
         output.replay(headline, f"fig08_beta_{betas[0]:g}_N{HORIZON}.html")
@@ -196,7 +198,7 @@ def run(output: StudyOutput, *, smoke: bool = False, executor=None) -> StudyResu
 
 def figures(output, rows, law, betas):
     colors = {b: f"C{i}" for i, b in enumerate(betas)}
-    fig, axes = new_figure(1, 2, width=12.0, height=3.8, sharey=True)
+    fig, axes = new_figure(1, 2, width=12.0, row_height=3.8, sharey=True)
     for ax, plant in zip(axes[0], PLANTS):
         for r in rows:
             if r["plant"] == plant and "_t" in r:
@@ -209,7 +211,7 @@ def figures(output, rows, law, betas):
     fig.suptitle(f"Fig. 8: effect of the terminal-cost scale β, N = {HORIZON}, terminal cost βV_f, no terminal set")
     output.figure(fig, "fig08_tracking_error.png")
 
-    fig, axes = new_figure(1, 2, width=12.0, height=3.8, sharey=True)
+    fig, axes = new_figure(1, 2, width=12.0, row_height=3.8, sharey=True)
     for ax, plant in zip(axes[0], PLANTS):
         for r in rows:
             if r["plant"] == plant and "_excess" in r and len(r["_excess"]):
@@ -225,7 +227,7 @@ def figures(output, rows, law, betas):
                  f"(symlog, linear within ±1e-6; a step violates when > {LYAP_REL_TOL:g}·V + {LYAP_ABS_TOL:g})")
     output.figure(fig, "fig09_lyapunov_decrease.png")
 
-    fig, axes = new_figure(1, 1, width=7.5, height=4.6)
+    fig, axes = new_figure(1, 1, width=7.5, row_height=4.6)
     ax = axes[0][0]
     order = np.argsort(law["_ell"])
     ell, dVf = law["_ell"][order], law["_dVf"][order]

@@ -25,7 +25,7 @@ Measured:
   moving target from the plant.
 Also the same flights without noise (both errors → 0).
 
-    python -m experiments.fig11_13_disturbance [--out results] [--smoke]
+    python -m drake_quad_experiments.fig11_13_disturbance [--out results] [--smoke]
 """
 
 from __future__ import annotations
@@ -36,11 +36,14 @@ import sys
 import numpy as np
 
 from drake_quad.control.mpc import MpcController
-from drake_quad.evaluation.metrics import settling_time, stage_costs
+from drake_quad.control.mpc_config import MpcConfig
+from drake_quad.evaluation.lyapunov import stage_costs
+from drake_quad.evaluation.metrics import settling_time
 from drake_quad.model.linear_model import hover_linear_model
 from drake_quad.simulation.scenario import ControllerSpec, DisturbanceSpec, Scenario
+from drake_quad.viz.figures import new_figure
 
-from .common import Claim, StudyOutput, StudyResult, new_figure, run_many, run_tasks, study_main
+from .common import Claim, StudyOutput, StudyResult, run_many, run_tasks, study_main
 
 HORIZON = 20
 BETA = 4.0
@@ -65,7 +68,7 @@ HEADLINE = ("nonlinear", True, "cost")
 
 def scenario(plant: str, noisy: bool, terminal: str, *, duration: float) -> Scenario:
     return Scenario(plant=plant, duration=duration,
-                    controller=ControllerSpec(horizon=HORIZON, terminal=terminal, beta=BETA),
+                    controller=ControllerSpec(mpc=MpcConfig(horizon=HORIZON, terminal=terminal, beta=BETA)),
                     disturbance=DisturbanceSpec(output_offset=OFFSET, model="output"),
                     noise_std=NOISE_STD if noisy else 0.0, observer_gain=OBSERVER_GAIN, seed=SEED)
 
@@ -76,13 +79,14 @@ def noise_floor(sigma: float = NOISE_STD, gain: float = OBSERVER_GAIN) -> float:
 
 
 def _weights(s: Scenario):
-    return s.controller.q_weight * np.eye(12), s.controller.r_weight * np.eye(4)
+    return s.controller.mpc.Q, s.controller.mpc.R
 
 
 def same_target_values(args) -> np.ndarray:
     """V*(x_{t+1}) re-solved with tick t's target (x_ref_t, u_ref_t), t = 0 … T−2 (NaN
     where that solve fell back). Module-level so that an executor can run it."""
     s, state, x_ref, u_ref = args
+    s = s.resolved()  # the defaults of the fields it leaves unset (discretization, tracking, ...)
     model = hover_linear_model(dt=s.dt, discretization=s.discretization)
     mpc = MpcController(model, s.controller.mpc_config())
     return np.array([mpc.solve(state[k + 1], x_ref[k], u_ref[k]).cost for k in range(len(state) - 1)])
@@ -102,6 +106,7 @@ def _violations(excess, V) -> dict:
 
 
 def analyse(s: Scenario, r, V_next_same: np.ndarray) -> dict:
+    s = s.resolved()
     t = r.t
     steady = t >= STEADY_FROM - 1e-9
     if not np.any(steady):
@@ -121,7 +126,7 @@ def analyse(s: Scenario, r, V_next_same: np.ndarray) -> dict:
     same = V_next_same - V[:-1] + ell[:-1]
     after = steady[:-1]
     return {
-        "plant": s.plant, "noise_std": s.noise_std, "terminal": s.controller.terminal,
+        "plant": s.plant, "noise_std": s.noise_std, "terminal": s.controller.mpc.terminal,
         "steady_from": float(t[steady][0]),
         "final_disturbance_error": float(e[-1]),
         "steady_disturbance_error_rms": float(np.sqrt(np.mean(e[steady] ** 2))),
@@ -170,7 +175,7 @@ def run(output: StudyOutput, *, smoke: bool = False, executor=None) -> StudyResu
 
 
 def _fig11(output, by_key):
-    fig, axes = new_figure(3, 2, width=11.0, height=2.3, sharex=True)
+    fig, axes = new_figure(3, 2, width=11.0, row_height=2.3, sharex=True)
     for col, plant in enumerate(PLANTS):
         _, r, _ = by_key[(plant, True, "cost")]
         for i, name in enumerate("xyz"):
@@ -192,7 +197,7 @@ def _fig11(output, by_key):
 
 
 def _fig12(output, by_key):
-    fig, axes = new_figure(1, 2, width=11.0, height=3.6)
+    fig, axes = new_figure(1, 2, width=11.0, row_height=3.6)
     ax = axes[0][0]
     styles = {("nonlinear", True, "cost"): ("tab:blue", "-", "nonlinear, σ = 0.01 m"),
               ("linear", True, "cost"): ("tab:orange", "--", "linear, σ = 0.01 m"),
@@ -226,30 +231,27 @@ def _fig12(output, by_key):
 
 
 def _fig13(output, by_key):
-    fig, axes = new_figure(1, 2, width=11.0, height=3.8)
-    ax = axes[0][0]
+    fig, axes = new_figure(1, 2, width=11.0, row_height=3.8)
+    costs, decrease = axes[0]
     for key, color, label in ((HEADLINE, "tab:blue", "nonlinear, σ = 0.01 m"),
                               (("linear", False, "cost"), "tab:green", "linear, no noise")):
         _, r, a = by_key[key]
-        ax.plot(r.t, np.maximum(a["_series"]["V"], 1e-16), color=color, lw=1.3, label=f"V*(x_t), {label}")
-        ax.plot(r.t, np.maximum(a["_series"]["ell"], 1e-16), color=color, ls=":", lw=1.0, label=f"ℓ(x_t, u_t), {label}")
-    ax.set_yscale("log")
-    ax.set_ylim(1e-12, 20)
-    ax.set(title="Optimal cost and stage cost", xlabel="time (s)", ylabel="cost (–)")
-    ax.grid(alpha=0.3, which="both")
-    ax.legend(fontsize=7, loc="upper right")
-    ax = axes[0][1]
-    for key, color, label in ((HEADLINE, "tab:blue", "nonlinear, σ = 0.01 m"),
-                              (("linear", False, "cost"), "tab:green", "linear, no noise")):
-        _, r, a = by_key[key]
-        ax.plot(r.t[:-1], a["_series"]["moving"], color=color, lw=1.0, label=f"target of each tick, {label}")
-        ax.plot(r.t[:-1], a["_series"]["same"], color=color, ls="--", lw=1.0, label=f"target held fixed, {label}")
-    ax.axhline(0.0, color="black", lw=0.8)
-    ax.set_yscale("symlog", linthresh=1e-6)
-    ax.set(title="Decrease: V*(x⁺) − V*(x) + ℓ(x, u) ≤ 0 ? (symlog)", xlabel="time (s)",
-           ylabel="excess (–; > 0 violates)")
-    ax.grid(alpha=0.3)
-    ax.legend(fontsize=7, loc="lower right")
+        series = a["_series"]
+        costs.plot(r.t, np.maximum(series["V"], 1e-16), color=color, lw=1.3, label=f"V*(x_t), {label}")
+        costs.plot(r.t, np.maximum(series["ell"], 1e-16), color=color, ls=":", lw=1.0, label=f"ℓ(x_t, u_t), {label}")
+        decrease.plot(r.t[:-1], series["moving"], color=color, lw=1.0, label=f"target of each tick, {label}")
+        decrease.plot(r.t[:-1], series["same"], color=color, ls="--", lw=1.0, label=f"target held fixed, {label}")
+    costs.set_yscale("log")
+    costs.set_ylim(1e-12, 20)
+    costs.set(title="Optimal cost and stage cost", xlabel="time (s)", ylabel="cost (–)")
+    costs.grid(alpha=0.3, which="both")
+    costs.legend(fontsize=7, loc="upper right")
+    decrease.axhline(0.0, color="black", lw=0.8)
+    decrease.set_yscale("symlog", linthresh=1e-6)
+    decrease.set(title="Decrease: V*(x⁺) − V*(x) + ℓ(x, u) ≤ 0 ? (symlog)", xlabel="time (s)",
+                 ylabel="excess (–; > 0 violates)")
+    decrease.grid(alpha=0.3)
+    decrease.legend(fontsize=7, loc="lower right")
     fig.suptitle("Fig. 13: Lyapunov decrease of the offset-free MPC (Q = 0.1·I, R = 0.01·I, β = 4)", fontsize=9)
     output.figure(fig, "fig13_lyapunov.png")
 

@@ -26,7 +26,7 @@ followed closely; without terminal cost the zigzag is followed poorly. Decided o
 the contour error (the paper's figures compare shapes, not timing), with the
 thresholds below; the time-aligned numbers are reported beside them.
 
-    python -m experiments.fig14_17_paths [--out results] [--smoke] [--workers N]
+    python -m drake_quad_experiments.fig14_17_paths [--out results] [--smoke] [--workers N]
 """
 
 from __future__ import annotations
@@ -37,11 +37,13 @@ import time
 
 import numpy as np
 
+from drake_quad.control.mpc_config import MpcConfig
 from drake_quad.evaluation.path_metrics import contour_error, path_metrics
-from drake_quad.simulation.closed_loop import build_trajectory
+from drake_quad.simulation.flight_setup import build_trajectory
 from drake_quad.simulation.scenario import ControllerSpec, PathSpec, Scenario
+from drake_quad.viz.figures import new_figure
 
-from .common import Claim, StudyOutput, StudyResult, new_figure, run_many, study_main
+from .common import Claim, StudyOutput, StudyResult, run_many, study_main
 
 PATHS = ("lissajous", "helix", "zigzag")
 V_MAX = 1.0  # m/s, the bang-bang cruise limit (the paper's profile; ERRATA.md gives no other)
@@ -86,8 +88,8 @@ def _path_spec(shape: str, profile: str, smoke: bool) -> PathSpec:
 def scenario_for(shape: str, setting: str, plant: str = "nonlinear", *, smoke: bool = False) -> Scenario:
     N, terminal, beta, preview, profile, _ = SETTINGS[setting]
     return Scenario(plant=plant, path=_path_spec(shape, profile, smoke),
-                    controller=ControllerSpec(horizon=N, terminal=terminal, beta=beta,
-                                              tracking="preview" if preview else "target"))
+                    controller=ControllerSpec(tracking="preview" if preview else "target",
+                                              mpc=MpcConfig(horizon=N, terminal=terminal, beta=beta)))
 
 
 def runs(*, smoke: bool) -> list[tuple[str, str, str]]:
@@ -239,14 +241,10 @@ _COLORS = {"none_N5": "tab:red", "none_N10": "tab:orange", "none_N20": "black",
 
 def _path_figure(numbers, by_key, trajectories, settings, title):
     """Rows: paths; columns: 3-D, x–y (top) and x–z (side) views; reference dotted green."""
-    from matplotlib.figure import Figure
     paths = numbers["paths"]
-    fig = Figure(figsize=(15.0, 5.2 * len(paths)), constrained_layout=True)
-    for i, shape in enumerate(paths):
+    fig, axes = new_figure(len(paths), 3, width=15.0, row_height=5.2, column_projections=("3d", None, None))
+    for shape, (ax3, axy, axz) in zip(paths, axes):
         ref = trajectories[(shape, "bang_bang")].waypoints
-        ax3 = fig.add_subplot(len(paths), 3, 3 * i + 1, projection="3d")
-        axy = fig.add_subplot(len(paths), 3, 3 * i + 2)
-        axz = fig.add_subplot(len(paths), 3, 3 * i + 3)
         ax3.plot(ref[:, 0], ref[:, 1], ref[:, 2], ":", color="green", lw=2.0, label="reference (waypoint polyline)")
         for ax, (a, b) in ((axy, (0, 1)), (axz, (0, 2))):
             ax.plot(ref[:, a], ref[:, b], ":", color="green", lw=2.0, label="reference (waypoint polyline)")
@@ -297,7 +295,7 @@ def _figures(output: StudyOutput, numbers: dict, by_key: dict, trajectories: dic
                   "extras_preview_smooth_paths.png", dpi=90)
 
     # Bar chart of the errors, nonlinear plant.
-    fig, axes = new_figure(2, 1, width=12.0, height=3.4)
+    fig, axes = new_figure(2, 1, width=12.0, row_height=3.4)
     paths = numbers["paths"]
     shown = [s for s in settings if any((p, s, "nonlinear") in by_key for p in paths)]
     width = 0.8 / max(1, len(shown))
@@ -324,7 +322,7 @@ def _figures(output: StudyOutput, numbers: dict, by_key: dict, trajectories: dic
 
     # Zigzag: contour error over time, the claim's comparison.
     shape = "zigzag" if "zigzag" in paths else paths[0]
-    fig, axes = new_figure(1, 1, width=11.0, height=3.6)
+    fig, axes = new_figure(1, 1, width=11.0, row_height=3.6)
     ax = axes[0][0]
     for setting in [s for s in (NO_TERMINAL, f"none_N{max(HORIZONS)}", HEADLINE) if (shape, s, "nonlinear") in by_key]:
         r, row = by_key[(shape, setting, "nonlinear")]

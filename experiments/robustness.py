@@ -19,7 +19,7 @@ the offsets measured here. L = 0.1·I for both.
 For a mass scale s and wind F, the force that makes the nominal model explain a
 steady hover is, to first order in the tilt, ŵ = (F_x/s, F_y/s, (1 − s)·m·g): checked.
 
-    python -m experiments.robustness [--out results] [--smoke]
+    python -m drake_quad_experiments.robustness [--out results] [--smoke]
 """
 
 from __future__ import annotations
@@ -29,11 +29,13 @@ import sys
 
 import numpy as np
 
+from drake_quad.control.mpc_config import MpcConfig
 from drake_quad.model.params import QuadrotorParams
 from drake_quad.model.state import PITCH, ROLL
 from drake_quad.simulation.scenario import ControllerSpec, DisturbanceSpec, PlantErrors, Scenario
+from drake_quad.viz.figures import new_figure
 
-from .common import Claim, StudyOutput, StudyResult, new_figure, run_many, study_main, tracking_error
+from .common import Claim, StudyOutput, StudyResult, run_many, study_main, tracking_error
 
 TILT_ANGLES = [ROLL, PITCH]
 
@@ -56,7 +58,7 @@ CONDITIONS = {
 SMOKE_CONDITIONS = ("nominal", "mass_1.2", "inertia_1.3", "wind")
 MODELS = {"output": "output model (paper)", "input": "force model"}
 HEADLINE = ("all", "input")
-SETTLE_TOL = 0.01  # m, settling time to 1 cm (metrics.summarize's default)
+SETTLE_TOL = 0.01  # m, settling time to 1 cm (metrics.flight_metrics' default)
 STEADY_WINDOW = 2.0  # s: the steady offset is the mean error over the last 2 s
 OFFSET_FREE = 0.01  # m: no steady offset = final error below 1 cm
 OFFSET_VISIBLE = 0.05  # m: a steady offset = final error above 5 cm
@@ -68,7 +70,7 @@ FORCE_REL_TOL, FORCE_ABS_TOL = 0.03, 0.05  # ŵ vs its first-order expectation: 
 def scenario(condition: str, model: str, *, duration: float) -> Scenario:
     _, mass, inertia, wind = CONDITIONS[condition]
     return Scenario(plant="nonlinear", duration=duration, target=(1.0, 1.0, 1.0),
-                    controller=ControllerSpec(horizon=HORIZON, terminal=TERMINAL, beta=BETA),
+                    controller=ControllerSpec(mpc=MpcConfig(horizon=HORIZON, terminal=TERMINAL, beta=BETA)),
                     disturbance=DisturbanceSpec(wind_force=wind, model=model), noise_std=0.0,
                     observer_gain=OBSERVER_GAIN, plant_errors=PlantErrors(mass_scale=mass, inertia_scale=inertia))
 
@@ -142,7 +144,7 @@ def run(output: StudyOutput, *, smoke: bool = False, executor=None) -> StudyResu
 
 
 def _figure(output: StudyOutput, names, by_key, duration: float) -> None:
-    fig, axes = new_figure(2, 2, width=12.0, height=3.6)
+    fig, axes = new_figure(2, 2, width=12.0, row_height=3.6)
     x = np.arange(len(names))
     width = 0.38
     colors = {"output": "tab:orange", "input": "tab:blue"}

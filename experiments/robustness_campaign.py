@@ -1,8 +1,8 @@
 """Beyond the paper: a Monte-Carlo robustness campaign, and where the controller breaks.
 
 The campaign is experiments/campaigns/robustness.yaml (240 flights, seed 2026), flown
-with the library's campaign engine (drake_quad.campaign.spec / campaign_run /
-campaign_report) on the study's executor: point-to-point from a random start to
+with the library's campaign engine (drake_quad.campaign.spec / run / report; every
+flight in a flight process of its worker) on the study's executor: point-to-point from a random start to
 [1, 1, 1] m in 10 s on the nonlinear plant, N = 10, terminal cost β = 4, noise
 σ = 1 cm, with random, unknown to the controller:
 
@@ -16,11 +16,11 @@ force model. Each flight gets the library's verdict (drake_quad.evaluation.verdi
 degraded (e.g. ended more than 5 cm from the target, left the ±20° tilt bound) or
 failed (e.g. tumbled, diverged).
 
-The failure boundary along a field is campaign_report.boundary's: walking outward
+The failure boundary along a field is drake_quad.campaign.report.boundary's: walking outward
 from the base's value, the first run of neighbouring flights (in that field) of
 which at least half are bad; it is computed per disturbance model.
 
-    python -m experiments.robustness_campaign [--out results] [--smoke]
+    python -m drake_quad_experiments.robustness_campaign [--out results] [--smoke]
     drake-quad campaign --spec experiments/campaigns/robustness.yaml --out out/robustness
 """
 
@@ -33,12 +33,15 @@ from pathlib import Path
 
 import numpy as np
 
+from drake_quad.campaign import isolation
 from drake_quad.campaign.executors import SerialExecutor, describe_executor
 from drake_quad.campaign.report import summarize, write_outputs
 from drake_quad.campaign.run import CampaignRun, fly_campaign
 from drake_quad.campaign.spec import CampaignSpec
+from drake_quad.viz.figures import new_figure
+from drake_quad.viz.progress import ProgressBar
 
-from .common import Claim, Progress, StudyOutput, StudyResult, new_figure, study_main
+from .common import Claim, StudyOutput, StudyResult, study_main
 
 SPEC = Path(__file__).resolve().parent / "campaigns" / "robustness.yaml"
 SPEC_NAME = "experiments/campaigns/robustness.yaml"  # as the committed outputs name it, on any machine
@@ -106,9 +109,14 @@ def _model_numbers(run: CampaignRun) -> dict:
 
 def run(output: StudyOutput, *, smoke: bool = False, executor=None) -> StudyResult:
     spec = load_spec(smoke=smoke)
-    progress = Progress("robustness campaign", spec.count)
+    bar = ProgressBar("robustness campaign")
     executor = executor or SerialExecutor()
-    campaign = fly_campaign(spec, executor, progress=lambda done, total, failed: progress.step(done - progress.done))
+    flights = spec.check_flights(spec.flights())  # set up once before any flight, as drake-quad campaign does
+    try:
+        campaign = fly_campaign(spec, executor, flights=flights, progress=lambda done, total, failed: bar.count(
+            done, total, f"flights, {failed} failed"))
+    finally:
+        isolation.shutdown_flight_processes()  # this process's, if the flights ran here
     files = write_outputs(output.folder, campaign, figures="summary" if smoke else "all")
     output.files += files
     by_model = {m: _model_numbers(_subset(campaign, m)) for m in MODELS}
@@ -116,7 +124,7 @@ def run(output: StudyOutput, *, smoke: bool = False, executor=None) -> StudyResu
     numbers = {
         "settings": {"spec": SPEC_NAME, "count": spec.count, "seed": spec.seed,
                      "fingerprint": spec.fingerprint(), "smoke": smoke, "duration": spec.base.duration,
-                     "horizon": spec.base.controller.horizon, "beta": spec.base.controller.beta,
+                     "horizon": spec.base.controller.mpc.horizon, "beta": spec.base.controller.mpc.beta,
                      "noise_std": spec.base.noise_std, "vary": spec.to_dict()["vary"]},
         "overall": {k: overall[k] for k in ("flights", "ok", "degraded", "failed", "success_rate", "degraded_rate",
                                              "failure_rate", "reasons")},
@@ -176,7 +184,7 @@ def _tables(by_model: dict, count: int) -> list[dict]:
 
 
 def _replay_worst(output: StudyOutput, campaign: CampaignRun) -> None:
-    """The worst flight (campaign_report.worst_index), flown again here with its plan
+    """The worst flight (drake_quad.campaign.report.worst_index), flown again here with its plan
     logged, as a Meshcat replay."""
     from drake_quad.simulation.closed_loop import simulate
 
@@ -188,7 +196,7 @@ def _replay_worst(output: StudyOutput, campaign: CampaignRun) -> None:
 def _map_figure(output: StudyOutput, campaign: CampaignRun) -> None:
     """Verdicts over (inertia, start distance) and (mass, |wind|), one column per model."""
     colors = {"ok": "tab:green", "degraded": "tab:orange", "failed": "tab:red"}
-    fig, axes = new_figure(2, 2, width=11.0, height=3.6)
+    fig, axes = new_figure(2, 2, width=11.0, row_height=3.6)
     for j, m in enumerate(MODELS):
         sub = _subset(campaign, m)
         verdicts = np.array([r["verdict"] for r in sub.records])

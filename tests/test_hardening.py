@@ -28,17 +28,18 @@ from drake_quad.control.mpc import Fallback, MpcConfig, MpcController, MpcInfeas
 from drake_quad.control.target_selection import OptimalTargetSelection
 from drake_quad.estimation.observer import DisturbanceObserver, InputDisturbanceObserver
 from drake_quad.estimation.sensor import OutputSensor
-from drake_quad.io.result_files import ResultFileError, SimulationResult
+from drake_quad.io.result_files import ResultFileError
 from drake_quad.model.linear_model import hover_linear_model
 from drake_quad.model.linear_plant import LinearQuadrotorPlant
 from drake_quad.model.plant import QuadrotorPlant
 from drake_quad.simulation.closed_loop import simulate
+from drake_quad.simulation.result import SimulationResult
 from drake_quad.simulation.scenario import ControllerSpec, Scenario
-from drake_quad.viz import visualization as viz
+from drake_quad.viz.meshcat_scene import make_meshcat
+from drake_quad.viz.replay import save_replay
+from drake_quad_experiments import long_flight
 
 REPO = Path(__file__).resolve().parents[1]
-sys.path.insert(0, str(REPO))
-from experiments import long_flight  # noqa: E402
 
 MODEL = hover_linear_model()
 ANGLE_LIMIT = math.pi / 9
@@ -48,7 +49,7 @@ DERANDOMIZED = settings(derandomize=True, database=None, deadline=None, max_exam
 
 
 def short_flight(**changes) -> Scenario:
-    controller = changes.pop("controller", ControllerSpec(horizon=8, terminal="cost"))
+    controller = changes.pop("controller", ControllerSpec(mpc=MpcConfig(horizon=8, terminal="cost")))
     return Scenario(target=TARGET, duration=changes.pop("duration", 10.0), controller=controller, **changes)
 
 
@@ -64,8 +65,8 @@ def fault_free():
 
 @pytest.mark.parametrize("fallback,k", [("shift_then_lqr", 3), ("shift_then_lqr", 2), ("lqr", 4), ("lqr", 1)])
 def test_injected_solver_faults_use_the_fallback_are_counted_and_the_flight_converges(fallback, k, fault_free):
-    result = simulate(short_flight(controller=ControllerSpec(horizon=8, terminal="cost", fallback=fallback,
-                                                             fault_injection_period=k)))
+    result = simulate(short_flight(controller=ControllerSpec(mpc=MpcConfig(
+        horizon=8, terminal="cost", fallback=fallback, fault_injection_period=k))))
     T = result.num_ticks
     injected = (np.arange(T) + 1) % k == 0
     status, used = result.status.astype(int), result.fallback.astype(int)
@@ -88,8 +89,8 @@ def test_injected_solver_faults_use_the_fallback_are_counted_and_the_flight_conv
 
 
 def test_injected_faults_in_strict_mode_stop_the_flight_saying_why():
-    scenario = short_flight(controller=ControllerSpec(horizon=8, terminal="cost", fallback="strict",
-                                                      fault_injection_period=5))
+    scenario = short_flight(controller=ControllerSpec(mpc=MpcConfig(horizon=8, terminal="cost", fallback="strict",
+                                                                    fault_injection_period=5)))
     with pytest.raises(MpcInfeasibleError, match="fault injection"):
         simulate(scenario)
 
@@ -193,7 +194,7 @@ def _tilted_start(plant_kind: str) -> tuple:
                                                ("cost", "lqr")])
 def test_a_start_outside_the_feasible_set_is_infeasible_then_recovers(plant, terminal, fallback):
     scenario = Scenario(plant=plant, initial_state=_tilted_start(plant), target=TARGET, duration=12.0,
-                        controller=ControllerSpec(horizon=5, terminal=terminal, fallback=fallback))
+                        controller=ControllerSpec(mpc=MpcConfig(horizon=5, terminal=terminal, fallback=fallback)))
     result = simulate(scenario)
     assert result.status[0] == MpcStatus.INFEASIBLE and result.fallback[0] == Fallback.CLIPPED_LQR
     assert np.all(np.isfinite(result.u)) and result.metrics["max_input_violation"] == 0.0
@@ -209,7 +210,7 @@ def test_a_start_outside_the_feasible_set_is_infeasible_then_recovers(plant, ter
 @pytest.mark.parametrize("terminal", ["cost", "cost+set"])
 def test_a_start_outside_the_feasible_set_in_strict_mode_is_a_clear_error(terminal):
     scenario = Scenario(initial_state=_tilted_start("nonlinear"), target=TARGET, duration=5.0,
-                        controller=ControllerSpec(horizon=5, terminal=terminal, fallback="strict"))
+                        controller=ControllerSpec(mpc=MpcConfig(horizon=5, terminal=terminal, fallback="strict")))
     with pytest.raises(MpcInfeasibleError, match=r"roll φ of the first predicted step is 0\.5, outside "
                                                  r"\[-0\.3491, 0\.3491\] whatever the input"):
         simulate(scenario)
@@ -222,7 +223,7 @@ def test_a_start_outside_the_feasible_set_in_strict_mode_is_a_clear_error(termin
 
 @pytest.fixture(scope="module")
 def flight():
-    return simulate(Scenario(duration=1.0, controller=ControllerSpec(horizon=3, terminal="cost")))
+    return simulate(Scenario(duration=1.0, controller=ControllerSpec(mpc=MpcConfig(horizon=3, terminal="cost"))))
 
 
 def _listing(folder: Path) -> dict:
@@ -283,7 +284,7 @@ def test_a_full_disk_while_writing_a_replay_leaves_no_partial_file(flight, tmp_p
     target.write_text("the previous replay")
     _full_disk_on_call(monkeypatch, 1)
     with pytest.raises(OSError) as error:
-        viz.save_replay(flight, target)
+        save_replay(flight, target)
     monkeypatch.undo()
     assert error.value.errno == errno.ENOSPC
     assert target.read_text() == "the previous replay"
@@ -329,11 +330,12 @@ def test_a_corrupted_npz_is_an_error_or_loads_unchanged(saved, flight, tmp_path_
 
 
 @pytest.mark.parametrize("version,message", [
-    (3, "format version 3 is newer"), (10**6, "is newer"), (0, "format version 0 is not one"),
-    (-1, "is not one drake_quad ever wrote"), (True, "format_version must be an integer (1, 2, ...), got bool true"),
-    ("1", 'format_version must be an integer (1, 2, ...), got str "1"'),
-    (1.0, "format_version must be an integer (1, 2, ...), got float 1.0"),
-    (None, "format_version must be an integer (1, 2, ...), got NoneType null"),
+    (3, "format version 3 is newer"), (10**6, "is newer"), (0, "format version 0 is not read by this drake_quad"),
+    (1, "format version 1 is not read by this drake_quad (it reads format 2, with checksums)"),
+    (-1, "format version -1 is not read"), (True, "format_version must be the integer 2, got bool true"),
+    ("1", 'format_version must be the integer 2, got str "1"'),
+    (1.0, "format_version must be the integer 2, got float 1.0"),
+    (None, "format_version must be the integer 2, got NoneType null"),
 ])
 def test_a_wrong_format_version_is_a_clear_error(saved, tmp_path, version, message):
     meta = json.loads(saved[1])
@@ -383,11 +385,11 @@ def test_other_damaged_results_are_clear_errors(saved, flight, tmp_path):
     buffer = io.BytesIO()
     np.savez(buffer, **arrays)
     write(npz=buffer.getvalue(), js=signed(json.loads(saved[1]), buffer.getvalue()))
-    fails(r"run\.npz: inconsistent arrays: u: expected 11 rows")
+    fails(r"run\.npz: malformed: u: expected 11 rows")
     meta = json.loads(saved[1])
     meta["metrics"] = [1, 2]
     write(js=signed(meta))
-    fails(r"run\.json: 'metrics' and 'scenario' must be mappings")
+    fails(r"run\.json: 'metrics' must be a mapping, got list")
     meta = json.loads(saved[1])
     meta["num_ticks"] = 5
     write(js=signed(meta))
@@ -395,7 +397,7 @@ def test_other_damaged_results_are_clear_errors(saved, flight, tmp_path):
     meta["num_ticks"] = 11
     meta["scenario"]["dt"] = -1
     write(js=signed(meta))
-    fails(r"run\.json: its scenario is not a valid Scenario: .*dt")
+    fails(r"run\.json: its scenario is not a valid scenario: .*dt")
     write(js=json.dumps(meta).encode())  # changed without a new checksum
     fails(r"run\.json: damaged: its checksum does not match its content")
     write(js=b"[]")
@@ -426,12 +428,13 @@ FLIGHT_SCRIPT = textwrap.dedent("""
     import json, sys, time
     from pathlib import Path
     import drake_quad as dq
-    from drake_quad.viz.visualization import make_meshcat, save_replay
+    from drake_quad.viz.meshcat_scene import make_meshcat
+    from drake_quad.viz.replay import save_replay
     sys.path.insert(0, sys.argv[5])
     from net_check import listening_addresses
     index, target, out, barrier = int(sys.argv[1]), json.loads(sys.argv[2]), Path(sys.argv[3]), Path(sys.argv[4])
     result = dq.simulate(dq.Scenario(target=target, duration=2.0,
-                                     controller=dq.ControllerSpec(horizon=3, terminal="cost")))
+                                     controller=dq.ControllerSpec(mpc=dq.MpcConfig(horizon=3, terminal="cost"))))
     meshcat = make_meshcat()
     # Wait until the other flight's Meshcat is up too, so both listen at once.
     (barrier / f"ready_{index}").write_text(str(meshcat.port()))
@@ -477,16 +480,17 @@ def test_two_flights_in_two_processes_get_two_ports_and_their_own_replays(tmp_pa
 
 def test_two_flights_in_two_threads_get_two_ports_and_their_own_replays(tmp_path):
     targets = [(0.5, 0.25, 1.0), (-1.0, 0.75, 2.0)]
-    results = [simulate(Scenario(target=t, duration=1.0, controller=ControllerSpec(horizon=3, terminal="cost")))
+    results = [simulate(Scenario(target=t, duration=1.0,
+                                 controller=ControllerSpec(mpc=MpcConfig(horizon=3, terminal="cost"))))
                for t in targets]
     barrier, ports, errors = threading.Barrier(2, timeout=60), {}, []
 
     def replay(i):
         try:
-            meshcat = viz.make_meshcat()
+            meshcat = make_meshcat()
             ports[i] = meshcat.port()
             barrier.wait()  # both Meshcats are up at once
-            viz.save_replay(results[i], tmp_path / f"t{i}.html", meshcat=meshcat)
+            save_replay(results[i], tmp_path / f"t{i}.html", meshcat=meshcat)
             barrier.wait()
         except BaseException as e:  # noqa: BLE001 - reported below
             errors.append(e)
@@ -523,7 +527,7 @@ def test_a_closed_lap_lasts_a_whole_number_of_control_periods():
 def test_laps_flown_back_to_back_agree_and_memory_does_not_grow():
     triangle = [[0.0, 0.0, 1.0], [1.0, 0.0, 1.0], [1.0, 1.0, 1.5]]
     report = long_flight.fly_laps(waypoints=triangle, num_laps=5,
-                                  controller=ControllerSpec(horizon=5, terminal="cost+set"))
+                                  controller=ControllerSpec(mpc=MpcConfig(horizon=5, terminal="cost+set")))
     checks = long_flight.check_laps(report, rss_growth_mib=4.0, solve_growth=3.0)
     assert checks["ok"], checks["problems"]
     assert checks["compared_laps"] == [1, 2, 3, 4]
@@ -534,8 +538,10 @@ def test_laps_flown_back_to_back_agree_and_memory_does_not_grow():
     assert max(abs(r.rmse - rows[-1].rmse) for r in rows[2:]) < 1e-6
     assert all(r.fallbacks == rows[1].fallbacks for r in rows[1:])
     assert all(r.max_input_violation == 0.0 for r in rows)
-    text = long_flight.format_table(report)
-    assert "OK" in text.splitlines()[-1]
+    # The table's last line states the script's own checks, which include a wall-clock one (solve
+    # time growth: a benchmark figure, not a test's business); it must say what they found.
+    last = long_flight.format_table(report).splitlines()[-1]
+    assert last == "OK" if report.checks["ok"] else last == "PROBLEMS: " + "; ".join(report.checks["problems"])
 
 
 def test_the_long_flight_script_writes_its_json_atomically(tmp_path, capsys):

@@ -25,7 +25,8 @@ def _mpc(**kw):
 
 
 def _visualizer(**kw):
-    from drake_quad.viz.visualization import QuadrotorVisualizer, make_meshcat
+    from drake_quad.viz.meshcat_scene import make_meshcat
+    from drake_quad.viz.meshcat_visualizer import QuadrotorVisualizer
     return QuadrotorVisualizer(make_meshcat(), **kw)
 
 
@@ -42,6 +43,10 @@ FACTORIES = {
     "InputDisturbanceObserver": (lambda: drake_quad.InputDisturbanceObserver(MODEL),
                                  lambda: drake_quad.InputDisturbanceObserver(MODEL, along_reference=True,
                                                                              thrust_offset=True)),
+    "RotorDrag_": (lambda: drake_quad.RotorDrag((0.4, 0.4, 0.1)),) * 2,
+    "MotorLag_": (lambda: drake_quad.MotorLag(0.03),) * 2,
+    "InputDelay_": (lambda: drake_quad.InputDelay(0.02, period=0.1),) * 2,
+    "StateSensor": (lambda: drake_quad.StateSensor((0.01, 0.02, 0.005, 0.01), period=0.1),) * 2,
     "ReferenceSource": (lambda: drake_quad.ReferenceSource(TRAJECTORY),) * 2,
     "ReferencePreview": (lambda: drake_quad.ReferencePreview(TRAJECTORY, dt=0.1, horizon=3),) * 2,
     "QuadrotorVisualizer": (lambda: _visualizer(), lambda: _visualizer(horizon=3)),

@@ -6,17 +6,15 @@ against the numbers; and the lag and contour measures against closed forms."""
 import json
 import math
 import os
-import sys
 
 import numpy as np
 import pytest
 
-sys.path.insert(0, os.path.join(os.path.dirname(__file__), os.pardir))
-from drake_quad.simulation.closed_loop import build_trajectory  # noqa: E402
-from drake_quad.simulation.scenario import PathSpec, Scenario  # noqa: E402
-from experiments import tracking as study_module  # noqa: E402
-from experiments.common import StudyOutput  # noqa: E402
-from experiments.reproduce import STUDIES, render_report  # noqa: E402
+from drake_quad.simulation.flight_setup import build_trajectory
+from drake_quad.simulation.scenario import PathSpec, Scenario
+from drake_quad_experiments import tracking as study_module
+from drake_quad_experiments.common import StudyOutput
+from drake_quad_experiments.reproduce import STUDIES, render_report
 
 FIGURES = ("error_over_time_5ms.png", "rmse_bars.png", "paths_3d_hardest.png", "hard_case.png")
 REPLAY = "tracking_figure_eight_5ms_along_reference_wind_mass.html"
@@ -90,7 +88,7 @@ def test_full_cases_without_flying():
     for c in cases:
         s = c.scenario
         assert s.duration == pytest.approx(10.0 + study_module.SETTLE)
-        assert (s.dt, s.controller.horizon, s.controller.terminal) == (0.1, 10, "cost")
+        assert (s.dt, s.controller.mpc.horizon, s.controller.mpc.terminal) == (0.1, 10, "cost")
         assert s.discretization == ("euler" if c.group == "euler" else "zoh")
         assert s.path.profile == "min_snap" and s.plant == "nonlinear"
         if c.condition == "nominal":
@@ -102,7 +100,7 @@ def test_full_cases_without_flying():
         if c.condition == study_module.THRUST:
             assert c.mode == "feedforward_along"
     hard = [c for c in cases if c.group == "hard_case" and c.q_position == 10.0]
-    assert hard and all(c.scenario.controller.q_weight == (10.0,) * 3 + (0.1,) * 9 for c in hard)
+    assert hard and all(np.array_equal(np.diag(c.scenario.controller.mpc.Q), (10.0,) * 3 + (0.1,) * 9) for c in hard)
 
 
 def test_metrics_invariants(smoke):
@@ -203,7 +201,7 @@ RESULTS = os.path.join(os.path.dirname(__file__), os.pardir, "results", "trackin
 
 def test_readme_tables_are_the_studys_measured_numbers():
     """README.md's tracking tables are exactly those of results/tracking/numbers.json
-    (regenerate with experiments.tracking.readme_tables after `drake-quad reproduce`)."""
+    (regenerate with drake_quad_experiments.tracking.readme_tables after `drake-quad reproduce`)."""
     with open(RESULTS) as f:
         numbers = json.load(f)
     assert not numbers["settings"]["smoke_duration"]  # the committed results are a full run
@@ -216,7 +214,7 @@ def test_readme_tracking_examples_are_valid_scenarios():
     import re
 
     from drake_quad.cli import build_parser, scenario_from_args
-    from drake_quad.simulation.closed_loop import check_scenario
+    from drake_quad.simulation.flight_setup import check_scenario
     with open(README) as f:
         readme = f.read()
     section = readme[readme.index("### Tracking a trajectory"):readme.index("### Every flight gets a verdict")]
@@ -227,6 +225,6 @@ def test_readme_tracking_examples_are_valid_scenarios():
     from_flags = scenario_from_args(build_parser().parse_args(argv))
     for scenario in (from_file, from_flags):
         assert scenario.controller.model == "along_reference" and scenario.controller.tracking == "feedforward"
-        assert scenario.discretization == "zoh" and scenario.controller.horizon == 10
+        assert scenario.discretization == "zoh" and scenario.controller.mpc.horizon == 10
         assert scenario.path.shape == "figure_eight" and scenario.path.profile == "min_snap"
         check_scenario(scenario)  # the reference is feasible

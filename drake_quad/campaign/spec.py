@@ -6,7 +6,7 @@ naming the key and the file)::
     base:                       # a Scenario (see drake_quad/simulation/scenario.py), every key optional
       target: [1.0, 1.0, 1.0]
       duration: 15.0
-      controller: {horizon: 10, terminal: cost, beta: 4.0}
+      controller: {mpc: {horizon: 10, terminal: cost, beta: 4.0}}
       disturbance: {model: input}
     count: 200                  # flights (1 … MAX_FLIGHTS; with a grid: a multiple of its size)
     seed: 7                     # campaign seed (integer ≥ 0)
@@ -14,7 +14,7 @@ naming the key and the file)::
       plant_errors.mass_scale: {uniform: [0.8, 1.2]}
       disturbance.wind_force: {normal: {mean: [0.0, 0.0, 0.0], std: [0.3, 0.3, 0.0]}}
       initial_position: {uniform: [[-1.0, -1.0, 0.0], [1.0, 1.0, 1.0]]}
-      controller.horizon: {choice: [5, 10, 20]}
+      controller.mpc.horizon: {choice: [5, 10, 20]}
       disturbance.model: {grid: [output, input]}
 
 Distributions (vectors are drawn per component):
@@ -39,12 +39,14 @@ vary the noise with, e.g., ``seed: {uniform: [0, 1000000]}`` under ``vary``.
 
 Every flight's Scenario is built and validated before any flight starts; an
 invalid draw (a normal that left a field's range, say) names the flight index and
-the field.
+the field. ``check_flights`` then sets each distinct flight up as ``drake-quad fly``
+would (path files read, references built, work limits, the controller built), so a
+campaign that cannot fly fails before it starts, naming the flight. A relative path
+file is relative to the campaign file's folder, under ``base`` and under ``vary``.
 """
 
 from __future__ import annotations
 
-import dataclasses
 import difflib
 import hashlib
 import json
@@ -56,7 +58,16 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from drake_quad.io.typed_yaml import ConfigError, _unwrap_optional, load_config_mapping, parse_yaml, read_yaml_file
+from drake_quad.io.typed_yaml import (
+    ConfigError,
+    _unwrap_optional,
+    config_fields,
+    is_config_class,
+    load_config_mapping,
+    parse_yaml,
+    read_yaml_file,
+    replace_config,
+)
 from drake_quad.simulation.scenario import Scenario
 
 __all__ = [
@@ -98,13 +109,12 @@ def _kind(tp) -> str:
 
 
 def _leaf_fields(cls, prefix: tuple[str, ...]):
-    hints = typing.get_type_hints(cls)
-    for f in dataclasses.fields(cls):
-        tp = _unwrap_optional(hints[f.name]) or hints[f.name]
-        if dataclasses.is_dataclass(tp):
-            yield from _leaf_fields(tp, prefix + (f.name,))
+    for name, hint in config_fields(cls).items():  # a dataclass's or a Drake struct's (SimulatorConfig)
+        tp = _unwrap_optional(hint) or hint
+        if is_config_class(tp):
+            yield from _leaf_fields(tp, prefix + (name,))
         else:
-            yield _FieldInfo(prefix + (f.name,), _kind(hints[f.name]))
+            yield _FieldInfo(prefix + (name,), _kind(hint))
 
 
 _FIELDS = {".".join(i.path): i for i in _leaf_fields(Scenario, ())}
@@ -304,15 +314,39 @@ class CampaignSpec:
 
     @staticmethod
     def load(filename: str | os.PathLike) -> CampaignSpec:
-        """Read a campaign file; a relative ``base.path.file`` is relative to its folder."""
+        """Read a campaign file; a relative path file is relative to the file's folder, wherever
+        it appears (``base.path.file`` and the values of a varied ``path.file``)."""
         where = str(filename)
-        spec = CampaignSpec.from_dict(read_yaml_file(filename), source=where)
-        base = spec.base
-        if base.path is not None and base.path.shape == "file" and not os.path.isabs(base.path.file):
-            folder = os.path.dirname(os.path.abspath(filename))
-            base = base.replace(path=dataclasses.replace(base.path, file=os.path.join(folder, base.path.file)))
-            spec = dataclasses.replace(spec, base=base)
-        return spec
+        data = read_yaml_file(filename)
+        folder = os.path.dirname(os.path.abspath(filename))
+        if isinstance(data, dict):
+            data = _resolve_path_files(data, folder)
+        return CampaignSpec.from_dict(data, source=where)
+
+    def check_flights(self, flights: list[Flight] | None = None) -> list[Flight]:
+        """Every flight checked as ``drake-quad fly`` checks one before it flies
+        (``simulation.preflight.check_setup``: its path file read, its reference built,
+        the work limits, the controller set up), once per distinct set-up (flights that
+        differ only in plant errors, wind, start, noise or seed share one); the first that
+        fails raises a ConfigError naming the flight, the field and the drawn values.
+        Returns the flights."""
+        from drake_quad.simulation.preflight import check_setup
+
+        flights = self.flights() if flights is None else flights
+        checked = set()
+        for flight in flights:
+            key = _setup_key(flight.scenario)
+            if key in checked:
+                continue
+            try:
+                check_setup(flight.scenario)
+            except ValueError as e:
+                drawn = _describe(flight.values)
+                drawn = f" (drawn: {drawn if len(drawn) <= 200 else drawn[:200] + '…'})" if drawn else ""
+                raise ConfigError(f"{self.source or 'campaign'}: flight {flight.index}: "
+                                  f"{' '.join(str(e).split())}{drawn}") from None
+            checked.add(key)
+        return flights
 
     @staticmethod
     def loads(text: str, *, source: str = "<yaml string>") -> CampaignSpec:
@@ -341,6 +375,34 @@ class CampaignSpec:
                 raise ConfigError(f"{source}: count: required (the number of flights)")
             count = grid
         return CampaignSpec(base=base, count=count, seed=data.get("seed", 0), vary=vary, source=source)
+
+
+def _resolve_path_files(data: dict, folder: str) -> dict:
+    """``data`` with every relative path file (base.path.file, and the values of a varied
+    path.file) joined to ``folder``."""
+    def resolve(value):
+        return os.path.join(folder, value) if isinstance(value, str) and value and not os.path.isabs(value) else value
+
+    data = dict(data)
+    base = data.get("base")
+    if isinstance(base, dict) and isinstance(base.get("path"), dict) and "file" in base["path"]:
+        data["base"] = {**base, "path": {**base["path"], "file": resolve(base["path"]["file"])}}
+    vary = data.get("vary")
+    if isinstance(vary, dict) and isinstance(vary.get("path.file"), dict):
+        draw = vary["path.file"]
+        data["vary"] = {**vary, "path.file": {kind: [resolve(x) for x in values] if isinstance(values, list)
+                                              else values for kind, values in draw.items()}}
+    return data
+
+
+# Fields that a flight's set-up (path, reference, work limits, controller) depends on; flights
+# equal in all of them share one check_setup.
+_SETUP_FIELDS = ("plant", "dt", "duration", "discretization", "target", "target_yaw", "path", "controller")
+
+
+def _setup_key(scenario: Scenario) -> tuple:
+    d = scenario.disturbance
+    return tuple(getattr(scenario, name) for name in _SETUP_FIELDS) + (d.model, d.thrust_offset)
 
 
 def _integer(where: str, key: str, value, *, minimum: int, maximum: int | None = None) -> int:
@@ -485,4 +547,4 @@ def _replace(obj, changes: dict):
                 raise ValueError(f"{name}.{e}") from None
         else:
             kwargs[name] = change
-    return dataclasses.replace(obj, **kwargs)
+    return replace_config(obj, **kwargs)

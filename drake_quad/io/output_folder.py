@@ -72,6 +72,7 @@ __all__ = [
     "check_output_folder",
     "output_file",
     "output_transaction",
+    "staging_folders",
     "writing_into",
     "writable_folder",
 ]
@@ -336,6 +337,22 @@ def _remove_tree(path: Path) -> None:
         os.unlink(path)  # a leftover that is a file or a link
 
 
+def staging_folders(folder: str | os.PathLike) -> list[Path]:
+    """The staging folders that interrupted transactions of ``folder`` left beside it, oldest
+    first: the last is the one ``output_transaction(..., resume=True)`` carries on in. (One
+    holding the marker file is a complete folder: a new one killed just before its swap, or
+    an old one killed before it was deleted.)"""
+    if os.fspath(folder) == "":
+        return []
+    target = Path(os.path.realpath(folder))
+    _, staging_prefix, _ = _names(target)
+    found = []
+    for path in _leftovers(target.parent, staging_prefix):
+        with contextlib.suppress(OSError):
+            found.append((path.stat().st_mtime, path))
+    return [p for _, p in sorted(found)]
+
+
 _RENAME_EXCHANGE = 2
 _AT_FDCWD = -100
 
@@ -390,8 +407,8 @@ def _commit(staging: Path, target: Path, old_prefix: str) -> None:
     _fsync_folder(target.parent)
 
 
-# Lock files, temporaries and staging folders of other writers: never carried over.
-_TRANSIENT = re.compile(r"\..+\.(lock|tmp|probe)|\..+\.(tmp|saving|staging|old)-[0-9a-f]{12}")
+# Lock files, probes, temporaries and staging folders of this module's writers: never carried over.
+_TRANSIENT = re.compile(r"\..+\.(lock|probe)|\..+\.(tmp|saving|staging|old)-[0-9a-f]{12}")
 
 
 def _copy_links(source: Path, destination: Path) -> None:

@@ -16,6 +16,9 @@ Limits (name: default; environment variable):
 - ``MAX_MEMORY_BYTES``, estimated memory of one flight (the MPC program and the logs):
   2 GiB; DRAKE_QUAD_MAX_MEMORY_BYTES.
 - ``MAX_WAYPOINTS``, waypoints of a path: 100,000; DRAKE_QUAD_MAX_WAYPOINTS.
+- ``MAX_MIN_SNAP_WAYPOINTS``, waypoints of a min_snap reference (its time allocation
+  grows linearly with them: the limit runs in under a minute): 20,000;
+  DRAKE_QUAD_MAX_MIN_SNAP_WAYPOINTS.
 - ``MAX_COORDINATE``, largest |coordinate| of a waypoint, target or start, m: 1e6;
   DRAKE_QUAD_MAX_COORDINATE.
 - ``MAX_PATH_FILE_BYTES``, size of a waypoint file (.csv, .npy; a .npy header's claimed
@@ -27,7 +30,13 @@ Limits (name: default; environment variable):
 - ``MAX_YAML_NODES``, values in a scenario, aliases expanded: 100,000;
   DRAKE_QUAD_MAX_YAML_NODES.
 
-The integrator watchdog of ``closed_loop.run`` does not refuse a flight: it stops a
+A campaign stops a flight that runs too long (``campaign.isolation``: its process is killed,
+the flight recorded as failed with the reason ``time_limit``):
+
+- ``MAX_FLIGHT_SECONDS``, wall time of one campaign flight, s: 600;
+  DRAKE_QUAD_MAX_FLIGHT_SECONDS (or ``drake-quad campaign --time-limit``).
+
+The integrator watchdog of ``closed_loop.simulate_loop`` does not refuse a flight: it stops a
 running one (its verdict is then "failed") and returns the result up to that point:
 
 - ``MAX_STEPS_PER_TICK``, integrator steps within one control tick: 1,000;
@@ -54,7 +63,9 @@ __all__ = [
     "LimitError",
     "MAX_BODY_RATE",
     "MAX_COORDINATE",
+    "MAX_FLIGHT_SECONDS",
     "MAX_MEMORY_BYTES",
+    "MAX_MIN_SNAP_WAYPOINTS",
     "MAX_PATH_FILE_BYTES",
     "MAX_STEPS_PER_TICK",
     "MAX_TICKS",
@@ -115,6 +126,8 @@ MAX_MEMORY_BYTES = Limit("MAX_MEMORY_BYTES", 2 * 1024**3, "bytes", "DRAKE_QUAD_M
                          "estimated memory of one flight: its MPC program and its logs")
 MAX_WAYPOINTS = Limit("MAX_WAYPOINTS", 100_000, "waypoints", "DRAKE_QUAD_MAX_WAYPOINTS",
                       "waypoints of a path; the paper's largest has 1000")
+MAX_MIN_SNAP_WAYPOINTS = Limit("MAX_MIN_SNAP_WAYPOINTS", 5_000, "waypoints", "DRAKE_QUAD_MAX_MIN_SNAP_WAYPOINTS",
+                               "waypoints of a min_snap reference, whose allocation takes about a minute at the limit")
 MAX_COORDINATE = Limit("MAX_COORDINATE", 1e6, "m", "DRAKE_QUAD_MAX_COORDINATE",
                        "largest |coordinate| of a waypoint, target or start position (1000 km)", integer=False)
 MAX_PATH_FILE_BYTES = Limit("MAX_PATH_FILE_BYTES", 64 * 1024**2, "bytes", "DRAKE_QUAD_MAX_PATH_FILE_BYTES",
@@ -122,9 +135,11 @@ MAX_PATH_FILE_BYTES = Limit("MAX_PATH_FILE_BYTES", 64 * 1024**2, "bytes", "DRAKE
 MAX_YAML_BYTES = Limit("MAX_YAML_BYTES", 1024**2, "bytes", "DRAKE_QUAD_MAX_YAML_BYTES",
                        "size of a scenario file; a scenario is a few hundred bytes")
 MAX_YAML_DEPTH = Limit("MAX_YAML_DEPTH", 32, "levels", "DRAKE_QUAD_MAX_YAML_DEPTH",
-                       "nesting of mappings and lists in a scenario; the schema needs 3")
+                       "nesting of mappings and lists in a scenario; the schema needs 5 (controller.mpc.Q as a matrix)")
 MAX_YAML_NODES = Limit("MAX_YAML_NODES", 100_000, "values", "DRAKE_QUAD_MAX_YAML_NODES",
                        "values in a scenario, aliases expanded (a 'billion laughs' document is refused)")
+MAX_FLIGHT_SECONDS = Limit("MAX_FLIGHT_SECONDS", 600.0, "s", "DRAKE_QUAD_MAX_FLIGHT_SECONDS",
+                            "wall time of one campaign flight; a campaign's flights take seconds", integer=False)
 MAX_STEPS_PER_TICK = Limit("MAX_STEPS_PER_TICK", 1000, "steps", "DRAKE_QUAD_MAX_STEPS_PER_TICK",
                            "integrator steps within one control tick (an ordinary tick takes 1-20)")
 MAX_BODY_RATE = Limit("MAX_BODY_RATE", 100.0, "rad/s", "DRAKE_QUAD_MAX_BODY_RATE",
@@ -134,8 +149,9 @@ RUNAWAY_FACTOR = Limit("RUNAWAY_FACTOR", 10.0, "×", "DRAKE_QUAD_RUNAWAY_FACTOR"
 RUNAWAY_MIN_DISTANCE = Limit("RUNAWAY_MIN_DISTANCE", 100.0, "m", "DRAKE_QUAD_RUNAWAY_MIN_DISTANCE",
                              "smallest runaway distance from the start", integer=False)
 
-LIMITS = (MAX_TICKS, MAX_MEMORY_BYTES, MAX_WAYPOINTS, MAX_COORDINATE, MAX_PATH_FILE_BYTES, MAX_YAML_BYTES,
-          MAX_YAML_DEPTH, MAX_YAML_NODES, MAX_STEPS_PER_TICK, MAX_BODY_RATE, RUNAWAY_FACTOR, RUNAWAY_MIN_DISTANCE)
+LIMITS = (MAX_TICKS, MAX_MEMORY_BYTES, MAX_WAYPOINTS, MAX_MIN_SNAP_WAYPOINTS, MAX_COORDINATE, MAX_PATH_FILE_BYTES,
+          MAX_YAML_BYTES, MAX_YAML_DEPTH, MAX_YAML_NODES, MAX_FLIGHT_SECONDS, MAX_STEPS_PER_TICK, MAX_BODY_RATE,
+          RUNAWAY_FACTOR, RUNAWAY_MIN_DISTANCE)
 
 
 def value(limit: Limit) -> float:
