@@ -287,9 +287,9 @@ def test_set_up_failures_are_named_with_the_flight_before_any_flight(tmp_path, m
     err = capsys.readouterr().err.strip()
     assert err.startswith(f"drake-quad campaign: {base}: flight 0: controller.mpc.Q: leaves the "
                           "Riccati equation (DARE)") and "\n" not in err, err
-    drawn = _write(tmp_path, "base: {duration: 2.0, controller: {mpc: {horizon: 5, terminal: cost}}}\ncount: 8\nseed: 0\n"
-                             "vary:\n  controller.mpc.Q: {choice: [0.1, 0.0]}\n  plant_errors.mass_scale: "
-                             "{uniform: [0.9, 1.1]}\n", name="drawn.yaml")
+    drawn = _write(tmp_path, "base: {duration: 2.0, controller: {mpc: {horizon: 5, terminal: cost}}}\n"
+                             "count: 8\nseed: 0\nvary:\n  controller.mpc.Q: {choice: [0.1, 0.0]}\n"
+                             "  plant_errors.mass_scale: {uniform: [0.9, 1.1]}\n", name="drawn.yaml")
     spec = CampaignSpec.load(drawn)
     first_bad = next(f.index for f in spec.flights() if not np.any(f.scenario.controller.mpc.Q))
     built = []

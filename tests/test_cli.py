@@ -177,8 +177,8 @@ def test_a_set_up_failure_in_a_scenario_file_names_the_file_and_the_field(tmp_pa
 
 
 def test_the_controller_is_built_before_any_flight_and_a_sound_one_still_flies(tmp_path):
-    from drake_quad.simulation.preflight import check_setup
     from drake_quad.control.mpc_config import MpcConfig
+    from drake_quad.simulation.preflight import check_setup
     from drake_quad.simulation.scenario import ControllerSpec, Scenario
     check_setup(Scenario(controller=ControllerSpec(mpc=MpcConfig(horizon=5, terminal="cost"))))  # no error
     check_setup(Scenario(controller=ControllerSpec(kind="lqr"), target_yaw=6.2))
