@@ -146,7 +146,7 @@ def test_the_committed_diagrams_are_up_to_date(tmp_path):
                           "solution: (A, Q) is not detectable"),
     (["--q-weight", *["0"] * 3, *["1"] * 9], "drake-quad fly: --q-weight: leaves the Riccati equation (DARE)"),
     (["--controller", "lqr", "--q-weight", "0"], "drake-quad fly: --q-weight: leaves the Riccati equation"),
-    (["--r-weight", "1e300"], "drake-quad fly: --r-weight: the controller cannot be set up with this value"),
+    (["--r-weight", "1e300"], "drake-quad fly: --r-weight: the numbers of the DARE's solution"),  # well_posed
     (["--dt", "1e6"], "drake-quad fly: --dt: 1e+06 s is longer than the flight (10 s, the default duration)"),
     (["--yaw", "1e20"], "drake-quad fly: --yaw: must be within ±2π rad (one turn), got 1e+20 rad"),
     (["--yaw", "90"], "drake-quad fly: --yaw: must be within ±2π rad (one turn), got 90 rad (90° is 1.571 rad)"),

@@ -73,9 +73,9 @@ def check_dare(A: np.ndarray, B: np.ndarray, Q: np.ndarray, R: np.ndarray, *, dt
     Z, eig = unobserved_modes(A, Q)
     if np.any(np.abs(eig) >= 1.0 - 1e-9):
         raise ConfigError(
-            f"Q: the state weight leaves states unpenalized that never decay ({_states_in(Z)}): the LQR of the "
-            f"terminal cost and the fallback has no stabilizing solution ((A, Q) is not detectable); give those "
-            f"states (or a state they drive) a positive weight")
+            f"Q: leaves the Riccati equation (DARE) of the LQR without a solution: (A, Q) is not detectable, the "
+            f"state weight leaves states unpenalized that never decay ({_states_in(Z)}), and the terminal cost and "
+            f"the fallback need that LQR; give those states (or a state they drive) a positive weight")
     W, eig = uncontrolled_modes(A, B)
     if np.any(np.abs(eig) >= 1.0 - 1e-9):
         at = f" at dt = {dt:g} s" if dt is not None else ""
