@@ -2,18 +2,13 @@
 condensing written plainly in numpy (experiments/bench_mpc.numpy_condense, the benchmark's reference),
 and its prediction against a rollout of the stage models."""
 
-import os
-import sys
-
 import numpy as np
 import pytest
 
 from drake_quad.control.mpc import MpcConfig, MpcController
 from drake_quad.model.linear_model import hover_linear_model
 from drake_quad.model.stage_models import pack_stage_models
-
-sys.path.insert(0, os.path.join(os.path.dirname(__file__), os.pardir))
-from experiments.bench_mpc import numpy_condense  # noqa: E402
+from drake_quad_experiments.bench_mpc import numpy_condense
 
 MODEL = hover_linear_model()
 
