@@ -11,7 +11,7 @@ from pydrake.solvers import ClarabelSolver, SolverOptions
 
 from drake_quad.control.controller_base import Fallback, MpcStatus
 from drake_quad.control.mpc import MpcConfig, MpcController
-from drake_quad.control.mpc_backends import compile_sparse_qp
+from drake_quad.control.sparse_qp import compile_sparse_qp
 from drake_quad.control.terminal import lqr
 from drake_quad.model.linear_model import hover_linear_model
 from drake_quad.model.stage_models import pack_stage_models, unpack_stage_models
@@ -238,8 +238,8 @@ def test_auto_picks_daqp_for_qps_and_clarabel_for_the_cone():
     assert MpcConfig(terminal="none", horizon=101).resolved_solver == "osqp"  # the condensed form is dense
     assert MpcConfig(terminal="cost+set").resolved_solver == "clarabel"
     along = dict(terminal="cost", preview=True, prediction_model="along_reference")
-    assert MpcConfig(horizon=30, **along).resolved_solver == "daqp"  # re-condensing is cheaper here
-    assert MpcConfig(horizon=31, **along).resolved_solver == "osqp"  # refactorizing is, beyond
+    assert MpcConfig(horizon=40, **along).resolved_solver == "daqp"  # re-condensing is cheaper here
+    assert MpcConfig(horizon=41, **along).resolved_solver == "osqp"  # refactorizing is, beyond
     assert type(MpcController(MODEL, MpcConfig(horizon=3, terminal="cost")).problem.backend).__name__ == "DaqpBackend"
 
 
@@ -301,7 +301,7 @@ def test_the_daqp_step_map_equals_the_plain_condensing(preview):
         w = np.zeros(3) if k % 2 else RNG.normal(size=3)
         du = None if k < 2 else 0.1 * RNG.normal(size=4)
         sol = controller.solve(start(0.3), xs, us, disturbance_force=w, input_disturbance=du)
-        step = controller.problem.condensed_qp().for_step(controller.problem._step)
+        step = controller.problem.condensed_qp().for_step(controller.problem.last_step)
         np.testing.assert_allclose(backend._f, step.f, rtol=1e-12, atol=1e-10)
         np.testing.assert_allclose(backend._lower, step.lower, rtol=1e-12, atol=1e-12)
         np.testing.assert_allclose(backend._upper, step.upper, rtol=1e-12, atol=1e-12)

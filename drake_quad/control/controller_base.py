@@ -3,7 +3,8 @@
 A controller here is a discrete-time system: a periodic update every dt (first at
 t = 0) reads the input ports, computes one *step* (``ControllerStep``), and stores
 it in discrete state; the outputs are that state (zero-order hold), in the style
-of Drake's own controllers (``DeclareStateOutputPort``).
+of Drake's own controllers (``DeclareStateOutputPort``), except ``plan``, which is
+computed from that state when read.
 """
 
 from __future__ import annotations
@@ -14,10 +15,11 @@ from typing import Protocol
 import numpy as np
 from pydrake.systems.framework import LeafSystem
 
+from drake_quad._systems import weak_calc
 from drake_quad.io import validation as v
 from drake_quad.model.linear_model import LinearModel
 
-__all__ = ["ControllerStep", "Fallback", "HeldController", "MpcStatus", "OUTPUT_PORTS"]
+__all__ = ["ControllerStep", "Fallback", "HeldController", "MpcStatus", "NO_FORCE", "OUTPUT_PORTS"]
 
 
 class MpcStatus(enum.IntEnum):
@@ -44,7 +46,8 @@ class ControllerStep(Protocol):
     u (4,): absolute input to apply. plan ((N+1)×12), input_plan (N×4): the prediction.
     cost: the step's optimal value (NaN when a fallback was applied).
     status: MpcStatus; fallback: Fallback; solve_time: s; plan_age: steps the stored
-    input plan has been shifted (N: none stored).
+    input plan has been shifted (N: none stored). theta: None, or θ = [x_0, ŵ, δû, 1] when
+    the plan is ``_plan_prediction.states(theta, input_plan)`` (the controller's prediction).
     """
 
     u: np.ndarray
@@ -55,9 +58,11 @@ class ControllerStep(Protocol):
     fallback: Fallback
     solve_time: float
     plan_age: int
+    theta: np.ndarray | None  # set when ``plan`` is computed from it (see HeldController._calc_plan)
 
 
-INPUT_PORTS = ("state", "x_ref", "u_ref", "disturbance_force", "input_disturbance")
+NO_FORCE = np.zeros(3)  # the disturbance_force of a step without one (read-only; the MPC tests for it by identity)
+NO_FORCE.setflags(write=False)
 OUTPUT_PORTS = ("u", "status", "fallback", "fallback_count", "solve_time", "cost", "plan", "input_plan")
 
 
@@ -95,7 +100,8 @@ class HeldController(LeafSystem):
             plant is predicted to act on u + δû (a thrust deficit from an unknown mass, say).
             Optional: zero when not connected.
 
-    Output ports (all held in discrete state, updated every dt from t = 0):
+    Output ports (held in discrete state, updated every dt from t = 0; ``plan`` is computed from
+    that state when read):
         u (4): absolute input [u1 (N), u2 (N), u3 (N), u4 (N·m)]; u_op before the first update.
         status (1): MpcStatus of the last step.
         fallback (1): Fallback used for the last input.
@@ -128,14 +134,29 @@ class HeldController(LeafSystem):
         self._count_idx = self.DeclareDiscreteState(np.zeros(1))
         self._time_idx = self.DeclareDiscreteState(np.zeros(1))
         self._cost_idx = self.DeclareDiscreteState(np.full(1, np.nan))
-        self._plan_idx = self.DeclareDiscreteState(np.tile(np.asarray(model.x_op, float), N + 1))
         self._uplan_idx = self.DeclareDiscreteState(np.tile(u0, N))
-        # [age of the stored input plan (N = none), number of steps so far]
-        self._book_idx = self.DeclareDiscreteState(np.array([float(N), 0.0]))
+        # One group for what only this system reads, written once per update (each write through
+        # pydrake costs as much as a small numpy operation): HELD_FIELDS, then θ = [x_0, ŵ, δû, 1] of
+        # a step whose plan is left to ``_plan_prediction``, then the plan of a step that made its own.
+        nv = n + np.shape(model.B_force)[1] + m + 1
+        self._theta_part = slice(len(HELD_FIELDS), len(HELD_FIELDS) + nv)
+        self._plan_part = slice(self._theta_part.stop, self._theta_part.stop + n * (N + 1))
+        held = np.zeros(self._plan_part.stop)
+        held[:len(HELD_FIELDS)] = (N, 0.0, 0.0, initial_status, Fallback.NONE, 0.0)
+        held[self._plan_part] = np.tile(np.asarray(model.x_op, float), N + 1)
+        self._held_idx = self.DeclareDiscreteState(held)
+        self._held_scratch = held.copy()  # assembled here, then copied into the context's group
+        self._scalar = np.zeros(1)
+        self._plan_prediction = None  # set by a subclass whose steps leave their plan to be computed
+        self.checks_state = False  # True in a subclass whose _step checks the state itself
         indices = (self._u_idx, self._status_idx, self._fallback_idx, self._count_idx, self._time_idx,
-                   self._cost_idx, self._plan_idx, self._uplan_idx)
+                   self._cost_idx, None, self._uplan_idx)
         for name, idx in zip(OUTPUT_PORTS, indices, strict=True):
-            self.DeclareStateOutputPort(name, idx)
+            if idx is None:  # the plan: computed when read
+                self.DeclareVectorOutputPort(name, n * (N + 1), weak_calc(self._calc_plan),
+                                             prerequisites_of_calc={self.xd_ticket()})
+            else:
+                self.DeclareStateOutputPort(name, idx)
         self.DeclarePeriodicDiscreteUpdateEvent(model.dt, 0.0, self._update)
 
     # -- named port accessors (Drake style) ---------------------------------------
@@ -181,29 +202,64 @@ class HeldController(LeafSystem):
 
     # -- the update -----------------------------------------------------------------
 
-    def _step(self, context, x, x_ref, u_ref, w, du, prev_input_plan, age: int, index: int) -> ControllerStep:
+    def _calc_plan(self, context, output):
+        state = context.get_discrete_state()
+        held = state.get_value(self._held_idx)
+        if held[_LAZY]:
+            inputs = state.get_value(self._uplan_idx)
+            output.SetFromVector(self._plan_prediction.states(held[self._theta_part], inputs).ravel())
+        else:
+            output.SetFromVector(held[self._plan_part])
+
+    def _held_input_plan(self, context) -> np.ndarray:
+        """The input plan held in ``context`` (the previous step's), flat."""
+        return context.get_discrete_state(self._uplan_idx).get_value()
+
+    def _step(self, context, x, x_ref, u_ref, w, du, age: int, index: int) -> ControllerStep:
+        """One step from the (checked) state x, disturbance estimates w (``NO_FORCE``: none) and du
+        (None: none), and the references as read from their ports (unchecked); ``age``: of the held
+        input plan (``_held_input_plan``), ``index``: of this step."""
         raise NotImplementedError
 
     def _update(self, context, discrete_state):
         name = type(self).__name__
-        x = v.finite_port_value(name, "state", self._state_port.Eval(context))
-        x_ref = v.finite_port_value(name, "x_ref", self._xref_port.Eval(context))
-        u_ref = v.finite_port_value(name, "u_ref", self._uref_port.Eval(context))
-        w = self._force_port.Eval(context) if self._force_port.HasValue(context) else np.zeros(3)
-        w = v.finite_port_value(name, "disturbance_force", w)
+        x = self._state_port.Eval(context)
+        if not self.checks_state:
+            x = v.finite_port_value(name, "state", x)
+        x_ref = self._xref_port.Eval(context)  # checked by _step when they change
+        u_ref = self._uref_port.Eval(context)
+        w = NO_FORCE
+        if self._force_port.HasValue(context):
+            w = v.finite_port_value(name, "disturbance_force", self._force_port.Eval(context))
         du = None
         if self._input_disturbance_port.HasValue(context):
             du = v.finite_port_value(name, "input_disturbance", self._input_disturbance_port.Eval(context))
-        age, index = context.get_discrete_state(self._book_idx).get_value()
-        prev = context.get_discrete_state(self._uplan_idx).get_value()
-        step = self._step(context, x, x_ref, u_ref, w, du, prev, int(age), int(index))
-        count = context.get_discrete_state(self._count_idx).get_value()[0] + (step.fallback != Fallback.NONE)
-        values = (
-            (self._u_idx, step.u), (self._status_idx, [float(step.status)]),
-            (self._fallback_idx, [float(step.fallback)]), (self._count_idx, [count]),
-            (self._time_idx, [step.solve_time]), (self._cost_idx, [step.cost]),
-            (self._plan_idx, step.plan.ravel()), (self._uplan_idx, step.input_plan.ravel()),
-            (self._book_idx, [float(step.plan_age), index + 1.0]),
-        )
-        for idx, value in values:
-            discrete_state.get_mutable_vector(idx).SetFromVector(np.asarray(value, float))
+        age, index, _, status, fallback, count = context.get_discrete_state(self._held_idx).get_value()[
+            :len(HELD_FIELDS)].tolist()
+        step = self._step(context, x, x_ref, u_ref, w, du, int(age), int(index))
+        theta = step.theta
+        held = self._held_scratch
+        if step.fallback:
+            count += 1.0
+        held[:len(HELD_FIELDS)] = (step.plan_age, index + 1.0, theta is not None, step.status, step.fallback, count)
+        if theta is None:
+            held[self._plan_part] = step.plan.ravel()
+        else:
+            held[self._theta_part] = theta
+        # The discrete state arrives holding the current values: write only what changed.
+        discrete_state.set_value(self._held_idx, held)
+        discrete_state.set_value(self._u_idx, step.u)
+        discrete_state.set_value(self._uplan_idx, step.input_plan.ravel())
+        scalar = self._scalar
+        for idx, value, changed in ((self._status_idx, step.status, step.status != status),
+                                    (self._fallback_idx, step.fallback, step.fallback != fallback),
+                                    (self._count_idx, count, step.fallback != Fallback.NONE),
+                                    (self._time_idx, step.solve_time, True), (self._cost_idx, step.cost, True)):
+            if changed:
+                scalar[0] = value
+                discrete_state.set_value(idx, scalar)
+
+
+# The first entries of the held group (HeldController._held_idx).
+HELD_FIELDS = ("age", "index", "lazy", "status", "fallback", "count")
+_LAZY = HELD_FIELDS.index("lazy")

@@ -5,20 +5,19 @@ The optimal control problem is written once as a MathematicalProgram
 (``mpc_backends``): DAQP on the condensed QP by default, a persistent OSQP workspace
 on the sparse QP, or any Drake solver on the program (Clarabel when the terminal set
 makes it conic). The settings are ``mpc_config.MpcConfig``; the Drake shell (ports,
-held outputs, statuses and fallbacks) is ``held_controller.HeldController``.
+held outputs, statuses) is ``controller_base.HeldController``.
 """
 
 from __future__ import annotations
 
+import math
 import time
-from dataclasses import dataclass, field
 
 import numpy as np
 
 from drake_quad.control.constraints import project_input
-from drake_quad.control.controller_base import Fallback, HeldController, MpcStatus
+from drake_quad.control.controller_base import NO_FORCE, Fallback, HeldController, MpcStatus
 from drake_quad.control.mpc_config import (
-    CONIC_CAPABLE,
     DRAKE_SOLVERS,
     FALLBACKS,
     MAX_HORIZON,
@@ -28,13 +27,15 @@ from drake_quad.control.mpc_config import (
     MpcConfig,
 )
 from drake_quad.control.mpc_problem import MpcProblem
+from drake_quad.control.mpc_step import NON_FINITE_DATA
 from drake_quad.io import validation as v
 from drake_quad.model.dynamics import STATE_LABELS
 from drake_quad.model.linear_model import LinearModel
 from drake_quad.model.stage_models import stage_model_size, unpack_stage_models
 
+_ndarray = np.ndarray
+
 __all__ = [
-    "CONIC_CAPABLE",
     "DRAKE_SOLVERS",
     "FALLBACKS",
     "MAX_HORIZON",
@@ -55,30 +56,37 @@ class MpcInfeasibleError(RuntimeError):
     """Raised in strict mode when a step cannot be solved; says what was infeasible."""
 
 
-@dataclass(eq=False, slots=True)
 class MpcSolution:
-    """The outcome of one MPC step (read-only by convention: it is made once per step on the
-    hot path, and a frozen dataclass costs five times more to build).
+    """The outcome of one MPC step (read-only by convention).
 
     u (4,): absolute input to apply (always finite and inside 𝕌).
-    plan ((N+1)×12): predicted absolute states x_0 … x_N.
+    plan ((N+1)×12): predicted absolute states x_0 … x_N (computed when first read).
     input_plan (N×4): predicted absolute inputs u_0 … u_{N−1}.
     cost: optimal value V_N*(x) (NaN when a fallback was applied).
     status: MpcStatus; fallback: Fallback; solve_time: wall time of the step, s.
     level: the terminal level c used (NaN without a terminal set).
     plan_age: steps the stored input plan has been shifted (0: this step's own).
+    theta: None, or [x_0, ŵ, δû, 1] when the plan is still to be computed from it (``prediction``).
     """
 
-    u: np.ndarray
-    plan: np.ndarray
-    input_plan: np.ndarray
-    cost: float
-    status: MpcStatus
-    fallback: Fallback
-    solve_time: float
-    level: float = float("nan")
-    plan_age: int = 0
-    detail: str = field(default="", repr=False)
+    __slots__ = ("u", "_plan", "input_plan", "cost", "status", "fallback", "solve_time", "level", "plan_age",
+                 "detail", "theta", "prediction")
+
+    def __init__(self, u, plan, input_plan, cost, status, fallback, solve_time, level=math.nan, plan_age=0,
+                 detail="", theta=None, prediction=None):
+        self.u, self._plan, self.input_plan, self.cost = u, plan, input_plan, cost
+        self.status, self.fallback, self.solve_time, self.level = status, fallback, solve_time, level
+        self.plan_age, self.detail, self.theta, self.prediction = plan_age, detail, theta, prediction
+
+    @property
+    def plan(self) -> np.ndarray:
+        if self._plan is None:
+            self._plan = self.prediction.states(self.theta, self.input_plan)
+        return self._plan
+
+    def __repr__(self) -> str:
+        return (f"MpcSolution(u={self.u!r}, status={self.status!r}, fallback={self.fallback!r}, "
+                f"cost={self.cost!r}, plan_age={self.plan_age})")
 
 
 class MpcController(HeldController):
@@ -133,6 +141,14 @@ class MpcController(HeldController):
                          initial_status=MpcStatus.OPTIMAL)
         self.config = config
         self.problem = MpcProblem(model, config)
+        condensed = getattr(self.problem.backend, "condensed", None)
+        self._plan_prediction = None if condensed is None else condensed.prediction
+        # DAQP's step tests θ = [x, ŵ, δû, 1] for finiteness itself (its cost's constant is a quadratic form
+        # of θ): the state port is then checked only when that test fails.
+        self.checks_state = condensed is not None
+        self._box = None  # (lower, upper) of each input, interleaved, for the box of four inputs
+        if config.input_constraints == "box" and model.num_inputs == 4:
+            self._box = tuple(b for pair in zip(model.u_lower.tolist(), model.u_upper.tolist()) for b in pair)
         self._stage_model_port = None
         if config.prediction_model == "along_reference":
             self._stage_model_port = self.DeclareVectorInputPort(
@@ -161,10 +177,7 @@ class MpcController(HeldController):
             solve_index: index of this solve (for fault injection); default: a
                 counter of this controller's solves.
         """
-        x = v.finite_port_value("MpcController", "state", x)
-        x_ref = v.finite_port_value("MpcController", "x_ref", x_ref)
-        u_ref = v.finite_port_value("MpcController", "u_ref", u_ref)
-        w = np.zeros(3) if disturbance_force is None else v.finite_port_value(
+        w = NO_FORCE if disturbance_force is None else v.finite_port_value(
             "MpcController", "disturbance_force", disturbance_force)
         du = None if input_disturbance is None else v.finite_port_value(
             "MpcController", "input_disturbance", input_disturbance)
@@ -183,32 +196,39 @@ class MpcController(HeldController):
         A, B, c = unpack_stage_models(packed, self.config.horizon, self.model.num_states, self.model.num_inputs)
         self.problem.set_stage_models(A, B, c)
 
-    def _step(self, context, x, x_ref, u_ref, w, du, prev_input_plan, age: int, index: int) -> MpcSolution:
+    def _step(self, context, x, x_ref, u_ref, w, du, age: int, index: int) -> MpcSolution:
         if self._stage_model_port is not None:
             self._set_stage_model(v.finite_port_value(
                 "MpcController", "stage_model", self._stage_model_port.Eval(context)))
-        return self._solve(x, x_ref, u_ref, w, du, prev_input_plan, age, index)
+        return self._solve(x, x_ref, u_ref, w, du, lambda: self._held_input_plan(context), age, index)
 
-    def _solve(self, x, x_ref, u_ref, w, du, prev_input_plan, age: int, index: int) -> MpcSolution:
+    def _solve(self, x, x_ref, u_ref, w, du, previous, age: int, index: int) -> MpcSolution:
+        """The step; ``previous``: the last input plan, None, or a function returning it (read only on a
+        fallback)."""
         start = time.perf_counter()
         cfg, problem = self.config, self.problem
         xs, us = problem.stage_references(x_ref, u_ref)
+        if type(x) is not _ndarray or not self.checks_state:
+            x = v.finite_port_value("MpcController", "state", x)
         period = cfg.fault_injection_period
         if period and (index + 1) % period == 0:
+            v.finite_port_value("MpcController", "state", x)
             problem.num_solves += 1
             problem.record_step(x, xs, us, w, du)
-            status, detail, level = MpcStatus.SOLVER_FAILED, "injected fault", np.nan
+            status, detail, level = MpcStatus.SOLVER_FAILED, "injected fault", problem.last_level
         else:
             outcome = problem.solve(x, xs, us, w, du)
-            status, detail, level = outcome.status, outcome.detail, problem._step.level
-            if outcome.plan is not None and status in (MpcStatus.OPTIMAL, MpcStatus.INACCURATE):
-                u = project_input(self.model, outcome.input_plan[0], cfg.input_constraints)
-                return MpcSolution(u=u, plan=outcome.plan, input_plan=outcome.input_plan, cost=outcome.cost,
-                                   status=status, fallback=Fallback.NONE, solve_time=time.perf_counter() - start,
-                                   level=level, plan_age=0, detail=detail)
+            status, detail, level = outcome.status, outcome.detail, problem.last_level
+            if detail is NON_FINITE_DATA:  # the back end found θ non-finite: x, or values that overflow
+                v.finite_port_value("MpcController", "state", x)
+            if status <= MpcStatus.INACCURATE and outcome.input_plan is not None:
+                return MpcSolution(self._applied(outcome.input_plan[0]), outcome.plan, outcome.input_plan,
+                                   outcome.cost, status, Fallback.NONE, time.perf_counter() - start, level, 0, detail,
+                                   outcome.theta, outcome.prediction)
         if cfg.fallback == "strict":
             raise MpcInfeasibleError(self.diagnose(x, xs, us, status, detail))
         N = cfg.horizon
+        prev_input_plan = previous() if callable(previous) else previous
         if cfg.fallback == "shift_then_lqr" and prev_input_plan is not None and age + 1 < N:
             age += 1
             inputs = np.asarray(prev_input_plan, float).reshape(N, 4)[age:]
@@ -221,6 +241,15 @@ class MpcController(HeldController):
         return MpcSolution(u=input_plan[0], plan=plan, input_plan=stored, cost=np.nan, status=status,
                            fallback=fallback, solve_time=time.perf_counter() - start, level=level,
                            plan_age=age, detail=detail)
+
+    def _applied(self, u0: np.ndarray) -> np.ndarray:
+        """u_0 itself when it is inside the input box (the solver's own bounds), else its projection onto 𝕌."""
+        box = self._box
+        if box is not None:  # four floats compared in Python: cheaper than any array test
+            a, b, c, d = u0.tolist()
+            if box[0] <= a <= box[1] and box[2] <= b <= box[3] and box[4] <= c <= box[5] and box[6] <= d <= box[7]:
+                return u0
+        return project_input(self.model, u0, self.config.input_constraints)
 
     def _rollout(self, x, inputs, xs, us, w, du):
         """Predict (with the hover model) the given inputs, then the clipped LQR law; all inputs in 𝕌."""

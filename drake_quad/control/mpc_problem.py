@@ -28,72 +28,36 @@ any Drake solver gives the step's solution.
 from __future__ import annotations
 
 from dataclasses import dataclass
-from typing import NamedTuple
 
 import numpy as np
 from pydrake.solvers import MathematicalProgram
 
+from drake_quad.control.condensed_qp import CondensedQp
 from drake_quad.control.constraints import input_polytope, state_polytope
+from drake_quad.control.controller_base import NO_FORCE
+from drake_quad.control.mpc_backends import make_backend
 from drake_quad.control.mpc_config import MpcConfig
+from drake_quad.control.mpc_step import QpOutcome, StepData
+from drake_quad.control.sparse_qp import SparseQp, compile_sparse_qp
 from drake_quad.control.terminal import exact_level, lqr, vertices_level
+from drake_quad.control.well_posed import check_numbers
+from drake_quad.io import validation as v
 from drake_quad.io import work_limits as limits
+from drake_quad.io.validation import ConfigError
 from drake_quad.model.linear_model import LinearModel
 
-__all__ = ["MpcProblem", "QpData", "QpOutcome", "StepData"]
+__all__ = ["MpcProblem", "QpData"]
 
-
-@dataclass(eq=False, slots=True)
-class StepData:
-    """The numbers of one step, in absolute values.
-
-    x0 (12,): measured state. xs ((N+1)×12), us ((N+1)×4): references per stage (stage N's
-    pair is the centre of the terminal set; its input is not applied). w (3,): force
-    estimate ŵ, N; du (4,): input-disturbance estimate δû (N, N, N, N·m), added to the
-    applied input in the prediction. disturbance (7,) = [ŵ, δû]; has_disturbance: it is not
-    zero. level: the terminal level c (NaN without a terminal set). c_stages (N×12), B_force
-    (12×3), B_stages (N×12×4): for ``offsets``.
-    """
-
-    x0: np.ndarray
-    xs: np.ndarray
-    us: np.ndarray
-    w: np.ndarray
-    du: np.ndarray
-    disturbance: np.ndarray
-    has_disturbance: bool
-    level: float
-    c_stages: np.ndarray
-    B_force: np.ndarray
-    B_stages: np.ndarray
-
-    @property
-    def offsets(self) -> np.ndarray:
-        """c_k + B_force ŵ + B_k δû (N×12), the dynamics' right-hand sides (computed when asked:
-        the condensed back end does not need them)."""
-        if not self.has_disturbance:
-            return self.c_stages
-        return self.c_stages + self.B_force @ self.w + self.B_stages @ self.du
-
-
-class QpOutcome(NamedTuple):
-    """What a back end found: status (MpcStatus), the plan ((N+1)×12 states, N×4 inputs,
-    absolute, finite; None unless solved), cost V_N* (NaN unless solved), and the solver's
-    words. (A NamedTuple: it is made once per step on the hot path.)"""
-
-    status: int
-    plan: np.ndarray | None
-    input_plan: np.ndarray | None
-    cost: float
-    detail: str
+_F64 = np.dtype(float)
 
 
 @dataclass(frozen=True, eq=False)
 class QpData:
     """The compiled problem of the last step (see ``MpcProblem.qp_data``).
 
-    sparse: ``mpc_backends.SparseQp`` over z = [x_0 … x_N, u_0 … u_{N−1}]:
+    sparse: ``sparse_qp.SparseQp`` over z = [x_0 … x_N, u_0 … u_{N−1}]:
         min ½zᵀPz + qᵀz + constant  s.t.  lower ≤ A z ≤ upper.
-    condensed: ``mpc_backends.CondensedQp`` over U = [u_0 … u_{N−1}] (states eliminated),
+    condensed: ``condensed_qp.CondensedStep`` over U = [u_0 … u_{N−1}] (states eliminated),
         with its vectors for this step (H, f, A, lower, upper, constant).
     """
 
@@ -113,8 +77,6 @@ class MpcProblem:
     """
 
     def __init__(self, model: LinearModel, config: MpcConfig):
-        from drake_quad.control.mpc_backends import make_backend  # the back ends compile from this class
-
         self.model, self.config = model, config
         n, m, N = model.num_states, model.num_inputs, config.horizon
         limits.check_mpc_memory(N, config.resolved_solver)  # before allocating anything
@@ -136,14 +98,30 @@ class MpcProblem:
         self._has_terminal_set = config.has_terminal_set
 
         self._build_program()
-        self._step: StepData | None = None
+        qp = compile_sparse_qp(self._prog)
+        check_numbers("the MPC's QP (its costs and dynamics)", (qp.P.data, qp.q, qp.A.data), **self.scales)
+        self._step: StepData | None = None  # built from the buffers below when asked (last_step)
+        self._recorded = None
+        # θ = [x_0, ŵ, δû, 1]: the step's data in one buffer (the condensed back end's affine map reads it)
+        self.theta = np.zeros(n + self._B_force.shape[1] + m + 1)
+        self.theta[-1] = 1.0
+        self._x0, self._disturbance = self.theta[:n], self.theta[n:-1]
+        self._disturbed = False
+        self.last_level = np.nan
         self._synced = {}  # what sync_program last wrote into the bindings
         self._models_version = 0
         self._synced_models_version = 0
         self._level_key, self._level = None, np.nan
-        self._stage_key, self._stage_refs = None, None
+        self._stage_key, self._stage_refs = (None, None), None
+        self._same = None  # the masks of _same_models
         self.num_solves = 0
         self.backend = make_backend(config.resolved_solver, self)
+
+    @property
+    def scales(self) -> dict:
+        """The weights, β and the model's dt, for ``well_posed``'s messages."""
+        cfg = self.config
+        return dict(Q=cfg.Q, R=cfg.R, beta=cfg.beta if cfg.has_terminal_cost else None, dt=self.model.dt)
 
     # -- the program ------------------------------------------------------------------
 
@@ -182,7 +160,12 @@ class MpcProblem:
                 self.x_vars[1:, bounded].ravel())
         self.terminal_set = None
         if config.has_terminal_set:
-            self._cone_A = np.vstack([np.zeros((1, n)), self.lqr.P_cholesky.T])
+            try:
+                L = self.lqr.P_cholesky
+            except np.linalg.LinAlgError:
+                raise ConfigError("Q: the terminal set needs the DARE's P positive definite; with this state weight "
+                                  "it is not (weight every state, or use terminal 'cost')") from None
+            self._cone_A = np.vstack([np.zeros((1, n)), L.T])
             self.terminal_set = prog.AddLorentzConeConstraint(self._cone_A, np.zeros(n + 1), self.x_vars[N])
 
     def _dynamics_matrix(self, k: int) -> np.ndarray:
@@ -197,7 +180,7 @@ class MpcProblem:
 
     def sync_program(self) -> None:
         """Write the last step's data (and the current stage models) into the program's bindings."""
-        step = self._step
+        step = self.last_step
         offsets = self.c_stages if step is None else step.offsets
         if self._synced_models_version != self._models_version:
             for k, binding in enumerate(self.dynamics):
@@ -234,12 +217,14 @@ class MpcProblem:
         """Replace the per-stage model x_{k+1} = A_k x_k + B_k u_k + c_k (absolute values):
         A (N×12×12), B (N×12×4), c (N×12). The back ends update in place (OSQP: the
         constraint matrix's values; DAQP: the condensed matrices are rebuilt)."""
+        if not self.time_varying:
+            raise ValueError("stage_model: the problem predicts with the hover model (prediction_model: 'hover')")
         N, n, m = self.horizon, self.num_states, self.num_inputs
         A, B, c = (np.asarray(a, float) for a in (A, B, c))
         if A.shape != (N, n, n) or B.shape != (N, n, m) or c.shape != (N, n):
             raise ValueError(f"stage_model: expected A {(N, n, n)}, B {(N, n, m)}, c {(N, n)}; "
                              f"got {A.shape}, {B.shape}, {c.shape}")
-        if np.array_equal(A, self.A_stages) and np.array_equal(B, self.B_stages) and np.array_equal(c, self.c_stages):
+        if self._same_models(A, B, c):
             return
         self.A_stages[...] = A
         self.B_stages[...] = B
@@ -247,20 +232,44 @@ class MpcProblem:
         self._models_version += 1
         self.backend.update_models()
 
+    def _same_models(self, A, B, c) -> bool:
+        """Whether A, B, c equal the current stage models (compared into preallocated masks)."""
+        same = self._same
+        if same is None:
+            same = self._same = tuple(np.zeros(a.shape, dtype=bool) for a in (self.A_stages, self.B_stages,
+                                                                            self.c_stages))
+        for new, old, mask in ((c, self.c_stages, same[2]), (B, self.B_stages, same[1]), (A, self.A_stages, same[0])):
+            np.equal(new, old, out=mask)
+            if not mask.all():
+                return False
+        return True
+
     def stage_references(self, x_ref, u_ref) -> tuple[np.ndarray, np.ndarray]:
         """(N+1)×12 and (N+1)×4 absolute targets from one target or from per-stage ones,
         flat (as on the ports) or stacked (stage N's pair is the centre of the terminal
-        set; its input is not applied)."""
-        N = self.horizon
+        set; its input is not applied). The same (read-only) arrays are returned while the
+        values do not change; new values are checked to be finite (ValueError naming the port)."""
+        # Equal bytes of float arrays are equal values: the cheap test on the hot path, where the
+        # references are float arrays that seldom change (anything else takes the slow path).
+        key = self._stage_key
+        try:
+            if x_ref.tobytes() == key[0] and u_ref.tobytes() == key[1] and x_ref.dtype is _F64 \
+                    and u_ref.dtype is _F64:
+                return self._stage_refs
+        except AttributeError:  # not arrays
+            pass
         x_ref = np.asarray(x_ref, float)
         u_ref = np.asarray(u_ref, float)
-        key = (x_ref.shape, x_ref.tobytes(), u_ref.shape, u_ref.tobytes())
+        key = (x_ref.tobytes(), u_ref.tobytes())
         if key == self._stage_key:
             return self._stage_refs
+        N = self.horizon
         # Own copies: the caller's buffers (e.g. a port's cache entry) may be reused.
-        x_ref, u_ref = x_ref.copy(), u_ref.copy()
+        x_ref = v.finite_port_value("MpcController", "x_ref", x_ref).copy()
+        u_ref = v.finite_port_value("MpcController", "u_ref", u_ref).copy()
         xs = np.broadcast_to(x_ref, (N + 1, 12)) if x_ref.size == 12 else x_ref.reshape(N + 1, 12)
         us = np.broadcast_to(u_ref, (N + 1, 4)) if u_ref.size == 4 else u_ref.reshape(N + 1, 4)
+        xs.flags.writeable = us.flags.writeable = False
         self._stage_key, self._stage_refs = key, (xs, us)
         return xs, us
 
@@ -284,33 +293,76 @@ class MpcProblem:
         return np.concatenate([[np.sqrt(step.level)], -self._cone_A[1:] @ step.xs[self.horizon]])
 
     def step_data(self, x, xs, us, w, du=None) -> StepData:
-        """The data of one step (see StepData); absolute x (12,), xs, us per stage, ŵ (3,), δû (4,)."""
+        """The data of one step (see StepData, new arrays); absolute x (12,), xs, us per stage,
+        ŵ (3,), δû (4,; None: zero)."""
         level = self.terminal_level(xs[self.horizon], us[self.horizon]) if self._has_terminal_set else np.nan
+        x, w = np.array(x, float), np.array(w, float)
+        du = np.zeros(self.num_inputs) if du is None else np.array(du, float)
+        disturbance = np.concatenate((w, du))
+        return StepData(x0=x, xs=xs, us=us, w=w, du=du, disturbance=disturbance,
+                        has_disturbance=bool(disturbance.dot(disturbance) != 0.0), level=level,
+                        c_stages=self.c_stages, B_force=self._B_force, B_stages=self.B_stages)
+
+    def _record(self, x, xs, us, w, du) -> np.ndarray | None:
+        """Write the step's data into θ; return [ŵ, δû] (a view of θ), or None when both are zero."""
+        self._x0[...] = x
+        self._recorded, self._step = (xs, us), None
+        if self._has_terminal_set:
+            self.last_level = self.terminal_level(xs[self.horizon], us[self.horizon])
+        d = self._disturbance
+        if du is None and w is NO_FORCE:
+            if self._disturbed:
+                d[...] = 0.0
+                self._disturbed = False
+            return None
+        d[:3] = w
         if du is None:
-            du, nonzero = _NO_INPUT_DISTURBANCE, w.dot(w)
-            disturbance = _NO_DISTURBANCE if nonzero == 0.0 else np.concatenate((w, du))
+            d[3:] = 0.0
         else:
-            disturbance = np.concatenate((w, du))
-            nonzero = disturbance.dot(disturbance)
-        return StepData(x0=x, xs=xs, us=us, w=w, du=du, disturbance=disturbance, has_disturbance=nonzero != 0.0,
-                        level=level, c_stages=self.c_stages, B_force=self._B_force, B_stages=self.B_stages)
+            d[3:] = du
+        self._disturbed = True
+        return d
 
     def solve(self, x, xs, us, w, du=None) -> QpOutcome:
         """One step from the measured x (12,) for the per-stage references xs, us (see
-        ``stage_references``), the force estimate ŵ (3,), N, and the input-disturbance
-        estimate δû (4,; None: zero)."""
-        self._step = step = self.step_data(x, xs, us, w, du)
+        ``stage_references``), the force estimate ŵ (3,), N (``NO_FORCE``: none), and the
+        input-disturbance estimate δû (4,; None: zero)."""
+        disturbance = self._record(x, xs, us, w, du)
         self.num_solves += 1
-        return self.backend.solve(step)
+        return self.backend.solve(self._x0, xs, us, disturbance)
 
     def record_step(self, x, xs, us, w, du=None) -> None:
         """Remember a step's data without solving it (an injected fault), for ``prog``."""
-        self._step = self.step_data(x, xs, us, w, du)
+        self._record(x, xs, us, w, du)
 
-    def condensed_qp(self):
-        """The condensed form (``mpc_backends.CondensedQp``): the back end's own with DAQP,
+    @property
+    def last_step(self) -> StepData | None:
+        """The data of the last step solved or recorded (None before the first)."""
+        if self._step is None and self._recorded is not None:
+            xs, us = self._recorded
+            d = self._disturbance
+            self._step = StepData(x0=self._x0.copy(), xs=xs, us=us, w=d[:3].copy(), du=d[3:].copy(),
+                                  disturbance=d.copy(), has_disturbance=bool(d.dot(d) != 0.0), level=self.last_level,
+                                  c_stages=self.c_stages, B_force=self._B_force, B_stages=self.B_stages)
+        return self._step
+
+    def check_layout(self, qp: SparseQp) -> None:
+        """Check a compiled program against what the back ends read: z = [x_0 … x_N, u_0 … u_{N−1}]
+        and the bindings in the order ``_build_program`` adds them."""
+        prog = self._prog
+        order = np.concatenate([prog.FindDecisionVariableIndices(self.x_vars.ravel()),
+                                prog.FindDecisionVariableIndices(self.u_vars.ravel())])
+        if not np.array_equal(order, np.arange(qp.num_vars)):
+            raise AssertionError("MpcProblem: the program's variables are not stored stage-major")
+        first_box = prog.bounding_box_constraints()[0]
+        if list(prog.FindDecisionVariableIndices(first_box.variables())) != list(range(self.num_states)):
+            raise AssertionError("MpcProblem: the first bounding box must be initial_state")
+        if len(qp.rows["linear_equality"]) != self.horizon:
+            raise AssertionError("MpcProblem: the linear equalities must be the N dynamics stages")
+
+    def condensed_qp(self) -> CondensedQp:
+        """The condensed form (``condensed_qp.CondensedQp``): the back end's own with DAQP,
         else built now from the program (not available with a terminal set)."""
-        from drake_quad.control.mpc_backends import CondensedQp, compile_sparse_qp
         if self.config.has_terminal_set:
             raise ValueError("condensed_qp: the terminal set is a cone; the condensed form is a QP")
         condensed = getattr(self.backend, "condensed", None)
@@ -319,21 +371,15 @@ class MpcProblem:
     def qp_data(self) -> QpData:
         """The compiled QP of the last step (of a hover step at the origin before the first):
         the sparse form (always) and the condensed one (None with a terminal set)."""
-        from drake_quad.control.mpc_backends import compile_sparse_qp
         self.sync_program()
         sparse = compile_sparse_qp(self._prog)
         condensed = None
         if not self.config.has_terminal_set:
-            step = self._step or self.step_data(np.asarray(self.model.x_op, float), *self.stage_references(
+            step = self.last_step or self.step_data(np.asarray(self.model.x_op, float), *self.stage_references(
                 self.model.x_op, self.model.u_op), np.zeros(3))
             condensed = self.condensed_qp().for_step(step)
         return QpData(sparse=sparse, condensed=condensed)
 
-
-_NO_INPUT_DISTURBANCE = np.zeros(4)
-_NO_INPUT_DISTURBANCE.setflags(write=False)
-_NO_DISTURBANCE = np.zeros(7)
-_NO_DISTURBANCE.setflags(write=False)
 
 
 def _set_error_cost(binding, W, target) -> None:
