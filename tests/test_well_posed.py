@@ -75,3 +75,14 @@ def test_detectability_and_stabilizability_on_a_closed_form_system():
         check_dare(A3, B3, np.eye(3), np.eye(1))
     # The hover model itself: every state is steered by the inputs and seen by the default weight.
     assert uncontrolled_modes(A, B)[0].shape[1] == 0 and unobserved_modes(A, 0.1 * np.eye(12))[0].shape[1] == 0
+
+
+def test_a_nan_among_the_numbers_is_caught_and_names_the_field():
+    """Q = 1e300 on the ZOH model made the DARE's P NaN, which passed the magnitude check (max(0, nan)
+    is 0) and ended in an internal assertion of the condensed QP."""
+    from drake_quad.control.well_posed import check_numbers
+    with pytest.raises(ConfigError, match=r"^Q: the numbers of P overflow"):
+        check_numbers("P", (np.array([1.0, np.nan]),), Q=1e300 * np.eye(12), R=0.01 * np.eye(4), dt=0.1)
+    zoh = hover_linear_model(discretization="zoh")
+    with pytest.raises(ConfigError, match=r"^Q: the numbers of the DARE's solution .* overflow"):
+        MpcController(zoh, MpcConfig(horizon=5, Q=1e300, terminal="cost"))

@@ -109,8 +109,8 @@ def check_numbers(what: str, arrays, *, Q=None, R=None, beta=None, dt=None) -> N
     worst = 0.0
     for a in arrays:
         a = np.asarray(a, float)
-        if a.size:
-            worst = max(worst, float(np.abs(a).max()))
+        if a.size:  # NaN first: max(0.0, nan) is 0.0, so a NaN would pass as small
+            worst = max(worst, float(np.abs(a).max()) if np.all(np.isfinite(a)) else math.inf)
     if math.isfinite(worst) and worst <= MAX_MAGNITUDE:
         return
     field, phrase = culprit(Q=Q, R=R, beta=beta, dt=dt)
