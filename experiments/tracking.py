@@ -575,7 +575,7 @@ def readme_tables(numbers: dict) -> str:
     """The README's tables (markdown), from the study's numbers: RMSE per path, speed and
     mode (nominal; and the feed-forward modes under wind + mass, with the late RMSE; and
     along the reference with the thrust offset), and
-    Euler vs ZOH on the figure-eight. tests/test_tracking_study.py checks that README.md
+    Euler vs ZOH on the figure-eight. tests/test_experiment_tracking.py checks that README.md
     carries exactly these for results/tracking/numbers.json."""
     lines = ["| path | v_max m/s (peak) | target | preview | feedforward, hover model | feedforward, along the "
              "reference | wind + mass: hover model (late) | wind + mass: along the reference (late) | wind + mass, "

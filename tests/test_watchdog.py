@@ -1,5 +1,5 @@
 """simulation/watchdog.py: the watchdog checks the state once per control tick (what it stops is
-tested in test_limits.py)."""
+tested in test_work_limits.py)."""
 
 import pytest
 
