@@ -20,6 +20,8 @@ from drake_quad.control.mpc import (
 )
 from drake_quad.control.terminal import lqr, terminal_level_set
 from drake_quad.model.linear_model import hover_linear_model
+from drake_quad.simulation.closed_loop import simulate
+from drake_quad.simulation.scenario import ControllerSpec, Scenario
 
 MODEL = hover_linear_model()
 U_RANGE = MODEL.u_upper - MODEL.u_lower
@@ -345,3 +347,95 @@ def test_preview_with_moving_targets_matches_an_independent_solve():
     sol = controller.solve(x0, xs.ravel(), us.ravel())  # flat, as on the ports
     np.testing.assert_array_less(np.abs(sol.u - U.value[0]) / U_RANGE, 1e-4)
     assert sol.cost == pytest.approx(prob.value, rel=1e-4)
+
+
+# --- Solver faults and starts outside the feasible set, through whole flights ----------------------------
+
+
+ANGLE_LIMIT = math.pi / 9
+TARGET_POSITION = (1.0, 1.0, 1.0)
+
+
+def short_flight(**changes) -> Scenario:
+    controller = changes.pop("controller", ControllerSpec(mpc=MpcConfig(horizon=8, terminal="cost")))
+    return Scenario(target=TARGET_POSITION, duration=changes.pop("duration", 10.0), controller=controller, **changes)
+
+
+# ----------------------------------------------------------------------------
+# A solver that fails every k-th step
+# ----------------------------------------------------------------------------
+
+
+@pytest.fixture(scope="module")
+def fault_free():
+    return simulate(short_flight())
+
+
+@pytest.mark.parametrize("fallback,k", [("shift_then_lqr", 3), ("shift_then_lqr", 2), ("lqr", 4), ("lqr", 1)])
+def test_injected_solver_faults_use_the_fallback_are_counted_and_the_flight_converges(fallback, k, fault_free):
+    result = simulate(short_flight(controller=ControllerSpec(mpc=MpcConfig(
+        horizon=8, terminal="cost", fallback=fallback, fault_injection_period=k))))
+    T = result.num_ticks
+    injected = (np.arange(T) + 1) % k == 0
+    status, used = result.status.astype(int), result.fallback.astype(int)
+    assert np.all(status[injected] == MpcStatus.SOLVER_FAILED)
+    assert np.all(np.isin(status[~injected], [MpcStatus.OPTIMAL, MpcStatus.INACCURATE]))
+    # Every injected fault, and nothing else, used a fallback; both counts agree.
+    np.testing.assert_array_equal(used != Fallback.NONE, injected)
+    assert result.metrics["fallback_count"] == result.metrics["solver_failures"] == int(injected.sum())
+    if fallback == "shift_then_lqr" and k > 1:
+        # The step after an optimal solve shifts that solve's plan.
+        assert np.all(used[injected] == Fallback.SHIFTED_PLAN)
+    else:
+        assert np.all(used[injected] == Fallback.CLIPPED_LQR)
+    assert np.all(np.isnan(result.cost[injected])) and np.all(np.isfinite(result.cost[~injected]))
+    # The flight goes on and still converges, inside the bounds.
+    m = result.metrics
+    assert m["final_error"] < 0.01 and m["max_input_violation"] == 0.0
+    assert m["settling_time"] < 10.0
+    assert m["final_error"] < 10 * fault_free.metrics["final_error"] + 1e-3
+
+
+def test_injected_faults_in_strict_mode_stop_the_flight_saying_why():
+    scenario = short_flight(controller=ControllerSpec(mpc=MpcConfig(horizon=8, terminal="cost", fallback="strict",
+                                                                    fault_injection_period=5)))
+    with pytest.raises(MpcInfeasibleError, match="fault injection"):
+        simulate(scenario)
+
+
+# ----------------------------------------------------------------------------
+# A start outside the feasible set
+# ----------------------------------------------------------------------------
+
+
+def _tilted_start(plant_kind: str) -> tuple:
+    x0 = np.zeros(12)
+    x0[6], x0[9] = 0.4, 1.0  # roll beyond π/9 and a roll rate pushing it further: φ_1 = 0.5 rad
+    return tuple(x0)
+
+
+@pytest.mark.parametrize("plant", ["nonlinear", "linear"])
+@pytest.mark.parametrize("terminal,fallback", [("cost", "shift_then_lqr"), ("cost+set", "shift_then_lqr"),
+                                               ("cost", "lqr")])
+def test_a_start_outside_the_feasible_set_is_infeasible_then_recovers(plant, terminal, fallback):
+    scenario = Scenario(plant=plant, initial_state=_tilted_start(plant), target=TARGET_POSITION, duration=12.0,
+                        controller=ControllerSpec(mpc=MpcConfig(horizon=5, terminal=terminal, fallback=fallback)))
+    result = simulate(scenario)
+    assert result.status[0] == MpcStatus.INFEASIBLE and result.fallback[0] == Fallback.CLIPPED_LQR
+    assert np.all(np.isfinite(result.u)) and result.metrics["max_input_violation"] == 0.0
+    # It recovers: the solves become optimal, the attitude returns inside the bound
+    # within a second and stays there, and the flight reaches the target.
+    recovered = int(np.flatnonzero(result.status == MpcStatus.OPTIMAL)[0])
+    assert np.all(result.status[recovered:] == MpcStatus.OPTIMAL)
+    after = result.t >= 1.0
+    assert np.all(np.abs(result.state[after, 6:8]) <= ANGLE_LIMIT + 1e-9)
+    assert result.metrics["final_error"] < 0.01
+
+
+@pytest.mark.parametrize("terminal", ["cost", "cost+set"])
+def test_a_start_outside_the_feasible_set_in_strict_mode_is_a_clear_error(terminal):
+    scenario = Scenario(initial_state=_tilted_start("nonlinear"), target=TARGET_POSITION, duration=5.0,
+                        controller=ControllerSpec(mpc=MpcConfig(horizon=5, terminal=terminal, fallback="strict")))
+    with pytest.raises(MpcInfeasibleError, match=r"roll φ of the first predicted step is 0\.5, outside "
+                                                 r"\[-0\.3491, 0\.3491\] whatever the input"):
+        simulate(scenario)

@@ -1,17 +1,22 @@
-"""The replay shows the flight's time on screen and keeps the vehicle visible at the
-scene's scale (issue 14, item 6)."""
+"""HTML replays (drake_quad/viz/replay.py): the flight's time on screen, the vehicle kept visible at the
+scene's scale, and no partial file on a full disk."""
 
 import base64
 import dataclasses
+import errno
 import os
 import re
 
 import browser_check as bc
 import numpy as np
 import pytest
+from disk_faults import full_disk_on_call
 from synthetic_flight import synthetic_result
 
+from drake_quad.control.mpc import MpcConfig
 from drake_quad.model.params import QuadrotorParams
+from drake_quad.simulation.closed_loop import simulate
+from drake_quad.simulation.scenario import ControllerSpec, Scenario
 from drake_quad.viz.meshcat_scene import VEHICLE_MARKER_SHARE
 from drake_quad.viz.replay import save_replay
 
@@ -49,3 +54,23 @@ def test_the_clock_shows_the_seeked_time_in_a_browser(tmp_path):
     for seek in (2.5, 3.7):
         dom = bc.dump_dom(bc.file_url(info.path, seek))
         assert f"t = {seek:.1f} s</div>" in dom
+
+
+# --- A full disk -----------------------------------------------------------------------------------------
+
+
+@pytest.fixture(scope="module")
+def flight_of_1s():
+    return simulate(Scenario(duration=1.0, controller=ControllerSpec(mpc=MpcConfig(horizon=3, terminal="cost"))))
+
+
+def test_a_full_disk_while_writing_a_replay_leaves_no_partial_file(flight_of_1s, tmp_path, monkeypatch):
+    target = tmp_path / "replay.html"
+    target.write_text("the previous replay")
+    full_disk_on_call(monkeypatch, 1)
+    with pytest.raises(OSError) as error:
+        save_replay(flight_of_1s, target)
+    monkeypatch.undo()
+    assert error.value.errno == errno.ENOSPC
+    assert target.read_text() == "the previous replay"
+    assert sorted(p.name for p in tmp_path.iterdir()) == ["replay.html"]

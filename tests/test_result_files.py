@@ -1,6 +1,7 @@
 """Result files (format 2, the only one): checksums, shapes, malformed files, concurrent writers and
 readers, killed saves, round trips."""
 
+import errno
 import json
 import math
 import os
@@ -15,11 +16,17 @@ from pathlib import Path
 
 import numpy as np
 import pytest
+from disk_faults import full_disk_on_call
+from hypothesis import HealthCheck, given, settings
+from hypothesis import strategies as st
 
 import drake_quad as dq
+from drake_quad.control.mpc import MpcConfig
 from drake_quad.io.output_folder import FileLock
 from drake_quad.io.result_files import FORMAT_VERSION, ResultFileError, jsonable, restore_floats
+from drake_quad.simulation.closed_loop import simulate
 from drake_quad.simulation.result import SimulationResult
+from drake_quad.simulation.scenario import ControllerSpec, Scenario
 from drake_quad_experiments.output_trust import SYNTHETIC
 
 DATA = Path(__file__).parent / "data"
@@ -389,3 +396,171 @@ def test_a_live_writers_temporaries_are_kept(tmp_path):
     other.write_bytes(b"x")
     synthetic("A").save(tmp_path / "mine")
     assert other.exists()
+
+
+# --- Whole or nothing on a full disk, clear errors on damaged files --------------------------------------
+
+
+DERANDOMIZED = settings(derandomize=True, database=None, deadline=None, max_examples=30,
+                        suppress_health_check=[HealthCheck.function_scoped_fixture, HealthCheck.too_slow])
+
+
+# ----------------------------------------------------------------------------
+# Files: whole or nothing, clear errors on load
+# ----------------------------------------------------------------------------
+
+
+@pytest.fixture(scope="module")
+def flight_of_1s():
+    return simulate(Scenario(duration=1.0, controller=ControllerSpec(mpc=MpcConfig(horizon=3, terminal="cost"))))
+
+
+def _listing(folder: Path) -> dict:
+    return {p.name: p.read_bytes() for p in folder.iterdir()}
+
+
+@pytest.mark.parametrize("failing_file", [1, 2], ids=["npz", "json"])
+def test_a_full_disk_while_saving_changes_nothing(flight_of_1s, tmp_path, monkeypatch, failing_file):
+    """The .npz, then the .json, is written; either failing leaves the previous result
+    (here a 1-tick one) exactly as it was, and no temporary file."""
+    old = SimulationResult(**{n: getattr(flight_of_1s, n)[:1] for n in
+                              ("t", "state", "u", "y", "y_ref", "d", "d_hat", "x_ref", "u_ref", "status", "fallback",
+                               "solve_time", "cost", "plan")})
+    old.save(tmp_path / "run")
+    before = _listing(tmp_path)
+    full_disk_on_call(monkeypatch, failing_file)
+    with pytest.raises(OSError) as error:
+        flight_of_1s.save(tmp_path / "run")
+    monkeypatch.undo()
+    assert error.value.errno == errno.ENOSPC
+    assert str(tmp_path / "run.") in str(error.value)
+    assert _listing(tmp_path) == before, "the previous result changed or a temporary file was left"
+    assert SimulationResult.load(tmp_path / "run").num_ticks == 1
+
+
+def test_a_full_disk_while_saving_a_first_result_leaves_nothing(flight_of_1s, tmp_path, monkeypatch):
+    full_disk_on_call(monkeypatch, 2)
+    with pytest.raises(OSError, match="No space left"):
+        flight_of_1s.save(tmp_path / "run")
+    monkeypatch.undo()
+    assert list(tmp_path.iterdir()) == []
+
+
+def test_saving_into_an_unwritable_folder_names_it_and_leaves_nothing(flight_of_1s, unwritable_folder):
+    folder = unwritable_folder
+    with pytest.raises(OSError, match=re.escape(f"folder '{folder}': is not writable")):
+        flight_of_1s.save(folder / "run")
+    assert not any(p.name.startswith((".run", "run.")) for p in folder.iterdir())
+
+
+@pytest.fixture(scope="module")
+def saved(flight_of_1s, tmp_path_factory):
+    folder = tmp_path_factory.mktemp("saved")
+    npz, js = flight_of_1s.save(folder / "run")
+    return npz.read_bytes(), js.read_bytes()
+
+
+@DERANDOMIZED
+@given(which=st.sampled_from(("npz", "json")), fraction=st.floats(0.0, 1.0, exclude_max=True))
+def test_a_truncated_results_file_is_a_result_file_error(saved, tmp_path_factory, which, fraction):
+    folder = tmp_path_factory.mktemp("cut")
+    data = dict(zip(("npz", "json"), saved))
+    data[which] = data[which][: int(fraction * len(data[which]))]
+    for suffix, content in data.items():
+        (folder / f"run.{suffix}").write_bytes(content)
+    with pytest.raises(ResultFileError, match=re.escape(str(folder / f"run.{which}"))):
+        SimulationResult.load(folder / "run")
+
+
+@DERANDOMIZED
+@given(position=st.floats(0.0, 1.0, exclude_max=True), flip=st.integers(1, 255))
+def test_a_corrupted_npz_is_an_error_or_loads_unchanged(saved, flight_of_1s, tmp_path_factory, position, flip):
+    """Any damaged byte is a ResultFileError, unless it hits a field that zip does
+    not check (a timestamp, say) and the arrays load exactly as saved."""
+    folder = tmp_path_factory.mktemp("flip")
+    npz = bytearray(saved[0])
+    npz[int(position * len(npz))] ^= flip
+    (folder / "run.npz").write_bytes(bytes(npz))
+    (folder / "run.json").write_bytes(saved[1])
+    try:
+        back = SimulationResult.load(folder / "run")
+    except ResultFileError as e:
+        assert str(folder / "run.npz") in str(e)
+        return
+    for name in ("t", "state", "u", "plan", "status"):
+        np.testing.assert_array_equal(getattr(back, name), getattr(flight_of_1s, name))
+
+
+@pytest.mark.parametrize("version,message", [
+    (3, "format version 3 is newer"), (10**6, "is newer"), (0, "format version 0 is not read by this drake_quad"),
+    (1, "format version 1 is not read by this drake_quad (it reads format 2, with checksums)"),
+    (-1, "format version -1 is not read"), (True, "format_version must be the integer 2, got bool true"),
+    ("1", 'format_version must be the integer 2, got str "1"'),
+    (1.0, "format_version must be the integer 2, got float 1.0"),
+    (None, "format_version must be the integer 2, got NoneType null"),
+])
+def test_a_wrong_format_version_is_a_clear_error(saved, tmp_path, version, message):
+    meta = json.loads(saved[1])
+    meta["format_version"] = version
+    (tmp_path / "run.npz").write_bytes(saved[0])
+    (tmp_path / "run.json").write_text(json.dumps(meta))
+    with pytest.raises(ResultFileError, match=re.escape(message)):
+        SimulationResult.load(tmp_path / "run")
+
+
+def test_other_damaged_results_are_clear_errors(saved, flight_of_1s, tmp_path):
+    def write(npz=saved[0], js=saved[1]):
+        for p in tmp_path.iterdir():
+            if p.is_dir():
+                p.rmdir()
+            else:
+                p.unlink()
+        if npz is not None:
+            (tmp_path / "run.npz").write_bytes(npz)
+        if js is not None:
+            (tmp_path / "run.json").write_bytes(js)
+
+    def fails(match):
+        with pytest.raises(ResultFileError, match=match):
+            SimulationResult.load(tmp_path / "run")
+
+    write(npz=None)
+    fails(r"run\.npz: no such results file")
+    write(js=None)
+    fails(r"run\.json: no such results file")
+    write(js=None)
+    (tmp_path / "run.json").mkdir()  # a folder where the file should be
+    fails(r"run\.json: cannot be read")
+    # Damage that the checksums do not see (files written with matching checksums):
+    # one array with a row too few, named as the file's fault.
+    import hashlib
+    import io
+
+    from drake_quad.io.result_files import _self_checksum
+
+    def signed(meta, npz=saved[0]):
+        meta = {**meta, "arrays_sha256": hashlib.sha256(npz).hexdigest()}
+        return json.dumps({**meta, "sha256": _self_checksum(meta)}).encode()
+
+    arrays = dict(np.load(tmp_path / "run.npz"))
+    arrays["u"] = arrays["u"][:-1]
+    buffer = io.BytesIO()
+    np.savez(buffer, **arrays)
+    write(npz=buffer.getvalue(), js=signed(json.loads(saved[1]), buffer.getvalue()))
+    fails(r"run\.npz: malformed: u: expected 11 rows")
+    meta = json.loads(saved[1])
+    meta["metrics"] = [1, 2]
+    write(js=signed(meta))
+    fails(r"run\.json: 'metrics' must be a mapping, got list")
+    meta = json.loads(saved[1])
+    meta["num_ticks"] = 5
+    write(js=signed(meta))
+    fails(r"holds 11 ticks, .*run\.json says 5")
+    meta["num_ticks"] = 11
+    meta["scenario"]["dt"] = -1
+    write(js=signed(meta))
+    fails(r"run\.json: its scenario is not a valid scenario: .*dt")
+    write(js=json.dumps(meta).encode())  # changed without a new checksum
+    fails(r"run\.json: damaged: its checksum does not match its content")
+    write(js=b"[]")
+    fails("has no format_version")
