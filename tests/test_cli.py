@@ -5,10 +5,14 @@ import subprocess
 import sys
 
 import numpy as np
+import numpy.lib.format as npy_format
 import pytest
 
 from drake_quad.cli import main
+from drake_quad.control.mpc_config import MpcConfig
+from drake_quad.io.typed_yaml import ConfigError
 from drake_quad.simulation.result import SimulationResult
+from drake_quad.simulation.scenario import ControllerSpec, Scenario
 
 
 def run_cli(*args, cwd=None):
@@ -198,7 +202,6 @@ def test_the_controller_is_built_before_any_flight_and_a_sound_one_still_flies(t
     (lambda: RuntimeError("daqp: setup failed"), "controller.mpc.Q: the controller cannot be set up"),
 ])
 def test_any_controller_set_up_failure_becomes_a_config_error_naming_the_field(monkeypatch, raised, message):
-    from drake_quad.io.typed_yaml import ConfigError
     from drake_quad.simulation import preflight
     from drake_quad.simulation.scenario import ControllerSpec, Scenario
     real = preflight.make_controller
@@ -214,3 +217,80 @@ def test_any_controller_set_up_failure_becomes_a_config_error_naming_the_field(m
     with pytest.raises(ConfigError) as e:
         preflight.check_setup(bad)
     assert str(e.value).startswith(message), str(e.value)
+
+
+# --- Errors that name the flag, one line and no traceback ------------------------------------------------
+
+
+def one_line(text: str) -> str:
+    lines = text.strip().splitlines()
+    assert len(lines) == 1 and "Traceback" not in text, text
+    return lines[0]
+
+
+@pytest.mark.parametrize("args,needle", [
+    (["--path", "file"], "drake-quad fly: --path file needs --path-file FILE"),
+    (["--path-file", "points.npy"], "drake-quad fly: --path-file applies to a path, and the task is a fixed target"),
+    (["--path", "helix", "--path-file", "points.npy"], "drake-quad fly: --path-file: only used when shape is 'file'"),
+    (["--duration", "1e9"], "drake-quad fly: --duration: 1e+09 s at dt = 0.1 s is 10,000,000,001 control ticks, "
+                            "beyond the limit of 1,000,000 ticks"),
+    (["--horizon", "0"], "drake-quad fly: --horizon: must be an integer >= 1, got 0"),
+    (["--path", "zigzag", "--v-max", "1e-20"], "drake-quad fly: --v-max: a path of 62 m at v_max = 1e-20 m/s"),
+    (["--target", "1e300", "0", "0"], "drake-quad fly: --target: a coordinate of 1e+300 m"),
+])
+def test_cli_errors_name_the_flag_the_user_typed(args, needle, tmp_path, capsys):
+    assert main(["fly", "--out", str(tmp_path / "o"), "--quiet", *args]) == 2
+    assert one_line(capsys.readouterr().err).startswith(needle)
+
+
+def test_fly_help_states_each_default_once(capsys):
+    with pytest.raises(SystemExit):
+        main(["fly", "--help"])
+    text = capsys.readouterr().out
+    assert "(default: None)" not in text and "(default: False)" not in text
+    assert text.count("default bang_bang") == 1
+
+
+def test_diagrams_with_a_negative_depth_is_a_clear_error():
+    proc = run_cli("diagrams", "--depth", "-5", "--out", "unused")
+    assert proc.returncode == 2
+    assert one_line(proc.stderr) == ("drake-quad diagrams: argument --depth: must be an integer >= 0, got -5 "
+                                     "(see drake-quad diagrams --help)")
+
+
+def test_inputs_that_raised_tracebacks_are_one_line(tmp_path):
+    with open(tmp_path / "liar.npy", "wb") as f:
+        npy_format.write_array_header_1_0(f, {"descr": "<f8", "fortran_order": False, "shape": (10**12, 3)})
+        f.write(b"\0" * 72)
+    np.save(tmp_path / "far.npy", np.array([[0.0, 0, 0], [1e300, 0, 0], [1, 1, 1]]))
+    (tmp_path / "strict.yaml").write_text("controller: {mpc: {horizon: 5, terminal: cost+set, fallback: strict}}\n")
+    cases = {
+        ("fly", "--path", "file", "--path-file", "liar.npy"): (2, "1,000,000,000,000 waypoints"),
+        ("fly", "--path", "file", "--path-file", "far.npy"): (2, "a coordinate of 1e+300 m (waypoint 1)"),
+        ("fly", "--scenario", "strict.yaml"): (3, "the strict controller stopped the flight (controller.fallback: "
+                                                  "strict; no outputs written): MpcController: the solver reported "
+                                                  "infeasible"),
+    }
+    for args, (code, needle) in cases.items():
+        proc = run_cli(*args, "--out", "o", "--quiet", "--no-replay", "--no-plots", cwd=tmp_path)
+        assert proc.returncode == code, (args, proc.stderr)
+        assert needle in one_line(proc.stderr), args
+
+
+def test_an_os_error_while_writing_is_one_line_exit_1(tmp_path, monkeypatch, capsys):
+    import drake_quad.simulation.flight as flight
+
+    def full_disk(*args, **kwargs):
+        raise OSError(28, "No space left on device", str(tmp_path / "o" / "result.npz"))
+
+    monkeypatch.setattr(flight, "fly", full_disk)
+    assert main(["fly", "--out", str(tmp_path / "o"), "--quiet"]) == 1
+    line = one_line(capsys.readouterr().err)
+    assert line.startswith("drake-quad fly: error: ") and "No space left on device" in line
+
+
+def test_the_strict_controller_in_python_still_raises():
+    from drake_quad import simulate
+    from drake_quad.control.mpc import MpcInfeasibleError
+    with pytest.raises(MpcInfeasibleError):
+        simulate(Scenario(controller=ControllerSpec(mpc=MpcConfig(horizon=5, terminal="cost+set", fallback="strict"))))

@@ -80,3 +80,10 @@ def test_a_zero_rotor_inertia_drops_the_gyroscopic_term():
 def test_params_are_frozen():
     with pytest.raises(dataclasses.FrozenInstanceError):
         QuadrotorParams().mass = 1.0
+
+
+def test_a_zero_rotor_inertia_is_accepted_and_other_zeros_are_not():
+    assert QuadrotorParams(rotor_inertia=0).rotor_inertia == 0.0
+    for name in ("mass", "ix", "arm_length", "thrust_coefficient", "moment_coefficient", "gravity"):
+        with pytest.raises(ValueError, match=rf"^{name}: must be > 0"):
+            QuadrotorParams(**{name: 0.0})
