@@ -4,12 +4,14 @@ nonlinear plant, force disturbances, seeding, and the scenario file."""
 import numpy as np
 import pytest
 
+import drake_quad as dq
 from drake_quad.control.mpc import MpcController, MpcStatus
 from drake_quad.control.mpc_config import MpcConfig
 from drake_quad.control.target_selection import TargetSelector
 from drake_quad.io.typed_yaml import ConfigError
 from drake_quad.model.linear_model import hover_linear_model
 from drake_quad.simulation.closed_loop import build_closed_loop, simulate
+from drake_quad.simulation.result import SimulationResult
 from drake_quad.simulation.scenario import ControllerSpec, DisturbanceSpec, Scenario
 
 PAPER_DISTURBANCE = DisturbanceSpec(output_offset=(0.0, 0.5, 0.0), model="output")
@@ -168,3 +170,17 @@ def test_the_loop_is_built_one_subsystem_at_a_time_through_named_port_accessors(
                    "_add_loggers", "_add_visualizer"):
         assert callable(getattr(closed_loop, helper)), helper
     assert len(inspect.getsource(closed_loop.build_closed_loop).splitlines()) < 60
+
+
+# --- The true wind force is logged with every flight -----------------------------------------------------
+
+
+def test_the_wind_source_output_is_logged_per_tick(tmp_path):
+    r = dq.simulate(Scenario(duration=4.0, controller=ControllerSpec(mpc=MpcConfig(horizon=5, terminal="cost")),
+                             disturbance=DisturbanceSpec(wind_force=(0.5, -0.3, 0.0), wind_step_time=2.0,
+                                                         model="input")))
+    assert r.wind.shape == (41, 3)
+    np.testing.assert_array_equal(r.wind[r.t < 2.0 - 1e-9], 0.0)
+    np.testing.assert_array_equal(r.wind[r.t >= 2.0 - 1e-9], np.tile([0.5, -0.3, 0.0], (21, 1)))
+    r.save(tmp_path / "run")
+    np.testing.assert_array_equal(SimulationResult.load(tmp_path / "run").wind, r.wind)

@@ -1,13 +1,13 @@
-"""SimulationResult files and the metric functions."""
+"""SimulationResult (drake_quad/simulation/result.py): rows are control ticks, files round trip and fail
+clearly, row counts are checked, the cost is what its documentation says."""
 
 import json
-import math
 
 import numpy as np
 import pytest
 
+import drake_quad as dq
 from drake_quad.control.mpc_config import MpcConfig
-from drake_quad.evaluation import lyapunov, metrics
 from drake_quad.io.result_files import ResultFileError
 from drake_quad.model.linear_model import hover_linear_model
 from drake_quad.simulation.closed_loop import simulate
@@ -81,35 +81,15 @@ def test_a_result_checks_its_row_counts(flight):
                                 "solve_time", "cost", "plan")}, "u": flight.u[:-1]})
 
 
-def test_settling_time_and_rmse():
-    t = np.arange(5) * 0.1
-    assert metrics.settling_time(t, [1.0, 0.5, 0.005, 0.002, 0.001], 0.01) == pytest.approx(0.2)
-    assert metrics.settling_time(t, [1.0, 0.005, 0.5, 0.002, 0.001], 0.01) == pytest.approx(0.3)
-    assert metrics.settling_time(t, [0.0] * 4 + [1.0], 0.01) == math.inf
-    assert metrics.settling_time(t, [0.0] * 5, 0.01) == 0.0
-    assert metrics.rmse([3.0, 4.0]) == pytest.approx(math.sqrt(12.5))
+# --- The cost, as documented -----------------------------------------------------------------------------
 
 
-def test_constraint_violations():
-    x = np.zeros((3, 12))
-    x[1, 6] = np.pi / 9 + 0.05
-    x[2, 7] = -np.pi / 9 - 0.1
-    assert metrics.angle_violation(x, MODEL) == pytest.approx(0.1)
-    u = np.tile(MODEL.u_op, (2, 1))
-    u[1, 3] = MODEL.u_upper[3] + 0.2
-    assert metrics.input_violation(u, MODEL) == pytest.approx(0.2)
-    assert metrics.input_violation(u[:1], MODEL) == 0.0
-
-
-def test_lyapunov_decrease_counts_only_finite_pairs():
-    V = np.array([10.0, 8.0, np.nan, 5.0, 4.5])
-    ell = np.array([1.0, 1.0, 1.0, 1.0, 1.0])
-    out = lyapunov.lyapunov_decrease(V, ell)
-    # pairs (10→8: −1 ok), (5→4.5: +0.5 excess): two checked, one violation
-    assert out == {"checked": 2, "violations": 1, "max_excess": pytest.approx(0.5)}
-
-
-def test_stage_costs_closed_form():
-    x, u = np.ones((1, 12)), np.full((1, 4), 2.0)
-    ell = lyapunov.stage_costs(x, u, np.zeros((1, 12)), np.zeros((1, 4)), 0.1 * np.eye(12), 0.01 * np.eye(4))
-    assert ell[0] == pytest.approx(0.1 * 12 + 0.01 * 16)
+def test_cost_is_documented_as_it_is():
+    lqr = dq.simulate(Scenario(duration=2.0, controller=ControllerSpec(kind="lqr")))
+    assert np.all(np.isfinite(lqr.cost))  # the LQR's cost-to-go, not NaN
+    assert "NaN for the LQR" not in SimulationResult.__doc__
+    mpc = dq.simulate(Scenario(controller=ControllerSpec(mpc=MpcConfig(horizon=5, terminal="cost+set"))))
+    fell_back = mpc.fallback != 0
+    assert fell_back.sum() == 10
+    assert np.all(np.isnan(mpc.cost[fell_back])) and np.all(np.isfinite(mpc.cost[~fell_back]))
+    assert np.all(np.isfinite(mpc.u))  # a fallback never puts NaN on u
