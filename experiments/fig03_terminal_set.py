@@ -29,9 +29,9 @@ import numpy as np
 from drake_quad.control.constraints import input_polytope, state_polytope
 from drake_quad.control.target_selection import TargetSelector
 from drake_quad.control.terminal import terminal_set
-from drake_quad.model.dynamics import STATE_NAMES
 from drake_quad.model.linear_model import hover_linear_model
 from drake_quad.model.params import QuadrotorParams
+from drake_quad.model.state import STATE_NAMES
 from drake_quad.viz.figures import new_figure
 
 from .common import Claim, StudyOutput, StudyResult, study_main

@@ -15,8 +15,8 @@ from synthetic_flight import synthetic_result
 
 import drake_quad as dq
 from drake_quad.control.mpc_config import MpcConfig
-from drake_quad.model.dynamics import PITCH, ROLL
 from drake_quad.model.linear_model import hover_linear_model
+from drake_quad.model.state import PITCH, ROLL
 from drake_quad.simulation.flight_setup import build_trajectory
 from drake_quad.simulation.scenario import ControllerSpec, DisturbanceSpec, PathSpec, Scenario
 from drake_quad.viz import plots

@@ -8,8 +8,9 @@ import pytest
 
 from drake_quad.control.mpc_config import MpcConfig
 from drake_quad.control.target_selection import TargetSelector
-from drake_quad.model.dynamics import POSITION, YAW, rotation_matrix
+from drake_quad.model.dynamics import rotation_matrix
 from drake_quad.model.linear_model import hover_linear_model
+from drake_quad.model.state import POSITION, YAW
 from drake_quad.reference.flatness import flat_state_input
 from drake_quad.reference.min_snap import min_snap_profile
 from drake_quad.reference.paths import figure_eight_path

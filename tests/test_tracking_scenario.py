@@ -14,7 +14,7 @@ import pytest
 from drake_quad import cli
 from drake_quad.control.mpc_config import MpcConfig
 from drake_quad.io.typed_yaml import ConfigError
-from drake_quad.model.dynamics import YAW
+from drake_quad.model.state import YAW
 from drake_quad.reference.paths import PATH_SHAPES
 from drake_quad.reference.trajectories import PROFILES
 from drake_quad.simulation.closed_loop import build_closed_loop, simulate, simulate_loop

@@ -29,9 +29,9 @@ from drake_quad.control.mpc_config import (
 )
 from drake_quad.control.mpc_problem import MpcProblem
 from drake_quad.io import validation as v
-from drake_quad.model.dynamics import STATE_LABELS
 from drake_quad.model.linear_model import LinearModel
 from drake_quad.model.stage_models import stage_model_size, unpack_stage_models
+from drake_quad.model.state import STATE_LABELS
 
 __all__ = [
     "CONIC_CAPABLE",

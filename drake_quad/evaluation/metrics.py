@@ -24,8 +24,8 @@ from drake_quad.evaluation.path_metrics import (
     tracking_window_text,
 )
 from drake_quad.evaluation.verdict import goal_positions, judge
-from drake_quad.model.dynamics import PITCH, ROLL
 from drake_quad.model.linear_model import LinearModel
+from drake_quad.model.state import PITCH, ROLL
 
 __all__ = [
     "angle_violation",

@@ -49,7 +49,7 @@ from drake_quad.control.controller_base import Fallback, MpcStatus
 from drake_quad.evaluation.flight_task import FlightTask, flight_task, output_model_hint
 from drake_quad.evaluation.lyapunov import lyapunov_check
 from drake_quad.evaluation.path_metrics import TRACKING_WINDOW_START, tracking_numbers, tracking_window_text
-from drake_quad.model.dynamics import PITCH, POSITION, ROLL
+from drake_quad.model.state import PITCH, POSITION, ROLL
 
 __all__ = [
     "ANGLE_TOLERANCE",

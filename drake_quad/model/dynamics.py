@@ -27,34 +27,8 @@ import numpy as np
 
 from drake_quad.model.params import QuadrotorParams
 from drake_quad.model.scalar_ops import DRAKE_OPS, FLOAT_OPS, ops_for
-from drake_quad.model.state import (  # re-exported: the names used to live here
-    ATTITUDE,
-    BODY_RATES,
-    INPUT_NAMES,
-    NUM_INPUTS,
-    NUM_STATES,
-    PITCH,
-    POSITION,
-    ROLL,
-    STATE_LABELS,
-    STATE_NAMES,
-    VELOCITY,
-    YAW,
-)
 
 __all__ = [
-    "ATTITUDE",
-    "BODY_RATES",
-    "INPUT_NAMES",
-    "NUM_INPUTS",
-    "NUM_STATES",
-    "PITCH",
-    "POSITION",
-    "ROLL",
-    "STATE_LABELS",
-    "STATE_NAMES",
-    "VELOCITY",
-    "YAW",
     "PlantConstants",
     "applied_input",
     "euler_rates",

@@ -30,8 +30,8 @@ from pydrake.systems.scalar_conversion import TemplateSystem
 
 from drake_quad._systems import weak_calc
 from drake_quad.io import validation as v
-from drake_quad.model.dynamics import NUM_INPUTS
 from drake_quad.model.params import QuadrotorParams
+from drake_quad.model.state import NUM_INPUTS
 
 __all__ = [
     "InputDelay",

@@ -16,9 +16,9 @@ from pydrake.systems.analysis import DiscreteTimeApproximation, SimulatorConfig
 from pydrake.systems.primitives import Linearize, LinearSystem
 
 from drake_quad.io import validation as v
-from drake_quad.model.dynamics import NUM_INPUTS, NUM_STATES, PITCH, ROLL, YAW
 from drake_quad.model.params import QuadrotorParams
 from drake_quad.model.plant import QuadrotorPlant
+from drake_quad.model.state import NUM_INPUTS, NUM_STATES, PITCH, ROLL, YAW
 
 __all__ = [
     "DEFAULT_ANGLE_LIMIT",

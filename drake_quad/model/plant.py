@@ -9,9 +9,10 @@ from pydrake.systems.framework import BasicVector_, LeafSystem_
 from pydrake.systems.scalar_conversion import TemplateSystem
 
 from drake_quad.io import validation as v
-from drake_quad.model.dynamics import NUM_INPUTS, NUM_STATES, plant_constants, quadrotor_rhs
+from drake_quad.model.dynamics import plant_constants, quadrotor_rhs
 from drake_quad.model.params import QuadrotorParams
 from drake_quad.model.scalar_ops import DRAKE_OPS, FLOAT_OPS
+from drake_quad.model.state import NUM_INPUTS, NUM_STATES
 
 __all__ = [
     "QuadrotorPlant",

@@ -25,9 +25,9 @@ from pydrake.systems.scalar_conversion import TemplateSystem
 
 from drake_quad._systems import weak_calc
 from drake_quad.io import validation as v
-from drake_quad.model.dynamics import NUM_STATES, rotation_matrix
+from drake_quad.model.dynamics import rotation_matrix
 from drake_quad.model.params import QuadrotorParams
-from drake_quad.model.state import ATTITUDE, VELOCITY
+from drake_quad.model.state import ATTITUDE, NUM_STATES, VELOCITY
 
 __all__ = [
     "RotorDrag",

@@ -29,8 +29,8 @@ from dataclasses import dataclass
 import numpy as np
 
 from drake_quad.io import validation as v
-from drake_quad.model.dynamics import PITCH, ROLL
 from drake_quad.model.params import QuadrotorParams
+from drake_quad.model.state import PITCH, ROLL
 from drake_quad.reference.flatness import flat_state_input
 from drake_quad.reference.remedies import (
     HEADROOM,

@@ -33,8 +33,8 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from drake_quad.model.dynamics import NUM_INPUTS, NUM_STATES
 from drake_quad.model.params import QuadrotorParams
+from drake_quad.model.state import NUM_INPUTS, NUM_STATES
 
 __all__ = [
     "FIXED_POINT_TOLERANCE",

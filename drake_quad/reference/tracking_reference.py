@@ -47,9 +47,9 @@ from pydrake.systems.framework import BasicVector, LeafSystem
 from drake_quad._systems import weak_calc
 from drake_quad.io import validation as v
 from drake_quad.model.disturbance_models import DISTURBANCE_MODELS
-from drake_quad.model.dynamics import NUM_INPUTS, NUM_STATES, POSITION
 from drake_quad.model.linear_model import LinearModel
 from drake_quad.model.params import QuadrotorParams
+from drake_quad.model.state import NUM_INPUTS, NUM_STATES, POSITION
 from drake_quad.reference.flatness import FlatReference, flat_state_input
 from drake_quad.reference.trajectories import ReferenceTrajectory
 

@@ -8,8 +8,8 @@ import numpy as np
 from pydrake.geometry import Meshcat
 from pydrake.systems.framework import BasicVector, LeafSystem
 
-from drake_quad.model.dynamics import NUM_STATES
 from drake_quad.model.params import QuadrotorParams
+from drake_quad.model.state import NUM_STATES
 from drake_quad.viz.meshcat_scene import DEFAULT_PREFIX, QuadrotorScene
 
 __all__ = ["QuadrotorVisualizer"]

@@ -17,8 +17,8 @@ from matplotlib.figure import Figure
 from matplotlib.ticker import FuncFormatter, MaxNLocator
 
 from drake_quad.io.result_files import FlightLog, writable_folder
-from drake_quad.model.dynamics import PITCH, ROLL
 from drake_quad.model.linear_model import LinearModel
+from drake_quad.model.state import PITCH, ROLL
 from drake_quad.viz.figures import new_figure, save_figure
 
 __all__ = [

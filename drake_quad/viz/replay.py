@@ -18,8 +18,8 @@ import numpy as np
 from pydrake.geometry import Meshcat
 
 from drake_quad.io.result_files import FlightLog
-from drake_quad.model.dynamics import NUM_STATES
 from drake_quad.model.params import QuadrotorParams
+from drake_quad.model.state import NUM_STATES
 from drake_quad.viz.meshcat_scene import DEFAULT_PREFIX, QuadrotorScene, make_meshcat
 from drake_quad.viz.replay_page import check_writable_folder, write_static_html
 
