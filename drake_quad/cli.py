@@ -70,13 +70,13 @@ class _Parser(argparse.ArgumentParser):
         raise CliError(f"{self.prog}: {message} (see {self.prog} --help)")
 
 
-def check_output_folder(path: str | os.PathLike, flag: str = "--out", *, legacy_patterns=()) -> Path:
+def check_output_folder(path: str | os.PathLike, flag: str = "--out") -> Path:
     """The checks of an output folder before any work (output_folder.check_output_folder,
     naming ``flag``); CliError (exit 2) if it cannot be one."""
     from drake_quad.io.output_folder import OutputFolderError
     from drake_quad.io.output_folder import check_output_folder as check
     try:
-        return check(path, flag=flag, legacy_patterns=legacy_patterns)
+        return check(path, flag=flag)
     except OutputFolderError as e:
         raise CliError(str(e)) from None
 
@@ -224,8 +224,7 @@ def _diagrams(args) -> int:
     out = Path(args.out)
     try:
         # keep_old_files: without Graphviz only the .dot files are redrawn; the .svg stay
-        with output_transaction(out, what="diagrams", flag="--out", keep_old_files=True,
-                                legacy_patterns=("*.dot", "*.svg")) as staging:
+        with output_transaction(out, what="diagrams", flag="--out", keep_old_files=True) as staging:
             written = write_diagrams(staging, max_depth=args.depth,
                                      on_skip=lambda message: print(f"drake-quad diagrams: {message}", file=sys.stderr))
     except OutputFolderError as e:

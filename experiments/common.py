@@ -29,9 +29,6 @@ from drake_quad.simulation.scenario import Scenario
 from drake_quad.viz.figures import save_figure
 from drake_quad.viz.progress import ProgressBar
 
-# What a study's folder of drake_quad versions before the marker file holds.
-STUDY_PATTERNS = ("*.png", "*.json", "*.html", "*.csv", "*.md")
-
 
 def _fly(job: tuple[Scenario, bool]) -> SimulationResult:
     scenario, log_plan = job
@@ -115,12 +112,11 @@ class StudyOutput:
         from drake_quad.io.output_folder import output_transaction
         folder = Path(out) / name
         with contextlib.ExitStack() as stack:
-            staging = stack.enter_context(output_transaction(folder, what=f"{name} study",
-                                                             legacy_patterns=STUDY_PATTERNS))
+            staging = stack.enter_context(output_transaction(folder, what=f"{name} study"))
             staged_replays = None
             if replays is not None:
                 staged_replays = stack.enter_context(output_transaction(
-                    replays, what="replays", keep_old_files=True, legacy_patterns=("*.html",)))
+                    replays, what="replays", keep_old_files=True))
             output = cls(staging.parent, staging.name, replays=staged_replays)
             output.name = name
             yield output

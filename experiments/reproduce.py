@@ -115,11 +115,6 @@ def render_report(studies: list[StudyResult], *, smoke: bool, seconds: float, ma
     return "\n".join(lines)
 
 
-# What a results or replays folder of drake_quad versions before the marker file holds.
-RESULTS_PATTERNS = (*STUDIES, "REPORT.md", "summary.json", "bench_*.json", "replays")
-REPLAYS_PATTERNS = ("*.html",)
-
-
 def reproduce(out, *, smoke: bool = False, workers: int | None = None, only=None, replays=None,
               executor=None, scheduler: str | None = None, flags=(None, None)) -> list[StudyResult]:
     """Run the studies (all, or ``only``) into ``out`` and write REPORT.md and summary.json there.
@@ -148,14 +143,13 @@ def reproduce(out, *, smoke: bool = False, workers: int | None = None, only=None
     start = time.perf_counter()
     results = []
     with contextlib.ExitStack() as stack:
-        staging = stack.enter_context(output_transaction(out, what="results", flag=flags[0], keep_old_files=True,
-                                                         legacy_patterns=RESULTS_PATTERNS))
+        staging = stack.enter_context(output_transaction(out, what="results", flag=flags[0], keep_old_files=True))
         inside = _relative_inside(replays, out)
         if inside is not None:
             staged_replays = staging / inside
         else:
             staged_replays = stack.enter_context(output_transaction(
-                replays, what="replays", flag=flags[1], keep_old_files=True, legacy_patterns=REPLAYS_PATTERNS))
+                replays, what="replays", flag=flags[1], keep_old_files=True))
         own = executor is None
         executor = executor or make_executor(workers, scheduler)
         try:

@@ -111,7 +111,7 @@ def test_the_current_folder_and_its_parents_are_refused(tmp_path, monkeypatch):
                 pass
 
 
-def test_a_foreign_folder_is_refused_a_legacy_one_accepted(tmp_path):
+def test_a_foreign_folder_is_refused_and_so_is_an_unmarked_one_of_outputs(tmp_path):
     home = tmp_path / "home"
     home.mkdir()
     (home / "thesis.tex").write_text("years of work")
@@ -123,9 +123,11 @@ def test_a_foreign_folder_is_refused_a_legacy_one_accepted(tmp_path):
     old.mkdir()
     (old / "result.json").write_text("{}")
     (old / "position.png").write_bytes(b"png")
-    with output_transaction(old, legacy_patterns=("result.*", "*.png")) as staging:
-        (staging / "result.json").write_text("{}")
-    assert listing(old).keys() == {MARKER, "result.json"}
+    with pytest.raises(OutputFolderError,
+                       match="holds files drake_quad did not write \\('position.png', 'result.json'\\)"):
+        with output_transaction(old):
+            pass
+    assert listing(old).keys() == {"position.png", "result.json"}
 
 
 def test_a_symbolic_link_is_followed(tmp_path):

@@ -33,8 +33,7 @@ complete one, never a mix, never a half-written file. In detail:
   ``resume`` deletes it.
 * **Safety.** Committing replaces the whole folder, so the folder must be one this module
   wrote: an existing, non-empty folder is accepted only if it holds the marker file
-  ``.drake-quad-output`` (written into every committed folder), or if each of its entries
-  matches one of ``legacy_patterns`` (outputs of drake_quad versions before the marker).
+  ``.drake-quad-output`` (written into every committed folder).
   Anything else (a home folder given by mistake) is refused before any work, as are ``""``,
   the current folder or one containing it, a mount point, a file, a FIFO, and a parent in
   which nothing can be created.
@@ -50,7 +49,6 @@ import contextlib
 import ctypes
 import errno
 import fcntl
-import fnmatch
 import json
 import os
 import re
@@ -61,7 +59,7 @@ import stat
 import sys
 import tempfile
 import time
-from collections.abc import Iterable, Iterator
+from collections.abc import Iterator
 from pathlib import Path
 
 __all__ = [
@@ -178,9 +176,9 @@ def _target(folder, what: str, flag: str | None) -> Path:
     return target
 
 
-def _foreign_entries(target: Path, legacy_patterns: Iterable[str]) -> list[str]:
+def _foreign_entries(target: Path) -> list[str]:
     """Entries of an existing folder that show it is not an output folder of ours (empty if
-    it is missing, empty, marked, or holds only entries matching ``legacy_patterns``)."""
+    it is missing, empty or marked)."""
     try:
         entries = sorted(os.listdir(target))
     except FileNotFoundError:
@@ -189,16 +187,14 @@ def _foreign_entries(target: Path, legacy_patterns: Iterable[str]) -> list[str]:
         raise OutputFolderError(f"folder '{target}': cannot be read: {e.strerror or e}") from None
     if not entries or MARKER in entries:
         return []
-    patterns = tuple(legacy_patterns)
-    return [e for e in entries if not any(fnmatch.fnmatchcase(e, p) for p in patterns)]
+    return entries
 
 
-def check_output_folder(folder: str | os.PathLike, *, what: str = "output", flag: str | None = None,
-                        legacy_patterns: Iterable[str] = ()) -> Path:
+def check_output_folder(folder: str | os.PathLike, *, what: str = "output", flag: str | None = None) -> Path:
     """Every check :func:`output_transaction` makes before it takes the lock, without taking
     it: raises :class:`OutputFolderError` naming the folder; returns the resolved folder."""
     target = _target(folder, what, flag)
-    foreign = _foreign_entries(target, legacy_patterns)
+    foreign = _foreign_entries(target)
     if foreign:
         raise OutputFolderError(_foreign_message(folder, what, flag, foreign))
     return target
@@ -433,8 +429,7 @@ def _copy_links(source: Path, destination: Path) -> None:
 
 @contextlib.contextmanager
 def output_transaction(folder: str | os.PathLike, *, what: str = "output", flag: str | None = None,
-                       resume: bool = False, keep_old_files: bool = False,
-                       legacy_patterns: Iterable[str] = ()) -> Iterator[Path]:
+                       resume: bool = False, keep_old_files: bool = False) -> Iterator[Path]:
     """Write a whole output folder as one transaction (see the module docstring).
 
     Takes the folder's lock (refusing at once with :class:`OutputFolderBusy`), deletes the
@@ -451,8 +446,6 @@ def output_transaction(folder: str | os.PathLike, *, what: str = "output", flag:
             staging folder when the body raises, so that the work can carry on.
         keep_old_files: the staging folder starts as a copy (hard links) of the current
             folder's contents, for runs that update part of a folder (``reproduce --only``).
-        legacy_patterns: glob patterns of the entries an unmarked folder (written before the
-            marker existed) may hold and still be replaced.
 
     Raises:
         OutputFolderError: a bad folder, before any work (the message names it).
@@ -464,7 +457,7 @@ def output_transaction(folder: str | os.PathLike, *, what: str = "output", flag:
     parent = target.parent
     lock = _lock_folder(parent / lock_name, folder, what, flag)
     try:
-        foreign = _foreign_entries(target, legacy_patterns)
+        foreign = _foreign_entries(target)
         if foreign:
             raise OutputFolderError(_foreign_message(folder, what, flag, foreign))
         olds = sorted(_leftovers(parent, old_prefix), key=lambda p: p.stat().st_mtime)

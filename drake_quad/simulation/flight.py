@@ -20,10 +20,7 @@ from drake_quad.simulation.preflight import check_setup
 from drake_quad.simulation.result import SimulationResult
 from drake_quad.simulation.scenario import Scenario
 
-__all__ = ["FLY_OUTPUTS", "FlightRecord", "fly", "reasons_text", "summary_lines", "verdict_line"]
-
-# What a fly output folder holds (the names an existing folder may have from an earlier run).
-FLY_OUTPUTS = ("result.npz", "result.json", "metrics.json", "replay.html", "*.png")
+__all__ = ["FlightRecord", "fly", "reasons_text", "summary_lines", "verdict_line"]
 
 
 @dataclass(eq=False)
@@ -71,7 +68,7 @@ def fly(scenario: Scenario, out, *, replay: bool = True, plots: bool = True, pro
     fast as possible). ``progress``: callable(fraction) about every simulated second.
     """
     check_setup(scenario)  # a bad path, reference, limit or controller: refused before the folder is touched
-    with output_transaction(out, what="output", flag=flag, legacy_patterns=FLY_OUTPUTS) as staging:
+    with output_transaction(out, what="output", flag=flag) as staging:
         loop = build_closed_loop(scenario, meshcat=meshcat)
         result = simulate_loop(loop, progress=progress, realtime_rate=realtime_rate)
         reference_path = loop.trajectory.waypoints if loop.trajectory is not None else None
