@@ -39,7 +39,7 @@ import re
 import secrets
 import time
 import zipfile
-from dataclasses import dataclass, field, fields
+from dataclasses import dataclass, field
 from pathlib import Path
 
 import numpy as np
@@ -59,7 +59,6 @@ __all__ = [
     "check_arrays",
     "jsonable",
     "restore_floats",
-    "result_fields",
     "writable_folder",
 ]
 
@@ -510,8 +509,3 @@ def restore_floats(obj):
     if isinstance(obj, str) and obj in _NON_FINITE:
         return _NON_FINITE[obj]
     return obj
-
-
-def result_fields() -> tuple[str, ...]:
-    """Names of every field of FlightLog (and SimulationResult), in order."""
-    return tuple(f.name for f in fields(FlightLog))

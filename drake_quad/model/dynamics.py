@@ -30,8 +30,6 @@ from drake_quad.model.scalar_ops import DRAKE_OPS, FLOAT_OPS, ops_for
 
 __all__ = [
     "PlantConstants",
-    "applied_input",
-    "euler_rates",
     "plant_constants",
     "quadrotor_dynamics",
     "quadrotor_rhs",
@@ -97,11 +95,6 @@ def _euler_rates(ops, phi, theta, p, q, r) -> list:
     ]
 
 
-def euler_rates(phi, theta, p, q, r) -> list:
-    """[φ̇, θ̇, ψ̇] from body rates for ZYX Euler angles (singular at θ = ±π/2)."""
-    return _euler_rates(ops_for((phi, theta, p, q, r)), phi, theta, p, q, r)
-
-
 def rotor_speed(w_squared):
     """Ω = sqrt(max(Ω², 0)) with a finite derivative everywhere.
 
@@ -121,14 +114,6 @@ def _applied_input(ops, u, k: PlantConstants, saturate_rotors: bool):
     w2_max = k.w2_max
     w2 = [ops.clamp(w, 0.0, w2_max) for w in w2]
     return [row[0] * w2[0] + row[1] * w2[1] + row[2] * w2[2] + row[3] * w2[3] for row in k.mix], w2
-
-
-def applied_input(u, params: QuadrotorParams, *, saturate_rotors: bool = False):
-    """Return (u_applied, Ω²): the input that the rotors produce and their squared
-    speeds. With ``saturate_rotors``, Ω² is clipped to [0, Ω_max²] and u recomputed
-    through the mixer; otherwise the ideal plant applies u as it is."""
-    u = list(np.asarray(u).reshape(-1))
-    return _applied_input(ops_for(u), u, plant_constants(params), saturate_rotors)
 
 
 def quadrotor_rhs(ops, x, u, f_ext, k: PlantConstants, saturate_rotors: bool = False) -> list:

@@ -304,10 +304,6 @@ class PlantErrors:
                            v.nonnegative_finite("motor_time_constant", self.motor_time_constant))
         object.__setattr__(self, "input_delay", v.nonnegative_finite("input_delay", self.input_delay))
 
-    @property
-    def has_rotor_drag(self) -> bool:
-        return any(self.rotor_drag)
-
     def apply(self, params: QuadrotorParams) -> QuadrotorParams:
         s = self.inertia_scale
         return dataclasses.replace(params, mass=params.mass * self.mass_scale,
