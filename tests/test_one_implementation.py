@@ -20,8 +20,6 @@ SOURCES = sorted([*(REPO / "drake_quad").rglob("*.py"), *(REPO / "experiments").
 
 # (what, file relative to the repository) of the copies still to be switched.
 PENDING = {
-    ("figure", "drake_quad/campaign/report.py"),
-    ("machine probe", "drake_quad/campaign/report.py"),
     ("machine probe", "experiments/bench_mpc.py"),
     ("timing summary", "experiments/bench_mpc.py"),
 }

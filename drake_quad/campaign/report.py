@@ -31,7 +31,6 @@ import csv
 import io
 import json
 import math
-import platform
 import textwrap
 import time
 from pathlib import Path
@@ -40,6 +39,7 @@ import numpy as np
 from pydrake.common.yaml import yaml_dump
 
 from drake_quad.campaign.records import FLIGHT_METRICS, VERDICTS, CampaignRun
+from drake_quad.evaluation.machine import machine_info
 from drake_quad.io.result_files import atomic_write_bytes, jsonable
 
 __all__ = [
@@ -50,7 +50,6 @@ __all__ = [
     "main_metric",
     "summarize",
     "summary_lines",
-    "versions",
     "worst_index",
     "write_outputs",
 ]
@@ -357,29 +356,12 @@ def summary_lines(run: CampaignRun) -> list[str]:
     return lines
 
 
-def versions() -> dict:
-    """The software that flew the campaign."""
-    from importlib.metadata import PackageNotFoundError, version
-
-    out = {"python": platform.python_version(), "platform": platform.platform()}
-    for key, name in (("drake_quad", "drake-quad"), *((n, n) for n in (
-            "drake", "numpy", "scipy", "osqp", "clarabel", "daqp", "dask", "distributed"))):
-        try:
-            out[key] = version(name)
-        except PackageNotFoundError:
-            pass
-    return out
-
-
 # -- the figures --------------------------------------------------------------------------------
 
 def _figure(nrows: int, ncols: int, *, width: float, height: float):
-    from matplotlib.backends.backend_agg import FigureCanvasAgg
-    from matplotlib.figure import Figure
+    from drake_quad.viz.figures import new_figure  # matplotlib is imported only when figures are drawn
 
-    fig = Figure(figsize=(width, height), layout="constrained")
-    FigureCanvasAgg(fig)
-    return fig, fig.subplots(nrows, ncols, squeeze=False)
+    return new_figure(nrows, ncols, width=width, row_height=height / nrows)
 
 
 def _suptitle(fig, text: str) -> None:
@@ -545,7 +527,7 @@ def write_outputs(folder: Path, run: CampaignRun, *, figures: bool | str = True)
     success_rate.png only), False (none)."""
     if figures not in (True, False, "all", "summary"):
         raise ValueError(f"figures: must be True, False, 'all' or 'summary'; got {figures!r}")
-    from drake_quad.viz.plots import save_figure
+    from drake_quad.viz.figures import save_figure
 
     folder = Path(folder)
     written = [atomic_write_bytes(folder / "flights.csv", _csv_bytes(*flight_table(run)))]
@@ -564,7 +546,7 @@ def write_outputs(folder: Path, run: CampaignRun, *, figures: bool | str = True)
             written.append(save_figure(plot_success_rates(run, columns), folder / "success_rate.png", dpi=100))
     info = {
         "spec": run.spec.to_dict(), "source": run.spec.source, "fingerprint": run.spec.fingerprint(),
-        "versions": versions(), "executor": run.executor, "wall_time": run.seconds,
+        "versions": machine_info(), "executor": run.executor, "wall_time": run.seconds,
         "flights_per_second": (len(run.records) - run.resumed) / run.seconds if run.seconds > 0 else None,
         "resumed_flights": run.resumed, "written_utc": time.strftime("%Y-%m-%dT%H:%M:%SZ", time.gmtime()),
         "summary": run.summary,
