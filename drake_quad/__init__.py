@@ -14,16 +14,11 @@ The public API (see README.md)::
 """
 
 from drake_quad.control.constraints import Polytope, input_polytope, project_input, state_polytope
+from drake_quad.control.controller_base import Fallback, MpcStatus
 from drake_quad.control.lqr import LqrController, LqrStep
-from drake_quad.control.mpc import (
-    Fallback,
-    MpcConfig,
-    MpcController,
-    MpcInfeasibleError,
-    MpcProblem,
-    MpcSolution,
-    MpcStatus,
-)
+from drake_quad.control.mpc import MpcController, MpcInfeasibleError, MpcSolution
+from drake_quad.control.mpc_config import MpcConfig
+from drake_quad.control.mpc_problem import MpcProblem
 from drake_quad.control.target_selection import (
     OptimalTargetSelection,
     OtsStatus,

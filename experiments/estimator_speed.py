@@ -33,10 +33,11 @@ from dataclasses import dataclass
 import numpy as np
 from pydrake.systems.analysis import ApplySimulatorConfig, Simulator, SimulatorConfig
 from pydrake.systems.framework import DiagramBuilder
-from pydrake.systems.primitives import Adder, LogVectorOutput, TrajectorySource
+from pydrake.systems.primitives import LogVectorOutput, TrajectorySource
 from pydrake.trajectories import PiecewisePolynomial
 
-from drake_quad.control.mpc import MpcConfig, MpcController
+from drake_quad.control.mpc import MpcController
+from drake_quad.control.mpc_config import MpcConfig
 from drake_quad.estimation.observer import InputDisturbanceObserver
 from drake_quad.estimation.observer_design import EstimatorSpec, design_observer_gain
 from drake_quad.estimation.state_sensor import StateSensor
@@ -46,7 +47,7 @@ from drake_quad.model.linear_model import hover_linear_model
 from drake_quad.model.motor_lag import MotorLag
 from drake_quad.model.params import QuadrotorParams
 from drake_quad.model.plant import QuadrotorPlant
-from drake_quad.model.rotor_drag import RotorDrag
+from drake_quad.model.rotor_drag import add_rotor_drag
 from drake_quad.reference.tracking_reference import TrackingReference
 from drake_quad.reference.trajectories import constant_reference
 
@@ -113,15 +114,7 @@ def fly(disturbance: str, gain, *, state_noise_std=(0.0,) * 4, duration: float =
         model, MpcConfig(horizon=HORIZON, terminal="cost", preview=True)))
     observer = builder.AddNamedSystem("observer", InputDisturbanceObserver(model, gain, thrust_offset=True))
 
-    if rotor_drag is not None:
-        drag = builder.AddNamedSystem("rotor_drag", RotorDrag(rotor_drag, params=true))
-        total = builder.AddNamedSystem("external_force", Adder(2, 3))
-        builder.Connect(plant.get_output_port_state(), drag.get_input_port_state())
-        builder.Connect(drag.get_output_port_drag_force(), total.get_input_port(0))
-        builder.Connect(wind_source.get_output_port(), total.get_input_port(1))
-        builder.Connect(total.get_output_port(), plant.get_input_port_external_force())
-    else:
-        builder.Connect(wind_source.get_output_port(), plant.get_input_port_external_force())
+    add_rotor_drag(builder, plant, wind_source.get_output_port(), () if rotor_drag is None else rotor_drag, params=true)
     applied = controller.get_output_port_u()
     if input_delay > 0.0:
         delay = builder.AddNamedSystem("input_delay", InputDelay(input_delay, period=DT, params=nominal))

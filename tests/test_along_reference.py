@@ -147,7 +147,8 @@ def test_bad_thrust_offset_settings_name_the_key(tmp_path, text, needle):
 
 
 def test_the_input_disturbance_port_enters_the_prediction():
-    from drake_quad.control.mpc import MpcConfig, MpcController
+    from drake_quad.control.mpc import MpcController
+    from drake_quad.control.mpc_config import MpcConfig
     controller = MpcController(MODEL, MpcConfig(horizon=5, terminal="cost"))
     context = controller.CreateDefaultContext()
     x, target, du = np.zeros(12), np.r_[1.0, 1.0, 1.0, np.zeros(9)], np.array([-0.5, 0.0, 0.0, 0.0])

@@ -5,7 +5,8 @@ import numpy as np
 import pytest
 
 import drake_quad as dq
-from drake_quad.control.mpc import MpcController, MpcStatus
+from drake_quad.control.controller_base import MpcStatus
+from drake_quad.control.mpc import MpcController
 from drake_quad.control.mpc_config import MpcConfig
 from drake_quad.control.target_selection import TargetSelector
 from drake_quad.io.typed_yaml import ConfigError

@@ -8,7 +8,7 @@ import json
 import numpy as np
 import pytest
 
-from drake_quad.control.mpc import MpcConfig
+from drake_quad.control.mpc_config import MpcConfig
 from drake_quad.simulation.scenario import ControllerSpec
 from drake_quad_experiments import long_flight
 

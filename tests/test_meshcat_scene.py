@@ -16,7 +16,7 @@ from pathlib import Path
 
 import numpy as np
 
-from drake_quad.control.mpc import MpcConfig
+from drake_quad.control.mpc_config import MpcConfig
 from drake_quad.simulation.closed_loop import simulate
 from drake_quad.simulation.scenario import ControllerSpec, Scenario
 from drake_quad.viz.meshcat_scene import make_meshcat

@@ -9,15 +9,10 @@ import pytest
 from pydrake.systems.analysis import Simulator
 
 from drake_quad.control.constraints import input_polytope
+from drake_quad.control.controller_base import Fallback, MpcStatus
 from drake_quad.control.lqr import LqrController
-from drake_quad.control.mpc import (
-    TERMINAL_MODES,
-    Fallback,
-    MpcConfig,
-    MpcController,
-    MpcInfeasibleError,
-    MpcStatus,
-)
+from drake_quad.control.mpc import MpcController, MpcInfeasibleError
+from drake_quad.control.mpc_config import TERMINAL_MODES, MpcConfig
 from drake_quad.control.terminal import lqr, terminal_level_set
 from drake_quad.model.linear_model import hover_linear_model
 from drake_quad.simulation.closed_loop import simulate

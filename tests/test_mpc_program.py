@@ -10,8 +10,9 @@ import pytest
 from pydrake.solvers import ClarabelSolver, SolverOptions
 
 from drake_quad.control.controller_base import Fallback, MpcStatus
-from drake_quad.control.mpc import MpcConfig, MpcController
+from drake_quad.control.mpc import MpcController
 from drake_quad.control.mpc_backends import compile_sparse_qp
+from drake_quad.control.mpc_config import MpcConfig
 from drake_quad.control.terminal import lqr
 from drake_quad.model.linear_model import hover_linear_model
 from drake_quad.model.stage_models import pack_stage_models, unpack_stage_models

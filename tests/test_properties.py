@@ -25,15 +25,9 @@ from hypothesis import strategies as st
 from pydrake.systems.analysis import SimulatorConfig
 
 from drake_quad.control.constraints import INPUT_CONSTRAINTS, input_polytope
-from drake_quad.control.mpc import (
-    FALLBACKS,
-    PREDICTION_MODELS,
-    TERMINAL_MODES,
-    Fallback,
-    MpcConfig,
-    MpcInfeasibleError,
-    MpcStatus,
-)
+from drake_quad.control.controller_base import Fallback, MpcStatus
+from drake_quad.control.mpc import MpcInfeasibleError
+from drake_quad.control.mpc_config import FALLBACKS, PREDICTION_MODELS, TERMINAL_MODES, MpcConfig
 from drake_quad.control.terminal import LEVEL_METHODS
 from drake_quad.io.typed_yaml import ConfigError
 from drake_quad.model.disturbance_models import DISTURBANCE_MODELS

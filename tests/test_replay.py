@@ -13,7 +13,7 @@ import pytest
 from disk_faults import full_disk_on_call
 from synthetic_flight import synthetic_result
 
-from drake_quad.control.mpc import MpcConfig
+from drake_quad.control.mpc_config import MpcConfig
 from drake_quad.model.params import QuadrotorParams
 from drake_quad.simulation.closed_loop import simulate
 from drake_quad.simulation.scenario import ControllerSpec, Scenario

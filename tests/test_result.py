@@ -32,7 +32,8 @@ def test_rows_are_control_ticks(flight):
 
 def test_held_input_of_row_k_is_the_one_applied_from_t_k(flight):
     # The first row's input comes from solving at x_0 = hover at the origin.
-    from drake_quad.control.mpc import MpcConfig, MpcController
+    from drake_quad.control.mpc import MpcController
+    from drake_quad.control.mpc_config import MpcConfig
     sol = MpcController(MODEL, MpcConfig(horizon=5, terminal="cost")).solve(flight.state[0], flight.x_ref[0],
                                                                              flight.u_ref[0])
     np.testing.assert_allclose(flight.u[0], sol.u, atol=1e-9)

@@ -21,7 +21,7 @@ from hypothesis import HealthCheck, given, settings
 from hypothesis import strategies as st
 
 import drake_quad as dq
-from drake_quad.control.mpc import MpcConfig
+from drake_quad.control.mpc_config import MpcConfig
 from drake_quad.io.output_folder import FileLock
 from drake_quad.io.result_files import FORMAT_VERSION, ResultFileError, jsonable, restore_floats
 from drake_quad.simulation.closed_loop import simulate

@@ -20,7 +20,8 @@ TRAJECTORY = constant_reference([1.0, 1.0, 1.0], 5.0)
 
 
 def _mpc(**kw):
-    from drake_quad.control.mpc import MpcConfig, MpcController
+    from drake_quad.control.mpc import MpcController
+    from drake_quad.control.mpc_config import MpcConfig
     return MpcController(MODEL, MpcConfig(horizon=3, terminal="cost", **kw))
 
 

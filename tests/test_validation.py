@@ -11,7 +11,8 @@ import pytest
 from pydrake.systems.analysis import Simulator
 
 from drake_quad.control.lqr import LqrController
-from drake_quad.control.mpc import MpcConfig, MpcController
+from drake_quad.control.mpc import MpcController
+from drake_quad.control.mpc_config import MpcConfig
 from drake_quad.control.target_selection import OptimalTargetSelection
 from drake_quad.estimation.observer import DisturbanceObserver, InputDisturbanceObserver
 from drake_quad.estimation.sensor import OutputSensor

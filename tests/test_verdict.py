@@ -11,7 +11,7 @@ import pytest
 
 import drake_quad as dq
 from drake_quad.cli import FLIGHT_FAILED, main
-from drake_quad.control.mpc import Fallback, MpcStatus
+from drake_quad.control.controller_base import Fallback, MpcStatus
 from drake_quad.control.mpc_config import MpcConfig
 from drake_quad.evaluation import verdict as vd
 from drake_quad.simulation.scenario import ControllerSpec, DisturbanceSpec, PathSpec, Scenario

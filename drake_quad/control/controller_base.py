@@ -63,26 +63,8 @@ OUTPUT_PORTS = ("u", "status", "fallback", "fallback_count", "solve_time", "cost
 
 class HeldController(LeafSystem):
     """Shared Drake side of MpcController and LqrController: the ports, the held
-    outputs, and a periodic update that validates the inputs and calls ``_step``.
-
-    .. pydrake_system::
-
-        name: HeldController
-        input_ports:
-        - state
-        - x_ref
-        - u_ref
-        - disturbance_force
-        - input_disturbance
-        output_ports:
-        - u
-        - status
-        - fallback
-        - fallback_count
-        - solve_time
-        - cost
-        - plan
-        - input_plan
+    outputs, and a periodic update that validates the inputs and calls ``_step``. Its ports
+are INPUT_PORTS and OUTPUT_PORTS (the subclasses' ``.. pydrake_system::`` blocks draw them).
 
     Input ports:
         state (12): measured plant state x, absolute.

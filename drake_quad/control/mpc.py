@@ -17,16 +17,7 @@ import numpy as np
 
 from drake_quad.control.constraints import project_input
 from drake_quad.control.controller_base import Fallback, HeldController, MpcStatus
-from drake_quad.control.mpc_config import (
-    CONIC_CAPABLE,
-    DRAKE_SOLVERS,
-    FALLBACKS,
-    MAX_HORIZON,
-    PREDICTION_MODELS,
-    SOLVERS,
-    TERMINAL_MODES,
-    MpcConfig,
-)
+from drake_quad.control.mpc_config import MpcConfig
 from drake_quad.control.mpc_problem import MpcProblem
 from drake_quad.io import validation as v
 from drake_quad.model.linear_model import LinearModel
@@ -34,20 +25,9 @@ from drake_quad.model.stage_models import stage_model_size, unpack_stage_models
 from drake_quad.model.state import STATE_LABELS
 
 __all__ = [
-    "CONIC_CAPABLE",
-    "DRAKE_SOLVERS",
-    "FALLBACKS",
-    "MAX_HORIZON",
-    "PREDICTION_MODELS",
-    "SOLVERS",
-    "TERMINAL_MODES",
-    "Fallback",
-    "MpcConfig",
     "MpcController",
     "MpcInfeasibleError",
-    "MpcProblem",
     "MpcSolution",
-    "MpcStatus",
 ]
 
 

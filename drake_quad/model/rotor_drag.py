@@ -32,6 +32,7 @@ from drake_quad.model.state import ATTITUDE, NUM_STATES, VELOCITY
 __all__ = [
     "RotorDrag",
     "RotorDrag_",
+    "add_rotor_drag",
     "check_rotor_drag",
 ]
 
@@ -126,3 +127,22 @@ def RotorDrag_(T):
 
 
 RotorDrag = RotorDrag_[None]
+
+
+def add_rotor_drag(builder, plant, wind_force, coefficients, *, params: QuadrotorParams):
+    """Wire the wind (the OutputPort ``wind_force``, N) and, when any of ``coefficients`` is
+    non-zero, a RotorDrag on the plant's state, summed by an Adder, into the plant's
+    external_force; returns the RotorDrag, or None. The plant's state output has no
+    feedthrough, so the loop is not algebraic."""
+    if not any(coefficients):
+        builder.Connect(wind_force, plant.get_input_port_external_force())
+        return None
+    from pydrake.systems.primitives import Adder
+
+    drag = builder.AddNamedSystem("rotor_drag", RotorDrag(coefficients, params=params))
+    total = builder.AddNamedSystem("external_force", Adder(2, 3))
+    builder.Connect(plant.get_output_port_state(), drag.get_input_port_state())
+    builder.Connect(wind_force, total.get_input_port(0))
+    builder.Connect(drag.get_output_port_drag_force(), total.get_input_port(1))
+    builder.Connect(total.get_output_port(), plant.get_input_port_external_force())
+    return drag

@@ -53,7 +53,7 @@ from scipy.linalg import lapack
 from drake_quad.io import validation as v
 from drake_quad.io import work_limits as limits
 from drake_quad.reference.polynomial_peaks import exact_peaks, peak_speed_and_acceleration
-from drake_quad.reference.reference_trajectory import ReferenceTrajectory, snap_to_breaks
+from drake_quad.reference.reference_trajectory import ReferenceTrajectory, profile_args, snap_to_breaks
 from drake_quad.reference.speed_plan import knot_speeds
 
 __all__ = [
@@ -480,14 +480,8 @@ def _shapes(w: np.ndarray) -> tuple[tuple[np.ndarray, float, float], ...]:
     return _cached_shapes(w.tobytes(), len(w))
 
 
-def min_snap_profile(
-    waypoints,
-    *,
-    v_max: float,
-    a_max: float,
-    start_time: float = 0.0,
-    hold_start: float = 0.0,
-) -> ReferenceTrajectory:
+def min_snap_profile(waypoints, *, v_max: float, a_max: float, start_time: float = 0.0,
+                     hold_start: float = 0.0) -> ReferenceTrajectory:
     """The minimum-snap reference through every waypoint within v_max and a_max.
 
     Args:
@@ -508,10 +502,7 @@ def min_snap_profile(
     the fit cannot handle.
     """
     w, row_of = _distinct_waypoints(waypoints)
-    v_max = v.positive_finite("v_max", v_max)
-    a_max = v.positive_finite("a_max", a_max)
-    start_time = v.real_scalar("start_time", start_time)
-    hold_start = v.nonnegative_finite("hold_start", hold_start)
+    v_max, a_max, start_time, hold_start = profile_args(v_max, a_max, start_time, hold_start)
 
     times = [max(speed / v_max, math.sqrt(accel / a_max)) for _, speed, accel in _shapes(w)]
     best = int(np.argmin(times))

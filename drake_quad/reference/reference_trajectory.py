@@ -27,11 +27,19 @@ __all__ = [
     "FLAT_ORDER",
     "ReferenceTrajectory",
     "YAW_ORDER",
+    "profile_args",
     "snap_to_breaks",
 ]
 
 FLAT_ORDER = 4  # derivatives of the position the flat reference needs (snap)
 YAW_ORDER = 2  # derivatives of the yaw it needs
+
+
+def profile_args(v_max, a_max, start_time, hold_start) -> tuple[float, float, float, float]:
+    """The limits and start of a time-parametrisation (bang-bang, smooth, min-snap), checked:
+    v_max, a_max > 0 and finite, start_time real, hold_start ≥ 0; ValueError naming the field."""
+    return (v.positive_finite("v_max", v_max), v.positive_finite("a_max", a_max),
+            v.real_scalar("start_time", start_time), v.nonnegative_finite("hold_start", hold_start))
 
 
 def _readonly(a: np.ndarray) -> np.ndarray:

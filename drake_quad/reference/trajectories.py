@@ -29,7 +29,7 @@ from pydrake.trajectories import PiecewisePolynomial
 
 from drake_quad.io import validation as v
 from drake_quad.reference.min_snap import min_snap_profile
-from drake_quad.reference.reference_trajectory import FLAT_ORDER, ReferenceTrajectory, snap_to_breaks
+from drake_quad.reference.reference_trajectory import FLAT_ORDER, ReferenceTrajectory, profile_args, snap_to_breaks
 from drake_quad.reference.speed_plan import knot_speeds
 
 __all__ = [
@@ -51,10 +51,6 @@ _MIN_PIECE_DURATION = 1e-9
 _MIN_SEGMENT_LENGTH = 1e-9
 
 
-def _start_args(start_time, hold_start) -> tuple[float, float]:
-    return v.real_scalar("start_time", start_time), v.nonnegative_finite("hold_start", hold_start)
-
-
 def _poly_piece(c0, c1, c2) -> np.ndarray:
     """A 3×1 matrix of univariate Polynomials c0 + c1·τ + c2·τ² (τ = local time)."""
     return np.array([[Polynomial(np.array([c0[j], c1[j], c2[j]]))] for j in range(3)])
@@ -74,14 +70,8 @@ def bang_bang_segment_duration(length: float, *, v_max: float, a_max: float) -> 
     return 2.0 * math.sqrt(length / a_max)
 
 
-def bang_bang_profile(
-    waypoints,
-    *,
-    v_max: float,
-    a_max: float,
-    start_time: float = 0.0,
-    hold_start: float = 0.0,
-) -> ReferenceTrajectory:
+def bang_bang_profile(waypoints, *, v_max: float, a_max: float, start_time: float = 0.0,
+                      hold_start: float = 0.0) -> ReferenceTrajectory:
     """The paper's rest-to-rest ("bang-bang") motion through the waypoints.
 
     Each straight segment w_i → w_{i+1} (length L, direction e) is flown from rest
@@ -106,9 +96,7 @@ def bang_bang_profile(
     waypoint coincides (use ``constant_reference``).
     """
     w = v.points("waypoints", waypoints, min_rows=2)
-    v_max = v.positive_finite("v_max", v_max)
-    a_max = v.positive_finite("a_max", a_max)
-    start_time, hold_start = _start_args(start_time, hold_start)
+    v_max, a_max, start_time, hold_start = profile_args(v_max, a_max, start_time, hold_start)
     phases, seg_durations = _bang_bang_phases(w, v_max=v_max, a_max=a_max, hold_start=hold_start)
     # The polynomials are built once the break times are known, from the durations Drake
     # will actually use (diff of the cumulative breaks), so that each phase lands exactly
@@ -219,14 +207,8 @@ def _spline_extrema(traj: PiecewisePolynomial) -> tuple[float, float]:
     return v_best, a_best
 
 
-def smooth_profile(
-    waypoints,
-    *,
-    v_max: float,
-    a_max: float,
-    start_time: float = 0.0,
-    hold_start: float = 0.0,
-) -> ReferenceTrajectory:
+def smooth_profile(waypoints, *, v_max: float, a_max: float, start_time: float = 0.0,
+                   hold_start: float = 0.0) -> ReferenceTrajectory:
     """A smooth (C²) reference through every waypoint that does not stop at them.
 
     Method:
@@ -255,9 +237,7 @@ def smooth_profile(
     of the 3-D velocity and acceleration.
     """
     w = v.points("waypoints", waypoints, min_rows=2)
-    v_max = v.positive_finite("v_max", v_max)
-    a_max = v.positive_finite("a_max", a_max)
-    start_time, hold_start = _start_args(start_time, hold_start)
+    v_max, a_max, start_time, hold_start = profile_args(v_max, a_max, start_time, hold_start)
 
     seg = np.linalg.norm(np.diff(w, axis=0), axis=1)
     keep = np.concatenate([[True], seg >= _MIN_SEGMENT_LENGTH])

@@ -38,7 +38,7 @@ from dataclasses import dataclass, field
 import numpy as np
 from pydrake.systems.analysis import ApplySimulatorConfig, Simulator
 from pydrake.systems.framework import DiagramBuilder
-from pydrake.systems.primitives import Adder, ConstantVectorSource, LogVectorOutput, TrajectorySource
+from pydrake.systems.primitives import ConstantVectorSource, LogVectorOutput, TrajectorySource
 from pydrake.trajectories import PiecewisePolynomial
 
 from drake_quad.control.mpc import MpcInfeasibleError
@@ -56,7 +56,7 @@ from drake_quad.model.linear_plant import LinearQuadrotorPlant
 from drake_quad.model.motor_lag import MotorLag
 from drake_quad.model.params import QuadrotorParams
 from drake_quad.model.plant import QuadrotorPlant
-from drake_quad.model.rotor_drag import RotorDrag
+from drake_quad.model.rotor_drag import add_rotor_drag
 from drake_quad.reference.linearization import ReferenceLinearization
 from drake_quad.reference.sources import ReferencePreview, ReferenceSource
 from drake_quad.reference.tracking_reference import TrackingReference
@@ -156,19 +156,9 @@ def _add_plant(builder, scenario: Scenario, true_params: QuadrotorParams):
 
 def _add_rotor_drag(builder, scenario: Scenario, plant, wind, true_params: QuadrotorParams):
     """With plant_errors.rotor_drag: RotorDrag on the plant's state (the true mass scales
-    it), summed with the wind by an Adder into external_force; else the wind alone.
-    The plant's state output has no feedthrough: the loop is not algebraic."""
-    drag_coefficients = scenario.plant_errors.rotor_drag
-    if not any(drag_coefficients):
-        builder.Connect(wind.get_output_port(), plant.get_input_port_external_force())
-        return None
-    drag = builder.AddNamedSystem("rotor_drag", RotorDrag(drag_coefficients, params=true_params))
-    total = builder.AddNamedSystem("external_force", Adder(2, 3))
-    builder.Connect(plant.get_output_port_state(), drag.get_input_port_state())
-    builder.Connect(wind.get_output_port(), total.get_input_port(0))
-    builder.Connect(drag.get_output_port_drag_force(), total.get_input_port(1))
-    builder.Connect(total.get_output_port(), plant.get_input_port_external_force())
-    return drag
+    it), summed with the wind into external_force; else the wind alone."""
+    return add_rotor_drag(builder, plant, wind.get_output_port(), scenario.plant_errors.rotor_drag,
+                          params=true_params)
 
 
 def _add_actuators(builder, scenario: Scenario, controller, nominal: QuadrotorParams,
