@@ -10,7 +10,8 @@ import pytest
 from pydrake.solvers import ClarabelSolver, SolverOptions
 
 from drake_quad.control.controller_base import Fallback, MpcStatus
-from drake_quad.control.mpc import MpcConfig, MpcController
+from drake_quad.control.mpc import MpcController
+from drake_quad.control.mpc_config import MpcConfig
 from drake_quad.control.sparse_qp import compile_sparse_qp
 from drake_quad.control.terminal import lqr
 from drake_quad.model.linear_model import hover_linear_model
