@@ -74,7 +74,6 @@ import argparse
 import gc
 import json
 import os
-import platform
 import sys
 import time
 import warnings
@@ -82,6 +81,9 @@ from dataclasses import dataclass, field
 
 import numpy as np
 import scipy.sparse as sp
+
+from drake_quad.evaluation.machine import machine_info
+from drake_quad.evaluation.timing import timing_stats
 
 DEFAULT_HORIZONS = (5, 10, 20, 40)
 DEFAULT_STEPS = 400
@@ -434,18 +436,6 @@ class Record:
     by_repetition: list = field(default_factory=list)  # s, one list of steps per repetition
 
 
-def _stats_ms(times) -> dict:
-    t = np.asarray(times) * 1e3
-    return {
-        "median_ms": float(np.median(t)),
-        "p95_ms": float(np.percentile(t, 95)),
-        "max_ms": float(np.max(t)),
-        "mean_ms": float(np.mean(t)),
-        "min_ms": float(np.min(t)),
-        "samples": int(t.size),
-    }
-
-
 def _accuracy(u0s, ref_u0s, u_range) -> dict:
     """Max |Δu_0| relative to the input range over the steps both solved, and how
     many steps disagree on solvability."""
@@ -573,7 +563,7 @@ def bench_case(sc: Scenario, variant: str, N: int, steps: int, repeats: int, *, 
                            "terminal_level_c": c_level},
            "reference_solves": ref_used, "contenders": {}}
     for name, rec in records.items():
-        entry = _stats_ms(rec.times)
+        entry = timing_stats(rec.times)
         entry["repetition_medians_ms"] = [m * 1e3 for m in rec.rep_medians]
         # Each step's fastest repetition: what the step costs without the machine's other work.
         fastest = 1e3 * np.min(rec.by_repetition, axis=0)
@@ -672,7 +662,7 @@ def bench_time_varying(sc: Scenario, N: int, steps: int, solver: str) -> dict:
         prev, x = sol, model.step(x, sol.u)
     out = {"N": N, "solver": solver, "steps": steps,
            "final_position_error_m": float(np.linalg.norm(x[:3] - sc.x_ref[:3]))}
-    out.update({name: _stats_ms(ts) for name, ts in times.items() if ts})
+    out.update({name: timing_stats(ts) for name, ts in times.items() if ts})
     if condensed is not None:
         out["condense_over_numpy"] = out["library_condense"]["median_ms"] / out["numpy_condense"]["median_ms"]
     return out
@@ -691,7 +681,7 @@ def bench_terminal_level(sc: Scenario, exact_calls: int, vertices_calls: int) ->
             t0 = CLOCK()
             terminal_level_set(sc.model, sc.x_ref, sc.u_ref, method=method, lqr_design=lq)
             times.append(CLOCK() - t0)
-        out[method] = {"c": float(c), **_stats_ms(times)}
+        out[method] = {"c": float(c), **timing_stats(times)}
     return out
 
 
@@ -707,41 +697,6 @@ def cvxpy_dpp(sc: Scenario) -> dict:
     except TypeError:
         out["qp_solver_rules"] = None
     return out
-
-
-def machine_info() -> dict:
-    import importlib.metadata as md
-
-    cpu = "unknown"
-    try:
-        with open("/proc/cpuinfo") as f:
-            for line in f:
-                if line.startswith("model name"):
-                    cpu = line.split(":", 1)[1].strip()
-                    break
-    except OSError:
-        pass
-
-    def version(dist):
-        try:
-            return md.version(dist)
-        except md.PackageNotFoundError:
-            return None
-
-    return {
-        "platform": platform.platform(),
-        "machine": platform.machine(),
-        "cpu_model": cpu,
-        "cpu_count": os.cpu_count(),
-        "python": platform.python_version(),
-        "drake": version("drake"),
-        "osqp": version("osqp"),
-        "daqp": version("daqp"),
-        "clarabel": version("clarabel"),
-        "cvxpy": version("cvxpy"),
-        "numpy": version("numpy"),
-        "scipy": version("scipy"),
-    }
 
 
 def _targets(results: list, levels: dict, time_varying: list) -> dict:
@@ -904,7 +859,7 @@ def format_table(report: dict) -> str:
                      f"{'met' if t['met'] else 'NOT met'}{stretch}")
     m = report["machine"]
     lines.append("")
-    lines.append(f"machine: {m['cpu_model']} x{m['cpu_count']}, {m['platform']}, python {m['python']}, "
+    lines.append(f"machine: {m['cpu']} x{m['cores']}, {m['platform']}, python {m['python']}, "
                  f"drake {m['drake']}, daqp {m['daqp']}, osqp {m['osqp']}, clarabel {m['clarabel']}, "
                  f"cvxpy {m['cvxpy']}")
     return "\n".join(lines)

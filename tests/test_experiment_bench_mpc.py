@@ -31,7 +31,7 @@ def test_top_level_keys(report):
     assert {"benchmark", "created_utc", "machine", "settings", "results", "time_varying", "terminal_level",
             "targets"} <= set(report)
     m = report["machine"]
-    for key in ("platform", "cpu_model", "python", "drake", "osqp", "daqp"):
+    for key in ("platform", "cpu", "python", "drake", "osqp", "daqp"):
         assert m[key], key
     s = report["settings"]
     assert s["smoke"] is True and s["steps"] == 20 and s["horizons"] == [5]

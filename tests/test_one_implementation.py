@@ -19,10 +19,7 @@ REPO = Path(__file__).resolve().parents[1]
 SOURCES = sorted([*(REPO / "drake_quad").rglob("*.py"), *(REPO / "experiments").glob("*.py")])
 
 # (what, file relative to the repository) of the copies still to be switched.
-PENDING = {
-    ("machine probe", "experiments/bench_mpc.py"),
-    ("timing summary", "experiments/bench_mpc.py"),
-}
+PENDING: set = set()
 
 
 def _relative(path: Path) -> str:
