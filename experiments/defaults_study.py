@@ -19,9 +19,16 @@ integrator:
   time (``PATH_ABLATIONS``): each measured by the time-aligned RMSE from 2 s to the
   reference's end (``tracking_rmse``), the verdict and the median solve time.
 
+* ``issue``: issue 19's targets with defaults only (``Scenario(path=PathSpec(shape, v_max,
+  a_max))`` and nothing else, what ``drake-quad fly --path SHAPE --v-max V --a-max A`` flies):
+  the figure-eight at 3 m/s (a_max 4) within 1 cm, and every path of the tracking study
+  (``experiments/tracking.py``) at 1 m/s (a_max 1) and 2 m/s (a_max 3) within 1 cm; a path
+  the feasibility check refuses is reported with the refusal, not flown. Median solve
+  time per tick ≤ 1 ms in each flight.
+
 docs/choices.md ("Defaults that fly best") has the tables and the choices.
 
-    python -m drake_quad_experiments.defaults_study [--smoke] [--part target|path] [--out numbers.json]
+    python -m drake_quad_experiments.defaults_study [--smoke] [--part target|path|issue] [--out numbers.json]
 """
 
 from __future__ import annotations
@@ -94,6 +101,13 @@ PATH_ABLATIONS = {
     "preset paper": {"preset": "paper"},
 }
 SMOKE_PATH_ABLATIONS = ("defaults", "model hover")
+# issue 19's targets: (shape, v_max m/s, a_max m/s²) flown with defaults only, and the bounds
+ISSUE_FLIGHTS = (("figure_eight", 3.0, 4.0),) + tuple(
+    (shape, v, a) for v, a in ((1.0, 1.0), (2.0, 3.0))
+    for shape in ("lissajous", "helix", "zigzag", "figure_eight", "circle"))  # tracking.PATHS, SPEEDS
+SMOKE_ISSUE_FLIGHTS = (("figure_eight", 3.0, 4.0),)
+ISSUE_RMSE_TARGET = 0.01  # m
+ISSUE_SOLVE_TARGET = 1e-3  # s, median per tick
 SMOKE_DURATION = 3.0
 
 
@@ -183,6 +197,46 @@ def path_rows(*, smoke: bool = False, executor=None) -> list[dict]:
         + refused
 
 
+def issue_rows(*, smoke: bool = False, executor=None) -> list[dict]:
+    """Issue 19's targets: each ``ISSUE_FLIGHTS`` path with defaults only."""
+    flights = SMOKE_ISSUE_FLIGHTS if smoke else ISSUE_FLIGHTS
+    jobs, refused = [], []
+    for shape, v, a in flights:
+        scenario = Scenario(path=PathSpec(shape=shape, v_max=v, a_max=a),
+                            duration=SMOKE_DURATION if smoke else None)
+        try:
+            check_scenario(scenario)
+        except ValueError as e:
+            refused.append({"part": "issue", "path": shape, "v_max": v, "a_max": a, "verdict": "refused",
+                            "message": str(e), "tracking_rmse": math.nan, "solve_time_median": math.nan})
+            continue
+        jobs.append(((shape, v, a), scenario))
+    results = run_many([s for _, s in jobs], executor=executor, label="defaults study: issue targets")
+    rows = []
+    for ((shape, v, a), _), r in zip(jobs, results):
+        m = r.metrics
+        rows.append(_row(r, part="issue", path=shape, v_max=v, a_max=a)
+                    | {"peak_speed": m.get("reference_peak_speed", math.nan),
+                       "peak_acceleration": m.get("reference_peak_acceleration", math.nan)})
+    return rows + refused
+
+
+def _issue_lines(rows: list[dict]) -> list[str]:
+    lines = ["issue 19's targets, defaults only (time-aligned tracking RMSE from 2 s to the reference's end, "
+             f"target ≤ {100 * ISSUE_RMSE_TARGET:g} cm; median solve per tick, target ≤ "
+             f"{1e3 * ISSUE_SOLVE_TARGET:g} ms):"]
+    for r in rows:
+        head = f"  {r['path']} v_max {r['v_max']:g} a_max {r['a_max']:g}: "
+        if r["verdict"] == "refused":
+            lines.append(head + f"refused by the feasibility check ({r['message'][:160]})")
+            continue
+        met = r["tracking_rmse"] <= ISSUE_RMSE_TARGET and r["solve_time_median"] <= ISSUE_SOLVE_TARGET
+        lines.append(head + f"{100 * r['tracking_rmse']:.3g} cm RMSE, max {100 * r['tracking_max_error']:.3g} cm, "
+                     f"peak speed {r['peak_speed']:.2f} m/s, median solve {1e3 * r['solve_time_median']:.2f} ms, "
+                     f"verdict {r['verdict']}: {'met' if met else 'MISSED'}")
+    return lines
+
+
 def summary(rows: list[dict]) -> list[str]:
     """One line per candidate (fixed targets: mean final_rms per condition, cm) or ablation
     (paths: tracking RMSE per path and condition, cm)."""
@@ -216,13 +270,16 @@ def summary(rows: list[dict]) -> list[str]:
                              + ("" if r["verdict"] == "ok" else f" ({r['verdict']})"))
             median = 1e3 * np.nanmedian([r["solve_time_median"] for r in path if r["ablation"] == a])
             lines.append("  " + " | ".join([a] + cells + [f"{median:.2f} ms"]))
+    issue = [r for r in rows if r["part"] == "issue"]
+    if issue:
+        lines += _issue_lines(issue)
     return lines
 
 
 def main(argv=None) -> int:
     p = argparse.ArgumentParser(description=__doc__.strip().splitlines()[0])
     p.add_argument("--smoke", action="store_true", help="a tiny configuration, seconds")
-    p.add_argument("--part", choices=("target", "path"), help="one part only (default: both)")
+    p.add_argument("--part", choices=("target", "path", "issue"), help="one part only (default: both)")
     p.add_argument("--out", help="write the rows as JSON here")
     p.add_argument("--workers", type=int, default=None, help="worker processes (default: the CPU count)")
     a = p.parse_args(argv)
@@ -233,6 +290,8 @@ def main(argv=None) -> int:
             rows += target_rows(smoke=a.smoke, executor=executor)
         if a.part in (None, "path"):
             rows += path_rows(smoke=a.smoke, executor=executor)
+        if a.part in (None, "issue"):
+            rows += issue_rows(smoke=a.smoke, executor=executor)
     finally:
         executor.shutdown()
     print("\n".join(summary(rows)))
