@@ -13,7 +13,8 @@ the reference. Two disturbances, each alone:
   the thrust offset δT̂, the truth −Δm·g (the thrust the model is short of in hover).
 
 Time to estimate: from the onset until the estimate stays within 10 % of the truth for the
-rest of the flight (``None`` if it is not within 10 % at the end). Gains: the paper's L = 0.1,
+rest of the flight (``None`` if it is not within 10 % at the end), and until it first comes
+within 10 % (with state noise a fast gain gets there early and leaves again). Gains: the paper's L = 0.1,
 L = 0.5, and the Kalman gain of ``design_observer_gain`` with ``EstimatorSpec()``'s
 defaults and the sensor's own noise as ``measurement_std``; each without state noise and with
 ``NOISE`` (seeded). The estimate's standard deviation over the flight's last 3 s (the error
@@ -184,6 +185,16 @@ def time_to_estimate(flight: Flight, tolerance: float = TOLERANCE) -> float | No
     return float(t[outside[-1] + 1] - flight.onset)
 
 
+def time_to_first_reach(flight: Flight, tolerance: float = TOLERANCE) -> float | None:
+    """From the onset until the estimate first comes within ``tolerance``·|truth| of the
+    truth, s (with state noise it may leave again: ``time_to_estimate`` waits for good); None
+    if it never does."""
+    after = flight.t >= flight.onset - 1e-9
+    t, err = flight.t[after], np.abs(flight.estimate[after] - flight.truth)
+    inside = np.flatnonzero(err <= tolerance * abs(flight.truth))
+    return None if inside.size == 0 else float(t[inside[0]] - flight.onset)
+
+
 def tail_spread(flight: Flight, tail: float = TAIL) -> float:
     """The estimate's RMS error about the truth over the last ``tail`` seconds, in N."""
     late = flight.t >= flight.t[-1] - tail
@@ -208,7 +219,8 @@ def _row(disturbance, noise, name, gain, flight) -> dict:
     after = flight.t >= flight.onset - 1e-9
     return {"disturbance": disturbance, "state_noise_std": list(noise), "gain": name,
             "gain_diagonal": np.diag(gain).tolist(), "truth": flight.truth,
-            "time_to_10_percent": time_to_estimate(flight), "tail_rms_error": tail_spread(flight),
+            "time_to_10_percent": time_to_estimate(flight), "first_within_10_percent": time_to_first_reach(flight),
+            "tail_rms_error": tail_spread(flight),
             "estimate_rms_error": estimate_rms_error(flight),
             "position_rmse": float(np.sqrt(np.mean(flight.position_error[after] ** 2))),
             "thrust_jitter": thrust_jitter(flight)}
@@ -260,14 +272,18 @@ def sweep(*, rates=SWEEP_RATES, noise_scales=SWEEP_NOISE_SCALES, seeds=(0, 1, 2)
 
 def table(rows: list[dict]) -> str:
     """The rows as a Markdown table."""
-    lines = ["| disturbance | state noise | gain | L (diagonal) | time to within 10 % | estimate RMS error, "
-             f"last {TAIL:g} s | relative RMS error after onset | position RMSE | thrust jitter (std of u1, "
-             f"last {TAIL:g} s) |", "|---|---|---|---|---|---|---|---|---|"]
+    lines = ["| disturbance | state noise | gain | L (diagonal) | first within 10 % | within 10 % for good | "
+             f"estimate RMS error, last {TAIL:g} s | relative RMS error after onset | position RMSE | thrust jitter "
+             f"(std of u1, last {TAIL:g} s) |", "|---|---|---|---|---|---|---|---|---|---|"]
+
+    def seconds(time):
+        return "never" if time is None else f"{time:.1f} s"
+
     for r in rows:
-        time = r["time_to_10_percent"]
         noise = "none" if not any(r["state_noise_std"]) else str(tuple(r["state_noise_std"]))
         lines.append(f"| {r['disturbance']} | {noise} | {r['gain']} | {np.round(r['gain_diagonal'], 3).tolist()} | "
-                     f"{'never' if time is None else f'{time:.1f} s'} | {r['tail_rms_error']:.3f} N | "
+                     f"{seconds(r['first_within_10_percent'])} | {seconds(r['time_to_10_percent'])} | "
+                     f"{r['tail_rms_error']:.3f} N | "
                      f"{r['estimate_rms_error']:.3f} | {100 * r['position_rmse']:.2f} cm | "
                      f"{r['thrust_jitter']:.3f} N |")
     return "\n".join(lines)

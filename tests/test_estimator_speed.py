@@ -24,6 +24,14 @@ def test_time_to_within_ten_percent_of_a_geometric_approach():
     assert study.time_to_estimate(late) == pytest.approx(1.2)
 
 
+def test_first_within_ten_percent_is_the_first_entry_even_if_it_leaves_again():
+    estimate = np.ones(40)
+    estimate[:5] = 0.0
+    estimate[30] = 1.2
+    assert study.time_to_first_reach(synthetic(estimate)) == pytest.approx(0.5)
+    assert study.time_to_first_reach(synthetic(np.linspace(0.0, 0.85, 40))) is None
+
+
 def test_an_excursion_after_settling_counts_and_never_settling_is_none():
     estimate = np.ones(40)
     estimate[:5] = 0.0
@@ -59,7 +67,7 @@ def smoke(tmp_path_factory):
 def test_smoke_run_writes_every_row(smoke, capsys):
     assert len(smoke) == len(study.DISTURBANCES) * 2 * len(study.GAINS)
     keys = {"disturbance", "state_noise_std", "gain", "gain_diagonal", "truth", "time_to_10_percent",
-            "tail_rms_error", "estimate_rms_error", "position_rmse", "thrust_jitter"}
+            "first_within_10_percent", "tail_rms_error", "estimate_rms_error", "position_rmse", "thrust_jitter"}
     assert all(set(row) == keys for row in smoke)
     mass = next(r for r in smoke if r["disturbance"] == "mass")
     assert mass["truth"] == pytest.approx(-0.1 * 0.65 * 9.80665)
