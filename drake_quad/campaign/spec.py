@@ -47,6 +47,7 @@ file is relative to the campaign file's folder, under ``base`` and under ``vary`
 
 from __future__ import annotations
 
+import dataclasses
 import difflib
 import hashlib
 import json
@@ -523,7 +524,13 @@ def _check_vary(v: Vary, base: Scenario, where: str) -> None:
 
 
 def apply_values(base: Scenario, values: dict) -> Scenario:
-    """``base`` with the dotted fields of ``values`` replaced (validated once, bottom-up)."""
+    """``base`` with the dotted fields of ``values`` replaced (validated once, bottom-up).
+    A ``controller.mpc.*`` field varied on a base that leaves ``controller.mpc`` out goes onto
+    the task's default MpcConfig (``presets.default_mpc``), as the keys left out of a YAML
+    ``controller.mpc`` do."""
+    if base.controller.mpc is None and any(key.startswith("controller.mpc.") for key in values):
+        from drake_quad.simulation.presets import default_mpc
+        base = base.replace(controller=dataclasses.replace(base.controller, mpc=default_mpc(base)))
     nested: dict = {}
     for key, value in values.items():
         node = nested
