@@ -116,18 +116,19 @@ def test_the_controller_nests_mpc_config_and_sets_its_per_stage_fields():
 
 def test_unset_fields_stay_unset_until_resolved():
     s = Scenario(path=dq.PathSpec(shape="helix"))
-    assert presets.unset_fields(s) == list(presets.RESOLVED_FIELDS)
+    designed = [f for f in presets.RESOLVED_FIELDS if f != "observer_gain"]  # the force model's designed gain
+    assert presets.unset_fields(s) == designed
     assert s.discretization is None and s.controller.tracking is None and s.path.profile is None
     r = s.resolved()
     assert presets.unset_fields(r) == [] and r.resolved() is r
-    for dotted, value in presets.DEFAULTS.items():
+    for dotted, value in presets.defaults(s).items():
         obj = r
         for name in dotted.split("."):
             obj = getattr(obj, name)
-        assert obj == value, dotted
+        assert obj.terminal == value.terminal if dotted == "controller.mpc" else obj == value, dotted
     # A field given explicitly, even with the default's value, is never replaced; replace() keeps the rest unset.
     given = s.replace(discretization="euler")
-    assert presets.unset_fields(given) == [f for f in presets.RESOLVED_FIELDS if f != "discretization"]
+    assert presets.unset_fields(given) == [f for f in designed if f != "discretization"]
     assert Scenario.loads("discretization: euler\n").discretization == "euler"
     assert Scenario.loads("observer_gain: null\n").observer_gain is None
     # A target has no path: path.profile is not a field to resolve there.
@@ -137,16 +138,15 @@ def test_unset_fields_stay_unset_until_resolved():
 def test_a_flight_flies_and_records_the_resolved_scenario():
     s = Scenario(duration=0.3, controller=dq.ControllerSpec(mpc=dq.MpcConfig(horizon=3, terminal="cost")))
     r = dq.simulate(s)
-    assert r.scenario == s.resolved() and r.scenario.disturbance.model == "output"
+    assert r.scenario == s.resolved() and r.scenario.disturbance.model == "input"  # a target's default
     assert build_closed_loop(s, loggers=False).scenario == s.resolved()
 
 
 def test_a_default_chosen_by_the_resolution_reaches_the_flight(monkeypatch):
     # What a preset does (issue 19): change what an unset field becomes, never what is given.
-    monkeypatch.setitem(presets.DEFAULTS, "observer_gain", 0.5)
-    monkeypatch.setitem(presets.DEFAULTS, "disturbance.model", "none")
+    monkeypatch.setitem(presets.TARGET_DEFAULTS, "disturbance.model", "none")
     s = Scenario(duration=0.3, controller=dq.ControllerSpec(mpc=dq.MpcConfig(horizon=3, terminal="cost")))
-    assert s.resolved().observer_gain == 0.5
+    assert s.resolved().disturbance.model == "none" and s.resolved().estimator is None
     assert build_closed_loop(s, loggers=False).observer is None  # model "none": no observer
     assert Scenario(observer_gain=0.2).resolved().observer_gain == 0.2
 
