@@ -42,7 +42,7 @@ def test_along_the_reference_a_figure_eight_is_tracked_far_closer_than_with_the_
     bound = 1e-3
     base = Scenario(path=FIG8, discretization="zoh", controller=ALONG, disturbance=DisturbanceSpec(model="none"))
     along = tracking_rmse_after(simulate(base, log_plan=False))
-    hover_controller = ControllerSpec(tracking="feedforward", mpc=MpcConfig(horizon=10, terminal="cost"))
+    hover_controller = ControllerSpec(tracking="feedforward", model="hover", mpc=MpcConfig(horizon=10, terminal="cost"))
     hover = tracking_rmse_after(simulate(base.replace(controller=hover_controller), log_plan=False))
     assert along < bound and along < 0.6 * hover, (along, hover)
 
@@ -74,7 +74,7 @@ def test_the_observer_predicts_with_the_stage_model_it_is_given():
 @pytest.mark.parametrize("text,needle", [
     ("controller: {model: exact}", "controller.model: must be one of 'hover', 'along_reference'"),
     ("controller: {model: along_reference}", "controller.model: 'along_reference' needs kind 'mpc' and tracking"),
-    ("controller: {model: along_reference, tracking: feedforward}",
+    ("controller: {model: along_reference, tracking: feedforward, mpc: {terminal: cost+set}}",
      "controller.model: 'along_reference' cannot use terminal 'cost+set'"),
     ("controller: {model: along_reference, tracking: feedforward, kind: lqr, mpc: {terminal: cost}}",
      "needs kind 'mpc'"),
@@ -126,7 +126,8 @@ def test_a_mass_error_on_a_fast_circle_needs_the_thrust_offset():
                     path=PathSpec(shape="circle", profile="min_snap", v_max=5.0, a_max=10.0),
                     controller=ControllerSpec(tracking="feedforward", model="along_reference", max_tilt=0.8,
                                               mpc=MpcConfig(horizon=10, terminal="cost")),
-                    disturbance=DisturbanceSpec(model="input"), plant_errors=PlantErrors(mass_scale=1.1))
+                    disturbance=DisturbanceSpec(model="input", thrust_offset=False),
+                    plant_errors=PlantErrors(mass_scale=1.1))
     force_only = tracking_rmse_after(simulate(base, log_plan=False), 4.0)
     with_thrust = tracking_rmse_after(simulate(base.replace(disturbance=DisturbanceSpec(
         model="input", thrust_offset=True)), log_plan=False), 4.0)
@@ -134,7 +135,7 @@ def test_a_mass_error_on_a_fast_circle_needs_the_thrust_offset():
 
 
 @pytest.mark.parametrize("text,needle", [
-    ("disturbance: {thrust_offset: true}", "disturbance.thrust_offset: needs model 'input'"),
+    ("disturbance: {thrust_offset: true, model: output}", "disturbance.thrust_offset: needs model 'input'"),
     ("disturbance: {thrust_offset: true, model: input}", "disturbance.thrust_offset: needs controller.tracking"),
     ("disturbance: {thrust_offset: 1, model: input}", "disturbance.thrust_offset: expected true or false"),
 ])
