@@ -101,7 +101,7 @@ def test_help_explains_every_flag_with_units_and_defaults():
 def test_diagrams_command_writes_dot_files(tmp_path):
     assert main(["diagrams", "--out", str(tmp_path)]) == 0
     dots = sorted(p.name for p in tmp_path.glob("*.dot"))
-    assert "offset_free_mpc.dot" in dots and len(dots) == 6
+    assert "offset_free_mpc.dot" in dots and len(dots) == 7  # block_diagrams.STANDARD_LOOPS
     text = (tmp_path / "offset_free_mpc.dot").read_text()
     for block in ("plant", "controller", "target_selection", "observer", "sensor"):
         assert block in text
@@ -119,7 +119,7 @@ def test_diagrams_say_when_and_why_the_svgs_are_skipped(tmp_path, capsys, monkey
     err = capsys.readouterr().err.strip()
     assert err == ("drake-quad diagrams: SVGs skipped: Graphviz's 'dot' program is not on the PATH; only the .dot "
                    "files were written (install Graphviz, e.g. apt-get install graphviz, to draw them)")
-    assert len(list((tmp_path / "without").glob("*.dot"))) == 6 and not list((tmp_path / "without").glob("*.svg"))
+    assert len(list((tmp_path / "without").glob("*.dot"))) == 7 and not list((tmp_path / "without").glob("*.svg"))
     fake = tmp_path / "bin"
     fake.mkdir()
     (fake / "dot").write_text("#!/bin/sh\necho 'Error: syntax error in line 1' >&2\nexit 1\n")

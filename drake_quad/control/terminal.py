@@ -71,7 +71,31 @@ def lqr(model: LinearModel, Q=None, R=None) -> Lqr:
     P = DiscreteAlgebraicRiccatiEquation(A, B, Q, R)
     P = 0.5 * (P + P.T)
     K = -np.linalg.solve(R + B.T @ P @ B, B.T @ P @ A)
+    # Drake checks detectability with a tolerance that the exact ZOH model's round-off can pass
+    # (Q = 0 on the position): the "solution" then leaves a mode on the unit circle. A stabilizing
+    # solution has ρ(A + BK) < 1 by definition; which weight is to blame is the PBH test's answer.
+    radius = float(np.max(np.abs(np.linalg.eigvals(A + B @ K))))
+    if not radius < 1.0 - 1e-9:
+        if not _detectable(A, Q):
+            raise ValueError("Q: leaves the Riccati equation (DARE) of the LQR without a solution: (A, Q) is not "
+                             "detectable; give every state a positive weight, at least the position's")
+        raise ValueError(f"the Riccati equation (DARE) has no stabilizing solution (ρ(A + BK) = {radius:.6g})")
     return Lqr(P=P, K=K, A_K=A + B @ K)
+
+
+def _detectable(A: np.ndarray, Q: np.ndarray, *, tol: float = 1e-6) -> bool:
+    """PBH: every mode of A with |λ| ≥ 1 is seen by Q, rank [A − λI; Q^½] = n (to ``tol``
+    relative; numerical eigenvalues of a Jordan block are off by √eps, far inside it)."""
+    w, V = np.linalg.eigh(0.5 * (Q + Q.T))
+    root = (V * np.sqrt(np.clip(w, 0.0, None))) @ V.T
+    scale = max(1.0, float(np.linalg.norm(A, 2)), float(np.linalg.norm(root, 2)))
+    n = A.shape[0]
+    for lam in np.linalg.eigvals(A):
+        if abs(lam) >= 1.0 - 1e-9:
+            sigma = np.linalg.svd(np.vstack([A - lam * np.eye(n), root]), compute_uv=False)
+            if sigma[-1] < tol * scale:
+                return False
+    return True
 
 
 @dataclass(frozen=True, eq=False)
