@@ -77,3 +77,28 @@ def test_bad_arguments():
         check_reference(ref, MODEL.params, **{**LIMITS, "max_tilt": -1.0})
     with pytest.raises(ValueError, match="^u_upper"):
         check_reference(ref, MODEL.params, **{**LIMITS, "u_upper": [1.0, 2.0]})
+
+
+def test_a_reference_whose_body_rates_have_no_input_is_refused_with_its_first_violation():
+    """The helix at 5 m/s, a_max 8: some samples' body rates have no rotor input (the flat map's
+    gyroscopic fixed point diverges there); that was a bare ValueError from the flat map, which
+    ended `drake-quad reproduce` in the tracking study. It is a refusal like any other now."""
+    from drake_quad.model.params import QuadrotorParams
+    from drake_quad.reference.feasibility import _converging, _samples
+    from drake_quad.reference.flatness import flat_state_input
+    from drake_quad.simulation.flight_setup import build_trajectory, check_scenario
+    from drake_quad.simulation.scenario import ControllerSpec, PathSpec, Scenario
+    s = Scenario(path=PathSpec(shape="helix", profile="min_snap", v_max=5.0, a_max=8.0),
+                 controller=ControllerSpec(tracking="feedforward", max_tilt=0.8))
+    with pytest.raises(ValueError, match=r"^path: the reference needs .*it passes with path\.a_max ≤"):
+        check_scenario(s)
+    # The samples kept are exactly those whose fixed point converges: all of them fail together.
+    samples, params = _samples(build_trajectory(s.resolved())), QuadrotorParams()
+    with pytest.raises(ValueError, match="gyroscopic fixed point"):
+        flat_state_input(samples.position, samples.yaw, params)
+    ok = _converging(samples.position, samples.yaw, params)
+    assert 0 < np.count_nonzero(~ok) < ok.size
+    flat_state_input(samples.position[:, ok], samples.yaw[:, ok], params)
+    for k in np.flatnonzero(~ok)[:3]:
+        with pytest.raises(ValueError, match="gyroscopic fixed point"):
+            flat_state_input(samples.position[:, k:k + 1], samples.yaw[:, k:k + 1], params)

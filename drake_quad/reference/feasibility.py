@@ -135,7 +135,9 @@ def _samples(trajectory: ReferenceTrajectory) -> _Samples:
 
 def _evaluate(samples: _Samples, params, scale: float = 1.0):
     """(times, flat reference, (time, p̈_z) of the first sample whose thrust cannot point
-    upwards, or None): the flat map is evaluated on the samples where it is defined."""
+    upwards, or None, the time of the first sample whose body rates have no input (the
+    gyroscopic fixed point does not converge), or None): the flat map is evaluated on the
+    samples where it is defined."""
     t, pos, yaw = samples.flown(scale)
     upward = pos[2][:, 2] + params.gravity > 0.0
     fall = None
@@ -143,16 +145,46 @@ def _evaluate(samples: _Samples, params, scale: float = 1.0):
         k = int(np.argmin(upward))
         fall = (float(t[k]), float(pos[2][k, 2]))
         t, pos, yaw = t[upward], pos[:, upward], yaw[:, upward]
-    ref = flat_state_input(pos, yaw, params) if len(t) else None
-    return t, ref, fall
+    spin = None
+    try:
+        ref = flat_state_input(pos, yaw, params) if len(t) else None
+    except ValueError:  # the fixed point is per sample: keep the samples where it converges
+        converges = _converging(pos, yaw, params)
+        spin = float(t[int(np.argmin(converges))])
+        t, pos, yaw = t[converges], pos[:, converges], yaw[:, converges]
+        ref = flat_state_input(pos, yaw, params) if len(t) else None
+    return t, ref, fall, spin
+
+
+def _converging(pos, yaw, params) -> np.ndarray:
+    """(T,) bool: the samples whose flat input exists, found by halving the failing ranges
+    (only on a refusal; each sample's iteration does not depend on the others)."""
+    ok = np.ones(pos.shape[1], dtype=bool)
+    ranges = [(0, pos.shape[1])]
+    while ranges:
+        a, b = ranges.pop()
+        try:
+            flat_state_input(pos[:, a:b], yaw[:, a:b], params)
+        except ValueError:
+            if b - a == 1:
+                ok[a] = False
+            else:
+                ranges += [(a, (a + b) // 2), ((a + b) // 2, b)]
+    return ok
+
+
+_SPIN_MESSAGE = ("body rates at t = {:.2f} s beyond any real flight (no rotor input gives them: the gyroscopic fixed "
+                 "point u ↔ ω_r does not converge)")
 
 
 def reference_extremes(trajectory: ReferenceTrajectory, params: QuadrotorParams | None = None) -> ReferenceExtremes:
     """The reference's largest tilt, inputs and rotor speeds (no limits applied)."""
     params = QuadrotorParams() if params is None else params
-    t, ref, fall = _evaluate(_samples(trajectory), params)
+    t, ref, fall, spin = _evaluate(_samples(trajectory), params)
     if fall is not None:
         raise ReferenceInfeasibleError(_fall_message(fall, params))
+    if spin is not None:
+        raise ReferenceInfeasibleError("the reference needs " + _SPIN_MESSAGE.format(spin))
     return _extremes(t, ref)
 
 
@@ -182,11 +214,13 @@ def _violations(samples: _Samples, limits: _Limits, scale: float = 1.0):
     """([(time, message)] of every limit the reference flown ``scale``× as fast breaks, the
     first sample of each kind; times, flat reference)."""
     params, max_tilt, lower, upper = limits.params, limits.max_tilt, limits.lower, limits.upper
-    t, ref, fall = _evaluate(samples, params, scale)
+    t, ref, fall, spin = _evaluate(samples, params, scale)
     w2_max = params.max_rotor_speed**2
     violations = []  # (time, message)
     if fall is not None:
         violations.append((fall[0], _fall_message(fall, params)))
+    if spin is not None:
+        violations.append((spin, _SPIN_MESSAGE.format(spin)))
     if ref is None:
         return violations, t, ref
     for col, name in ((ROLL, "roll φ"), (PITCH, "pitch θ")):
