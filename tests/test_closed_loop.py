@@ -40,7 +40,7 @@ def algorithm_1(scenario: Scenario, noise: np.ndarray) -> dict:
 
 @pytest.mark.parametrize("terminal,noise_std", [("cost+set", 0.01), ("cost", 0.0)])
 def test_one_tick_of_the_diagram_is_one_pass_of_algorithm_1(terminal, noise_std):
-    scenario = Scenario(plant="linear", duration=6.0,
+    scenario = Scenario(preset="paper", plant="linear", duration=6.0,  # Algorithm 1: the paper's loop
                         controller=ControllerSpec(mpc=MpcConfig(horizon=8, terminal=terminal, beta=4.0)),
                         disturbance=PAPER_DISTURBANCE, noise_std=noise_std, seed=3)
     result = simulate(scenario)

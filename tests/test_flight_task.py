@@ -29,7 +29,7 @@ def test_the_default_task_is_the_default_scenarios():
     (Scenario(controller=ControllerSpec(mpc=MpcConfig(fault_injection_period=7))), "injected solver faults"),
 ])
 def test_each_departure_from_the_nominal_flight_is_named(scenario, departure):
-    task = flight_task(scenario.to_dict())
+    task = flight_task(scenario.resolved().to_dict())  # a result file holds the resolved scenario
     assert task.departures == (departure,) and not task.nominal
     assert flight_task(scenario) == task  # a Scenario itself is read through its dict
 
@@ -46,7 +46,7 @@ def test_the_task_reads_the_path_the_disturbance_model_and_the_terminal_set():
 @pytest.fixture(scope="module")
 def offset_flight():
     """A flight whose scenario changes the verdict: the offset moves the goal to y_ref − d."""
-    return simulate(Scenario(duration=6.0, disturbance=DisturbanceSpec(output_offset=(0.0, 0.5, 0.0)),
+    return simulate(Scenario(preset="paper", duration=6.0, disturbance=DisturbanceSpec(output_offset=(0.0, 0.5, 0.0)),
                              controller=ControllerSpec(mpc=MpcConfig(horizon=5, terminal="cost"))))
 
 
@@ -69,7 +69,8 @@ def test_the_lyapunov_check_is_skipped_off_the_nominal_flight_saying_why(offset_
     assert check is None and why == "not a nominal flight (a measurement offset)"
     check, why = lyapunov_check(offset_flight, FlightTask(follows_path=True))
     assert check is None and why == "the target moves (a path)"
-    nominal = simulate(Scenario(duration=4.0, controller=ControllerSpec(mpc=MpcConfig(horizon=5, terminal="cost"))))
+    nominal = simulate(Scenario(preset="paper", duration=4.0,  # the output observer: the target settles
+                                controller=ControllerSpec(mpc=MpcConfig(horizon=5, terminal="cost"))))
     check, why = lyapunov_check(nominal, flight_task(nominal.scenario))
     assert why == "" and check["checked"] > 0 and np.isfinite(check["min_decrease_ratio"])
     assert check == nominal.metrics["lyapunov"]
