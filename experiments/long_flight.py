@@ -239,7 +239,9 @@ def fly_laps(
     with tempfile.TemporaryDirectory(prefix="long_flight.") as folder:
         path_file = Path(folder) / "laps.npy"
         np.save(path_file, repeated_waypoints(lap, num_laps))
-        scenario = Scenario(plant=plant, dt=dt, duration=num_laps * lap.ticks * dt, controller=controller,
+        # the paper's loop (preset): the laps of the hover-target flight repeat exactly
+        scenario = Scenario(preset="paper", plant=plant, dt=dt, duration=num_laps * lap.ticks * dt,
+                            controller=controller,
                             path=PathSpec(shape="file", file=str(path_file), profile="bang_bang", v_max=v_max,
                                           a_max=a_max, subsample=1))
         loop = build_closed_loop(scenario, log_plan=log_plan)

@@ -29,7 +29,7 @@ def test_fly_adds_the_path_metrics_for_a_path(tmp_path):
                                 controller=dq.ControllerSpec(mpc=dq.MpcConfig(horizon=3, terminal="cost"))),
                     tmp_path / "p", replay=False, plots=False)
     assert "contour_rmse" in record.result.metrics
-    assert record.summary_lines()[-1].split()[:3] == ["contour", "RMSE", "/"]
+    assert any(line.split()[:3] == ["contour", "RMSE", "/"] for line in record.summary_lines())
 
 
 def test_fly_refuses_a_bad_scenario_before_it_touches_the_folder(tmp_path):

@@ -193,7 +193,9 @@ def _tilted_start(plant_kind: str) -> tuple:
 @pytest.mark.parametrize("terminal,fallback", [("cost", "shift_then_lqr"), ("cost+set", "shift_then_lqr"),
                                                ("cost", "lqr")])
 def test_a_start_outside_the_feasible_set_is_infeasible_then_recovers(plant, terminal, fallback):
-    scenario = Scenario(plant=plant, initial_state=_tilted_start(plant), target=TARGET, duration=12.0,
+    # the paper's loop: Euler's model gives φ_1 = φ_0 + dt·p_0 whatever the input
+    scenario = Scenario(preset="paper", plant=plant, initial_state=_tilted_start(plant), target=TARGET,
+                        duration=12.0,
                         controller=ControllerSpec(mpc=MpcConfig(horizon=5, terminal=terminal, fallback=fallback)))
     result = simulate(scenario)
     assert result.status[0] == MpcStatus.INFEASIBLE and result.fallback[0] == Fallback.CLIPPED_LQR
@@ -209,7 +211,7 @@ def test_a_start_outside_the_feasible_set_is_infeasible_then_recovers(plant, ter
 
 @pytest.mark.parametrize("terminal", ["cost", "cost+set"])
 def test_a_start_outside_the_feasible_set_in_strict_mode_is_a_clear_error(terminal):
-    scenario = Scenario(initial_state=_tilted_start("nonlinear"), target=TARGET, duration=5.0,
+    scenario = Scenario(preset="paper", initial_state=_tilted_start("nonlinear"), target=TARGET, duration=5.0,
                         controller=ControllerSpec(mpc=MpcConfig(horizon=5, terminal=terminal, fallback="strict")))
     with pytest.raises(MpcInfeasibleError, match=r"roll φ of the first predicted step is 0\.5, outside "
                                                  r"\[-0\.3491, 0\.3491\] whatever the input"):

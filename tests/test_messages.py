@@ -123,7 +123,7 @@ def test_fly_help_states_each_default_once(capsys):
         main(["fly", "--help"])
     text = capsys.readouterr().out
     assert "(default: None)" not in text and "(default: False)" not in text
-    assert text.count("default bang_bang") == 1
+    assert text.count("default min_snap") == 1
 
 
 def test_diagrams_with_a_negative_depth_is_a_clear_error():
