@@ -287,6 +287,14 @@ def vector(n, optional=False):
     return _without_none(s) if optional else s
 
 
+def nonnegative_vector(n):
+    """Not n finite numbers ≥ 0: ``vector(n)``'s, or one entry negative."""
+    negative = st.tuples(st.lists(_floats(0, 5), min_size=n, max_size=n), st.integers(0, n - 1),
+                         st.floats(max_value=-1e-300, min_value=-10)).map(
+        lambda t: [*t[0][:t[1]], t[2], *t[0][t[1] + 1:]])
+    return st.one_of(vector(n), negative)
+
+
 def real(optional=False):
     """Not a finite real number."""
     s = st.one_of(GARBAGE, NON_FINITE)
@@ -366,7 +374,8 @@ INVALID = {
         "subsample": integer(1).filter(lambda x: x is not None), "hold_start": nonnegative(),
         "yaw": real(),
     },
-    PlantErrors: {"mass_scale": positive(), "inertia_scale": positive()},
+    PlantErrors: {"mass_scale": positive(), "inertia_scale": positive(), "rotor_drag": nonnegative_vector(3),
+                  "motor_time_constant": nonnegative(), "input_delay": nonnegative()},
     Scenario: {
         "plant": choice(PLANTS), "dt": positive(),
         "duration": st.one_of(positive(optional=True), st.floats(min_value=1e-6, max_value=0.0999)),
@@ -377,6 +386,8 @@ INVALID = {
         "observer_gain": st.one_of(_without_none(GARBAGE), NON_FINITE, st.floats(min_value=2.0, allow_nan=False),
                                    st.floats(max_value=0.0, allow_nan=False)),
         "seed": integer(0), "saturate_rotors": boolean(), "simulator_config": simulator_configs(),
+        "preset": choice(("paper",), optional=True), "state_noise_std": nonnegative_vector(4),
+        "estimator": NOT_A_SPEC.filter(lambda value: value != {}),  # {} is EstimatorSpec()
     },
 }
 # Not covered above: PathSpec.file, of which only emptiness is checked (REGRESSIONS).
@@ -541,9 +552,9 @@ def test_huge_seeds_stay_distinct():
 
 
 def test_a_thrust_offset_without_the_force_model_names_the_field():
-    # DisturbanceSpec(thrust_offset=True) alone is valid (its model is not given yet); the
-    # scenario resolves the model to the default "output" and refuses the combination.
+    # DisturbanceSpec(thrust_offset=True) alone is valid (its model is not given yet); under the
+    # paper's preset the scenario resolves the model to "output" and refuses the combination.
     with pytest.raises(ValueError, match=r"^disturbance\.thrust_offset: needs model 'input'"):
-        Scenario(disturbance=DisturbanceSpec(thrust_offset=True))
+        Scenario(preset="paper", disturbance=DisturbanceSpec(thrust_offset=True))
     with pytest.raises(ValueError, match=r"^thrust_offset: needs model 'input'"):
         DisturbanceSpec(thrust_offset=True, model="output")
