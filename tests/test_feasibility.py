@@ -102,3 +102,5 @@ def test_a_reference_whose_body_rates_have_no_input_is_refused_with_its_first_vi
     for k in np.flatnonzero(~ok)[:3]:
         with pytest.raises(ValueError, match="gyroscopic fixed point"):
             flat_state_input(samples.position[:, k:k + 1], samples.yaw[:, k:k + 1], params)
+    # The extremes (no limits) are those of the samples that have an input.
+    assert 0.7 < reference_extremes(build_trajectory(s.resolved()), params).max_tilt < math.pi / 2

@@ -178,13 +178,13 @@ _SPIN_MESSAGE = ("body rates at t = {:.2f} s beyond any real flight (no rotor in
 
 
 def reference_extremes(trajectory: ReferenceTrajectory, params: QuadrotorParams | None = None) -> ReferenceExtremes:
-    """The reference's largest tilt, inputs and rotor speeds (no limits applied)."""
+    """The reference's largest tilt, inputs and rotor speeds (no limits applied), over the
+    samples where the flat map has an input (``check_reference`` names the first where it has
+    none); a thrust that cannot point upwards is a ReferenceInfeasibleError."""
     params = QuadrotorParams() if params is None else params
-    t, ref, fall, spin = _evaluate(_samples(trajectory), params)
+    t, ref, fall, _ = _evaluate(_samples(trajectory), params)
     if fall is not None:
         raise ReferenceInfeasibleError(_fall_message(fall, params))
-    if spin is not None:
-        raise ReferenceInfeasibleError("the reference needs " + _SPIN_MESSAGE.format(spin))
     return _extremes(t, ref)
 
 
