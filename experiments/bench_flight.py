@@ -76,10 +76,10 @@ def scenario(name: str, *, smoke: bool = False):
 
     duration = SMOKE_DURATION[name] if smoke else None
     if name == "fixed_target":
-        return Scenario(duration=duration or 10.0, noise_std=0.01, seed=0,
+        return Scenario(preset="paper", duration=duration or 10.0, noise_std=0.01, seed=0,
                         controller=ControllerSpec(mpc=MpcConfig(horizon=10, terminal="cost", beta=4.0)))
     if name == "lissajous":
-        return Scenario(duration=duration, path=PathSpec(shape="lissajous", profile="bang_bang"),
+        return Scenario(preset="paper", duration=duration, path=PathSpec(shape="lissajous", profile="bang_bang"),
                         controller=ControllerSpec(mpc=MpcConfig(horizon=5, terminal="cost", beta=4.0)))
     if name == "min_snap_along":
         path = PathSpec(shape="figure_eight", profile="min_snap", v_max=1.0, a_max=1.0)
@@ -147,7 +147,7 @@ class BareLoop:
         self.noise = CounterGaussian(3) if sc.noise_std > 0 else None
         self.seed = sc.seed
         self.observer = sc.disturbance.model == "output"
-        self.L = sc.observer_gain * np.eye(3)
+        self.L = (sc.observer_gain or 0.0) * np.eye(3)  # None with disturbance model "none": no observer
         self.C = np.asarray(model.C, float)
         self.x0 = np.asarray(loop.initial_state, float)
         A, B = np.asarray(model.A, float), np.asarray(model.B, float)

@@ -109,7 +109,7 @@ def test_extreme_path_limits_are_messages_not_crashes():
         build_closed_loop(Scenario(path=PathSpec(shape="zigzag", v_max=1e-20)))
     with pytest.raises(ValueError,
                        match=r"^path: a_max: at 1e\+20 m/s² the 1 m segment to waypoint 1 takes 2e-10 s"):
-        build_closed_loop(Scenario(path=PathSpec(shape="zigzag", a_max=1e20)))
+        build_closed_loop(Scenario(path=PathSpec(shape="zigzag", a_max=1e20, profile="bang_bang")))
 
 
 def test_yaml_size_depth_and_node_count_are_bounded(monkeypatch):
