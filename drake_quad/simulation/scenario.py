@@ -345,7 +345,10 @@ class Scenario:
     dt: control period, s (> 0).
     duration: simulated time, s (≥ dt); default 10 s for a target, and the
         path's duration + 5 s for a path.
-    discretization: the controller's model, "euler" (eq. (5), the default) or "zoh".
+    discretization: the controller's model, "euler" (eq. (5), the paper's) or "zoh" (the
+        exact zero-order hold; the default without a preset).
+    preset: None (the defaults that fly best for the task) or "paper" (the paper's
+        configuration for every field left out; ``presets``).
     initial_position (3,): m; the flight starts in hover there (default: the
         origin for a target, the path's first point for a path), unless
         initial_state (12,) is given (it then wins).
@@ -356,7 +359,13 @@ class Scenario:
     path: a path to follow instead (PathSpec).
     controller: ControllerSpec. disturbance: DisturbanceSpec.
     noise_std: σ of the measurement noise per axis, m (≥ 0).
-    observer_gain: L = observer_gain·I (0 < L < 2; default 0.1).
+    observer_gain: L = observer_gain·I (0 < L < 2; default: 0.1 for the output model, the
+        force model's gain designed from ``estimator`` otherwise).
+    estimator: EstimatorSpec, the noise intensities the force observer's Kalman gain is
+        designed from (default ``EstimatorSpec()`` with the force model, unless observer_gain
+        is given).
+    state_noise_std (4,): σ of the noise on the state the controller and the observers read:
+        position m, velocity m/s, attitude rad, body rate rad/s (each ≥ 0; default 0).
     seed: the noise seed (integer ≥ 0).
     plant_errors: PlantErrors (the true plant vs the controller's model).
     saturate_rotors: the plant clips rotor speeds to [0, Ω_max].
