@@ -124,3 +124,17 @@ def test_a_flight_records_the_resolved_scenario_with_its_preset():
     r = dq.simulate(s)
     assert r.scenario == s.resolved() and r.scenario.discretization == "euler"
     assert r.scenario.disturbance.model == "output" and r.scenario.observer_gain == 0.1
+
+
+def test_the_issues_flights_with_defaults_only_fly_as_the_right_settings_did():
+    """Issue 19's table: the figure-eight at 3 m/s (111 cm with the old defaults; 0.05 cm with five
+    settings by hand) and the 5 m/s circle under wind + 10 % mass with the model along the
+    reference and the force model (33 cm; 1.5 cm with the thrust offset, L = 0.5 and ZOH by hand),
+    now with nothing but the path (and the circle's disturbance) given."""
+    fig8 = dq.simulate(Scenario(path=dq.PathSpec(shape="figure_eight", v_max=3.0, a_max=4.0)), log_plan=False)
+    assert fig8.metrics["tracking_rmse"] < 0.01 and fig8.metrics["verdict"] == "ok"
+    circle = dq.simulate(Scenario(path=dq.PathSpec(shape="circle", v_max=5.0, a_max=9.0),
+                                  controller=dq.ControllerSpec(model="along_reference", max_tilt=0.8),
+                                  disturbance=dq.DisturbanceSpec(wind_force=(0.5, -0.3, 0.0), model="input"),
+                                  plant_errors=dq.PlantErrors(mass_scale=1.1)), log_plan=False)
+    assert circle.metrics["tracking_rmse"] < 0.015 and circle.metrics["verdict"] == "ok"
