@@ -145,3 +145,12 @@ def test_a_delay_off_the_grid_is_flown_on_the_nonlinear_plant_and_named_with_its
         parse("--plant", "linear", "--input-delay", "0.05")
     assert parse("--plant", "linear", "--input-delay", "0.3").plant_errors.input_delay == pytest.approx(0.3)
     assert math.isclose(parse("--plant", "linear", "--input-delay", "0.3", "--dt", "0.05").dt, 0.05)
+
+
+def test_a_refused_reference_names_the_flags_that_would_pass(tmp_path):
+    proc = run_cli("fly", "--out", "run", "--path", "circle", "--v-max", "5", "--a-max", "9", cwd=tmp_path)
+    assert proc.returncode == 2 and len(proc.stderr.strip().splitlines()) == 1, proc.stderr
+    line = proc.stderr.strip()
+    assert re.search(r"path: the reference needs .* it passes with path\.a_max ≤ [\d.]+ m/s² \(--a-max; now 9\)",
+                     line), line
+    assert "--max-tilt; now 0.349" in line and not (tmp_path / "run").exists()
