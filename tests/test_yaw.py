@@ -430,7 +430,8 @@ def test_a_yaw_list_of_the_wrong_length_for_a_path_file_is_refused_before_the_fl
     (["--path", "circle", "--yaw", "0,1"], "drake-quad fly: --yaw: 2 yaws given for the 129 waypoints of the circle"),
     (["--path", "circle", "--yaw=-1,inf"], "drake-quad fly: --yaw: must be finite, got inf (entry 1 of the list)"),
     (["--path", "circle", "--yaw", "up"], "argument --yaw: expected a number (rad), 'tangent' or a comma list"),
-    (["--path", "circle", "--yaw", "tangent"], "drake-quad fly: --yaw: a yaw that turns (tangent) needs"),
+    (["--path", "circle", "--tracking", "target", "--yaw", "tangent"],
+     "drake-quad fly: --yaw: a yaw that turns (tangent) needs"),
 ])
 def test_bad_yaw_flags_exit_2_with_one_line(tmp_path, capsys, args, needle):
     assert cli.main(["fly", "--out", str(tmp_path / "x"), *args]) == 2
@@ -450,7 +451,7 @@ def test_the_yaw_flag_from_the_shell(tmp_path):
                      "along_reference", "--terminal", "cost", "--discretization", "zoh", "--yaw", "tangent",
                      "--v-max", "2", "--a-max", "2", "--duration", "8", "--no-replay", "--no-plots", "--quiet",
                      "--out", str(out)]) == 0
-    from drake_quad.io.result_files import SimulationResult
+    from drake_quad.simulation.result import SimulationResult
     result = SimulationResult.load(out / "result")
     assert result.scenario.path.yaw == "tangent"
     assert result.state[-1, YAW] - result.state[0, YAW] > 3.0  # it turned with the circle
