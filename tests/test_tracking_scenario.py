@@ -33,8 +33,8 @@ def test_tracking_defaults_to_the_papers_target():
     assert ControllerSpec().tracking is None  # not given: the scenario's resolution decides
     assert spec.tracking == "target" and spec.max_tilt == pytest.approx(math.pi / 9)
     assert not spec.mpc_config().preview
-    assert ControllerSpec(tracking="preview", model="hover").mpc_config().preview
-    assert ControllerSpec(tracking="feedforward", model="hover").mpc_config().preview
+    assert ControllerSpec(tracking="preview", model="hover", mpc=MpcConfig()).mpc_config().preview
+    assert ControllerSpec(tracking="feedforward", model="hover", mpc=MpcConfig()).mpc_config().preview
     assert TRACKING_MODES == ("target", "preview", "feedforward") == cli.TRACKING_CHOICES
     assert cli.PATH_CHOICES == PATH_SHAPES and cli.PROFILE_CHOICES == PROFILES
 
