@@ -42,22 +42,22 @@ def test_every_flight_gets_a_verdict_in_its_metrics(default_flight):
 
 def test_the_readme_example_is_ok_and_its_fallbacks_are_labelled_expected(readme_flight):
     m = readme_flight.metrics
-    assert m["fallback_count"] == 10
+    assert m["fallback_count"] == 8  # ZOH and the force model (the defaults); 10 under preset paper
     assert m["verdict"] == "ok", m["reasons"]
     note = [n for n in m["notes"] if n["code"] == "terminal_set_out_of_reach"]
-    assert len(note) == 1 and "clipped-LQR fallback: 10 ticks" in note[0]["text"]
+    assert len(note) == 1 and "clipped-LQR fallback: 8 ticks" in note[0]["text"]
     assert 10 / 101 < vd.FALLBACK_SHARE_LIMIT
 
 
 def test_divergence_at_a_long_control_period_fails():
-    r = dq.simulate(Scenario(dt=0.5, duration=10.0))
+    r = dq.simulate(Scenario(preset="paper", dt=0.5, duration=10.0))  # Euler's model at 0.5 s (ZOH flies it)
     assert r.metrics["final_error"] > 3.0  # 3.1 m from 1.7 m: it moved away
     assert r.metrics["verdict"] == "failed"
     assert codes(r)[0] == "diverged"
 
 
 def test_a_flight_mostly_on_the_fallback_is_degraded():
-    r = dq.simulate(Scenario(dt=0.02, duration=10.0))
+    r = dq.simulate(Scenario(preset="paper", dt=0.02, duration=10.0))  # the terminal set out of reach
     share = r.metrics["fallback_count"] / r.metrics["num_ticks"]
     assert share == pytest.approx(92 / 501)
     assert r.metrics["verdict"] == "degraded"
@@ -126,37 +126,40 @@ def test_fallbacks_that_are_not_an_initial_out_of_reach_run_are_counted_as_such(
 def test_the_offset_case_is_judged_on_the_measured_output():
     """With the paper's output model the true position settles at y_ref − d, 0.5 m from
     y_ref: that is the design, not a missed target."""
-    r = dq.simulate(Scenario(disturbance=DisturbanceSpec(output_offset=(0.0, 0.5, 0.0)),
+    r = dq.simulate(Scenario(preset="paper", disturbance=DisturbanceSpec(output_offset=(0.0, 0.5, 0.0)),
                              controller=ControllerSpec(mpc=MpcConfig(terminal="cost", beta=4.0)), duration=20.0))
     assert r.metrics["final_error"] == pytest.approx(0.5, abs=1e-3)
     assert r.metrics["verdict"] == "ok", r.metrics["reasons"]
 
 
-def test_lyapunov_is_checked_only_where_it_is_meaningful(default_flight):
-    lyap = default_flight.metrics["lyapunov"]
+def test_lyapunov_is_checked_only_where_it_is_meaningful():
+    # The paper's loop: the output observer's target settles (the force observer's keeps moving).
+    lyap = dq.simulate(Scenario(preset="paper")).metrics["lyapunov"]
     # Nonlinear plant: the exact decrease fails at most ticks (the plant is not the model),
     # but V* still falls by more than 90 % of the stage cost at every tick.
     assert lyap["checked"] == 100 and lyap["violations"] > 50
     assert 0.9 < lyap["min_decrease_ratio"] < 1.0
-    linear = dq.simulate(Scenario(plant="linear"))
+    linear = dq.simulate(Scenario(preset="paper", plant="linear"))
     assert linear.metrics["lyapunov"]["violations"] == 0
     assert linear.metrics["lyapunov"]["min_decrease_ratio"] == pytest.approx(1.0, abs=1e-5)
     noisy = dq.simulate(Scenario(noise_std=0.01, duration=2.0))
     assert "measurement noise" in noisy.metrics["lyapunov"]["skipped"]
-    path = dq.simulate(Scenario(path=PathSpec(shape="zigzag", v_max=3.0, a_max=3.0), duration=3.0,
+    path = dq.simulate(Scenario(preset="paper", path=PathSpec(shape="zigzag", v_max=3.0, a_max=3.0), duration=3.0,
                                 controller=ControllerSpec(mpc=MpcConfig(horizon=5, terminal="cost"))))
     assert "path" in path.metrics["lyapunov"]["skipped"]
     assert codes(path) == ["path_end_not_reached"] and "had not reached its end" in path.metrics["reasons"][0]["text"]
 
 
 def test_fly_prints_the_verdict_and_exits_3_when_it_failed(tmp_path, capsys):
-    assert main(["fly", "--out", str(tmp_path / "ok"), "--horizon", "5", "--no-replay", "--no-plots"]) == 0
+    assert main(["fly", "--out", str(tmp_path / "ok"), "--preset", "paper", "--horizon", "5", "--no-replay",
+                 "--no-plots"]) == 0
     out = capsys.readouterr()
     assert "verdict: ok" in out.out
     assert "terminal set out of reach from the start, clipped-LQR fallback: 10 ticks" in out.out
     assert "solver failures" not in out.out
 
-    code = main(["fly", "--out", str(tmp_path / "bad"), "--dt", "0.5", "--no-replay", "--no-plots", "--quiet"])
+    code = main(["fly", "--out", str(tmp_path / "bad"), "--preset", "paper", "--dt", "0.5", "--no-replay",
+                 "--no-plots", "--quiet"])
     err = capsys.readouterr().err
     assert code == FLIGHT_FAILED == 3
     assert err.count("\n") == 1 and "the flight failed (diverged:" in err
