@@ -39,7 +39,7 @@ def test_the_force_model_plots_the_true_force_beside_the_estimate_in_newtons(win
 
 
 def test_the_output_model_plot_is_in_metres():
-    r = dq.simulate(Scenario(duration=3.0, disturbance=DisturbanceSpec(output_offset=(0.0, 0.5, 0.0)),
+    r = dq.simulate(Scenario(preset="paper", duration=3.0, disturbance=DisturbanceSpec(output_offset=(0.0, 0.5, 0.0)),
                              controller=ControllerSpec(mpc=MpcConfig(horizon=5, terminal="cost"))))
     ax = plot_disturbance(r).axes[1]
     assert set(_lines(ax)) == {"true offset $d$ (m)", r"estimate $\hat d$ (m)"}
@@ -83,6 +83,6 @@ def test_cost_is_documented_as_it_is():
     assert "NaN for the LQR" not in SimulationResult.__doc__
     mpc = dq.simulate(Scenario(controller=ControllerSpec(mpc=MpcConfig(horizon=5, terminal="cost+set"))))
     fell_back = mpc.fallback != 0
-    assert fell_back.sum() == 10
+    assert fell_back.sum() == 8  # the terminal set out of reach (ZOH, force model; 10 under preset paper)
     assert np.all(np.isnan(mpc.cost[fell_back])) and np.all(np.isfinite(mpc.cost[~fell_back]))
     assert np.all(np.isfinite(mpc.u))  # a fallback never puts NaN on u

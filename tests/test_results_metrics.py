@@ -19,7 +19,8 @@ MODEL = hover_linear_model()
 
 @pytest.fixture(scope="module")
 def flight():
-    return simulate(Scenario(duration=2.0, controller=ControllerSpec(mpc=MpcConfig(horizon=5, terminal="cost"))))
+    return simulate(Scenario(preset="paper", duration=2.0,  # Euler's model, as MODEL
+                             controller=ControllerSpec(mpc=MpcConfig(horizon=5, terminal="cost"))))
 
 
 def test_rows_are_control_ticks(flight):
