@@ -150,10 +150,12 @@ def windy_heavy_circle():
     """A constant wind [0.5, −0.3, 0] N and a +10 % mass on a slow circle (0.5 m/s, radius
     3 m), tracked with the flat reference: with the force model, and without an estimate."""
     def scenario(model):
+        # the hover model's force observer at L = 0.1 (the defaults would add the thrust offset)
         return Scenario(path=CIRCLE, duration=45.0, discretization="zoh",
-                        controller=ControllerSpec(tracking="feedforward", mpc=MpcConfig(horizon=N, terminal="cost")),
-                        disturbance=DisturbanceSpec(wind_force=(0.5, -0.3, 0.0), model=model),
-                        plant_errors=PlantErrors(mass_scale=1.1))
+                        controller=ControllerSpec(tracking="feedforward", model="hover",
+                                                  mpc=MpcConfig(horizon=N, terminal="cost")),
+                        disturbance=DisturbanceSpec(wind_force=(0.5, -0.3, 0.0), model=model, thrust_offset=False),
+                        plant_errors=PlantErrors(mass_scale=1.1), observer_gain=0.1 if model == "input" else None)
     return {model: _tracking_errors(scenario(model), steady_from=25.0) for model in ("input", "none")}
 
 

@@ -20,7 +20,7 @@ from drake_quad.reference.trajectories import PROFILES
 from drake_quad.simulation.closed_loop import build_closed_loop, simulate, simulate_loop
 from drake_quad.simulation.flight_setup import check_scenario
 from drake_quad.simulation.result import SimulationResult
-from drake_quad.simulation.scenario import TRACKING_MODES, ControllerSpec, PathSpec, Scenario
+from drake_quad.simulation.scenario import TRACKING_MODES, ControllerSpec, DisturbanceSpec, PathSpec, Scenario
 
 FIG8 = PathSpec(shape="figure_eight", profile="min_snap", v_max=1.0, a_max=1.0)
 FF = ControllerSpec(tracking="feedforward", mpc=MpcConfig(horizon=10, terminal="cost"))
@@ -51,7 +51,7 @@ def test_vector_weights_in_python_and_yaml(tmp_path):
     np.testing.assert_array_equal(matrix.mpc.R, np.diag([1.0, 2, 3, 4]))
     data = Scenario(controller=spec).to_dict()["controller"]["mpc"]
     assert data["Q"] == list(q) and data["R"] == [0.01, 0.02, 0.02, 0.03]  # the shortest form: the diagonal
-    assert Scenario().to_dict()["controller"]["mpc"]["Q"] == 0.1  # s·I as s
+    assert Scenario().resolved().to_dict()["controller"]["mpc"]["Q"] == 0.1  # s·I as s
     back = Scenario.from_dict(Scenario(controller=spec).to_dict()).controller
     assert back == spec and np.array_equal(back.mpc.Q, spec.mpc.Q)
     for text, needle in (("controller: {mpc: {Q: [1, 2]}}", "controller.mpc.Q: must be 12 numbers"),
@@ -122,7 +122,8 @@ def test_a_yawed_path_starts_at_its_yaw_with_the_model_linearized_there():
 
 
 def test_feedforward_to_a_fixed_target_is_a_hover_reference_with_its_yaw():
-    result = simulate(Scenario(target=(1.0, -1.0, 0.5), target_yaw=0.6, controller=FF, duration=8.0),
+    result = simulate(Scenario(target=(1.0, -1.0, 0.5), target_yaw=0.6, controller=FF, duration=8.0,
+                               disturbance=DisturbanceSpec(model="none")),  # no estimate to tilt against
                       log_plan=False)
     np.testing.assert_allclose(result.state[-1, :3], [1.0, -1.0, 0.5], atol=2e-3)
     assert result.state[-1, YAW] == pytest.approx(0.6, abs=2e-3) and result.state[0, YAW] == 0.0
@@ -133,7 +134,7 @@ def test_lqr_tracks_the_first_stage_of_the_flat_reference():
     scenario = Scenario(path=FIG8, controller=ControllerSpec(kind="lqr", tracking="feedforward"),
                         discretization="zoh", duration=15.0)
     result = simulate(scenario, log_plan=False)
-    target = simulate(scenario.replace(controller=ControllerSpec(kind="lqr")), log_plan=False)
+    target = simulate(scenario.replace(controller=ControllerSpec(kind="lqr", tracking="target")), log_plan=False)
     late = result.t >= 2.0
     rmse = lambda r: float(np.sqrt(np.mean(np.sum((r.position - r.y_ref)[late] ** 2, axis=1))))  # noqa: E731
     assert rmse(result) < 0.05 * rmse(target)  # measured 0.16 mm against 1.29 m
