@@ -51,9 +51,15 @@ FACTORIES = {
     "ReferencePreview": (lambda: drake_quad.ReferencePreview(TRAJECTORY, dt=0.1, horizon=3),) * 2,
     "QuadrotorVisualizer": (lambda: _visualizer(), lambda: _visualizer(horizon=3)),
     "TrackingReference": (lambda: drake_quad.TrackingReference(TRAJECTORY, MODEL, horizon=3),) * 2,
+    "TargetYaw": (lambda: _target_yaw(), lambda: _target_yaw(stages=4)),
     "ReferenceLinearization": (lambda: drake_quad.ReferenceLinearization(
         [0.0], np.zeros((1, 12)), [MODEL.u_op], dt=0.1, horizon=3),) * 2,
 }
+def _target_yaw(stages=1):
+    from drake_quad.reference.target_yaw import TargetYaw
+    return TargetYaw(TRAJECTORY, dt=0.1, stages=stages)
+
+
 ABSTRACT = {"HeldController"}  # the shared shell; its subclasses are checked
 
 
