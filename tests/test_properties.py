@@ -282,6 +282,14 @@ def vector(n, optional=False):
     return _without_none(s) if optional else s
 
 
+def nonnegative_vector(n):
+    """Not n finite numbers ≥ 0: ``vector(n)``'s, or one entry negative."""
+    negative = st.tuples(st.lists(_floats(0, 5), min_size=n, max_size=n), st.integers(0, n - 1),
+                         st.floats(max_value=-1e-300, min_value=-10)).map(
+        lambda t: [*t[0][:t[1]], t[2], *t[0][t[1] + 1:]])
+    return st.one_of(vector(n), negative)
+
+
 def real(optional=False):
     """Not a finite real number."""
     s = st.one_of(GARBAGE, NON_FINITE)

@@ -61,6 +61,11 @@ FACTORIES = {
     "ReferenceLinearization": (lambda: drake_quad.ReferenceLinearization(
         [0.0], np.zeros((1, 12)), [MODEL.u_op], dt=0.1, horizon=3),) * 2,
 }
+def _target_yaw(stages=1):
+    from drake_quad.reference.target_yaw import TargetYaw
+    return TargetYaw(TRAJECTORY, dt=0.1, stages=stages)
+
+
 ABSTRACT = {"HeldController"}  # the shared shell; its subclasses are checked
 
 

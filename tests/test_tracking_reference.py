@@ -151,6 +151,7 @@ def windy_heavy_circle():
     """A constant wind [0.5, −0.3, 0] N and a +10 % mass on a slow circle (0.5 m/s, radius
     3 m), tracked with the flat reference: with the force model, and without an estimate."""
     def scenario(model):
+        # the hover model's force observer at L = 0.1 (the defaults would add the thrust offset)
         return Scenario(path=CIRCLE, duration=45.0, discretization="zoh",
                         controller=ControllerSpec(tracking="feedforward", model="hover",
                                                   mpc=MpcConfig(horizon=N, terminal="cost")),

@@ -134,8 +134,9 @@ def test_the_offset_case_is_judged_on_the_measured_output():
     assert r.metrics["verdict"] == "ok", r.metrics["reasons"]
 
 
-def test_lyapunov_is_checked_only_where_it_is_meaningful(default_flight):
-    lyap = default_flight.metrics["lyapunov"]
+def test_lyapunov_is_checked_only_where_it_is_meaningful():
+    # The paper's loop: the output observer's target settles (the force observer's keeps moving).
+    lyap = dq.simulate(Scenario(preset="paper")).metrics["lyapunov"]
     # Nonlinear plant: the exact decrease fails at most ticks (the plant is not the model),
     # but V* still falls by more than 90 % of the stage cost at every tick.
     assert lyap["checked"] == 100 and lyap["violations"] > 50
