@@ -40,9 +40,11 @@ def test_a_failing_study_leaves_the_previous_outputs_untouched(tmp_path, monkeyp
 
     import pytest
 
+    from drake_quad.io.output_folder import MARKER
     from drake_quad_experiments import reproduce as rp
     out = tmp_path / "results"
     (out / "fig03_terminal_set").mkdir(parents=True)
+    (out / MARKER).write_text("a previous run's results")  # what a run leaves in its folder
     (out / "fig03_terminal_set" / "numbers.json").write_text("old")
     (out / "REPORT.md").write_text("old report")
 
@@ -55,7 +57,7 @@ def test_a_failing_study_leaves_the_previous_outputs_untouched(tmp_path, monkeyp
         rp.reproduce(out, smoke=True, workers=1, only=["fig03_terminal_set"], replays=tmp_path / "r")
     assert (out / "fig03_terminal_set" / "numbers.json").read_text() == "old"
     assert (out / "REPORT.md").read_text() == "old report"
-    assert sorted(p.name for p in out.iterdir()) == ["REPORT.md", "fig03_terminal_set"]  # no staging left
+    assert sorted(p.name for p in out.iterdir()) == sorted([MARKER, "REPORT.md", "fig03_terminal_set"])  # no staging
 
 
 def _fake_study(value):

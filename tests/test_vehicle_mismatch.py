@@ -43,7 +43,7 @@ def test_a_campaign_varies_every_mismatch_and_flies_them(tmp_path):
     assert {e.motor_time_constant for e in errors} <= {0.01, 0.03}
     for e in errors:
         assert all(0.0 <= d <= hi for d, hi in zip(e.rotor_drag, (0.5, 0.5, 0.2))) and 0.9 <= e.mass_scale <= 1.3
-        assert e.has_rotor_drag
+        assert any(e.rotor_drag)
     assert len({e.rotor_drag for e in errors}) == 4  # drawn per flight
     assert spec.flights() == flights  # seeded: the same draws again
     out = tmp_path / "campaign"
@@ -80,7 +80,7 @@ def test_each_mismatch_puts_its_system_into_the_loop_and_none_is_there_by_defaul
 
 
 def test_the_committed_block_diagrams_show_the_vehicle_systems():
-    (name,) = [n for n, s in STANDARD_LOOPS.items() if s.plant_errors.has_rotor_drag]
+    (name,) = [n for n, s in STANDARD_LOOPS.items() if any(s.plant_errors.rotor_drag)]
     dot = (DIAGRAMS / f"{name}.dot").read_text()
     for cls, system in VEHICLE_SYSTEMS.items():
         assert cls in dot and f"name={system}\n" in dot, cls
