@@ -176,22 +176,29 @@ def target_rows(*, smoke: bool = False, executor=None) -> list[dict]:
     return [_row(r, part="target", target=list(t), candidate=c, condition=k) for (t, c, k), r in zip(jobs, results)]
 
 
+def _feasible(part: str, candidates) -> tuple[list, list]:
+    """(jobs, refused) of ``candidates`` (key, row fields, scenario): a reference the feasibility
+    check refuses is a row with its message, not a flight."""
+    jobs, refused = [], []
+    for key, fields, scenario in candidates:
+        try:
+            check_scenario(scenario)
+        except ValueError as e:
+            refused.append({"part": part, **fields, "verdict": "refused", "message": str(e),
+                            "tracking_rmse": math.nan, "solve_time_median": math.nan})
+            continue
+        jobs.append((key, scenario))
+    return jobs, refused
+
+
 def path_rows(*, smoke: bool = False, executor=None) -> list[dict]:
     ablations = SMOKE_PATH_ABLATIONS if smoke else tuple(PATH_ABLATIONS)
     conditions = PATH_CONDITIONS[:1] if smoke else PATH_CONDITIONS
     paths = tuple(PATHS)[:1] if smoke else tuple(PATHS)
-    jobs, refused = [], []
-    for p in paths:
-        for k in conditions:
-            for a in ablations:
-                scenario = path_scenario(p, a, k, duration=SMOKE_DURATION if smoke else None)
-                try:  # a reference the feasibility check refuses is reported, not flown
-                    check_scenario(scenario)
-                except ValueError as e:
-                    refused.append({"part": "path", "path": p, "ablation": a, "condition": k, "verdict": "refused",
-                                    "message": str(e), "tracking_rmse": math.nan, "solve_time_median": math.nan})
-                    continue
-                jobs.append(((p, a, k), scenario))
+    jobs, refused = _feasible("path", [
+        ((p, a, k), {"path": p, "ablation": a, "condition": k},
+         path_scenario(p, a, k, duration=SMOKE_DURATION if smoke else None))
+        for p in paths for k in conditions for a in ablations])
     results = run_many([s for _, s in jobs], executor=executor, label="defaults study: paths")
     return [_row(r, part="path", path=p, ablation=a, condition=k) for ((p, a, k), _), r in zip(jobs, results)] \
         + refused
@@ -200,17 +207,10 @@ def path_rows(*, smoke: bool = False, executor=None) -> list[dict]:
 def issue_rows(*, smoke: bool = False, executor=None) -> list[dict]:
     """Issue 19's targets: each ``ISSUE_FLIGHTS`` path with defaults only."""
     flights = SMOKE_ISSUE_FLIGHTS if smoke else ISSUE_FLIGHTS
-    jobs, refused = [], []
-    for shape, v, a in flights:
-        scenario = Scenario(path=PathSpec(shape=shape, v_max=v, a_max=a),
-                            duration=SMOKE_DURATION if smoke else None)
-        try:
-            check_scenario(scenario)
-        except ValueError as e:
-            refused.append({"part": "issue", "path": shape, "v_max": v, "a_max": a, "verdict": "refused",
-                            "message": str(e), "tracking_rmse": math.nan, "solve_time_median": math.nan})
-            continue
-        jobs.append(((shape, v, a), scenario))
+    jobs, refused = _feasible("issue", [
+        ((shape, v, a), {"path": shape, "v_max": v, "a_max": a},
+         Scenario(path=PathSpec(shape=shape, v_max=v, a_max=a), duration=SMOKE_DURATION if smoke else None))
+        for shape, v, a in flights])
     results = run_many([s for _, s in jobs], executor=executor, label="defaults study: issue targets")
     rows = []
     for ((shape, v, a), _), r in zip(jobs, results):
