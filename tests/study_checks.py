@@ -20,6 +20,16 @@ def run_smoke(module, tmp_path_factory, name):
     return study, folder, saved
 
 
+def run_smoke_with_replays(module, tmp_path_factory, name):
+    """``module``'s smoke run in process, replays beside it: (out, output, study, numbers.json)."""
+    out = tmp_path_factory.mktemp(name)
+    output = StudyOutput(out, name, replays=out / "replays")
+    study = module.run(output, smoke=True)  # executor=None: in-process
+    with open(out / name / "numbers.json") as f:
+        saved = json.load(f)
+    return out, output, study, saved
+
+
 def check_claims_cover(claims, numbers):
     assert claims and {c.number for c in claims} == set(numbers)
     for c in claims:

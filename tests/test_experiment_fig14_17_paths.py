@@ -3,15 +3,14 @@ path (every 15th zigzag waypoint), in-process, a few seconds. Checks the files,
 the keys of numbers.json, the table and claims against the numbers, and the
 invariants the numbers must satisfy whatever the flight."""
 
-import json
 import math
 import os
 
 import numpy as np
 import pytest
+from study_checks import run_smoke_with_replays
 
 from drake_quad_experiments import fig14_17_paths as study_module
-from drake_quad_experiments.common import StudyOutput
 from drake_quad_experiments.reproduce import STUDIES, render_report
 
 FIGURES = ("fig14_15_horizon_paths.png", "fig16_17_beta_paths.png", "extras_preview_smooth_paths.png",
@@ -26,12 +25,7 @@ RUN_KEYS = {"path", "setting", "plant", "label", "tracking_rmse", "tracking_max_
 
 @pytest.fixture(scope="module")
 def smoke(tmp_path_factory):
-    out = tmp_path_factory.mktemp("paths")
-    output = StudyOutput(out, "fig14_17_paths", replays=out / "replays")
-    study = study_module.run(output, smoke=True)  # executor=None: in-process
-    with open(out / "fig14_17_paths" / "numbers.json") as f:
-        saved = json.load(f)
-    return out, output, study, saved
+    return run_smoke_with_replays(study_module, tmp_path_factory, "fig14_17_paths")
 
 
 def test_registered_in_reproduce():

@@ -9,11 +9,11 @@ import os
 
 import numpy as np
 import pytest
+from study_checks import run_smoke_with_replays
 
 from drake_quad.simulation.flight_setup import build_trajectory
 from drake_quad.simulation.scenario import PathSpec, Scenario
 from drake_quad_experiments import tracking as study_module
-from drake_quad_experiments.common import StudyOutput
 from drake_quad_experiments.reproduce import STUDIES, render_report
 
 FIGURES = ("error_over_time_5ms.png", "rmse_bars.png", "paths_3d_hardest.png", "hard_case.png")
@@ -22,12 +22,7 @@ REPLAY = "tracking_figure_eight_5ms_along_reference_wind_mass.html"
 
 @pytest.fixture(scope="module")
 def smoke(tmp_path_factory):
-    out = tmp_path_factory.mktemp("tracking")
-    output = StudyOutput(out, "tracking", replays=out / "replays")
-    study = study_module.run(output, smoke=True)  # executor=None: in-process
-    with open(out / "tracking" / "numbers.json") as f:
-        saved = json.load(f)
-    return out, output, study, saved
+    return run_smoke_with_replays(study_module, tmp_path_factory, "tracking")
 
 
 def test_registered_in_reproduce():
