@@ -40,7 +40,7 @@ import time
 
 import numpy as np
 
-from drake_quad_experiments.common import write_benchmark_json
+from drake_quad_experiments.common import run_benchmark_into
 
 DEFAULT_COUNT = 200
 DEFAULT_WORKERS = 2
@@ -258,13 +258,14 @@ def main(argv=None) -> int:
     ap.add_argument("--out", default=DEFAULT_OUT, help=f"JSON output (default {DEFAULT_OUT})")
     args = ap.parse_args(argv)
     count = args.count or (8 if args.smoke else DEFAULT_COUNT)
-    report = run_benchmark(count=count, workers=args.workers, repeats=1 if args.smoke else args.repeats,
-                           scheduler=args.scheduler, validate=min(args.validate, 1000) if args.smoke else args.validate)
-    report["settings"]["smoke"] = bool(args.smoke)
-    print(format_table(report))
-    write_benchmark_json(report, args.out)
-    _log(f"[bench_campaign] wrote {args.out}")
-    return 0
+
+    def run() -> dict:
+        report = run_benchmark(count=count, workers=args.workers, repeats=1 if args.smoke else args.repeats,
+                               scheduler=args.scheduler,
+                               validate=min(args.validate, 1000) if args.smoke else args.validate)
+        report["settings"]["smoke"] = bool(args.smoke)
+        return report
+    return run_benchmark_into(args.out, "bench_campaign", run, format_table)
 
 
 if __name__ == "__main__":

@@ -614,17 +614,9 @@ def main(argv=None) -> int:
     repeats = args.repeats or (1 if args.smoke else DEFAULT_REPEATS)
     if repeats < 1 or args.load < 0:
         ap.error("--repeats must be ≥ 1 and --load ≥ 0")
-    from drake_quad.io.output_folder import OutputFolderError
-    from drake_quad_experiments.common import write_benchmark_json
-    try:
-        report = run_benchmark(args.flights, repeats=repeats, smoke=args.smoke, blas=args.blas, load=args.load)
-        print(format_table(report))
-        write_benchmark_json(report, args.out)
-    except OutputFolderError as e:
-        print(f"bench_flight: error: {e}", file=sys.stderr)
-        return 2
-    _log(f"[bench_flight] wrote {args.out}")
-    return 0
+    from drake_quad_experiments.common import run_benchmark_into
+    return run_benchmark_into(args.out, "bench_flight", lambda: run_benchmark(
+        args.flights, repeats=repeats, smoke=args.smoke, blas=args.blas, load=args.load), format_table)
 
 
 if __name__ == "__main__":

@@ -72,7 +72,6 @@ from __future__ import annotations
 
 import argparse
 import gc
-import json
 import os
 import sys
 import time
@@ -865,20 +864,6 @@ def format_table(report: dict) -> str:
     return "\n".join(lines)
 
 
-def write_json(report: dict, path: str) -> None:
-    """Write whole or not at all, refusing a concurrent writer (drake_quad.io.output_folder.output_file)."""
-    from drake_quad.io.output_folder import output_file
-
-    with output_file(path, what="benchmark", flag="--out") as tmp:
-        _dump_json(report, tmp)
-
-
-def _dump_json(report: dict, path) -> None:
-    with open(path, "w") as f:
-        json.dump(report, f, indent=2)
-        f.write("\n")
-
-
 def main(argv=None) -> int:
     ap = argparse.ArgumentParser(description=__doc__.split("\n")[0])
     ap.add_argument("--steps", type=int, default=None, help=f"closed-loop steps per case (default {DEFAULT_STEPS})")
@@ -900,22 +885,15 @@ def main(argv=None) -> int:
     else:
         kw = dict(horizons=args.horizons or DEFAULT_HORIZONS, steps=args.steps or DEFAULT_STEPS,
                   repeats=args.repeats or DEFAULT_REPEATS)
-    from drake_quad.io.output_folder import OutputFolderError, output_file
-    try:
-        # The file's lock is taken before the benchmark runs: a second benchmark writing the same
-        # file is refused at once, not after minutes of timing.
-        with output_file(args.out, what="benchmark", flag="--out") as tmp:
-            report = run_benchmark(mix_groups=args.mix_groups, cvxpy_repeats=args.cvxpy_repeats,
-                                   variants=tuple(args.variants or VARIANTS), with_cvxpy=not args.no_cvxpy,
-                                   clock=args.clock, **kw)
-            report["settings"]["smoke"] = bool(args.smoke)
-            print(format_table(report))
-            _dump_json(report, tmp)
-    except OutputFolderError as e:
-        print(f"bench_mpc: error: {e}", file=sys.stderr)
-        return 2
-    _log(f"[bench_mpc] wrote {args.out}")
-    return 0
+    from drake_quad_experiments.common import run_benchmark_into
+
+    def run() -> dict:
+        report = run_benchmark(mix_groups=args.mix_groups, cvxpy_repeats=args.cvxpy_repeats,
+                               variants=tuple(args.variants or VARIANTS), with_cvxpy=not args.no_cvxpy,
+                               clock=args.clock, **kw)
+        report["settings"]["smoke"] = bool(args.smoke)
+        return report
+    return run_benchmark_into(args.out, "bench_mpc", run, format_table)
 
 
 if __name__ == "__main__":

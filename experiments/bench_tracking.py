@@ -41,7 +41,7 @@ from drake_quad.reference.tracking_reference import TrackingReference
 from drake_quad.reference.trajectories import smooth_profile
 from drake_quad.simulation.closed_loop import build_closed_loop, simulate_loop
 from drake_quad.simulation.scenario import ControllerSpec, DisturbanceSpec, PathSpec, Scenario
-from drake_quad_experiments.common import write_benchmark_json
+from drake_quad_experiments.common import run_benchmark_into
 
 DEFAULT_OUT = "results/bench_tracking.json"
 SHAPES = (("lissajous", 4, 1.0, 1.0), ("helix", 4, 1.0, 1.0), ("zigzag", 1, 1.0, 1.0),
@@ -178,17 +178,17 @@ def main(argv=None) -> int:
     ap.add_argument("--ticks", type=int, default=500, help="ticks timed per per-tick case (default 500)")
     ap.add_argument("--smoke", action="store_true", help="tiny run: N = 10, 20 ticks, one shape, two short flights")
     args = ap.parse_args(argv)
-    if args.smoke:
-        report = {"per_tick": bench_per_tick((10,), ticks=20), "min_snap": bench_min_snap(SHAPES[3:4]),
-                  "flights": bench_flights(((1.0, 1.0),), ("target", "feedforward"), duration=4.0)}
-    else:
-        report = {"per_tick": bench_per_tick(ticks=args.ticks), "min_snap": bench_min_snap(),
-                  "flights": bench_flights()}
-    report["settings"] = {"smoke": bool(args.smoke), "ticks": args.ticks, "dt": 0.1, "horizon": 10}
-    print(format_tables(report))
-    write_benchmark_json(report, args.out)
-    print(f"[bench_tracking] wrote {args.out}", file=sys.stderr)
-    return 0
+
+    def run() -> dict:
+        if args.smoke:
+            report = {"per_tick": bench_per_tick((10,), ticks=20), "min_snap": bench_min_snap(SHAPES[3:4]),
+                      "flights": bench_flights(((1.0, 1.0),), ("target", "feedforward"), duration=4.0)}
+        else:
+            report = {"per_tick": bench_per_tick(ticks=args.ticks), "min_snap": bench_min_snap(),
+                      "flights": bench_flights()}
+        report["settings"] = {"smoke": bool(args.smoke), "ticks": args.ticks, "dt": 0.1, "horizon": 10}
+        return report
+    return run_benchmark_into(args.out, "bench_tracking", run, format_tables)
 
 
 if __name__ == "__main__":

@@ -144,13 +144,27 @@ class StudyOutput:
         return path
 
 
-def write_benchmark_json(report: dict, path: str | os.PathLike) -> None:
-    """Write a benchmark's report as JSON (``jsonable``: inf as "inf", NaN as null) to ``path``,
-    whole or not at all, refusing a concurrent writer (drake_quad.io.output_folder.output_file)."""
-    from drake_quad.io.output_folder import output_file
+def run_benchmark_into(out: str | os.PathLike, name: str, run: Callable[[], dict],
+                       table: Callable[[dict], str]) -> int:
+    """The end of a benchmark's ``main()``: the JSON file ``out`` is locked first (a second
+    benchmark writing the same file is refused at once, not after minutes of timing), then
+    ``run()`` gives the report, ``table(report)`` is printed and the report written as JSON
+    (``jsonable``: inf as "inf", NaN as null), whole or not at all
+    (drake_quad.io.output_folder.output_file). Returns the exit code: 0, or 2 with one line
+    naming ``--out`` when the file cannot be written."""
+    import sys
 
-    with output_file(path, what="benchmark", flag="--out") as tmp:
-        Path(tmp).write_text(json.dumps(jsonable(report), indent=2) + "\n")
+    from drake_quad.io.output_folder import OutputFolderError, output_file
+    try:
+        with output_file(out, what="benchmark", flag="--out") as tmp:
+            report = run()
+            print(table(report))
+            Path(tmp).write_text(json.dumps(jsonable(report), indent=2) + "\n")
+    except OutputFolderError as e:
+        print(f"{name}: error: {e}", file=sys.stderr)
+        return 2
+    print(f"[{name}] wrote {out}", file=sys.stderr, flush=True)
+    return 0
 
 
 def verdict_text(holds) -> str:
