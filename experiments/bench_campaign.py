@@ -31,7 +31,6 @@ The machine is shared: the JSON records the load average before and after.
 
 from __future__ import annotations
 
-import argparse
 import dataclasses
 import math
 import os
@@ -40,7 +39,7 @@ import time
 
 import numpy as np
 
-from drake_quad_experiments.common import run_benchmark_into
+from drake_quad_experiments.common import benchmark_parser, run_benchmark_into
 
 DEFAULT_COUNT = 200
 DEFAULT_WORKERS = 2
@@ -247,15 +246,13 @@ def format_table(report: dict) -> str:
 
 
 def main(argv=None) -> int:
-    ap = argparse.ArgumentParser(description=__doc__.split("\n")[0])
+    ap = benchmark_parser(__doc__, default_out=DEFAULT_OUT, smoke="tiny run: 8 flights, 1 repetition, 1000 validated")
     ap.add_argument("--count", type=int, default=None, help=f"flights (default {DEFAULT_COUNT}; even)")
     ap.add_argument("--workers", type=int, default=DEFAULT_WORKERS, help="LocalCluster workers (default 2)")
     ap.add_argument("--scheduler", default=None, help="use this Dask scheduler instead of a LocalCluster")
     ap.add_argument("--repeats", type=int, default=1, help="repetitions, serial and cluster alternating (default 1)")
     ap.add_argument("--validate", type=int, default=ESTIMATE_FLIGHTS,
                     help="Scenarios built to time the validation of 10,000 (scaled linearly; default 10000)")
-    ap.add_argument("--smoke", action="store_true", help="tiny run: 8 flights, 1 repetition, 1000 validated")
-    ap.add_argument("--out", default=DEFAULT_OUT, help=f"JSON output (default {DEFAULT_OUT})")
     args = ap.parse_args(argv)
     count = args.count or (8 if args.smoke else DEFAULT_COUNT)
 

@@ -40,7 +40,6 @@ Run:  python -m drake_quad_experiments.bench_flight [--repeats 5] [--flights ...
 
 from __future__ import annotations
 
-import argparse
 import gc
 import multiprocessing
 import os
@@ -602,19 +601,17 @@ def format_table(report: dict) -> str:
 
 
 def main(argv=None) -> int:
-    ap = argparse.ArgumentParser(description=__doc__.split("\n")[0])
+    from drake_quad_experiments.common import benchmark_parser, run_benchmark_into
+    ap = benchmark_parser(__doc__, default_out=DEFAULT_OUT, smoke="short flights (1–3 s), one repetition")
     ap.add_argument("--repeats", type=int, default=None, help=f"interleaved repetitions (default {DEFAULT_REPEATS})")
     ap.add_argument("--flights", nargs="+", choices=FLIGHTS, default=list(FLIGHTS))
     ap.add_argument("--blas", action="store_true", help="also time the along-reference flight with BLAS at its "
                     "default thread count")
     ap.add_argument("--load", type=int, default=0, help="busy processes to run during --blas (default 0)")
-    ap.add_argument("--smoke", action="store_true", help="short flights (1–3 s), one repetition")
-    ap.add_argument("--out", default=DEFAULT_OUT, help=f"JSON output (default {DEFAULT_OUT})")
     args = ap.parse_args(argv)
     repeats = args.repeats or (1 if args.smoke else DEFAULT_REPEATS)
     if repeats < 1 or args.load < 0:
         ap.error("--repeats must be ≥ 1 and --load ≥ 0")
-    from drake_quad_experiments.common import run_benchmark_into
     return run_benchmark_into(args.out, "bench_flight", lambda: run_benchmark(
         args.flights, repeats=repeats, smoke=args.smoke, blas=args.blas, load=args.load), format_table)
 

@@ -70,7 +70,6 @@ Run:  python experiments/bench_mpc.py [--steps 400] [--horizons 5 10 20 40] [--r
 
 from __future__ import annotations
 
-import argparse
 import gc
 import os
 import sys
@@ -865,19 +864,18 @@ def format_table(report: dict) -> str:
 
 
 def main(argv=None) -> int:
-    ap = argparse.ArgumentParser(description=__doc__.split("\n")[0])
+    from drake_quad_experiments.common import benchmark_parser, run_benchmark_into
+    ap = benchmark_parser(__doc__, default_out=DEFAULT_OUT, smoke="tiny run: N=5, 20 steps, 1 repetition")
     ap.add_argument("--steps", type=int, default=None, help=f"closed-loop steps per case (default {DEFAULT_STEPS})")
     ap.add_argument("--horizons", type=int, nargs="+", default=None, help="horizons N (default 5 10 20 40)")
     ap.add_argument("--repeats", type=int, default=None, help=f"repetitions, pooled (default {DEFAULT_REPEATS})")
     ap.add_argument("--cvxpy-repeats", type=int, default=1,
                     help="repetitions in which the (slow) cvxpy contenders take part (default 1)")
-    ap.add_argument("--smoke", action="store_true", help="tiny run: N=5, 20 steps, 1 repetition")
     ap.add_argument("--mix-groups", action="store_true",
                     help="interleave the cvxpy contenders with the fast ones (shows their cache pollution)")
     ap.add_argument("--variants", nargs="+", choices=VARIANTS, default=None, help="qp and/or set (default both)")
     ap.add_argument("--no-cvxpy", action="store_true", help="leave out the cvxpy contenders (the reference stays)")
     ap.add_argument("--clock", choices=tuple(CLOCKS), default="cpu", help="cpu (default) or wall")
-    ap.add_argument("--out", default=DEFAULT_OUT, help=f"JSON output (default {DEFAULT_OUT})")
     args = ap.parse_args(argv)
     if args.smoke:
         kw = dict(horizons=args.horizons or (5,), steps=args.steps or 20, repeats=args.repeats or 1,
@@ -885,7 +883,6 @@ def main(argv=None) -> int:
     else:
         kw = dict(horizons=args.horizons or DEFAULT_HORIZONS, steps=args.steps or DEFAULT_STEPS,
                   repeats=args.repeats or DEFAULT_REPEATS)
-    from drake_quad_experiments.common import run_benchmark_into
 
     def run() -> dict:
         report = run_benchmark(mix_groups=args.mix_groups, cvxpy_repeats=args.cvxpy_repeats,

@@ -25,7 +25,6 @@ Times are wall-clock on a shared machine: compare rows of one run, not runs.
 
 from __future__ import annotations
 
-import argparse
 import sys
 import time
 
@@ -41,7 +40,7 @@ from drake_quad.reference.tracking_reference import TrackingReference
 from drake_quad.reference.trajectories import smooth_profile
 from drake_quad.simulation.closed_loop import build_closed_loop, simulate_loop
 from drake_quad.simulation.scenario import ControllerSpec, DisturbanceSpec, PathSpec, Scenario
-from drake_quad_experiments.common import run_benchmark_into
+from drake_quad_experiments.common import benchmark_parser, run_benchmark_into
 
 DEFAULT_OUT = "results/bench_tracking.json"
 SHAPES = (("lissajous", 4, 1.0, 1.0), ("helix", 4, 1.0, 1.0), ("zigzag", 1, 1.0, 1.0),
@@ -173,10 +172,9 @@ def format_tables(report: dict) -> str:
 
 
 def main(argv=None) -> int:
-    ap = argparse.ArgumentParser(description=__doc__.split("\n")[0])
-    ap.add_argument("--out", default=DEFAULT_OUT, help=f"JSON output (default {DEFAULT_OUT})")
+    ap = benchmark_parser(__doc__, default_out=DEFAULT_OUT,
+                          smoke="tiny run: N = 10, 20 ticks, one shape, two short flights")
     ap.add_argument("--ticks", type=int, default=500, help="ticks timed per per-tick case (default 500)")
-    ap.add_argument("--smoke", action="store_true", help="tiny run: N = 10, 20 ticks, one shape, two short flights")
     args = ap.parse_args(argv)
 
     def run() -> dict:

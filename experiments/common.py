@@ -144,6 +144,16 @@ class StudyOutput:
         return path
 
 
+def benchmark_parser(doc: str, *, default_out: str, smoke: str):
+    """A benchmark's argument parser with the flags every benchmark has: ``--out`` (its JSON
+    file, default ``default_out``) and ``--smoke`` (``smoke`` says what the short run does)."""
+    import argparse
+    ap = argparse.ArgumentParser(description=doc.strip().split("\n")[0])
+    ap.add_argument("--out", default=default_out, help=f"JSON output (default {default_out})")
+    ap.add_argument("--smoke", action="store_true", help=smoke)
+    return ap
+
+
 def run_benchmark_into(out: str | os.PathLike, name: str, run: Callable[[], dict],
                        table: Callable[[dict], str]) -> int:
     """The end of a benchmark's ``main()``: the JSON file ``out`` is locked first (a second
