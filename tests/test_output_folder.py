@@ -7,6 +7,7 @@ import socket
 import subprocess
 import sys
 import textwrap
+import time
 from pathlib import Path
 
 import pytest
@@ -298,8 +299,10 @@ def test_resume_after_a_killed_run_finds_its_files(tmp_path):
 FLY = [sys.executable, "-m", "drake_quad.cli", "fly", "--quiet"]
 # Simulated seconds of a flight that is still running when a test signals it: a 60 s flight
 # takes about 2 s of wall time, so a signal sent after a busy machine's interpreter start-up
-# could land after the run (rc 0) or during its exit (rc −2). This one takes about 30 s.
+# could land after the run (rc 0) or during its exit (rc −2). This one takes about 14 s.
 LONG_FLIGHT = "1000"
+# Wall time from the staging folder's appearance to the signal: the loop is built and flying.
+MID_FLIGHT_WAIT = 2.0
 
 
 def old_output(out: Path) -> dict:
@@ -311,7 +314,6 @@ def old_output(out: Path) -> dict:
 
 
 def wait_for(predicate, what: str, timeout: float = 60.0):
-    import time
     end = time.monotonic() + timeout
     while time.monotonic() < end:
         value = predicate()
@@ -326,7 +328,6 @@ def staging_of(out: Path):
 
 
 def test_a_second_fly_into_a_busy_folder_exits_2_at_once_naming_the_holder(tmp_path):
-    import time
     out = tmp_path / "out"
     first = subprocess.Popen([*FLY, "--out", str(out), "--duration", LONG_FLIGHT, "--no-replay", "--no-plots"],
                              stderr=subprocess.PIPE, text=True)
@@ -355,12 +356,16 @@ def test_an_interrupted_flight_leaves_the_old_folder_whole(tmp_path, sig):
     p = subprocess.Popen([*FLY, "--out", str(out), "--target", "2", "2", "2", "--duration", LONG_FLIGHT],
                          stderr=subprocess.PIPE, text=True)
     wait_for(lambda: staging_of(out), "the run's staging folder")
-    assert p.poll() is None
+    # Into the flight itself (it takes about 14 s of wall time): a run that ended early, with an
+    # error or otherwise, is reported with its stderr rather than mistaken for an interrupt.
+    time.sleep(MID_FLIGHT_WAIT)
+    if p.poll() is not None:
+        raise AssertionError(f"the flight ended before the signal (rc {p.returncode}): {p.communicate()[1]}")
     p.send_signal(sig)
     err = p.communicate(timeout=60)[1]
     assert listing(out) == before  # the old folder, whole and unchanged
     if sig == signal.SIGINT:
-        assert p.returncode == 130 and "interrupted" in err
+        assert p.returncode == 130 and "interrupted" in err, err
         assert hidden_beside(out) == []  # cleaned up on the way out
     else:
         assert staging_of(out)  # a killed process cannot clean up ...
