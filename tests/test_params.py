@@ -7,6 +7,12 @@ import numpy as np
 import pytest
 
 from drake_quad import QuadrotorParams
+from drake_quad.io.validation import ConfigError
+from drake_quad.model.input_delay import InputDelay
+from drake_quad.model.motor_lag import MotorLag
+from drake_quad.model.params import params_or_default
+from drake_quad.model.plant import QuadrotorPlant
+from drake_quad.model.rotor_drag import RotorDrag
 
 FIELDS = [f.name for f in dataclasses.fields(QuadrotorParams)]
 
@@ -87,3 +93,20 @@ def test_a_zero_rotor_inertia_is_accepted_and_other_zeros_are_not():
     for name in ("mass", "ix", "arm_length", "thrust_coefficient", "moment_coefficient", "gravity"):
         with pytest.raises(ValueError, match=rf"^{name}: must be > 0"):
             QuadrotorParams(**{name: 0.0})
+
+
+@pytest.mark.parametrize("make", [
+    lambda params: QuadrotorPlant(params),
+    lambda params: MotorLag(0.03, params=params),
+    lambda params: RotorDrag([0.4, 0.4, 0.1], params=params),
+    lambda params: InputDelay(0.02, period=0.1, params=params),
+], ids=["QuadrotorPlant", "MotorLag", "RotorDrag", "InputDelay"])
+def test_every_plant_side_system_refuses_params_of_another_type_naming_the_argument(make):
+    with pytest.raises(ConfigError, match=r"^params: must be a QuadrotorParams, got dict$"):
+        make({"mass": 1.0})
+    assert make(None).params == QuadrotorParams()  # None: the paper's quadrotor
+
+
+def test_params_or_default_returns_what_it_is_given():
+    params = QuadrotorParams(mass=1.2)
+    assert params_or_default(params) is params and params_or_default(None) == QuadrotorParams()

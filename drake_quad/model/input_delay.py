@@ -30,7 +30,7 @@ from pydrake.systems.scalar_conversion import TemplateSystem
 
 from drake_quad._systems import weak_calc
 from drake_quad.io import validation as v
-from drake_quad.model.params import QuadrotorParams
+from drake_quad.model.params import QuadrotorParams, params_or_default
 from drake_quad.model.state import NUM_INPUTS
 
 __all__ = [
@@ -128,9 +128,7 @@ def InputDelay_(T):
             steps, offset = input_delay_steps(delay, period, require_multiple=require_multiple)
             self.delay, self.period, self.require_multiple = float(delay), float(period), bool(require_multiple)
             self.steps, self.offset = steps, offset
-            params = QuadrotorParams() if params is None else params
-            if not isinstance(params, QuadrotorParams):
-                raise v.ConfigError(f"params: must be a QuadrotorParams, got {type(params).__name__}")
+            params = params_or_default(params)
             self.params = params
             if initial_input is None:
                 initial_input = params.hover_input

@@ -25,7 +25,7 @@ from pydrake.systems.scalar_conversion import TemplateSystem
 
 from drake_quad._systems import weak_calc
 from drake_quad.io import validation as v
-from drake_quad.model.params import QuadrotorParams
+from drake_quad.model.params import QuadrotorParams, params_or_default
 from drake_quad.model.state import NUM_INPUTS
 
 __all__ = [
@@ -84,9 +84,7 @@ def MotorLag_(T):
         def _construct(self, time_constant, *, params: QuadrotorParams | None = None, initial_input=None,
                        converter=None):
             LeafSystem_[T].__init__(self, converter=converter)
-            params = QuadrotorParams() if params is None else params
-            if not isinstance(params, QuadrotorParams):
-                raise v.ConfigError(f"params: must be a QuadrotorParams, got {type(params).__name__}")
+            params = params_or_default(params)
             self.time_constant = check_motor_time_constant(time_constant)
             self.params = params
             kf = params.thrust_coefficient

@@ -14,9 +14,7 @@ import numpy as np
 
 from drake_quad.io import validation as v
 
-__all__ = [
-    "QuadrotorParams",
-]
+__all__ = ["QuadrotorParams", "params_or_default"]
 
 
 _MAY_BE_ZERO = ("rotor_inertia",)
@@ -117,3 +115,13 @@ class QuadrotorParams:
         w2 = self.max_rotor_speed**2
         kf, km = self.thrust_coefficient, self.moment_coefficient
         return np.array([4 * kf * w2, kf * w2, kf * w2, 2 * km * w2])
+
+
+def params_or_default(params) -> QuadrotorParams:
+    """``params``, or the paper's quadrotor for None; anything else is a ConfigError naming
+    the argument (the check every plant-side system makes of its ``params``)."""
+    if params is None:
+        return QuadrotorParams()
+    if not isinstance(params, QuadrotorParams):
+        raise v.ConfigError(f"params: must be a QuadrotorParams, got {type(params).__name__}")
+    return params

@@ -10,7 +10,7 @@ from pydrake.systems.scalar_conversion import TemplateSystem
 
 from drake_quad.io import validation as v
 from drake_quad.model.dynamics import plant_constants, quadrotor_rhs
-from drake_quad.model.params import QuadrotorParams
+from drake_quad.model.params import QuadrotorParams, params_or_default
 from drake_quad.model.scalar_ops import DRAKE_OPS, FLOAT_OPS
 from drake_quad.model.state import NUM_INPUTS, NUM_STATES
 
@@ -69,11 +69,7 @@ def QuadrotorPlant_(T):
         def _construct(self, params: QuadrotorParams | None = None, saturate_rotors: bool = False,
                        converter=None):
             LeafSystem_[T].__init__(self, converter=converter)
-            if params is None:
-                params = QuadrotorParams()
-            if not isinstance(params, QuadrotorParams):
-                raise ValueError(f"params: must be a QuadrotorParams, got {type(params).__name__}")
-            self.params = params
+            self.params = params = params_or_default(params)
             self.saturate_rotors = bool(saturate_rotors)
             self._constants = plant_constants(params)
             self._u_port = self.DeclareVectorInputPort("u", BasicVector_[T](NUM_INPUTS))

@@ -26,7 +26,7 @@ from pydrake.systems.scalar_conversion import TemplateSystem
 from drake_quad._systems import weak_calc
 from drake_quad.io import validation as v
 from drake_quad.model.dynamics import rotation_matrix
-from drake_quad.model.params import QuadrotorParams
+from drake_quad.model.params import QuadrotorParams, params_or_default
 from drake_quad.model.state import ATTITUDE, NUM_STATES, VELOCITY
 
 __all__ = [
@@ -95,9 +95,7 @@ def RotorDrag_(T):
 
         def _construct(self, drag=(0.0, 0.0, 0.0), *, params: QuadrotorParams | None = None, converter=None):
             LeafSystem_[T].__init__(self, converter=converter)
-            params = QuadrotorParams() if params is None else params
-            if not isinstance(params, QuadrotorParams):
-                raise v.ConfigError(f"params: must be a QuadrotorParams, got {type(params).__name__}")
+            params = params_or_default(params)
             self.drag = check_rotor_drag(drag)
             self.params = params
             self._state = self.DeclareVectorInputPort("state", BasicVector_[T](NUM_STATES))
