@@ -12,13 +12,7 @@ import numpy as np
 
 from drake_quad.model.linear_model import LinearModel
 
-__all__ = [
-    "INPUT_CONSTRAINTS",
-    "Polytope",
-    "input_polytope",
-    "project_input",
-    "state_polytope",
-]
+__all__ = ["INPUT_CONSTRAINTS", "Polytope", "input_polytope", "project_input", "state_polytope"]
 
 INPUT_CONSTRAINTS = ("box", "rotor")
 
