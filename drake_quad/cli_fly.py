@@ -171,9 +171,20 @@ def flag_message(message: str, args, *, command: str = "drake-quad fly") -> str:
     if message.startswith("path: ") and message[6:].split(":", 1)[0] in ("a_max", "v_max"):
         message = message[6:]  # a time-parametrisation error, prefixed by build_trajectory
     field = message.split(":", 1)[0].split(" (", 1)[0].strip()
-    dest = FLAG_OF_FIELD.get(field.removeprefix("controller.").removeprefix("mpc."))
+    dest = FLAG_OF_FIELD.get(field.removeprefix("controller.").removeprefix("mpc.").removeprefix("estimator."))
     if field == "file" and "required when shape is 'file'" in message:
         return f"{command}: --path file needs --path-file FILE (the waypoints, .npy or .csv)"
+    path_file = getattr(args, "path_file", None)
+    if path_file is not None and message.startswith(("path file ", "path: waypoints: ")):
+        if message.startswith("path file "):  # it names the file
+            return f"{command}: --path-file: {message}"
+        rest = message.removeprefix("path: waypoints: ").replace("use constant_reference for a fixed target",
+                                                                 "fly a fixed target with --target X Y Z")
+        return f"{command}: --path-file {path_file}: {rest}"
+    if field == "duration" and "control period" in message and getattr(args, "dt", None) is not None:
+        got = message.rsplit("got ", 1)[-1]
+        return (f"{command}: --dt: a control period of {args.dt:g} s is longer than the flight ({got} s); "
+                "shorten --dt or lengthen --duration")
     if dest is not None and getattr(args, dest, None) is not None:
         rest = message.split(":", 1)[1].strip() if ":" in message else message
         return f"{command}: {_option(dest)}: {rest}"

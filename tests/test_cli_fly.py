@@ -154,3 +154,24 @@ def test_a_refused_reference_names_the_flags_that_would_pass(tmp_path):
     assert re.search(r"path: the reference needs .* it passes with path\.a_max ≤ [\d.]+ m/s² \(--a-max; now 9\)",
                      line), line
     assert "--max-tilt; now 0.349" in line and not (tmp_path / "run").exists()
+
+
+@pytest.mark.parametrize("args,files,line", [
+    (["--path", "file", "--path-file", "."], {},
+     "drake-quad fly: --path-file: path file '.': is a folder, not a regular file"),
+    (["--path", "file", "--path-file", "same.csv"], {"same.csv": "1,1,1\n1,1,1\n1,1,1\n"},
+     "drake-quad fly: --path-file same.csv: all waypoints coincide; fly a fixed target with --target X Y Z"),
+    (["--dt", "1e6", "--duration", "0.5"], {},
+     "drake-quad fly: --dt: a control period of 1e+06 s is longer than the flight (0.5 s); shorten --dt or "
+     "lengthen --duration"),
+    (["--model-error-std", "0"], {},
+     "drake-quad fly: --model-error-std: must be > 0 when measurement_std is zero (no state noise): a noiseless "
+     "measurement makes the Kalman gain L = I, trusting every step"),
+], ids=["path_file_is_a_folder", "all_waypoints_coincide", "dt_longer_than_the_flight", "model_error_std_0"])
+def test_hostile_inputs_found_weak_now_name_the_flag_to_change(args, files, line, tmp_path):
+    """Cases that experiments/hostile_inputs.py classed weak (exit 2, but not naming the flag)."""
+    for name, text in files.items():
+        (tmp_path / name).write_text(text)
+    proc = run_cli("fly", "--out", "run", "--quiet", *args, cwd=tmp_path)
+    assert proc.returncode == 2 and proc.stderr.strip() == line, proc.stderr
+    assert not (tmp_path / "run").exists()

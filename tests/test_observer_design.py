@@ -131,7 +131,7 @@ def test_bad_specs_raise_a_config_error_naming_the_field(kwargs, match):
 
 def test_a_noiseless_measurement_is_refused_and_so_are_wrong_types():
     spec = EstimatorSpec(model_error_std=0.0, measurement_std=(0.0,) * 4)
-    with pytest.raises(ConfigError, match="^estimator: .*model_error_std > 0"):
+    with pytest.raises(ConfigError, match=r"^estimator\.model_error_std: must be > 0 when measurement_std is zero"):
         design_observer_gain(MODELS["zoh"], spec)
     # noise on the position alone is enough: the projection keeps its share
     design_observer_gain(MODELS["zoh"], EstimatorSpec(model_error_std=0.0, measurement_std=(0.01, 0, 0, 0)))

@@ -180,7 +180,10 @@ def _bad_files(tmp_path):
     f = tmp_path / "path.txt"
     f.write_text("0 0 0\n1 1 1\n")
     cases.append((f, "extension"))
-    cases.append((tmp_path / "noext", "extension"))
+    f = tmp_path / "noext"
+    f.write_text("0 0 0\n1 1 1\n")
+    cases.append((f, "extension"))
+    cases.append((tmp_path / "missing.txt", "does not exist"))  # the first problem to fix
     f = tmp_path / "garbage.csv"
     f.write_text("x,y,z\n0,0,0\nhello world, this is not a path\n")
     cases.append((f, "line 3"))

@@ -141,8 +141,8 @@ def observer_noise_model(model: LinearModel, spec: EstimatorSpec | None = None, 
     R = E_pinv @ (V + A @ V @ A.T) @ E_pinv.T + spec.model_error_std**2 * np.eye(NUM_DISTURBANCES)
     R = 0.5 * (R + R.T)
     if np.linalg.eigvalsh(R).min() <= 1e-12 * max(1.0, np.abs(R).max()):
-        raise v.ConfigError("estimator: model_error_std and measurement_std leave the observer's measurement "
-                            "noiseless (the Kalman gain would be L = I, trusting every step); set model_error_std > 0")
+        raise v.ConfigError("estimator.model_error_std: must be > 0 when measurement_std is zero (no state "
+                            "noise): a noiseless measurement makes the Kalman gain L = I, trusting every step")
     W = spec.disturbance_rate_std**2 * model.dt * np.eye(NUM_DISTURBANCES)
     return ObserverNoiseModel(E=E, E_pinv=E_pinv, W=W, R=R, V=V)
 

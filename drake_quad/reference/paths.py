@@ -318,14 +318,14 @@ def load_path(file: str | os.PathLike) -> np.ndarray:
     the limits and the file's size) before any data is read.
     """
     path = Path(file)
+    problem = v.file_kind_problem(path)  # first: a folder or a device is named as what it is
+    if problem:
+        raise ValueError(f"path file '{path}': {problem}")
     ext = path.suffix.lower()
     if ext not in (".npy", ".csv"):
         raise ValueError(
             f"path file '{path}': unsupported extension {path.suffix or '(none)'!r}; use .npy or .csv"
         )
-    problem = v.file_kind_problem(path)
-    if problem:
-        raise ValueError(f"path file '{path}': {problem}")
     limits.check(limits.MAX_PATH_FILE_BYTES, path.stat().st_size, f"path file '{path}'")
     try:
         arr = _read_npy(path) if ext == ".npy" else _read_csv(path)
