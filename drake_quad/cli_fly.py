@@ -122,6 +122,9 @@ def add_fly_arguments(p) -> None:
                    "how fast the disturbance may wander, N/√s (default 0.3)")
     d.add_argument("--model-error-std", type=float, metavar="N", help="the designed gain's σ_m: the model's "
                    "one-step misfit as a force, N (default 0.01)")
+    d.add_argument("--no-drag-estimate", dest="drag_estimate", action="store_false", default=None,
+                   help="do not identify rotor drag from the force estimate (default: identified, and predicted "
+                   "along the horizon, with --model along_reference and the force model)")
     e = p.add_argument_group("the vehicle (unknown to the controller; default: as modelled)")
     e.add_argument("--mass-scale", type=float, metavar="S", help="true mass / nominal (default 1)")
     e.add_argument("--inertia-scale", type=float, metavar="S", help="true inertia / nominal (default 1)")
@@ -273,7 +276,8 @@ def _apply_flags(scenario, args):
                                 ("disturbance_model", "model"), ("thrust_offset", "thrust_offset")))
     errors = _given(args, tuple((name, name) for name in ("mass_scale", "inertia_scale", "rotor_drag",
                                                           "motor_time_constant", "input_delay")))
-    estimator = _given(args, (("disturbance_rate_std", "disturbance_rate_std"), ("model_error_std", "model_error_std")))
+    estimator = _given(args, (("disturbance_rate_std", "disturbance_rate_std"), ("model_error_std", "model_error_std"),
+                              ("drag_estimate", "rotor_drag")))
     _reference(scenario, args, top)
     if estimator:
         from drake_quad.estimation.observer_design import EstimatorSpec

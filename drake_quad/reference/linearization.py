@@ -29,10 +29,11 @@ from drake_quad.io.blas_threads import single_blas_thread
 from drake_quad.model.batch_dual import DUAL_OPS, jacobian_batch
 from drake_quad.model.dynamics import plant_constants, quadrotor_rhs
 from drake_quad.model.linear_model import DISCRETIZATIONS
-from drake_quad.model.params import QuadrotorParams
+from drake_quad.model.params import QuadrotorParams, params_or_default
 from drake_quad.model.plant import QuadrotorPlant
 from drake_quad.model.stage_models import pack_stage_models, stage_model_size
 from drake_quad.model.state import NUM_INPUTS, NUM_STATES
+from drake_quad.reference.drag_stage_models import drag_sensitivity
 
 __all__ = ["ReferenceLinearization", "linearize_along", "linearize_along_drake"]
 
@@ -156,16 +157,24 @@ class ReferenceLinearization(LeafSystem):
     .. pydrake_system::
 
         name: ReferenceLinearization
+        input_ports:
+        - drag_coefficient
         output_ports:
         - stage_model
         - first_stage_model
 
+    Input ports:
+        drag_coefficient (3): estimated rotor-drag coefficients per body axis, 1/s
+            (``RotorDragEstimator``); optional: no drag when not connected. Each stage model
+            then carries the drag's change along the horizon (``drag_stage_models``).
+
     Output ports:
         stage_model (N·(12·12 + 12·4 + 12)): at time t, stage k = 0…N−1 is the model of
             sample j = round((t − t_0)/dt) + k (clipped to the table), packed by
-            ``stage_models.pack_stage_models``. It depends on time only.
+            ``stage_models.pack_stage_models``. It depends on time (and the drag coefficients).
         first_stage_model (12·12 + 12·4 + 12): stage 0 alone (the step that starts now), for
-            an observer that predicts with the controller's model.
+            an observer that predicts with the controller's model (without the drag, which the
+            observer's force estimate holds).
 
     Args:
         times (J,): the sample times t_0 + j·dt, s (uniform, step dt).
@@ -193,8 +202,12 @@ class ReferenceLinearization(LeafSystem):
                                                  discretization=discretization)
         # One packed row per sample: a tick takes N consecutive rows.
         self._rows = pack_stage_models(self.A, self.B, self.c).reshape(len(times), -1)
+        self._drag = drag_sensitivity(states, dt=self.dt, mass=params_or_default(params).mass,
+                                      discretization=discretization)
+        self._drag_port = self.DeclareVectorInputPort("drag_coefficient", 3)
         self.DeclareVectorOutputPort("stage_model", BasicVector(stage_model_size(self.horizon)), weak_calc(self._calc),
-                                     prerequisites_of_calc={self.time_ticket()})
+                                     prerequisites_of_calc={self.time_ticket(),
+                                                            self.input_port_ticket(self._drag_port.get_index())})
         self.DeclareVectorOutputPort("first_stage_model", BasicVector(stage_model_size(1)),
                                      weak_calc(self._calc_first), prerequisites_of_calc={self.time_ticket()})
 
@@ -206,12 +219,22 @@ class ReferenceLinearization(LeafSystem):
         first = int(round((t - self.t0) / self.dt))
         return np.clip(first + np.arange(self.horizon), 0, len(self._rows) - 1)
 
-    def stage_model(self, t: float) -> np.ndarray:
-        """The packed stage models at time t (as on the port)."""
-        return self._rows[self.stage_indices(t)].ravel()
+    def stage_model(self, t: float, drag_coefficient=None) -> np.ndarray:
+        """The packed stage models at time t (as on the port), with rotor drag of the
+        coefficients ``drag_coefficient`` (3, 1/s; None or zero: none)."""
+        indices = self.stage_indices(t)
+        if drag_coefficient is None or not np.any(drag_coefficient):
+            return self._rows[indices].ravel()
+        return self._drag.rows(self._rows, indices, drag_coefficient).ravel()
 
     def _calc(self, context, output):
-        output.SetFromVector(self.stage_model(context.get_time()))
+        drag = self._drag_port.Eval(context) if self._drag_port.HasValue(context) else None
+        if drag is not None:
+            drag = v.finite_port_value("ReferenceLinearization", "drag_coefficient", drag)
+        output.SetFromVector(self.stage_model(context.get_time(), drag))
+
+    def get_input_port_drag_coefficient(self):
+        return self._drag_port
 
     def get_output_port_stage_model(self):
         return self.GetOutputPort("stage_model")

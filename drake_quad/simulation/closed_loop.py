@@ -43,6 +43,7 @@ from pydrake.trajectories import PiecewisePolynomial
 
 from drake_quad.control.mpc import MpcInfeasibleError
 from drake_quad.control.target_selection import OptimalTargetSelection, TargetUnreachableError
+from drake_quad.estimation.drag_estimator import RotorDragEstimator
 from drake_quad.estimation.observer import DisturbanceObserver, InputDisturbanceObserver
 from drake_quad.estimation.observer_design import design_observer_gain
 from drake_quad.estimation.sensor import OutputSensor
@@ -315,6 +316,23 @@ def _add_observer(builder, scenario: Scenario, model: LinearModel, state, sensor
     return observer
 
 
+def _add_drag_estimator(builder, scenario: Scenario, model: LinearModel, state, observer,
+                        chain: _ReferenceChain):
+    """A RotorDragEstimator on the force estimate, feeding the linearization along the reference
+    (``estimator.rotor_drag`` with the force model along the reference); None otherwise."""
+    spec = scenario.estimator
+    if (observer is None or chain.linearization is None or scenario.disturbance.model != "input"
+            or spec is None or not spec.rotor_drag):
+        return None
+    estimator = builder.AddNamedSystem("drag_estimator", RotorDragEstimator(
+        dt=scenario.dt, params=model.params, memory=spec.rotor_drag_memory, prior_std=spec.rotor_drag_prior_std,
+        horizontal_only=bool(scenario.disturbance.thrust_offset)))
+    builder.Connect(state, estimator.get_input_port_state())
+    builder.Connect(observer.get_output_port_d_hat(), estimator.get_input_port_d_hat())
+    builder.Connect(estimator.get_output_port_drag_coefficient(), chain.linearization.get_input_port_drag_coefficient())
+    return estimator
+
+
 def _add_loggers(builder, scenario: Scenario, *, plant, wind, sensor, state_sensor, controller, observer,
                  chain: _ReferenceChain, log_plan: bool) -> dict:
     """One VectorLogSink per signal ``simulate_loop`` reads, sampled every dt (the true
@@ -392,6 +410,7 @@ def build_closed_loop(scenario: Scenario, *, params: QuadrotorParams | None = No
     builder.Connect(plant.get_output_port_state(), sensor.get_input_port_state())
     chain = _add_reference_chain(builder, scenario, model, nominal, trajectory, flat_trajectory, controller)
     observer = _add_observer(builder, scenario, model, measured, sensor, controller, chain)
+    _add_drag_estimator(builder, scenario, model, measured, observer, chain)
     sinks = _add_loggers(builder, scenario, plant=plant, wind=wind, sensor=sensor, state_sensor=state_sensor,
                          controller=controller, observer=observer, chain=chain, log_plan=log_plan) if loggers else {}
     vehicle.update({name: system for name, system in (("rotor_drag", drag), ("state_sensor", state_sensor))
