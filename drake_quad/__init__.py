@@ -28,6 +28,7 @@ from drake_quad.control.target_selection import (
 )
 from drake_quad.control.terminal import Lqr, SetCheck, TerminalSet, terminal_level_set, terminal_set
 from drake_quad.control.weights import DEFAULT_Q_WEIGHT, DEFAULT_R_WEIGHT
+from drake_quad.estimation.drag_estimator import RotorDragEstimator
 from drake_quad.estimation.observer import DisturbanceObserver, InputDisturbanceObserver
 from drake_quad.estimation.observer_design import EstimatorSpec, design_observer_gain
 from drake_quad.estimation.sensor import GaussianNoise, OutputSensor
@@ -195,6 +196,7 @@ __all__ = [
     "rotation_matrix",
     "RotorDrag",
     "RotorDrag_",
+    "RotorDragEstimator",
     "save_replay",
     "save_standard_plots",
     "Scenario",

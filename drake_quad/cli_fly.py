@@ -273,11 +273,11 @@ def _apply_flags(scenario, args):
     mpc = {**_given(args, (("horizon", "horizon"), ("terminal", "terminal"), ("beta", "beta"), ("solver", "solver"))),
            **_weights(args)}
     disturbance = _given(args, (("output_offset", "output_offset"), ("wind", "wind_force"),
-                                ("disturbance_model", "model"), ("thrust_offset", "thrust_offset")))
+                                ("disturbance_model", "model"), ("thrust_offset", "thrust_offset"),
+                                ("drag_estimate", "rotor_drag")))
     errors = _given(args, tuple((name, name) for name in ("mass_scale", "inertia_scale", "rotor_drag",
                                                           "motor_time_constant", "input_delay")))
-    estimator = _given(args, (("disturbance_rate_std", "disturbance_rate_std"), ("model_error_std", "model_error_std"),
-                              ("drag_estimate", "rotor_drag")))
+    estimator = _given(args, (("disturbance_rate_std", "disturbance_rate_std"), ("model_error_std", "model_error_std")))
     _reference(scenario, args, top)
     if estimator:
         from drake_quad.estimation.observer_design import EstimatorSpec

@@ -16,7 +16,7 @@ from drake_quad.model.state import ATTITUDE, POSITION, VELOCITY
 from drake_quad.reference.drag_stage_models import drag_sensitivity, force_input_matrix
 from drake_quad.reference.linearization import ReferenceLinearization
 from drake_quad.simulation.closed_loop import build_closed_loop, simulate
-from drake_quad.simulation.scenario import PathSpec, PlantErrors, Scenario
+from drake_quad.simulation.scenario import ControllerSpec, DisturbanceSpec, PathSpec, PlantErrors, Scenario
 
 M = QuadrotorParams().mass
 DT = 0.1
@@ -82,8 +82,13 @@ def test_bad_settings_name_the_field():
         RotorDragEstimator(dt=DT, prior_std=0.0)
     with pytest.raises(ConfigError, match="^rotor_drag_memory"):
         EstimatorSpec(rotor_drag_memory=-1.0)
-    with pytest.raises(ConfigError, match="^rotor_drag: must be true or false"):
-        EstimatorSpec(rotor_drag="yes")
+    with pytest.raises(ValueError, match="^rotor_drag: must be true or false"):
+        DisturbanceSpec(rotor_drag="yes")
+    with pytest.raises(ValueError, match="^rotor_drag: needs model 'input'"):
+        DisturbanceSpec(model="output", rotor_drag=True)
+    with pytest.raises(ValueError, match="^disturbance.rotor_drag: needs controller.model 'along_reference'"):
+        Scenario(path=RING, controller=ControllerSpec(model="hover"), disturbance=DisturbanceSpec(rotor_drag=True),
+                 duration=2.0).resolved()
 
 
 def test_drag_in_the_stage_models_is_the_velocity_derivative_through_the_force_input():
@@ -116,8 +121,10 @@ RING = PathSpec(shape="circle", v_max=3.0, a_max=4.0)
 
 def test_the_estimator_is_in_the_loop_by_default_along_a_path_and_not_under_the_paper_preset():
     loop = build_closed_loop(Scenario(path=RING, duration=2.0))
-    assert loop.diagram.HasSubsystemNamed("drag_estimator")
-    off = Scenario(path=RING, duration=2.0, estimator=EstimatorSpec(rotor_drag=False))
+    assert loop.diagram.HasSubsystemNamed("drag_estimator") and loop.scenario.disturbance.rotor_drag
+    hand_set = Scenario(path=RING, duration=2.0, observer_gain=0.3)  # the estimator group's defaults
+    assert build_closed_loop(hand_set).diagram.HasSubsystemNamed("drag_estimator")
+    off = Scenario(path=RING, duration=2.0, disturbance=DisturbanceSpec(rotor_drag=False))
     assert not build_closed_loop(off).diagram.HasSubsystemNamed("drag_estimator")
     assert not build_closed_loop(Scenario(path=RING, duration=2.0, preset="paper")).diagram.HasSubsystemNamed(
         "drag_estimator")
@@ -127,7 +134,7 @@ def test_the_estimator_is_in_the_loop_by_default_along_a_path_and_not_under_the_
 def test_rotor_drag_on_a_circle_is_identified_and_its_error_cut():
     drag = Scenario(path=RING, duration=14.0, plant_errors=PlantErrors(rotor_drag=(0.4, 0.4, 0.1)))
     with_estimate = simulate(drag, log_plan=False)
-    without = simulate(dataclasses.replace(drag, estimator=EstimatorSpec(rotor_drag=False)), log_plan=False)
+    without = simulate(dataclasses.replace(drag, disturbance=DisturbanceSpec(rotor_drag=False)), log_plan=False)
     assert with_estimate.metrics["tracking_rmse"] < 0.5 * without.metrics["tracking_rmse"], (
         with_estimate.metrics["tracking_rmse"], without.metrics["tracking_rmse"])
 
@@ -139,13 +146,13 @@ def test_the_drag_estimate_is_switched_off_in_yaml_and_on_the_command_line(tmp_p
     p = argparse.ArgumentParser()
     add_fly_arguments(p)
     off = scenario_from_args(p.parse_args(["--out", "o", "--path", "circle", "--no-drag-estimate"]))
-    assert off.estimator.rotor_drag is False
+    assert off.disturbance.rotor_drag is False
     on = scenario_from_args(p.parse_args(["--out", "o", "--path", "circle"])).resolved()
-    assert on.estimator.rotor_drag is True
+    assert on.disturbance.rotor_drag is True
     f = tmp_path / "s.yaml"
-    f.write_text("path: {shape: circle}\nestimator: {rotor_drag: false, rotor_drag_memory: 3.0}\n")
+    f.write_text("path: {shape: circle}\ndisturbance: {rotor_drag: false}\nestimator: {rotor_drag_memory: 3.0}\n")
     loaded = Scenario.load(f)
-    assert (loaded.estimator.rotor_drag, loaded.estimator.rotor_drag_memory) == (False, 3.0)
+    assert (loaded.disturbance.rotor_drag, loaded.estimator.rotor_drag_memory) == (False, 3.0)
     f.write_text("estimator: {rotor_drag_prior_std: -1}\n")
     with pytest.raises(ConfigError, match="rotor_drag_prior_std"):
         Scenario.load(f)

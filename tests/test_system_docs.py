@@ -60,6 +60,7 @@ FACTORIES = {
     "TargetYaw": (lambda: _target_yaw(),) * 2,
     "ReferenceLinearization": (lambda: drake_quad.ReferenceLinearization(
         [0.0], np.zeros((1, 12)), [MODEL.u_op], dt=0.1, horizon=3),) * 2,
+    "RotorDragEstimator": (lambda: drake_quad.RotorDragEstimator(dt=0.1),) * 2,
 }
 def _target_yaw(stages=1):
     from drake_quad.reference.target_yaw import TargetYaw

@@ -68,11 +68,9 @@ class EstimatorSpec:
         measurement_std: [σ_position (m), σ_velocity (m/s), σ_attitude (rad), σ_body_rate
             (rad/s)] of the state the observer reads, each finite and ≥ 0; None: the
             scenario's ``state_noise_std`` (the sensor's own figures; zero without noise).
-        rotor_drag: also identify rotor-drag coefficients from the force estimate
-            (``RotorDragEstimator``), for the MPC's model along the reference to predict the drag
-            along the horizon; used with ``model: along_reference`` and the force model.
-        rotor_drag_memory: s (> 0): the drag identification's memory.
-        rotor_drag_prior_std: 1/s (> 0): how far from zero the coefficients are expected;
+        rotor_drag_memory: s (> 0): the memory of the rotor-drag identification
+            (``disturbance.rotor_drag``; ``RotorDragEstimator``).
+        rotor_drag_prior_std: 1/s (> 0): how far from zero the drag coefficients are expected;
             what the velocity does not excite stays at zero.
 
     The defaults were chosen by measurement (docs/choices.md, experiments/estimator_speed.py).
@@ -83,14 +81,11 @@ class EstimatorSpec:
     disturbance_rate_std: float = 0.3
     model_error_std: float = 0.01
     measurement_std: Optional[tuple[float, ...]] = None
-    rotor_drag: bool = True
     rotor_drag_memory: float = 5.0
     rotor_drag_prior_std: float = 0.1
 
     def __post_init__(self):
         with v.as_config_error():
-            if not isinstance(self.rotor_drag, bool):
-                raise ValueError(f"rotor_drag: must be true or false, got {v.cut(self.rotor_drag)}")
             object.__setattr__(self, "rotor_drag_memory", v.positive_finite("rotor_drag_memory",
                                                                             self.rotor_drag_memory))
             object.__setattr__(self, "rotor_drag_prior_std", v.positive_finite("rotor_drag_prior_std",

@@ -45,7 +45,7 @@ from drake_quad.control.mpc import MpcInfeasibleError
 from drake_quad.control.target_selection import OptimalTargetSelection, TargetUnreachableError
 from drake_quad.estimation.drag_estimator import RotorDragEstimator
 from drake_quad.estimation.observer import DisturbanceObserver, InputDisturbanceObserver
-from drake_quad.estimation.observer_design import design_observer_gain
+from drake_quad.estimation.observer_design import EstimatorSpec, design_observer_gain
 from drake_quad.estimation.sensor import OutputSensor
 from drake_quad.estimation.state_sensor import StateSensor
 from drake_quad.evaluation.metrics import flight_metrics
@@ -319,11 +319,11 @@ def _add_observer(builder, scenario: Scenario, model: LinearModel, state, sensor
 def _add_drag_estimator(builder, scenario: Scenario, model: LinearModel, state, observer,
                         chain: _ReferenceChain):
     """A RotorDragEstimator on the force estimate, feeding the linearization along the reference
-    (``estimator.rotor_drag`` with the force model along the reference); None otherwise."""
-    spec = scenario.estimator
-    if (observer is None or chain.linearization is None or scenario.disturbance.model != "input"
-            or spec is None or not spec.rotor_drag):
+    (``disturbance.rotor_drag``; its memory and prior from ``estimator``, or that group's
+    defaults under a hand-set ``observer_gain``); None otherwise."""
+    if not scenario.disturbance.rotor_drag or observer is None or chain.linearization is None:
         return None
+    spec = scenario.estimator or EstimatorSpec()
     estimator = builder.AddNamedSystem("drag_estimator", RotorDragEstimator(
         dt=scenario.dt, params=model.params, memory=spec.rotor_drag_memory, prior_std=spec.rotor_drag_prior_std,
         horizontal_only=bool(scenario.disturbance.thrust_offset)))

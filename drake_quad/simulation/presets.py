@@ -63,6 +63,7 @@ PAPER = {
     "disturbance.model": "output",
     "controller.model": "hover",
     "disturbance.thrust_offset": False,
+    "disturbance.rotor_drag": False,
     "observer_gain": 0.1,
 }
 # The MpcConfig fields the defaults change (keys left out of a YAML ``controller.mpc`` take them
@@ -79,7 +80,8 @@ TARGET_DEFAULTS = {
 PAPER_OBSERVER_GAIN = 0.1  # L = 0.1·I, also the output model's gain without a preset
 # Every field resolve may fill, in the order it decides them (later ones depend on earlier).
 RESOLVED_FIELDS = ("path.profile", "controller.mpc", "controller.tracking", "discretization", "disturbance.model",
-                   "controller.model", "disturbance.thrust_offset", "observer_gain", "estimator")
+                   "controller.model", "disturbance.thrust_offset", "disturbance.rotor_drag", "observer_gain",
+                   "estimator")
 
 
 def _get(obj, dotted: str):
@@ -136,6 +138,8 @@ def _choose(scenario, dotted: str, chosen: dict):
         return "along_reference" if along else "hover"
     if dotted == "disturbance.thrust_offset":
         return value("disturbance.model") == "input" and value("controller.tracking") == "feedforward"
+    if dotted == "disturbance.rotor_drag":
+        return value("disturbance.model") == "input" and value("controller.model") == "along_reference"
     force = value("disturbance.model") == "input"
     if dotted == "observer_gain":
         needs = value("disturbance.model") != "none" and scenario.estimator is None

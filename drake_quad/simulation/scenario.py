@@ -252,8 +252,12 @@ class DisturbanceSpec:
         offset δT (N; what a mass error is on an accelerating reference, where its effect turns
         with the thrust) and compensate it in the prediction and the feed-forward (see
         observer.InputDisturbanceObserver). Default false.
+    rotor_drag: with model "input" and the model along the reference, also identify rotor-drag
+        coefficients from the force estimate (``RotorDragEstimator``; its memory and prior in
+        ``estimator``) and predict the drag along the horizon. The default there; false under
+        ``preset: paper``.
 
-    model and thrust_offset are None when not given (``presets.resolve`` fills them).
+    model, thrust_offset and rotor_drag are None when not given (``presets.resolve`` fills them).
     """
 
     output_offset: tuple[float, ...] = (0.0, 0.0, 0.0)
@@ -262,6 +266,7 @@ class DisturbanceSpec:
     wind_step_time: float = 0.0
     model: Optional[str] = None
     thrust_offset: Optional[bool] = None
+    rotor_drag: Optional[bool] = None
 
     def __post_init__(self):
         object.__setattr__(self, "output_offset", v.finite_vector("output_offset", self.output_offset, 3))
@@ -274,6 +279,10 @@ class DisturbanceSpec:
             raise ValueError(f"thrust_offset: must be true or false, got {self.thrust_offset!r}")
         if self.thrust_offset and self.model not in (None, "input"):
             raise ValueError(f"thrust_offset: needs model 'input' (the force observer), got model {self.model!r}")
+        if self.rotor_drag is not None and not isinstance(self.rotor_drag, bool):
+            raise ValueError(f"rotor_drag: must be true or false, got {self.rotor_drag!r}")
+        if self.rotor_drag and self.model not in (None, "input"):
+            raise ValueError(f"rotor_drag: needs model 'input' (the force observer), got model {self.model!r}")
 
 
 @dataclass(frozen=True)
@@ -467,6 +476,9 @@ class Scenario:
         if self.disturbance.thrust_offset and self.controller.tracking != "feedforward":
             raise ValueError("disturbance.thrust_offset: needs controller.tracking 'feedforward' (the flat reference "
                              "compensates the offset; a hover target has no thrust to correct)")
+        if self.disturbance.rotor_drag and self.controller.model != "along_reference":
+            raise ValueError("disturbance.rotor_drag: needs controller.model 'along_reference' (the drag is "
+                             f"predicted in its stage models), got {self.controller.model!r}")
         if self.estimator is not None:
             if self.observer_gain is not None:
                 raise ValueError("estimator: give observer_gain (a fixed L = observer_gain·I) or estimator (the "
