@@ -1,4 +1,4 @@
-# The worst flight of the campaign experiments/campaigns/robustness.yaml (fingerprint c2f84748ae0e…): flight 197,
+# The worst flight of the campaign experiments/campaigns/robustness.yaml (fingerprint 33dad9592722…): flight 197,
 # verdict failed (tumbled, diverged, left_angle_bounds, fallback_share), final_error 7.430791230665216 m.
 # Worst means the most severe verdict (failed, then degraded, then ok), then the largest
 # final_error (a flight that did not end normally counts as infinitely far), then the lowest
@@ -19,6 +19,7 @@ disturbance:
   model: input
   output_offset: [0.0, 0.0, 0.0]
   output_step_time: 0.0
+  rotor_drag: null
   thrust_offset: null
   wind_force: [-0.2671130493024423, -0.6611718456914766, 0.0]
   wind_step_time: 0.0
