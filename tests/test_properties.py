@@ -362,6 +362,7 @@ INVALID = {
         "output_offset": vector(3), "output_step_time": nonnegative(), "wind_force": vector(3),
         "wind_step_time": nonnegative(), "model": choice(DISTURBANCE_MODELS, optional=True),
         "thrust_offset": _without_none(boolean()),  # (True alone is checked with the scenario's model)
+        "rotor_drag": _without_none(boolean()),  # likewise
     },
     PathSpec: {
         "shape": choice(PATH_SHAPES), "profile": choice(PROFILES, optional=True), "v_max": positive(),
