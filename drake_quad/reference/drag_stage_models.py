@@ -18,7 +18,7 @@ from __future__ import annotations
 import numpy as np
 
 from drake_quad.model.dynamics import rotation_matrix
-from drake_quad.model.state import ATTITUDE, NUM_INPUTS, NUM_STATES, POSITION, VELOCITY
+from drake_quad.model.state import ATTITUDE, NUM_STATES, POSITION, VELOCITY
 
 __all__ = ["DragSensitivity", "drag_sensitivity", "force_input_matrix"]
 
@@ -33,20 +33,24 @@ def force_input_matrix(dt: float, mass: float, discretization: str) -> np.ndarra
 
 
 class DragSensitivity:
-    """Per sample j and body axis i: the packed change of the stage model per unit c_i
-    (``packed[i]``, J × stage_model_size(1)) and the drag force per unit c_i at the
-    reference (``force[i]``, J × 3, N·s); ``Bf`` (12×3)."""
+    """Per body axis i and sample j: the change of the stage model's velocity columns per unit
+    c_i (``velocity_columns[i, j]``, 12×3: B_f·F_i,j) and the drag force per unit c_i at the
+    reference (``force[i, j]``, 3, N·s); ``Bf`` (12×3). 36 + 3 numbers per axis and sample,
+    against the 204 of a packed stage model."""
 
-    def __init__(self, packed: np.ndarray, force: np.ndarray, Bf: np.ndarray):
-        self.packed, self.force, self.Bf = packed, force, Bf
+    def __init__(self, velocity_columns: np.ndarray, force: np.ndarray, Bf: np.ndarray):
+        self.velocity_columns, self.force, self.Bf = velocity_columns, force, Bf
 
     def rows(self, base: np.ndarray, indices: np.ndarray, coefficients) -> np.ndarray:
         """``base[indices]`` (the nominal packed rows of the stages) with the drag of
         ``coefficients`` (3, 1/s) added, as a new array."""
         c = np.asarray(coefficients, float)
-        rows = base[indices] + np.tensordot(c, self.packed[:, indices], axes=1)
+        n = NUM_STATES
+        rows = base[indices]  # fancy indexing: a copy
+        A = rows[:, :n * n].reshape(len(indices), n, n)  # a view into rows
+        A[:, :, VELOCITY] += np.tensordot(c, self.velocity_columns[:, indices], axes=1)
         shift = self.Bf @ (c @ self.force[:, indices[0]])
-        rows[:, -NUM_STATES:] -= shift  # every stage's affine term (the last 12 of a packed row)
+        rows[:, -n:] -= shift  # every stage's affine term (the last 12 of a packed row)
         return rows
 
 
@@ -55,15 +59,12 @@ def drag_sensitivity(states, *, dt: float, mass: float, discretization: str) -> 
     states = np.asarray(states, float)
     J = len(states)
     Bf = force_input_matrix(dt, mass, discretization)
-    n, m = NUM_STATES, NUM_INPUTS
-    packed = np.zeros((3, J, n * n + n * m + n))
+    velocity_columns = np.zeros((3, J, NUM_STATES, 3))
     force = np.zeros((3, J, 3))
     for j, x in enumerate(states):
         R = rotation_matrix(*x[ATTITUDE])
         for i in range(3):
             F = -mass * np.outer(R[:, i], R[:, i])
-            dA = np.zeros((n, n))
-            dA[:, VELOCITY] = Bf @ F
-            packed[i, j, :n * n] = dA.ravel()
+            velocity_columns[i, j] = Bf @ F
             force[i, j] = F @ x[VELOCITY]
-    return DragSensitivity(packed, force, Bf)
+    return DragSensitivity(velocity_columns, force, Bf)
