@@ -366,7 +366,6 @@ def _result_case(name: str, tamper: str, needle: str) -> Case:
     source = f"""
 import json, sys
 from pathlib import Path
-import drake_quad as dq
 from drake_quad.simulation.closed_loop import simulate
 from drake_quad.simulation.scenario import Scenario
 simulate(Scenario(duration=0.3)).save('r')

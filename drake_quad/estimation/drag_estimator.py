@@ -93,20 +93,20 @@ class RotorDragEstimator(LeafSystem):
         if self.memory <= self.dt:
             raise v.ConfigError(f"memory: must be longer than one control period dt = {self.dt:g} s, "
                                 f"got {self.memory:g}")
-        self.rows = 2 if horizontal_only else 3
+        nw = 2 if horizontal_only else 3  # the components of ŵ used
+        p = nw + 2  # θ = [w (nw), c_h, c_z]
+        self._nw, self._p = nw, p
         self._forget = math.exp(-self.dt / self.memory)
-        nw = self.rows
-        self._nw = nw
-        # θ = [w (rows), c_h, c_z]; the ridge on c only (w is free).
-        self._ridge = np.zeros(nw + 2)
-        self._ridge[nw:] = (_FORCE_NOISE / self.prior_std) ** 2
-        self._ridge[:nw] = 1e-12
+        # The ridge on c only (w is free; 1e-12 keeps the matrix regular), made once.
+        ridge = np.full(p, 1e-12)
+        ridge[nw:] = (_FORCE_NOISE / self.prior_std) ** 2
+        self._ridge = np.diag(ridge)
+        self._H = np.zeros((nw, p))  # the regressor [I, G], its G part written per tick
+        self._H[:, :nw] = np.eye(nw)
         self._x = self.DeclareVectorInputPort("state", NUM_STATES)
         self._d = self.DeclareVectorInputPort("d_hat", 3)
-        # [S (p×p), b (p), x_{t−1} (12), have_previous, c_h, c_z], p = rows + 2
-        p = nw + 2
-        self._p = p
-        self._s = self.DeclareDiscreteState(np.zeros(p * p + p + NUM_STATES + 3))
+        # [S (p×p), b (p), x_{t−1} (12), have_previous]; ĉ is its own state (the output port's)
+        self._s = self.DeclareDiscreteState(np.zeros(p * p + p + NUM_STATES + 1))
         self._c = self.DeclareDiscreteState(np.zeros(3))
         self.DeclareStateOutputPort("drag_coefficient", self._c)
         self.DeclarePeriodicDiscreteUpdateEvent(self.dt, 0.0, self._update)
@@ -130,13 +130,13 @@ class RotorDragEstimator(LeafSystem):
         x_prev = s[p * p + p:p * p + p + NUM_STATES]
         have_previous = s[p * p + p + NUM_STATES]
         if have_previous:
-            G = drag_regressor(0.5 * (x_prev + x), self.params.mass)[:nw]
-            H = np.hstack([np.eye(nw), G])
+            H = self._H
+            H[:, nw:] = drag_regressor(0.5 * (x_prev + x), self.params.mass)[:nw]
             S *= self._forget
             S += H.T @ H
             b *= self._forget
             b += H.T @ d[:nw]
-            theta = np.linalg.solve(S + np.diag(self._ridge), b)
+            theta = np.linalg.solve(S + self._ridge, b)
             c_h, c_z = (min(max(float(c), 0.0), MAX_COEFFICIENT) for c in theta[nw:])
             discrete_state.get_mutable_vector(self._c).SetFromVector([c_h, c_h, c_z])
         x_prev[:] = x
